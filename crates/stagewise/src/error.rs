@@ -1,0 +1,81 @@
+//! Typed errors of the model layer.
+//!
+//! Errors are values: each variant says what is wrong and where (field, index, stage), so a
+//! caller (or the CLI) can print it as it is. Numerical outcomes of a solve (iteration limit,
+//! line-search failure) are not errors; they are a status in the solver's result.
+
+use thiserror::Error;
+
+/// What can be wrong with a problem, its data or a value a model returned.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ModelError {
+    /// The model reports a state dimension of zero.
+    #[error("state dimension nx must be at least 1, the model reports 0")]
+    ZeroStateDim,
+    /// The model reports a control dimension of zero.
+    #[error("control dimension nu must be at least 1, the model reports 0")]
+    ZeroControlDim,
+    /// The horizon T (number of control stages) is zero.
+    #[error("horizon T must be at least 1 control stage, got 0")]
+    ZeroHorizon,
+    /// `x0` has the wrong length.
+    #[error("x0 has {got} entries, the model's state dimension is {expected}")]
+    X0Length {
+        /// the model's `nx`
+        expected: usize,
+        /// `x0.len()`
+        got: usize,
+    },
+    /// `x0` has a NaN or an infinite entry.
+    #[error("x0[{index}] = {value} is not finite")]
+    NonFiniteX0 {
+        /// index into x0
+        index: usize,
+        /// the offending value
+        value: f64,
+    },
+    /// A control sequence has the wrong length.
+    #[error("controls have {got} entries, expected T*nu = {expected}")]
+    ControlsLength {
+        /// `T * nu`
+        expected: usize,
+        /// the length given
+        got: usize,
+    },
+    /// A control sequence has a NaN or an infinite entry.
+    #[error("control u_{stage}[{index}] = {value} is not finite")]
+    NonFiniteControl {
+        /// stage t
+        stage: usize,
+        /// component
+        index: usize,
+        /// the offending value
+        value: f64,
+    },
+    /// A user function returned a NaN or an infinite value.
+    #[error("the model returned a non-finite {what} at stage {stage}")]
+    NonFinite {
+        /// which output (`"next state"`, `"stage cost"`, `"terminal cost"`, `"f_x"`, ...)
+        what: &'static str,
+        /// stage index t (T for the terminal cost)
+        stage: usize,
+    },
+    /// A model parameter is out of its domain.
+    #[error("invalid parameter `{name}`: {reason}")]
+    InvalidParameter {
+        /// parameter name
+        name: String,
+        /// what is wrong with it
+        reason: String,
+    },
+    /// A matrix or vector given to a model constructor has the wrong shape.
+    #[error("{what} has shape {got}, expected {expected}")]
+    Shape {
+        /// which argument
+        what: &'static str,
+        /// the expected shape, e.g. `"2x2"`
+        expected: String,
+        /// the shape given
+        got: String,
+    },
+}

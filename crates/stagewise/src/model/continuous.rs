@@ -1,0 +1,819 @@
+//! Continuous-time models `xdot = g(x, u)` and their exact discretization.
+//!
+//! A control interval of length `Δt` is split into `N` substeps of `h = Δt / N` (the paper's `dt`
+//! inside `Δt`), with the control held constant over the interval (zero-order hold). Each
+//! substep is one step of an explicit Runge-Kutta scheme ([`Scheme::Euler`]:
+//! `x_{k+1} = x_k + h g(x_k, u)`; [`Scheme::Rk4`]: the classic four-stage rule). The stage map
+//! `f(x_0, u) = x_N` is the composition of the N substeps.
+//!
+//! **Running cost** ([`QuadraticCost`]) `ℓ(x, u) = 1/2 (x-x_f)'Q(x-x_f) + 1/2 u'Ru`, integrated
+//! on the same substeps by default ([`CostRule::Substeps`]): `c(x_0, u) = sum_{k<N} h ℓ(x_k, u)`,
+//! with `x_k` the state at the start of substep k. [`CostRule::ControlStep`] uses the coarser
+//! `c = Δt ℓ(x_0, u)`. Terminal cost `C_T(x) = 1/2 (x-x_f)'Q_f(x-x_f)`.
+//!
+//! **Derivatives are propagated exactly** through the substeps, not by finite differences.
+//! Write `z_k = (x_k, u)` and `D_k = ∂z_{k+1}/∂z_k = [F_x F_u; 0 I]` for the substep map `F`.
+//! For an objective `φ_k(z_k) = sum_{j>=k} h ℓ(z_j) + w' x_N` the backward recursion
+//!
+//! ```text
+//!   μ_k = F_x' μ_{k+1} + h ℓ_x,      ν_k = ν_{k+1} + F_u' μ_{k+1} + h ℓ_u,
+//!   P_k = D_k' P_{k+1} D_k + Hess_z(μ_{k+1}' F)(z_k) + h ℓ_zz,     M_k = M_{k+1} D_k,
+//! ```
+//!
+//! started from `μ_N = w, ν_N = 0, P_N = 0, M_N = [I 0]`, gives the gradient `(μ_0, ν_0)`, the
+//! Hessian `P_0` of `φ_0` and the Jacobian `M_0 = [f_x f_u]` of the stage map. With `w = 0` and
+//! the cost on, this yields `c_x, c_u, c_xx, c_ux, c_uu, f_x, f_u`; with the cost off and a given
+//! `w`, `P_0` is the contraction `w·f_zz`. Inside one RK substep the same rule is applied to its
+//! stages: with stage states `s_i = x + h sum_{j<i} a_ij k_j`, `k_i = g(s_i, u)`, the adjoints
+//! `ā_i = h b_i λ + h sum_{l>i} a_li g_x(s_l)' ā_l` and `Z_i = ∂(s_i, u)/∂z`, the substep's
+//! weighted Hessian is `sum_i Z_i' Hess(ā_i' g)(s_i, u) Z_i`.
+
+use super::small::{gemm, gemm_tn, gemv, gemv_t};
+use super::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
+use crate::derivatives::{AdModel, Scalar};
+use crate::error::ModelError;
+use crate::Differentiable;
+use faer::{Mat, MatMut};
+
+/// A continuous-time model `xdot = g(x, u)` with hand-written derivatives.
+///
+/// `xdot` is generic over the scalar so that the same function serves the values, the
+/// automatic-differentiation reference and the analytic path. Output buffers of
+/// [`jacobians`](Self::jacobians) and [`weighted_hessian`](Self::weighted_hessian) arrive zeroed.
+pub trait ContinuousDynamics: Send + Sync {
+    /// State dimension.
+    fn nx(&self) -> usize;
+    /// Control dimension.
+    fn nu(&self) -> usize;
+    /// `out = g(x, u)`.
+    fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]);
+    /// `gx = ∂g/∂x` (nx×nx), `gu = ∂g/∂u` (nx×nu).
+    fn jacobians(&self, x: &[f64], u: &[f64], gx: MatMut<'_, f64>, gu: MatMut<'_, f64>);
+    /// The Hessian of `w' g(x, u)`: `hxx` (nx×nx), `hux` (nu×nx), `huu` (nu×nu).
+    fn weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    );
+}
+
+/// Explicit Runge-Kutta scheme of each substep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// `x_{k+1} = x_k + h g(x_k, u)` (the paper's integrator).
+    Euler,
+    /// The classic fourth-order Runge-Kutta rule.
+    Rk4,
+}
+
+struct Tableau {
+    stages: usize,
+    a: [[f64; 4]; 4],
+    b: [f64; 4],
+}
+
+const EULER: Tableau = Tableau {
+    stages: 1,
+    a: [[0.0; 4]; 4],
+    b: [1.0, 0.0, 0.0, 0.0],
+};
+
+const RK4: Tableau = Tableau {
+    stages: 4,
+    a: [
+        [0.0, 0.0, 0.0, 0.0],
+        [0.5, 0.0, 0.0, 0.0],
+        [0.0, 0.5, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ],
+    b: [1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0],
+};
+
+impl Scheme {
+    fn tableau(self) -> &'static Tableau {
+        match self {
+            Scheme::Euler => &EULER,
+            Scheme::Rk4 => &RK4,
+        }
+    }
+}
+
+/// How the running cost is integrated over a control interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CostRule {
+    /// `sum_{k<N} h ℓ(x_k, u)` over the substeps (default; the paper's integral on its Euler grid).
+    Substeps,
+    /// `Δt ℓ(x_0, u)`, once per control interval.
+    ControlStep,
+}
+
+/// `ℓ(x,u) = 1/2 (x-x_f)'Q(x-x_f) + 1/2 u'Ru` and `C_T(x) = 1/2 (x-x_f)'Q_f(x-x_f)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QuadraticCost {
+    q: Mat<f64>,
+    r: Mat<f64>,
+    qf: Mat<f64>,
+    xf: Vec<f64>,
+}
+
+impl QuadraticCost {
+    /// Checks shapes (Q, Q_f nx×nx, R nu×nu, x_f of length nx) and finiteness.
+    pub fn new(q: Mat<f64>, r: Mat<f64>, qf: Mat<f64>, xf: Vec<f64>) -> Result<Self, ModelError> {
+        let nx = xf.len();
+        let shape = |m: &Mat<f64>| format!("{}x{}", m.nrows(), m.ncols());
+        if q.nrows() != nx || q.ncols() != nx {
+            return Err(ModelError::Shape {
+                what: "Q",
+                expected: format!("{nx}x{nx}"),
+                got: shape(&q),
+            });
+        }
+        if qf.nrows() != nx || qf.ncols() != nx {
+            return Err(ModelError::Shape {
+                what: "Q_f",
+                expected: format!("{nx}x{nx}"),
+                got: shape(&qf),
+            });
+        }
+        if r.nrows() != r.ncols() {
+            return Err(ModelError::Shape {
+                what: "R",
+                expected: "square".into(),
+                got: shape(&r),
+            });
+        }
+        for (name, m) in [("Q", &q), ("R", &r), ("Q_f", &qf)] {
+            for j in 0..m.ncols() {
+                if m.col_as_slice(j).iter().any(|v| !v.is_finite()) {
+                    return Err(ModelError::InvalidParameter {
+                        name: name.into(),
+                        reason: "has a non-finite entry".into(),
+                    });
+                }
+            }
+        }
+        if xf.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::InvalidParameter {
+                name: "x_f".into(),
+                reason: "has a non-finite entry".into(),
+            });
+        }
+        Ok(Self { q, r, qf, xf })
+    }
+
+    /// `Q = q I`, `R = r I`, `Q_f = qf I`.
+    pub fn scaled_identity(
+        nu: usize,
+        q: f64,
+        r: f64,
+        qf: f64,
+        xf: Vec<f64>,
+    ) -> Result<Self, ModelError> {
+        let nx = xf.len();
+        let diag = |n: usize, s: f64| Mat::from_fn(n, n, |i, j| if i == j { s } else { 0.0 });
+        Self::new(diag(nx, q), diag(nu, r), diag(nx, qf), xf)
+    }
+
+    /// `Q`.
+    pub fn q(&self) -> &Mat<f64> {
+        &self.q
+    }
+    /// `R`.
+    pub fn r(&self) -> &Mat<f64> {
+        &self.r
+    }
+    /// `Q_f`.
+    pub fn qf(&self) -> &Mat<f64> {
+        &self.qf
+    }
+    /// `x_f`.
+    pub fn xf(&self) -> &[f64] {
+        &self.xf
+    }
+
+    fn quad<D: Scalar>(m: &Mat<f64>, v: &[D], shift: Option<&[f64]>) -> D {
+        let n = v.len();
+        let mut acc = D::from(0.0);
+        for j in 0..n {
+            let vj = shift.map_or(v[j], |s| v[j] - s[j]);
+            let mut col = D::from(0.0);
+            for i in 0..n {
+                let mij = m[(i, j)];
+                if mij != 0.0 {
+                    let vi = shift.map_or(v[i], |s| v[i] - s[i]);
+                    col += vi * mij;
+                }
+            }
+            acc += col * vj;
+        }
+        acc * 0.5
+    }
+
+    /// `ℓ(x, u)`.
+    pub fn running<D: Scalar>(&self, x: &[D], u: &[D]) -> D {
+        Self::quad(&self.q, x, Some(&self.xf)) + Self::quad(&self.r, u, None)
+    }
+
+    /// `C_T(x)`.
+    pub fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        Self::quad(&self.qf, x, Some(&self.xf))
+    }
+}
+
+/// A continuous-time model discretized on `N` substeps per control interval `Δt`, with its
+/// quadratic cost integrated on the same grid. Implements [`Model`] and [`Differentiable`]
+/// with exactly propagated derivatives (see the module docs), and [`AdModel`] (the composed map
+/// written generically) as the automatic-differentiation reference.
+#[derive(Debug, Clone)]
+pub struct Discretized<C> {
+    ode: C,
+    cost: QuadraticCost,
+    control_dt: f64,
+    substeps: usize,
+    scheme: Scheme,
+    rule: CostRule,
+}
+
+impl<C: ContinuousDynamics> Discretized<C> {
+    /// `control_dt = Δt > 0`, `substeps = N >= 1` (so `h = Δt/N`), the scheme and the cost rule.
+    pub fn new(
+        ode: C,
+        cost: QuadraticCost,
+        control_dt: f64,
+        substeps: usize,
+        scheme: Scheme,
+        rule: CostRule,
+    ) -> Result<Self, ModelError> {
+        if !(control_dt.is_finite() && control_dt > 0.0) {
+            return Err(ModelError::InvalidParameter {
+                name: "Dt".into(),
+                reason: format!("control interval must be finite and > 0, got {control_dt}"),
+            });
+        }
+        if substeps == 0 {
+            return Err(ModelError::InvalidParameter {
+                name: "substeps".into(),
+                reason: "must be at least 1".into(),
+            });
+        }
+        if cost.xf.len() != ode.nx() || cost.r.nrows() != ode.nu() {
+            return Err(ModelError::Shape {
+                what: "cost",
+                expected: format!("nx={}, nu={}", ode.nx(), ode.nu()),
+                got: format!("nx={}, nu={}", cost.xf.len(), cost.r.nrows()),
+            });
+        }
+        Ok(Self {
+            ode,
+            cost,
+            control_dt,
+            substeps,
+            scheme,
+            rule,
+        })
+    }
+
+    /// The continuous-time model.
+    pub fn ode(&self) -> &C {
+        &self.ode
+    }
+    /// The quadratic cost.
+    pub fn cost(&self) -> &QuadraticCost {
+        &self.cost
+    }
+    /// `Δt`.
+    pub fn control_dt(&self) -> f64 {
+        self.control_dt
+    }
+    /// `N`.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+    /// `h = Δt / N`.
+    pub fn substep_dt(&self) -> f64 {
+        self.control_dt / self.substeps as f64
+    }
+    /// The integration scheme.
+    pub fn scheme(&self) -> Scheme {
+        self.scheme
+    }
+    /// The cost rule.
+    pub fn cost_rule(&self) -> CostRule {
+        self.rule
+    }
+
+    /// Integrates one control interval; `x` in, `next` out; returns the running cost.
+    /// `k` holds `stages*nx` scalars, `s` holds `nx`; `store`, if given, receives
+    /// `x_0..x_N` ((N+1)*nx).
+    fn integrate<D: Scalar>(
+        &self,
+        x: &[D],
+        u: &[D],
+        next: &mut [D],
+        k: &mut [D],
+        s: &mut [D],
+        mut store: Option<&mut [D]>,
+    ) -> D {
+        let n = self.ode.nx();
+        let h = self.substep_dt();
+        let tab = self.scheme.tableau();
+        next.copy_from_slice(x);
+        let mut cost = D::from(0.0);
+        for sub in 0..self.substeps {
+            if let Some(st) = store.as_deref_mut() {
+                st[sub * n..(sub + 1) * n].copy_from_slice(next);
+            }
+            if self.rule == CostRule::Substeps {
+                cost += self.cost.running(next, u) * h;
+            }
+            for i in 0..tab.stages {
+                s.copy_from_slice(next);
+                for j in 0..i {
+                    let a = tab.a[i][j];
+                    if a != 0.0 {
+                        for r in 0..n {
+                            s[r] += k[j * n + r] * (h * a);
+                        }
+                    }
+                }
+                let (_, ki) = k.split_at_mut(i * n);
+                self.ode.xdot(s, u, &mut ki[..n]);
+            }
+            for i in 0..tab.stages {
+                for r in 0..n {
+                    next[r] += k[i * n + r] * (h * tab.b[i]);
+                }
+            }
+        }
+        if let Some(st) = store {
+            st[self.substeps * n..].copy_from_slice(next);
+        }
+        if self.rule == CostRule::ControlStep {
+            cost = self.cost.running(x, u) * self.control_dt;
+        }
+        cost
+    }
+
+    /// Stage quantities of one substep at `x` (RK stage states, Jacobians, `F_z`, `D`).
+    fn substep_linearize(&self, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) {
+        let (n, m) = (self.ode.nx(), self.ode.nu());
+        let p = n + m;
+        let h = self.substep_dt();
+        let tab = self.scheme.tableau();
+        for i in 0..tab.stages {
+            // s_i = x + h sum_j a_ij k_j, and its Jacobian S_i = [I 0] + h sum_j a_ij K_j
+            let si = &mut ws.stage_x[i * n..(i + 1) * n];
+            si.copy_from_slice(x);
+            let (done, rest) = ws.kz.split_at_mut(i * n * p);
+            let sz = &mut ws.sz[i * n * p..(i + 1) * n * p];
+            identity_top(sz, n, p);
+            for j in 0..i {
+                let a = tab.a[i][j];
+                if a != 0.0 {
+                    for r in 0..n {
+                        si[r] += h * a * ws.stage_k[j * n + r];
+                    }
+                    for (dst, src) in sz.iter_mut().zip(&done[j * n * p..(j + 1) * n * p]) {
+                        *dst += h * a * src;
+                    }
+                }
+            }
+            self.ode.xdot(si, u, &mut ws.stage_k[i * n..(i + 1) * n]);
+            let gx = &mut ws.gx[i * n * n..(i + 1) * n * n];
+            let gu = &mut ws.gu[i * n * m..(i + 1) * n * m];
+            gx.fill(0.0);
+            gu.fill(0.0);
+            self.ode.jacobians(
+                si,
+                u,
+                MatMut::from_column_major_slice_mut(gx, n, n),
+                MatMut::from_column_major_slice_mut(gu, n, m),
+            );
+            // K_i = g_x S_i + [0 g_u]
+            let ki = &mut rest[..n * p];
+            gemm(ki, gx, sz, n, n, p, 1.0, 0.0);
+            for (dst, src) in ki[n * n..].iter_mut().zip(gu.iter()) {
+                *dst += src;
+            }
+        }
+        // F_z = [I 0] + h sum_i b_i K_i ; D = [F_z; 0 I]
+        identity_top(&mut ws.fz, n, p);
+        for i in 0..tab.stages {
+            let b = h * tab.b[i];
+            for (dst, src) in ws.fz.iter_mut().zip(&ws.kz[i * n * p..(i + 1) * n * p]) {
+                *dst += b * src;
+            }
+        }
+        ws.d.fill(0.0);
+        for c in 0..p {
+            ws.d[c * p..c * p + n].copy_from_slice(&ws.fz[c * n..(c + 1) * n]);
+        }
+        for r in n..p {
+            ws.d[r * p + r] = 1.0;
+        }
+    }
+
+    /// Adds the substep's weighted Hessian `Hess_z(λ' F)` into `ws.pn` (p×p), for the substep
+    /// linearized last by [`substep_linearize`](Self::substep_linearize).
+    fn substep_weighted_hessian_add(
+        &self,
+        u: &[f64],
+        lambda: &[f64],
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let (n, m) = (self.ode.nx(), self.ode.nu());
+        let p = n + m;
+        let h = self.substep_dt();
+        let tab = self.scheme.tableau();
+        // adjoints ā_i, from the last stage back
+        for i in (0..tab.stages).rev() {
+            let (lo, hi) = ws.abar.split_at_mut((i + 1) * n);
+            let ai = &mut lo[i * n..];
+            for r in 0..n {
+                ai[r] = h * tab.b[i] * lambda[r];
+            }
+            for l in (i + 1)..tab.stages {
+                let a = tab.a[l][i];
+                if a != 0.0 {
+                    // β_l = g_x(s_l)' ā_l
+                    let al = &hi[(l - i - 1) * n..(l - i) * n];
+                    gemv_t(&mut ws.beta, &ws.gx[l * n * n..(l + 1) * n * n], al, n, 1.0, 0.0);
+                    for r in 0..n {
+                        ai[r] += h * a * ws.beta[r];
+                    }
+                }
+            }
+        }
+        for i in 0..tab.stages {
+            let ai = &ws.abar[i * n..(i + 1) * n];
+            if ai.iter().all(|v| *v == 0.0) {
+                continue;
+            }
+            ws.hxx.fill(0.0);
+            ws.hux.fill(0.0);
+            ws.huu.fill(0.0);
+            self.ode.weighted_hessian(
+                &ws.stage_x[i * n..(i + 1) * n],
+                u,
+                ai,
+                MatMut::from_column_major_slice_mut(&mut ws.hxx, n, n),
+                MatMut::from_column_major_slice_mut(&mut ws.hux, m, n),
+                MatMut::from_column_major_slice_mut(&mut ws.huu, m, m),
+            );
+            // W = [hxx hux'; hux huu]
+            for c in 0..n {
+                for r in 0..n {
+                    ws.wloc[c * p + r] = ws.hxx[c * n + r];
+                }
+                for r in 0..m {
+                    ws.wloc[c * p + n + r] = ws.hux[c * m + r];
+                    ws.wloc[(n + r) * p + c] = ws.hux[c * m + r];
+                }
+            }
+            for c in 0..m {
+                for r in 0..m {
+                    ws.wloc[(n + c) * p + n + r] = ws.huu[c * m + r];
+                }
+            }
+            if i == 0 {
+                // Z_0 = I: the first stage is evaluated at the substep's own state
+                for (dst, src) in ws.pn.iter_mut().zip(&ws.wloc) {
+                    *dst += src;
+                }
+            } else {
+                // Z_i = [S_i; 0 I]
+                ws.zi.fill(0.0);
+                for c in 0..p {
+                    ws.zi[c * p..c * p + n].copy_from_slice(&ws.sz[i * n * p + c * n..][..n]);
+                }
+                for r in n..p {
+                    ws.zi[r * p + r] = 1.0;
+                }
+                gemm(&mut ws.tmp, &ws.wloc, &ws.zi, p, p, p, 1.0, 0.0);
+                gemm_tn(&mut ws.pn, &ws.zi, &ws.tmp, p, p, p, 1.0, 1.0);
+            }
+        }
+    }
+
+    /// The backward recursion of the module docs, after a forward pass stored `x_0..x_N` in
+    /// `ws.xs`. Leaves `(μ_0, ν_0)` in `ws.mu, ws.nu`, `P_0` in `ws.p` and, if `jacobian`,
+    /// `M_0` in `ws.m`.
+    fn backward(
+        &self,
+        u: &[f64],
+        w: Option<&[f64]>,
+        with_cost: bool,
+        jacobian: bool,
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let (n, m) = (self.ode.nx(), self.ode.nu());
+        let p = n + m;
+        let h = self.substep_dt();
+        let substep_cost = with_cost && self.rule == CostRule::Substeps;
+        match w {
+            Some(w) => ws.mu.copy_from_slice(w),
+            None => ws.mu.fill(0.0),
+        }
+        ws.nu.fill(0.0);
+        ws.p.fill(0.0);
+        if jacobian {
+            identity_top(&mut ws.m, n, p);
+        }
+        for k in (0..self.substeps).rev() {
+            ws.xk.copy_from_slice(&ws.xs[k * n..(k + 1) * n]);
+            let xk = std::mem::take(&mut ws.xk);
+            self.substep_linearize(&xk, u, ws);
+            // P_k = D' P D + Hess(μ' F) + h ℓ_zz
+            gemm(&mut ws.tmp, &ws.p, &ws.d, p, p, p, 1.0, 0.0);
+            gemm_tn(&mut ws.pn, &ws.d, &ws.tmp, p, p, p, 1.0, 0.0);
+            if ws.mu.iter().any(|v| *v != 0.0) {
+                let mu = std::mem::take(&mut ws.mu);
+                self.substep_weighted_hessian_add(u, &mu, ws);
+                ws.mu = mu;
+            }
+            if substep_cost {
+                add_cost_hessian(&mut ws.pn, &self.cost, h, n, m);
+            }
+            std::mem::swap(&mut ws.p, &mut ws.pn);
+            // ν += F_u' μ + h R u ; μ = F_x' μ + h Q (x_k - x_f)
+            gemv_t(&mut ws.nu, &ws.fz[n * n..], &ws.mu, n, 1.0, 1.0);
+            gemv_t(&mut ws.mun, &ws.fz[..n * n], &ws.mu, n, 1.0, 0.0);
+            std::mem::swap(&mut ws.mu, &mut ws.mun);
+            if substep_cost {
+                add_cost_gradient(&mut ws.mu, &mut ws.nu, &self.cost, &xk, u, h, &mut ws.dx);
+            }
+            if jacobian {
+                gemm(&mut ws.mn, &ws.m, &ws.d, n, p, p, 1.0, 0.0);
+                std::mem::swap(&mut ws.m, &mut ws.mn);
+            }
+            ws.xk = xk;
+        }
+        if with_cost && self.rule == CostRule::ControlStep {
+            let dt = self.control_dt;
+            add_cost_hessian(&mut ws.p, &self.cost, dt, n, m);
+            ws.xk.copy_from_slice(&ws.xs[..n]);
+            add_cost_gradient(&mut ws.mu, &mut ws.nu, &self.cost, &ws.xk, u, dt, &mut ws.dx);
+        }
+    }
+
+    fn forward_store(&self, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) -> f64 {
+        let mut next = std::mem::take(&mut ws.next);
+        let mut xs = std::mem::take(&mut ws.xs);
+        let c = self.integrate(x, u, &mut next, &mut ws.stage_k, &mut ws.s, Some(&mut xs));
+        ws.next = next;
+        ws.xs = xs;
+        c
+    }
+}
+
+fn identity_top(a: &mut [f64], n: usize, p: usize) {
+    a[..n * p].fill(0.0);
+    for r in 0..n {
+        a[r * n + r] = 1.0;
+    }
+}
+
+fn add_cost_hessian(pmat: &mut [f64], cost: &QuadraticCost, scale: f64, n: usize, m: usize) {
+    let p = n + m;
+    for c in 0..n {
+        for r in 0..n {
+            pmat[c * p + r] += scale * cost.q[(r, c)];
+        }
+    }
+    for c in 0..m {
+        for r in 0..m {
+            pmat[(n + c) * p + n + r] += scale * cost.r[(r, c)];
+        }
+    }
+}
+
+fn add_cost_gradient(
+    mu: &mut [f64],
+    nu: &mut [f64],
+    cost: &QuadraticCost,
+    x: &[f64],
+    u: &[f64],
+    scale: f64,
+    dx: &mut [f64],
+) {
+    for (d, (xi, fi)) in dx.iter_mut().zip(x.iter().zip(&cost.xf)) {
+        *d = xi - fi;
+    }
+    let n = x.len();
+    for c in 0..n {
+        for r in 0..n {
+            mu[r] += scale * cost.q[(r, c)] * dx[c];
+        }
+    }
+    for c in 0..u.len() {
+        for r in 0..u.len() {
+            nu[r] += scale * cost.r[(r, c)] * u[c];
+        }
+    }
+}
+
+/// Scratch of a [`Discretized`] model: the substep states and the propagated matrices.
+#[derive(Debug, Clone)]
+pub struct DiscretizedWorkspace {
+    xs: Vec<f64>,
+    next: Vec<f64>,
+    xk: Vec<f64>,
+    dx: Vec<f64>,
+    s: Vec<f64>,
+    stage_k: Vec<f64>,
+    stage_x: Vec<f64>,
+    gx: Vec<f64>,
+    gu: Vec<f64>,
+    kz: Vec<f64>,
+    sz: Vec<f64>,
+    fz: Vec<f64>,
+    d: Vec<f64>,
+    abar: Vec<f64>,
+    beta: Vec<f64>,
+    hxx: Vec<f64>,
+    hux: Vec<f64>,
+    huu: Vec<f64>,
+    wloc: Vec<f64>,
+    zi: Vec<f64>,
+    tmp: Vec<f64>,
+    p: Vec<f64>,
+    pn: Vec<f64>,
+    mu: Vec<f64>,
+    mun: Vec<f64>,
+    nu: Vec<f64>,
+    m: Vec<f64>,
+    mn: Vec<f64>,
+}
+
+impl<C: ContinuousDynamics> Model for Discretized<C> {
+    type Workspace = DiscretizedWorkspace;
+
+    fn nx(&self) -> usize {
+        self.ode.nx()
+    }
+    fn nu(&self) -> usize {
+        self.ode.nu()
+    }
+
+    fn workspace(&self) -> DiscretizedWorkspace {
+        let (n, m) = (self.ode.nx(), self.ode.nu());
+        let p = n + m;
+        let st = self.scheme.tableau().stages;
+        DiscretizedWorkspace {
+            xs: vec![0.0; (self.substeps + 1) * n],
+            next: vec![0.0; n],
+            xk: vec![0.0; n],
+            dx: vec![0.0; n],
+            s: vec![0.0; n],
+            stage_k: vec![0.0; st * n],
+            stage_x: vec![0.0; st * n],
+            gx: vec![0.0; st * n * n],
+            gu: vec![0.0; st * n * m],
+            kz: vec![0.0; st * n * p],
+            sz: vec![0.0; st * n * p],
+            fz: vec![0.0; n * p],
+            d: vec![0.0; p * p],
+            abar: vec![0.0; st * n],
+            beta: vec![0.0; n],
+            hxx: vec![0.0; n * n],
+            hux: vec![0.0; m * n],
+            huu: vec![0.0; m * m],
+            wloc: vec![0.0; p * p],
+            zi: vec![0.0; p * p],
+            tmp: vec![0.0; p * p],
+            p: vec![0.0; p * p],
+            pn: vec![0.0; p * p],
+            mu: vec![0.0; n],
+            mun: vec![0.0; n],
+            nu: vec![0.0; m],
+            m: vec![0.0; n * p],
+            mn: vec![0.0; n * p],
+        }
+    }
+
+    fn step(
+        &self,
+        _t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut DiscretizedWorkspace,
+    ) -> f64 {
+        self.integrate(x, u, next, &mut ws.stage_k, &mut ws.s, None)
+    }
+
+    fn terminal_cost(&self, x: &[f64], _ws: &mut DiscretizedWorkspace) -> f64 {
+        self.cost.terminal(x)
+    }
+}
+
+impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
+    fn derivatives(
+        &self,
+        _t: usize,
+        x: &[f64],
+        u: &[f64],
+        out: &mut StageDerivatives,
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let (n, m) = (self.ode.nx(), self.ode.nu());
+        let p = n + m;
+        self.forward_store(x, u, ws);
+        self.backward(u, None, true, true, ws);
+        for c in 0..n {
+            for r in 0..n {
+                out.fx[(r, c)] = ws.m[c * n + r];
+                out.cxx[(r, c)] = ws.p[c * p + r];
+            }
+            for r in 0..m {
+                out.cux[(r, c)] = ws.p[c * p + n + r];
+            }
+        }
+        for c in 0..m {
+            for r in 0..n {
+                out.fu[(r, c)] = ws.m[(n + c) * n + r];
+            }
+            for r in 0..m {
+                out.cuu[(r, c)] = ws.p[(n + c) * p + n + r];
+            }
+        }
+        out.cx.copy_from_slice(&ws.mu);
+        out.cu.copy_from_slice(&ws.nu);
+    }
+
+    fn dynamics_hessian(
+        &self,
+        _t: usize,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        out: &mut DynamicsHessian,
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let (n, m) = (self.ode.nx(), self.ode.nu());
+        let p = n + m;
+        self.forward_store(x, u, ws);
+        self.backward(u, Some(w), false, false, ws);
+        for c in 0..n {
+            for r in 0..n {
+                out.xx[(r, c)] = ws.p[c * p + r];
+            }
+            for r in 0..m {
+                out.ux[(r, c)] = ws.p[c * p + n + r];
+            }
+        }
+        for c in 0..m {
+            for r in 0..m {
+                out.uu[(r, c)] = ws.p[(n + c) * p + n + r];
+            }
+        }
+    }
+
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        out: &mut TerminalDerivatives,
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let n = self.ode.nx();
+        for (d, (xi, fi)) in ws.dx.iter_mut().zip(x.iter().zip(&self.cost.xf)) {
+            *d = xi - fi;
+        }
+        gemv(&mut out.x, qf_slice(&self.cost.qf, &mut ws.tmp, n), &ws.dx, n, 1.0, 0.0);
+        out.xx.copy_from(&self.cost.qf);
+    }
+}
+
+/// Copies `qf` into a column-major scratch slice (`tmp` has at least n*n entries when
+/// p*p >= n*n, which holds since p = n + nu).
+fn qf_slice<'a>(qf: &Mat<f64>, tmp: &'a mut [f64], n: usize) -> &'a [f64] {
+    for c in 0..n {
+        tmp[c * n..(c + 1) * n].copy_from_slice(qf.col_as_slice(c));
+    }
+    &tmp[..n * n]
+}
+
+impl<C: ContinuousDynamics> AdModel for Discretized<C> {
+    fn nx(&self) -> usize {
+        self.ode.nx()
+    }
+    fn nu(&self) -> usize {
+        self.ode.nu()
+    }
+    /// The composed substep map written generically: the reference that the propagated
+    /// derivatives are tested against (allocates its stage buffers).
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        let n = self.ode.nx();
+        let st = self.scheme.tableau().stages;
+        let mut k = vec![D::from(0.0); st * n];
+        let mut s = vec![D::from(0.0); n];
+        self.integrate(x, u, next, &mut k, &mut s, None)
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        self.cost.terminal(x)
+    }
+}

@@ -1,0 +1,158 @@
+//! A validated problem: a model, the initial state `x_0` and the horizon `T`.
+
+use super::Model;
+use crate::error::ModelError;
+
+/// A finite-horizon problem `min sum_{t<T} c_t(x_t,u_t) + C_T(x_T)`, `x_{t+1} = f_t(x_t,u_t)`,
+/// with `x_0` given.
+///
+/// Controls and states are stored flat and stage-major: `u_t = controls[t*nu..(t+1)*nu]`,
+/// `x_t = states[t*nx..(t+1)*nx]` for `t = 0..=T`.
+#[derive(Debug, Clone)]
+pub struct Problem<M> {
+    model: M,
+    x0: Vec<f64>,
+    horizon: usize,
+}
+
+/// The result of simulating a control sequence: `x_0..x_T`, the stage costs and the total.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rollout {
+    /// `(T+1)*nx` states, stage-major.
+    pub states: Vec<f64>,
+    /// `c_t(x_t, u_t)` for t = 0..T-1, then `C_T(x_T)` last (length T+1).
+    pub stage_costs: Vec<f64>,
+    /// `J = sum of stage_costs`.
+    pub cost: f64,
+}
+
+impl<M: Model> Problem<M> {
+    /// Builds and validates a problem: `nx, nu >= 1`, `T >= 1`, `x0` of length `nx`, finite.
+    pub fn new(model: M, x0: Vec<f64>, horizon: usize) -> Result<Self, ModelError> {
+        if model.nx() == 0 {
+            return Err(ModelError::ZeroStateDim);
+        }
+        if model.nu() == 0 {
+            return Err(ModelError::ZeroControlDim);
+        }
+        if horizon == 0 {
+            return Err(ModelError::ZeroHorizon);
+        }
+        if x0.len() != model.nx() {
+            return Err(ModelError::X0Length {
+                expected: model.nx(),
+                got: x0.len(),
+            });
+        }
+        if let Some((index, &value)) = x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(ModelError::NonFiniteX0 { index, value });
+        }
+        Ok(Self { model, x0, horizon })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+    /// `x_0`.
+    pub fn x0(&self) -> &[f64] {
+        &self.x0
+    }
+    /// The number of control stages `T`.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+    /// `nx`.
+    pub fn nx(&self) -> usize {
+        self.model.nx()
+    }
+    /// `nu`.
+    pub fn nu(&self) -> usize {
+        self.model.nu()
+    }
+
+    /// Checks that `controls` has `T*nu` finite entries.
+    pub fn check_controls(&self, controls: &[f64]) -> Result<(), ModelError> {
+        let nu = self.nu();
+        let expected = self.horizon * nu;
+        if controls.len() != expected {
+            return Err(ModelError::ControlsLength {
+                expected,
+                got: controls.len(),
+            });
+        }
+        if let Some((i, &value)) = controls.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(ModelError::NonFiniteControl {
+                stage: i / nu,
+                index: i % nu,
+                value,
+            });
+        }
+        Ok(())
+    }
+
+    /// Simulates `controls` from `x_0` into `states` (length `(T+1)*nx`) and `stage_costs`
+    /// (length `T+1`, terminal last); returns the total cost. Does not allocate.
+    ///
+    /// A non-finite state or cost is reported with its stage.
+    pub fn rollout_into(
+        &self,
+        controls: &[f64],
+        states: &mut [f64],
+        stage_costs: &mut [f64],
+        ws: &mut M::Workspace,
+    ) -> Result<f64, ModelError> {
+        let (nx, nu, t_max) = (self.nx(), self.nu(), self.horizon);
+        debug_assert_eq!(states.len(), (t_max + 1) * nx);
+        debug_assert_eq!(stage_costs.len(), t_max + 1);
+        states[..nx].copy_from_slice(&self.x0);
+        let mut total = 0.0;
+        for t in 0..t_max {
+            let (head, tail) = states.split_at_mut((t + 1) * nx);
+            let x = &head[t * nx..];
+            let next = &mut tail[..nx];
+            let c = self
+                .model
+                .step(t, x, &controls[t * nu..(t + 1) * nu], next, ws);
+            if !c.is_finite() {
+                return Err(ModelError::NonFinite {
+                    what: "stage cost",
+                    stage: t,
+                });
+            }
+            if next.iter().any(|v| !v.is_finite()) {
+                return Err(ModelError::NonFinite {
+                    what: "next state",
+                    stage: t,
+                });
+            }
+            stage_costs[t] = c;
+            total += c;
+        }
+        let ct = self
+            .model
+            .terminal_cost(&states[t_max * nx..], ws);
+        if !ct.is_finite() {
+            return Err(ModelError::NonFinite {
+                what: "terminal cost",
+                stage: t_max,
+            });
+        }
+        stage_costs[t_max] = ct;
+        Ok(total + ct)
+    }
+
+    /// Simulates `controls` (validated first) and returns the states and costs.
+    pub fn rollout(&self, controls: &[f64]) -> Result<Rollout, ModelError> {
+        self.check_controls(controls)?;
+        let mut states = vec![0.0; (self.horizon + 1) * self.nx()];
+        let mut stage_costs = vec![0.0; self.horizon + 1];
+        let mut ws = self.model.workspace();
+        let cost = self.rollout_into(controls, &mut states, &mut stage_costs, &mut ws)?;
+        Ok(Rollout {
+            states,
+            stage_costs,
+            cost,
+        })
+    }
+}
