@@ -1,1 +1,301 @@
-//! placeholder
+//! The six benchmark problems of *An SQP perspective on optimal control*, by name, with the
+//! paper's parameters as defaults, its starting points and seeded random starts.
+//!
+//! | name | what | source |
+//! |---|---|---|
+//! | `pendulum` | pendulum swing-up | [`pendulum`] |
+//! | `cartpole` | cart-pole swing-up | [`cartpole`] |
+//! | `tp1` | hypersensitive `ẋ = -x³ + u` | [`tp1`] |
+//! | `tp2` | `ẋ = -0.2x + 10 tanh u` | [`tp2`] |
+//! | `tp3` | Test Problem 3, n=100, m=50, T=100, μ=1/200 (table `tab:iterations`) | [`tp3`] |
+//! | `tp3-t20` | Test Problem 3, n=100, m=50, T=20, μ=1/20 (table `tab:test_problem_3_results_alt`) | [`tp3`] |
+//! | `tp4` | Test Problem 4, n=100, m=10, T=100 | [`tp4`] |
+//!
+//! ```
+//! use stagewise_problems::Builtin;
+//! let p = Builtin::build("pendulum", &[("T".into(), "20".into())]).unwrap();
+//! assert_eq!((p.nx(), p.nu(), p.horizon()), (2, 1, 20));
+//! assert!(Builtin::build("pendulum", &[("nope".into(), "1".into())]).is_err());
+//! ```
+
+pub mod cartpole;
+mod common;
+pub mod params;
+pub mod pendulum;
+pub mod tp1;
+pub mod tp2;
+pub mod tp3;
+pub mod tp4;
+
+pub use params::{ParamError, ParamKind, ParamSpec, Params};
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use stagewise::derivatives::AdModel;
+use stagewise::model::Discretized;
+use stagewise::{Differentiable, Problem};
+
+/// A problem's name, summary, parameters and number of numbered starts.
+#[derive(Debug, Clone, Copy)]
+pub struct ProblemInfo {
+    /// The name used on the command line.
+    pub name: &'static str,
+    /// One line on what it is.
+    pub summary: &'static str,
+    /// Its parameters with the paper's defaults.
+    pub params: &'static [ParamSpec],
+    /// Starts 1..=numbered_starts are defined (start 1 is u = 0 for every problem).
+    pub numbered_starts: usize,
+}
+
+/// Every built-in problem.
+pub const PROBLEMS: &[ProblemInfo] = &[
+    ProblemInfo {
+        name: "pendulum",
+        summary: "pendulum swing-up, x = [theta, thetadot], theta = 0 hanging down",
+        params: pendulum::PARAMS,
+        numbered_starts: 1,
+    },
+    ProblemInfo {
+        name: "cartpole",
+        summary: "cart-pole swing-up (Barto-Sutton-Anderson), x = [x, xdot, theta, thetadot], theta = 0 upright",
+        params: cartpole::PARAMS,
+        numbered_starts: 1,
+    },
+    ProblemInfo {
+        name: "tp1",
+        summary: "Test Problem 1, hypersensitive: xdot = -x^3 + u",
+        params: tp1::PARAMS,
+        numbered_starts: 1,
+    },
+    ProblemInfo {
+        name: "tp2",
+        summary: "Test Problem 2: xdot = -0.2 x + 10 tanh(u)",
+        params: tp2::PARAMS,
+        numbered_starts: 1,
+    },
+    ProblemInfo {
+        name: "tp3",
+        summary: "Test Problem 3, bilinear with quartic costs (table tab:iterations preset)",
+        params: tp3::PARAMS,
+        numbered_starts: 5,
+    },
+    ProblemInfo {
+        name: "tp3-t20",
+        summary: "Test Problem 3 (table tab:test_problem_3_results_alt preset: T=20, mu=1/20)",
+        params: tp3::PARAMS_T20,
+        numbered_starts: 5,
+    },
+    ProblemInfo {
+        name: "tp4",
+        summary: "Test Problem 4, the sine problem (table tab:iterations_to_optimal preset)",
+        params: tp4::PARAMS,
+        numbered_starts: 5,
+    },
+];
+
+/// The problem instances, one variant per model type.
+#[derive(Debug, Clone)]
+pub enum Instance {
+    /// `pendulum`
+    Pendulum(Problem<Discretized<pendulum::Pendulum>>),
+    /// `cartpole`
+    CartPole(Problem<Discretized<cartpole::CartPole>>),
+    /// `tp1`
+    Tp1(Problem<Discretized<tp1::Hypersensitive>>),
+    /// `tp2`
+    Tp2(Problem<Discretized<tp2::Tanh>>),
+    /// `tp3`, `tp3-t20`
+    Tp3(Problem<tp3::Tp3>),
+    /// `tp4`
+    Tp4(Problem<tp4::Tp4>),
+}
+
+/// Generic code run on a built-in problem of any model type (see [`Builtin::visit`]).
+pub trait Visitor {
+    /// What the visit returns.
+    type Output;
+    /// Called with the concrete problem.
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, problem: &Problem<M>) -> Self::Output;
+}
+
+/// A built-in problem, constructed by name with its parameters.
+#[derive(Debug, Clone)]
+pub struct Builtin {
+    info: &'static ProblemInfo,
+    params: Params,
+    instance: Instance,
+}
+
+/// Looks up a problem by name.
+pub fn info(name: &str) -> Result<&'static ProblemInfo, ParamError> {
+    PROBLEMS
+        .iter()
+        .find(|p| p.name == name)
+        .ok_or_else(|| ParamError::UnknownProblem {
+            name: name.into(),
+            known: PROBLEMS.iter().map(|p| p.name).collect::<Vec<_>>().join(", "),
+        })
+}
+
+impl Builtin {
+    /// Builds problem `name` with `overrides` (`(key, value)`) of its default parameters.
+    pub fn build(name: &str, overrides: &[(String, String)]) -> Result<Self, ParamError> {
+        let info = info(name)?;
+        let p = Params::new(info.name, info.params, overrides)?;
+        let model_err = |source| ParamError::Model {
+            problem: info.name.into(),
+            source,
+        };
+        let instance = match info.name {
+            "pendulum" => {
+                let ode = pendulum::Pendulum {
+                    m: p.positive("m")?,
+                    l: p.positive("l")?,
+                    g: p.real("g"),
+                };
+                let model = common::discretize(info.name, ode, &p, vec![std::f64::consts::PI, 0.0])?;
+                Instance::Pendulum(
+                    Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?).map_err(model_err)?,
+                )
+            }
+            "cartpole" => {
+                let ode = cartpole::CartPole {
+                    mc: p.positive("mc")?,
+                    mp: p.positive("mp")?,
+                    l: p.positive("l")?,
+                    g: p.real("g"),
+                };
+                let model = common::discretize(info.name, ode, &p, vec![0.0; 4])?;
+                let x0 = vec![0.0, 0.0, std::f64::consts::PI, 0.0];
+                Instance::CartPole(Problem::new(model, x0, p.int_at_least("T", 1)?).map_err(model_err)?)
+            }
+            "tp1" => {
+                let model = common::discretize(info.name, tp1::Hypersensitive, &p, vec![p.real("xf")])?;
+                Instance::Tp1(
+                    Problem::new(model, vec![p.real("x0")], p.int_at_least("T", 1)?).map_err(model_err)?,
+                )
+            }
+            "tp2" => {
+                let model = common::discretize(info.name, tp2::Tanh, &p, vec![p.real("xf")])?;
+                Instance::Tp2(
+                    Problem::new(model, vec![p.real("x0")], p.int_at_least("T", 1)?).map_err(model_err)?,
+                )
+            }
+            "tp3" | "tp3-t20" => {
+                let (n, m) = (p.int_at_least("n", 1)?, p.int_at_least("m", 1)?);
+                let stages = p.int_at_least("T", 2)? - 1;
+                let model = tp3::Tp3::new(n, m, p.real("mu"), p.real("offset"));
+                Instance::Tp3(Problem::new(model, vec![0.0; n], stages).map_err(model_err)?)
+            }
+            "tp4" => {
+                let (n, m) = (p.int_at_least("n", 1)?, p.int_at_least("m", 1)?);
+                let stages = p.int_at_least("T", 2)? - 1;
+                let model = tp4::Tp4::new(n, m);
+                let x0 = model.x0();
+                Instance::Tp4(Problem::new(model, x0, stages).map_err(model_err)?)
+            }
+            other => unreachable!("problem {other} is listed but not built"),
+        };
+        Ok(Self {
+            info,
+            params: p,
+            instance,
+        })
+    }
+
+    /// The problem's name.
+    pub fn name(&self) -> &'static str {
+        self.info.name
+    }
+    /// Its description.
+    pub fn info(&self) -> &'static ProblemInfo {
+        self.info
+    }
+    /// The resolved parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+    /// The instance.
+    pub fn instance(&self) -> &Instance {
+        &self.instance
+    }
+
+    /// Runs `v` on the concrete problem.
+    pub fn visit<V: Visitor>(&self, v: V) -> V::Output {
+        match &self.instance {
+            Instance::Pendulum(p) => v.visit(p),
+            Instance::CartPole(p) => v.visit(p),
+            Instance::Tp1(p) => v.visit(p),
+            Instance::Tp2(p) => v.visit(p),
+            Instance::Tp3(p) => v.visit(p),
+            Instance::Tp4(p) => v.visit(p),
+        }
+    }
+
+    /// `(nx, nu, T)`.
+    fn dims(&self) -> (usize, usize, usize) {
+        struct Dims;
+        impl Visitor for Dims {
+            type Output = (usize, usize, usize);
+            fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+                (p.nx(), p.nu(), p.horizon())
+            }
+        }
+        self.visit(Dims)
+    }
+    /// State dimension.
+    pub fn nx(&self) -> usize {
+        self.dims().0
+    }
+    /// Control dimension.
+    pub fn nu(&self) -> usize {
+        self.dims().1
+    }
+    /// Number of control stages.
+    pub fn horizon(&self) -> usize {
+        self.dims().2
+    }
+
+    /// Numbered start `k` (1-based) as flat controls `T*nu`.
+    ///
+    /// Start 1 is `u = 0` for every problem. Test Problems 3 and 4 have the five starts of
+    /// tables `tab:starting_points_3` and `tab:starting_points` (they differ): 2 is `0.01·1`,
+    /// 3 is `-0.01·1`; 4 and 5 alternate by the paper's stage index t = 1..T-1 (our stage
+    /// s = t-1, so "t odd" is s even): TP3 start 4 is `+0.01` at odd t and `-0.01` at even t,
+    /// start 5 the opposite; TP4 start 4 is `+0.01` at odd t and `0` at even t, start 5 is
+    /// `-0.01` at odd t and `0` at even t.
+    pub fn start(&self, k: usize) -> Result<Vec<f64>, ParamError> {
+        let (_, nu, horizon) = self.dims();
+        if k == 0 || k > self.info.numbered_starts {
+            return Err(ParamError::UnknownStart {
+                problem: self.info.name.into(),
+                start: k,
+                count: self.info.numbered_starts,
+            });
+        }
+        let tp3 = matches!(self.instance, Instance::Tp3(_));
+        let value = |s: usize| -> f64 {
+            let odd = (s + 1) % 2 == 1;
+            match (k, tp3, odd) {
+                (1, _, _) => 0.0,
+                (2, _, _) => 0.01,
+                (3, _, _) => -0.01,
+                (4, _, true) => 0.01,
+                (4, true, false) => -0.01,
+                (5, _, true) => -0.01,
+                (5, true, false) => 0.01,
+                _ => 0.0,
+            }
+        };
+        Ok((0..horizon * nu).map(|i| value(i / nu)).collect())
+    }
+
+    /// Seeded random start: standard normal controls from ChaCha8 seeded with `seed`
+    /// (reproducible across platforms and runs).
+    pub fn random_start(&self, seed: u64) -> Vec<f64> {
+        let (_, nu, horizon) = self.dims();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..horizon * nu).map(|_| StandardNormal.sample(&mut rng)).collect()
+    }
+}

@@ -1,0 +1,175 @@
+//! Cart-pole swing-up: the classic Barto-Sutton-Anderson equations, state `[x, ẋ, θ, θ̇]`,
+//! `θ = 0` upright, force `u` on the cart, no friction:
+//!
+//! ```text
+//!   tmp = (u + m_p l θ̇² sin θ) / (m_c + m_p)
+//!   θ̈   = (g sin θ - cos θ tmp) / (l (4/3 - m_p cos²θ / (m_c + m_p)))
+//!   ẍ   = tmp - m_p l θ̈ cos θ / (m_c + m_p)
+//! ```
+//!
+//! Constants fixed for the project: m_c = 1, m_p = 0.1, l = 0.5 (half-length), g = 9.81.
+//! Paper: T = 30, Δt = 0.1, dt = 1e-3, Q = 10I, R = 0.001, Q_f = 1e4 I, x_0 = [0,0,π,0], x_f = 0.
+//!
+//! The derivatives are written by hand over the three variables `(θ, θ̇, u)` the accelerations
+//! depend on, with the product and quotient rules spelled out (`θ̈ = N/D`, `ẍ = tmp - a c θ̈ / M`).
+
+use crate::params::{ParamKind, ParamSpec};
+use faer::MatMut;
+use stagewise::derivatives::Scalar;
+use stagewise::model::ContinuousDynamics;
+
+/// The parameters and their defaults.
+pub const PARAMS: &[ParamSpec] = &[
+    ParamSpec { key: "T", default: "30", kind: ParamKind::Int, doc: "number of control stages" },
+    ParamSpec { key: "Dt", default: "0.1", kind: ParamKind::Real, doc: "control interval [s]" },
+    ParamSpec { key: "dt", default: "1e-3", kind: ParamKind::Real, doc: "integration substep [s]" },
+    ParamSpec { key: "mc", default: "1", kind: ParamKind::Real, doc: "cart mass [kg]" },
+    ParamSpec { key: "mp", default: "0.1", kind: ParamKind::Real, doc: "pole mass [kg]" },
+    ParamSpec { key: "l", default: "0.5", kind: ParamKind::Real, doc: "pole half-length [m]" },
+    ParamSpec { key: "g", default: "9.81", kind: ParamKind::Real, doc: "gravity [m/s^2]" },
+    ParamSpec { key: "Q", default: "10", kind: ParamKind::Real, doc: "running state weight (Q = q I)" },
+    ParamSpec { key: "R", default: "0.001", kind: ParamKind::Real, doc: "control weight" },
+    ParamSpec { key: "Qf", default: "1e4", kind: ParamKind::Real, doc: "terminal weight (Q_f = qf I)" },
+    crate::common::SCHEME,
+    crate::common::COST_RULE,
+];
+
+/// The cart-pole constants.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CartPole {
+    /// cart mass
+    pub mc: f64,
+    /// pole mass
+    pub mp: f64,
+    /// pole half-length
+    pub l: f64,
+    /// gravity
+    pub g: f64,
+}
+
+/// Value, gradient and Hessian over `(θ, θ̇, u)`.
+#[derive(Clone, Copy)]
+struct J3 {
+    v: f64,
+    g: [f64; 3],
+    h: [[f64; 3]; 3],
+}
+
+impl CartPole {
+    /// `(θ̈, ẍ)` with their gradients and Hessians over `(θ, θ̇, u)`.
+    fn accelerations(&self, th: f64, om: f64, u: f64) -> (J3, J3) {
+        let mt = self.mc + self.mp;
+        let a = self.mp * self.l;
+        let (s, c) = th.sin_cos();
+        // tmp = (u + a ω² s) / M
+        let tmp = J3 {
+            v: (u + a * om * om * s) / mt,
+            g: [a * om * om * c / mt, 2.0 * a * om * s / mt, 1.0 / mt],
+            h: [
+                [-a * om * om * s / mt, 2.0 * a * om * c / mt, 0.0],
+                [2.0 * a * om * c / mt, 2.0 * a * s / mt, 0.0],
+                [0.0, 0.0, 0.0],
+            ],
+        };
+        // N = g s - c tmp
+        let mut nn = J3 { v: self.g * s - c * tmp.v, g: [0.0; 3], h: [[0.0; 3]; 3] };
+        // c_θ = -s, c_θθ = -c ; s_θ = c, s_θθ = -s
+        let dc = [-s, 0.0, 0.0];
+        for i in 0..3 {
+            nn.g[i] = -c * tmp.g[i] - dc[i] * tmp.v;
+        }
+        nn.g[0] += self.g * c;
+        for i in 0..3 {
+            for j in 0..3 {
+                let mut v = -c * tmp.h[i][j] - dc[i] * tmp.g[j] - dc[j] * tmp.g[i];
+                if i == 0 && j == 0 {
+                    v += c * tmp.v - self.g * s;
+                }
+                nn.h[i][j] = v;
+            }
+        }
+        // D = l (4/3 - b c²), b = m_p / M
+        let b = self.mp / mt;
+        let dv = self.l * (4.0 / 3.0 - b * c * c);
+        let dg = [2.0 * self.l * b * c * s, 0.0, 0.0];
+        let dh00 = 2.0 * self.l * b * (c * c - s * s);
+        // θ̈ = N / D: q_i = (N_i - q D_i)/D, q_ij = (N_ij - q_i D_j - q_j D_i - q D_ij)/D
+        let mut q = J3 { v: nn.v / dv, g: [0.0; 3], h: [[0.0; 3]; 3] };
+        for i in 0..3 {
+            q.g[i] = (nn.g[i] - q.v * dg[i]) / dv;
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                let dij = if i == 0 && j == 0 { dh00 } else { 0.0 };
+                q.h[i][j] = (nn.h[i][j] - q.g[i] * dg[j] - q.g[j] * dg[i] - q.v * dij) / dv;
+            }
+        }
+        // ẍ = tmp - (a/M) c q
+        let k = a / mt;
+        let mut xa = J3 { v: tmp.v - k * c * q.v, g: [0.0; 3], h: [[0.0; 3]; 3] };
+        for i in 0..3 {
+            xa.g[i] = tmp.g[i] - k * (c * q.g[i] + dc[i] * q.v);
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                let cij = if i == 0 && j == 0 { -c } else { 0.0 };
+                let p = c * q.h[i][j] + dc[i] * q.g[j] + dc[j] * q.g[i] + cij * q.v;
+                xa.h[i][j] = tmp.h[i][j] - k * p;
+            }
+        }
+        (q, xa)
+    }
+}
+
+impl ContinuousDynamics for CartPole {
+    fn nx(&self) -> usize {
+        4
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
+        let mt = self.mc + self.mp;
+        let (s, c) = (x[2].sin(), x[2].cos());
+        let om = x[3];
+        let tmp = (u[0] + om * om * s * (self.mp * self.l)) * (1.0 / mt);
+        let den = (D::from(4.0 / 3.0) - c * c * (self.mp / mt)) * self.l;
+        let thdd = (s * self.g - c * tmp) / den;
+        let xdd = tmp - thdd * c * (self.mp * self.l / mt);
+        out[0] = x[1];
+        out[1] = xdd;
+        out[2] = x[3];
+        out[3] = thdd;
+    }
+    fn jacobians(&self, x: &[f64], u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
+        let (q, xa) = self.accelerations(x[2], x[3], u[0]);
+        gx[(0, 1)] = 1.0;
+        gx[(2, 3)] = 1.0;
+        gx[(1, 2)] = xa.g[0];
+        gx[(1, 3)] = xa.g[1];
+        gx[(3, 2)] = q.g[0];
+        gx[(3, 3)] = q.g[1];
+        gu[(1, 0)] = xa.g[2];
+        gu[(3, 0)] = q.g[2];
+    }
+    fn weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        mut hxx: MatMut<'_, f64>,
+        mut hux: MatMut<'_, f64>,
+        mut huu: MatMut<'_, f64>,
+    ) {
+        let (q, xa) = self.accelerations(x[2], x[3], u[0]);
+        let h = |i: usize, j: usize| w[1] * xa.h[i][j] + w[3] * q.h[i][j];
+        // variables (θ, θ̇, u) are state indices 2, 3 and the control
+        for (a, ia) in [(0usize, 2usize), (1, 3)] {
+            for (b, ib) in [(0usize, 2usize), (1, 3)] {
+                hxx[(ia, ib)] = h(a, b);
+            }
+            hux[(0, ia)] = h(2, a);
+        }
+        huu[(0, 0)] = h(2, 2);
+    }
+}

@@ -1,0 +1,45 @@
+//! What the four continuous-time problems share: Euler/RK4 discretization on `Δt/dt`
+//! substeps and a quadratic cost, built from the parameters.
+
+use crate::params::{ParamError, ParamKind, ParamSpec, Params};
+use stagewise::model::{ContinuousDynamics, CostRule, Discretized, QuadraticCost, Scheme};
+
+/// `scheme` and `cost_rule`, shared by the continuous-time problems.
+pub(crate) const SCHEME: ParamSpec = ParamSpec {
+    key: "scheme",
+    default: "euler",
+    kind: ParamKind::Choice(&["euler", "rk4"]),
+    doc: "integrator of each substep",
+};
+pub(crate) const COST_RULE: ParamSpec = ParamSpec {
+    key: "cost_rule",
+    default: "substeps",
+    kind: ParamKind::Choice(&["substeps", "control"]),
+    doc: "running cost summed over the substeps (h*l) or once per control step (Dt*l)",
+};
+
+/// Builds `Discretized(ode)` with `Q = q I`, `R = r I`, `Q_f = qf I` (keys `Q`, `R`, `Qf`),
+/// `Δt` = key `Dt`, substeps = `Dt/dt`.
+pub(crate) fn discretize<C: ContinuousDynamics>(
+    name: &str,
+    ode: C,
+    p: &Params,
+    xf: Vec<f64>,
+) -> Result<Discretized<C>, ParamError> {
+    let model_err = |source| ParamError::Model {
+        problem: name.into(),
+        source,
+    };
+    let substeps = p.substeps("Dt", "dt")?;
+    let cost = QuadraticCost::scaled_identity(ode.nu(), p.real("Q"), p.real("R"), p.real("Qf"), xf)
+        .map_err(model_err)?;
+    let scheme = match p.choice("scheme") {
+        "rk4" => Scheme::Rk4,
+        _ => Scheme::Euler,
+    };
+    let rule = match p.choice("cost_rule") {
+        "control" => CostRule::ControlStep,
+        _ => CostRule::Substeps,
+    };
+    Discretized::new(ode, cost, p.positive("Dt")?, substeps, scheme, rule).map_err(model_err)
+}

@@ -1,0 +1,66 @@
+//! Pendulum swing-up: `m l² θ̈ = u - m g l sin θ`, state `[θ, θ̇]`, `θ = 0` hanging down.
+//!
+//! Constants fixed for the project (not in the paper): m = 1, l = 1, g = 9.81, no damping.
+//! Paper (Table `tab:sys_params`): T = 50, Δt = 0.1, dt = 1e-3, Q = 3I, R = 3, Q_f = 30I,
+//! x_0 = [0, 0], x_f = [π, 0]. Angles are not wrapped.
+
+use crate::params::{ParamKind, ParamSpec};
+use stagewise::derivatives::Scalar;
+use stagewise::model::ContinuousDynamics;
+use faer::MatMut;
+
+/// The parameters and their defaults.
+pub const PARAMS: &[ParamSpec] = &[
+    ParamSpec { key: "T", default: "50", kind: ParamKind::Int, doc: "number of control stages" },
+    ParamSpec { key: "Dt", default: "0.1", kind: ParamKind::Real, doc: "control interval [s]" },
+    ParamSpec { key: "dt", default: "1e-3", kind: ParamKind::Real, doc: "integration substep [s]" },
+    ParamSpec { key: "m", default: "1", kind: ParamKind::Real, doc: "mass [kg]" },
+    ParamSpec { key: "l", default: "1", kind: ParamKind::Real, doc: "length [m]" },
+    ParamSpec { key: "g", default: "9.81", kind: ParamKind::Real, doc: "gravity [m/s^2]" },
+    ParamSpec { key: "Q", default: "3", kind: ParamKind::Real, doc: "running state weight (Q = q I)" },
+    ParamSpec { key: "R", default: "3", kind: ParamKind::Real, doc: "control weight" },
+    ParamSpec { key: "Qf", default: "30", kind: ParamKind::Real, doc: "terminal weight (Q_f = qf I)" },
+    crate::common::SCHEME,
+    crate::common::COST_RULE,
+];
+
+/// `θ̈ = (u - m g l sin θ) / (m l²)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pendulum {
+    /// mass
+    pub m: f64,
+    /// length
+    pub l: f64,
+    /// gravity
+    pub g: f64,
+}
+
+impl ContinuousDynamics for Pendulum {
+    fn nx(&self) -> usize {
+        2
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
+        let ml2 = self.m * self.l * self.l;
+        out[0] = x[1];
+        out[1] = (u[0] - x[0].sin() * (self.m * self.g * self.l)) * (1.0 / ml2);
+    }
+    fn jacobians(&self, x: &[f64], _u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
+        gx[(0, 1)] = 1.0;
+        gx[(1, 0)] = -self.g / self.l * x[0].cos();
+        gu[(1, 0)] = 1.0 / (self.m * self.l * self.l);
+    }
+    fn weighted_hessian(
+        &self,
+        x: &[f64],
+        _u: &[f64],
+        w: &[f64],
+        mut hxx: MatMut<'_, f64>,
+        _hux: MatMut<'_, f64>,
+        _huu: MatMut<'_, f64>,
+    ) {
+        hxx[(0, 0)] = w[1] * self.g / self.l * x[0].sin();
+    }
+}

@@ -1,0 +1,55 @@
+//! Test Problem 2 (Jacobson & Mayne 1970): `ẋ = -0.2 x + 10 tanh(u)`.
+//!
+//! Paper: T = 50, Δt = 0.01, dt = 1e-4, Q = 20, R = 2, Q_f = 20, x_0 = 5, x_f = 0.
+
+use crate::params::{ParamKind, ParamSpec};
+use faer::MatMut;
+use stagewise::derivatives::Scalar;
+use stagewise::model::ContinuousDynamics;
+
+/// The parameters and their defaults.
+pub const PARAMS: &[ParamSpec] = &[
+    ParamSpec { key: "T", default: "50", kind: ParamKind::Int, doc: "number of control stages" },
+    ParamSpec { key: "Dt", default: "0.01", kind: ParamKind::Real, doc: "control interval [s]" },
+    ParamSpec { key: "dt", default: "1e-4", kind: ParamKind::Real, doc: "integration substep [s]" },
+    ParamSpec { key: "Q", default: "20", kind: ParamKind::Real, doc: "running state weight" },
+    ParamSpec { key: "R", default: "2", kind: ParamKind::Real, doc: "control weight" },
+    ParamSpec { key: "Qf", default: "20", kind: ParamKind::Real, doc: "terminal weight" },
+    ParamSpec { key: "x0", default: "5", kind: ParamKind::Real, doc: "initial state" },
+    ParamSpec { key: "xf", default: "0", kind: ParamKind::Real, doc: "target state" },
+    crate::common::SCHEME,
+    crate::common::COST_RULE,
+];
+
+/// `ẋ = -0.2 x + 10 tanh(u)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Tanh;
+
+impl ContinuousDynamics for Tanh {
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
+        out[0] = x[0] * (-0.2) + u[0].tanh() * 10.0;
+    }
+    fn jacobians(&self, _x: &[f64], u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
+        let th = u[0].tanh();
+        gx[(0, 0)] = -0.2;
+        gu[(0, 0)] = 10.0 * (1.0 - th * th);
+    }
+    fn weighted_hessian(
+        &self,
+        _x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        _hxx: MatMut<'_, f64>,
+        _hux: MatMut<'_, f64>,
+        mut huu: MatMut<'_, f64>,
+    ) {
+        let th = u[0].tanh();
+        huu[(0, 0)] = -20.0 * th * (1.0 - th * th) * w[0];
+    }
+}
