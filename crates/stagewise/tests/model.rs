@@ -1,0 +1,167 @@
+//! The problem model: validation errors, rollouts, and the discretization's values against
+//! closed forms.
+
+use faer::{Mat, MatMut};
+use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+use stagewise::model::{ContinuousDynamics, CostRule, Discretized, QuadraticCost, Scheme};
+use stagewise::{Model, ModelError, Problem};
+
+/// x' = a x + u, c = x² + u² (dimensions configurable to test validation).
+#[derive(Clone, Debug)]
+struct Linear {
+    nx: usize,
+    nu: usize,
+    a: f64,
+}
+
+impl AdModel for Linear {
+    fn nx(&self) -> usize {
+        self.nx
+    }
+    fn nu(&self) -> usize {
+        self.nu
+    }
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        for i in 0..self.nx {
+            next[i] = x[i] * self.a + u[i % self.nu];
+        }
+        x.iter().chain(u).fold(D::from(0.0), |s, v| s + *v * *v)
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        x.iter().fold(D::from(0.0), |s, v| s + *v * *v)
+    }
+}
+
+#[test]
+fn construction_errors_are_typed() {
+    let m = |nx, nu| AutoDiff(Linear { nx, nu, a: 1.0 });
+    assert_eq!(Problem::new(m(2, 1), vec![0.0; 2], 0).unwrap_err(), ModelError::ZeroHorizon);
+    assert_eq!(
+        Problem::new(m(2, 1), vec![0.0; 3], 4).unwrap_err(),
+        ModelError::X0Length { expected: 2, got: 3 }
+    );
+    assert!(matches!(
+        Problem::new(m(2, 1), vec![0.0, f64::NAN], 4).unwrap_err(),
+        ModelError::NonFiniteX0 { index: 1, .. }
+    ));
+    assert_eq!(Problem::new(m(0, 1), vec![], 4).unwrap_err(), ModelError::ZeroStateDim);
+    assert_eq!(Problem::new(m(1, 0), vec![0.0], 4).unwrap_err(), ModelError::ZeroControlDim);
+    // the message names what is wrong
+    let e = Problem::new(m(2, 1), vec![0.0; 3], 4).unwrap_err();
+    assert_eq!(e.to_string(), "x0 has 3 entries, the model's state dimension is 2");
+}
+
+#[test]
+fn rollout_validates_controls_and_reports_non_finite_stage() {
+    let p = Problem::new(AutoDiff(Linear { nx: 1, nu: 1, a: 2.0 }), vec![1.0], 3).unwrap();
+    assert_eq!(
+        p.rollout(&[0.0; 2]).unwrap_err(),
+        ModelError::ControlsLength { expected: 3, got: 2 }
+    );
+    assert!(matches!(
+        p.rollout(&[0.0, f64::INFINITY, 0.0]).unwrap_err(),
+        ModelError::NonFiniteControl { stage: 1, index: 0, .. }
+    ));
+    // x: 1, 2+1 = 3, 6, 12 ; cost 1+1 + 9 + 36 + 144 (hand computed)
+    let r = p.rollout(&[1.0, 0.0, 0.0]).unwrap();
+    assert_eq!(r.states, vec![1.0, 3.0, 6.0, 12.0]);
+    assert_eq!(r.stage_costs, vec![2.0, 9.0, 36.0, 144.0]);
+    assert_eq!(r.cost, 191.0);
+    // a = 1e300: x_1 = 1e300 is finite, c_1 = x_1² overflows to inf at stage 1
+    let p = Problem::new(AutoDiff(Linear { nx: 1, nu: 1, a: 1e300 }), vec![1.0], 3).unwrap();
+    assert_eq!(
+        p.rollout(&[0.0; 3]).unwrap_err(),
+        ModelError::NonFinite { what: "stage cost", stage: 1 }
+    );
+}
+
+/// xdot = -x (scalar), for closed-form checks of the integrators.
+#[derive(Debug)]
+struct Decay;
+impl ContinuousDynamics for Decay {
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
+        out[0] = -x[0] + u[0];
+    }
+    fn jacobians(&self, _x: &[f64], _u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
+        gx[(0, 0)] = -1.0;
+        gu[(0, 0)] = 1.0;
+    }
+    fn weighted_hessian(
+        &self,
+        _x: &[f64],
+        _u: &[f64],
+        _w: &[f64],
+        _hxx: MatMut<'_, f64>,
+        _hux: MatMut<'_, f64>,
+        _huu: MatMut<'_, f64>,
+    ) {
+    }
+}
+
+fn decay(scheme: Scheme, rule: CostRule, substeps: usize) -> Discretized<Decay> {
+    let cost = QuadraticCost::scaled_identity(1, 2.0, 4.0, 10.0, vec![0.5]).unwrap();
+    Discretized::new(Decay, cost, 0.5, substeps, scheme, rule).unwrap()
+}
+
+#[test]
+fn euler_substeps_and_integrated_cost_match_closed_form() {
+    let m = decay(Scheme::Euler, CostRule::Substeps, 10);
+    let mut ws = m.workspace();
+    let mut next = [0.0];
+    let c = m.step(0, &[1.0], &[0.3], &mut next, &mut ws);
+    // x_k follows x_{k+1} = (1-h) x_k + h u; cost sum h (1/2 2 (x_k - 0.5)^2 + 1/2 4 u^2)
+    let h = 0.05;
+    let (mut x, mut cost) = (1.0f64, 0.0);
+    for _ in 0..10 {
+        cost += h * ((x - 0.5).powi(2) + 2.0 * 0.09);
+        x = (1.0 - h) * x + h * 0.3;
+    }
+    assert!((next[0] - x).abs() < 1e-15);
+    assert!((c - cost).abs() < 1e-15);
+    // the coarse rule: Dt * l(x0, u)
+    let m = decay(Scheme::Euler, CostRule::ControlStep, 10);
+    let c = m.step(0, &[1.0], &[0.3], &mut next, &mut m.workspace());
+    assert!((c - 0.5 * (0.25 + 2.0 * 0.09)).abs() < 1e-15);
+    // terminal 1/2 Qf (x - xf)^2
+    assert!((m.terminal_cost(&[1.5], &mut m.workspace()) - 5.0).abs() < 1e-15);
+}
+
+#[test]
+fn rk4_is_fourth_order_accurate() {
+    // exact: x(0.5) = 0.3 + (1 - 0.3) e^{-0.5}; halving h divides the RK4 error by 2^4
+    let exact = 0.3 + 0.7 * (-0.5f64).exp();
+    let err = |n: usize| {
+        let m = decay(Scheme::Rk4, CostRule::Substeps, n);
+        let mut next = [0.0];
+        m.step(0, &[1.0], &[0.3], &mut next, &mut m.workspace());
+        (next[0] - exact).abs()
+    };
+    assert!(err(10) < 2e-8, "{}", err(10));
+    let ratio = err(5) / err(10);
+    assert!((14.0..18.0).contains(&ratio), "order ratio {ratio}");
+    let mut next = [0.0];
+    let e = decay(Scheme::Euler, CostRule::Substeps, 10);
+    e.step(0, &[1.0], &[0.3], &mut next, &mut e.workspace());
+    assert!((next[0] - exact).abs() > 1e-3);
+}
+
+#[test]
+fn discretization_rejects_bad_settings() {
+    let cost = || QuadraticCost::scaled_identity(1, 1.0, 1.0, 1.0, vec![0.0]).unwrap();
+    assert!(matches!(
+        Discretized::new(Decay, cost(), 0.0, 10, Scheme::Euler, CostRule::Substeps).unwrap_err(),
+        ModelError::InvalidParameter { name, .. } if name == "Dt"
+    ));
+    assert!(matches!(
+        Discretized::new(Decay, cost(), 0.1, 0, Scheme::Euler, CostRule::Substeps).unwrap_err(),
+        ModelError::InvalidParameter { name, .. } if name == "substeps"
+    ));
+    let bad = QuadraticCost::new(Mat::zeros(2, 2), Mat::zeros(1, 1), Mat::zeros(1, 1), vec![0.0]);
+    assert!(matches!(bad.unwrap_err(), ModelError::Shape { what: "Q", .. }));
+}
