@@ -1,1 +1,21 @@
-fn main() {}
+//! The `stagewise` command line: a thin `main` around [`run`], which returns a `Result`.
+
+mod cli;
+mod commands;
+mod error;
+
+use clap::Parser;
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let args = cli::Cli::parse();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match commands::run(args, &mut out) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}

@@ -20,16 +20,66 @@ use stagewise::model::ContinuousDynamics;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec { key: "T", default: "30", kind: ParamKind::Int, doc: "number of control stages" },
-    ParamSpec { key: "Dt", default: "0.1", kind: ParamKind::Real, doc: "control interval [s]" },
-    ParamSpec { key: "dt", default: "1e-3", kind: ParamKind::Real, doc: "integration substep [s]" },
-    ParamSpec { key: "mc", default: "1", kind: ParamKind::Real, doc: "cart mass [kg]" },
-    ParamSpec { key: "mp", default: "0.1", kind: ParamKind::Real, doc: "pole mass [kg]" },
-    ParamSpec { key: "l", default: "0.5", kind: ParamKind::Real, doc: "pole half-length [m]" },
-    ParamSpec { key: "g", default: "9.81", kind: ParamKind::Real, doc: "gravity [m/s^2]" },
-    ParamSpec { key: "Q", default: "10", kind: ParamKind::Real, doc: "running state weight (Q = q I)" },
-    ParamSpec { key: "R", default: "0.001", kind: ParamKind::Real, doc: "control weight" },
-    ParamSpec { key: "Qf", default: "1e4", kind: ParamKind::Real, doc: "terminal weight (Q_f = qf I)" },
+    ParamSpec {
+        key: "T",
+        default: "30",
+        kind: ParamKind::Int,
+        doc: "number of control stages",
+    },
+    ParamSpec {
+        key: "Dt",
+        default: "0.1",
+        kind: ParamKind::Real,
+        doc: "control interval [s]",
+    },
+    ParamSpec {
+        key: "dt",
+        default: "1e-3",
+        kind: ParamKind::Real,
+        doc: "integration substep [s]",
+    },
+    ParamSpec {
+        key: "mc",
+        default: "1",
+        kind: ParamKind::Real,
+        doc: "cart mass [kg]",
+    },
+    ParamSpec {
+        key: "mp",
+        default: "0.1",
+        kind: ParamKind::Real,
+        doc: "pole mass [kg]",
+    },
+    ParamSpec {
+        key: "l",
+        default: "0.5",
+        kind: ParamKind::Real,
+        doc: "pole half-length [m]",
+    },
+    ParamSpec {
+        key: "g",
+        default: "9.81",
+        kind: ParamKind::Real,
+        doc: "gravity [m/s^2]",
+    },
+    ParamSpec {
+        key: "Q",
+        default: "10",
+        kind: ParamKind::Real,
+        doc: "running state weight (Q = q I)",
+    },
+    ParamSpec {
+        key: "R",
+        default: "0.001",
+        kind: ParamKind::Real,
+        doc: "control weight",
+    },
+    ParamSpec {
+        key: "Qf",
+        default: "1e4",
+        kind: ParamKind::Real,
+        doc: "terminal weight (Q_f = qf I)",
+    },
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];
@@ -72,7 +122,11 @@ impl CartPole {
             ],
         };
         // N = g s - c tmp
-        let mut nn = J3 { v: self.g * s - c * tmp.v, g: [0.0; 3], h: [[0.0; 3]; 3] };
+        let mut nn = J3 {
+            v: self.g * s - c * tmp.v,
+            g: [0.0; 3],
+            h: [[0.0; 3]; 3],
+        };
         // c_θ = -s, c_θθ = -c ; s_θ = c, s_θθ = -s
         let dc = [-s, 0.0, 0.0];
         for i in 0..3 {
@@ -94,7 +148,11 @@ impl CartPole {
         let dg = [2.0 * self.l * b * c * s, 0.0, 0.0];
         let dh00 = 2.0 * self.l * b * (c * c - s * s);
         // θ̈ = N / D: q_i = (N_i - q D_i)/D, q_ij = (N_ij - q_i D_j - q_j D_i - q D_ij)/D
-        let mut q = J3 { v: nn.v / dv, g: [0.0; 3], h: [[0.0; 3]; 3] };
+        let mut q = J3 {
+            v: nn.v / dv,
+            g: [0.0; 3],
+            h: [[0.0; 3]; 3],
+        };
         for i in 0..3 {
             q.g[i] = (nn.g[i] - q.v * dg[i]) / dv;
         }
@@ -106,7 +164,11 @@ impl CartPole {
         }
         // ẍ = tmp - (a/M) c q
         let k = a / mt;
-        let mut xa = J3 { v: tmp.v - k * c * q.v, g: [0.0; 3], h: [[0.0; 3]; 3] };
+        let mut xa = J3 {
+            v: tmp.v - k * c * q.v,
+            g: [0.0; 3],
+            h: [[0.0; 3]; 3],
+        };
         for i in 0..3 {
             xa.g[i] = tmp.g[i] - k * (c * q.g[i] + dc[i] * q.v);
         }

@@ -116,7 +116,10 @@ pub trait Visitor {
     /// What the visit returns.
     type Output;
     /// Called with the concrete problem.
-    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, problem: &Problem<M>) -> Self::Output;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(
+        self,
+        problem: &Problem<M>,
+    ) -> Self::Output;
 }
 
 /// A built-in problem, constructed by name with its parameters.
@@ -134,7 +137,11 @@ pub fn info(name: &str) -> Result<&'static ProblemInfo, ParamError> {
         .find(|p| p.name == name)
         .ok_or_else(|| ParamError::UnknownProblem {
             name: name.into(),
-            known: PROBLEMS.iter().map(|p| p.name).collect::<Vec<_>>().join(", "),
+            known: PROBLEMS
+                .iter()
+                .map(|p| p.name)
+                .collect::<Vec<_>>()
+                .join(", "),
         })
 }
 
@@ -154,9 +161,11 @@ impl Builtin {
                     l: p.positive("l")?,
                     g: p.real("g"),
                 };
-                let model = common::discretize(info.name, ode, &p, vec![std::f64::consts::PI, 0.0])?;
+                let model =
+                    common::discretize(info.name, ode, &p, vec![std::f64::consts::PI, 0.0])?;
                 Instance::Pendulum(
-                    Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?).map_err(model_err)?,
+                    Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?)
+                        .map_err(model_err)?,
                 )
             }
             "cartpole" => {
@@ -168,18 +177,23 @@ impl Builtin {
                 };
                 let model = common::discretize(info.name, ode, &p, vec![0.0; 4])?;
                 let x0 = vec![0.0, 0.0, std::f64::consts::PI, 0.0];
-                Instance::CartPole(Problem::new(model, x0, p.int_at_least("T", 1)?).map_err(model_err)?)
+                Instance::CartPole(
+                    Problem::new(model, x0, p.int_at_least("T", 1)?).map_err(model_err)?,
+                )
             }
             "tp1" => {
-                let model = common::discretize(info.name, tp1::Hypersensitive, &p, vec![p.real("xf")])?;
+                let model =
+                    common::discretize(info.name, tp1::Hypersensitive, &p, vec![p.real("xf")])?;
                 Instance::Tp1(
-                    Problem::new(model, vec![p.real("x0")], p.int_at_least("T", 1)?).map_err(model_err)?,
+                    Problem::new(model, vec![p.real("x0")], p.int_at_least("T", 1)?)
+                        .map_err(model_err)?,
                 )
             }
             "tp2" => {
                 let model = common::discretize(info.name, tp2::Tanh, &p, vec![p.real("xf")])?;
                 Instance::Tp2(
-                    Problem::new(model, vec![p.real("x0")], p.int_at_least("T", 1)?).map_err(model_err)?,
+                    Problem::new(model, vec![p.real("x0")], p.int_at_least("T", 1)?)
+                        .map_err(model_err)?,
                 )
             }
             "tp3" | "tp3-t20" => {
@@ -238,7 +252,10 @@ impl Builtin {
         struct Dims;
         impl Visitor for Dims {
             type Output = (usize, usize, usize);
-            fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+            fn visit<M: Differentiable + AdModel + Clone + 'static>(
+                self,
+                p: &Problem<M>,
+            ) -> Self::Output {
                 (p.nx(), p.nu(), p.horizon())
             }
         }
@@ -296,6 +313,8 @@ impl Builtin {
     pub fn random_start(&self, seed: u64) -> Vec<f64> {
         let (_, nu, horizon) = self.dims();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        (0..horizon * nu).map(|_| StandardNormal.sample(&mut rng)).collect()
+        (0..horizon * nu)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect()
     }
 }

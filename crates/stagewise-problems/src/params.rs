@@ -183,7 +183,10 @@ impl Params {
 
     /// An integer parameter that must be >= `min`.
     pub fn int_at_least(&self, key: &str, min: usize) -> Result<usize, ParamError> {
-        let v: usize = self.values[key].trim().parse().expect("checked in Params::new");
+        let v: usize = self.values[key]
+            .trim()
+            .parse()
+            .expect("checked in Params::new");
         if v >= min {
             Ok(v)
         } else {

@@ -5,21 +5,66 @@
 //! x_0 = [0, 0], x_f = [π, 0]. Angles are not wrapped.
 
 use crate::params::{ParamKind, ParamSpec};
+use faer::MatMut;
 use stagewise::derivatives::Scalar;
 use stagewise::model::ContinuousDynamics;
-use faer::MatMut;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec { key: "T", default: "50", kind: ParamKind::Int, doc: "number of control stages" },
-    ParamSpec { key: "Dt", default: "0.1", kind: ParamKind::Real, doc: "control interval [s]" },
-    ParamSpec { key: "dt", default: "1e-3", kind: ParamKind::Real, doc: "integration substep [s]" },
-    ParamSpec { key: "m", default: "1", kind: ParamKind::Real, doc: "mass [kg]" },
-    ParamSpec { key: "l", default: "1", kind: ParamKind::Real, doc: "length [m]" },
-    ParamSpec { key: "g", default: "9.81", kind: ParamKind::Real, doc: "gravity [m/s^2]" },
-    ParamSpec { key: "Q", default: "3", kind: ParamKind::Real, doc: "running state weight (Q = q I)" },
-    ParamSpec { key: "R", default: "3", kind: ParamKind::Real, doc: "control weight" },
-    ParamSpec { key: "Qf", default: "30", kind: ParamKind::Real, doc: "terminal weight (Q_f = qf I)" },
+    ParamSpec {
+        key: "T",
+        default: "50",
+        kind: ParamKind::Int,
+        doc: "number of control stages",
+    },
+    ParamSpec {
+        key: "Dt",
+        default: "0.1",
+        kind: ParamKind::Real,
+        doc: "control interval [s]",
+    },
+    ParamSpec {
+        key: "dt",
+        default: "1e-3",
+        kind: ParamKind::Real,
+        doc: "integration substep [s]",
+    },
+    ParamSpec {
+        key: "m",
+        default: "1",
+        kind: ParamKind::Real,
+        doc: "mass [kg]",
+    },
+    ParamSpec {
+        key: "l",
+        default: "1",
+        kind: ParamKind::Real,
+        doc: "length [m]",
+    },
+    ParamSpec {
+        key: "g",
+        default: "9.81",
+        kind: ParamKind::Real,
+        doc: "gravity [m/s^2]",
+    },
+    ParamSpec {
+        key: "Q",
+        default: "3",
+        kind: ParamKind::Real,
+        doc: "running state weight (Q = q I)",
+    },
+    ParamSpec {
+        key: "R",
+        default: "3",
+        kind: ParamKind::Real,
+        doc: "control weight",
+    },
+    ParamSpec {
+        key: "Qf",
+        default: "30",
+        kind: ParamKind::Real,
+        doc: "terminal weight (Q_f = qf I)",
+    },
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];

@@ -9,14 +9,54 @@ use stagewise::model::ContinuousDynamics;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec { key: "T", default: "50", kind: ParamKind::Int, doc: "number of control stages" },
-    ParamSpec { key: "Dt", default: "0.01", kind: ParamKind::Real, doc: "control interval [s]" },
-    ParamSpec { key: "dt", default: "1e-4", kind: ParamKind::Real, doc: "integration substep [s]" },
-    ParamSpec { key: "Q", default: "20", kind: ParamKind::Real, doc: "running state weight" },
-    ParamSpec { key: "R", default: "2", kind: ParamKind::Real, doc: "control weight" },
-    ParamSpec { key: "Qf", default: "20", kind: ParamKind::Real, doc: "terminal weight" },
-    ParamSpec { key: "x0", default: "5", kind: ParamKind::Real, doc: "initial state" },
-    ParamSpec { key: "xf", default: "0", kind: ParamKind::Real, doc: "target state" },
+    ParamSpec {
+        key: "T",
+        default: "50",
+        kind: ParamKind::Int,
+        doc: "number of control stages",
+    },
+    ParamSpec {
+        key: "Dt",
+        default: "0.01",
+        kind: ParamKind::Real,
+        doc: "control interval [s]",
+    },
+    ParamSpec {
+        key: "dt",
+        default: "1e-4",
+        kind: ParamKind::Real,
+        doc: "integration substep [s]",
+    },
+    ParamSpec {
+        key: "Q",
+        default: "20",
+        kind: ParamKind::Real,
+        doc: "running state weight",
+    },
+    ParamSpec {
+        key: "R",
+        default: "2",
+        kind: ParamKind::Real,
+        doc: "control weight",
+    },
+    ParamSpec {
+        key: "Qf",
+        default: "20",
+        kind: ParamKind::Real,
+        doc: "terminal weight",
+    },
+    ParamSpec {
+        key: "x0",
+        default: "5",
+        kind: ParamKind::Real,
+        doc: "initial state",
+    },
+    ParamSpec {
+        key: "xf",
+        default: "0",
+        kind: ParamKind::Real,
+        doc: "target state",
+    },
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];

@@ -18,27 +18,75 @@
 use crate::params::{ParamKind, ParamSpec};
 use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
-use stagewise::{
-    Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives,
-};
+use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 
 /// Parameters of the `tp3` preset (table `tab:iterations`: n=100, m=50, T=100, μ=1/200).
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec { key: "n", default: "100", kind: ParamKind::Int, doc: "state dimension" },
-    ParamSpec { key: "m", default: "50", kind: ParamKind::Int, doc: "control dimension" },
-    ParamSpec { key: "T", default: "100", kind: ParamKind::Int, doc: "the paper's T: states x_1..x_T, T-1 control stages" },
-    ParamSpec { key: "mu", default: "1/200", kind: ParamKind::Real, doc: "bilinear coupling mu" },
-    ParamSpec { key: "offset", default: "1/2", kind: ParamKind::Real, doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)" },
+    ParamSpec {
+        key: "n",
+        default: "100",
+        kind: ParamKind::Int,
+        doc: "state dimension",
+    },
+    ParamSpec {
+        key: "m",
+        default: "50",
+        kind: ParamKind::Int,
+        doc: "control dimension",
+    },
+    ParamSpec {
+        key: "T",
+        default: "100",
+        kind: ParamKind::Int,
+        doc: "the paper's T: states x_1..x_T, T-1 control stages",
+    },
+    ParamSpec {
+        key: "mu",
+        default: "1/200",
+        kind: ParamKind::Real,
+        doc: "bilinear coupling mu",
+    },
+    ParamSpec {
+        key: "offset",
+        default: "1/2",
+        kind: ParamKind::Real,
+        doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
+    },
 ];
 
 /// Parameters of the `tp3-t20` preset (table `tab:test_problem_3_results_alt`:
 /// n=100, m=50, T=20, μ=1/20).
 pub const PARAMS_T20: &[ParamSpec] = &[
-    ParamSpec { key: "n", default: "100", kind: ParamKind::Int, doc: "state dimension" },
-    ParamSpec { key: "m", default: "50", kind: ParamKind::Int, doc: "control dimension" },
-    ParamSpec { key: "T", default: "20", kind: ParamKind::Int, doc: "the paper's T: states x_1..x_T, T-1 control stages" },
-    ParamSpec { key: "mu", default: "1/20", kind: ParamKind::Real, doc: "bilinear coupling mu" },
-    ParamSpec { key: "offset", default: "1/2", kind: ParamKind::Real, doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)" },
+    ParamSpec {
+        key: "n",
+        default: "100",
+        kind: ParamKind::Int,
+        doc: "state dimension",
+    },
+    ParamSpec {
+        key: "m",
+        default: "50",
+        kind: ParamKind::Int,
+        doc: "control dimension",
+    },
+    ParamSpec {
+        key: "T",
+        default: "20",
+        kind: ParamKind::Int,
+        doc: "the paper's T: states x_1..x_T, T-1 control stages",
+    },
+    ParamSpec {
+        key: "mu",
+        default: "1/20",
+        kind: ParamKind::Real,
+        doc: "bilinear coupling mu",
+    },
+    ParamSpec {
+        key: "offset",
+        default: "1/2",
+        kind: ParamKind::Real,
+        doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
+    },
 ];
 
 /// Test Problem 3.
@@ -125,7 +173,8 @@ impl AdModel for Tp3 {
         cost
     }
     fn terminal<D: Scalar>(&self, x: &[D]) -> D {
-        x.iter().fold(D::from(0.0), |acc, xi| acc + (*xi + 0.25).powi(4))
+        x.iter()
+            .fold(D::from(0.0), |acc, xi| acc + (*xi + 0.25).powi(4))
     }
 }
 
@@ -143,7 +192,14 @@ impl Model for Tp3 {
             ctx: vec![0.0; self.m],
         }
     }
-    fn step(&self, t: usize, x: &[f64], u: &[f64], next: &mut [f64], _ws: &mut Tp3Workspace) -> f64 {
+    fn step(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        _ws: &mut Tp3Workspace,
+    ) -> f64 {
         self.stage(t, x, u, next)
     }
     fn terminal_cost(&self, x: &[f64], _ws: &mut Tp3Workspace) -> f64 {
@@ -208,7 +264,12 @@ impl Differentiable for Tp3 {
         }
     }
 
-    fn terminal_derivatives(&self, x: &[f64], out: &mut TerminalDerivatives, _ws: &mut Tp3Workspace) {
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        out: &mut TerminalDerivatives,
+        _ws: &mut Tp3Workspace,
+    ) {
         for (i, xi) in x.iter().enumerate() {
             let y = xi + 0.25;
             out.x[i] = 4.0 * y * y * y;

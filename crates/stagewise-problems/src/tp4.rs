@@ -10,15 +10,28 @@
 use crate::params::{ParamKind, ParamSpec};
 use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
-use stagewise::{
-    Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives,
-};
+use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 
 /// Parameters and defaults (table `tab:iterations_to_optimal`: n=100, m=10, T=100).
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec { key: "n", default: "100", kind: ParamKind::Int, doc: "state dimension" },
-    ParamSpec { key: "m", default: "10", kind: ParamKind::Int, doc: "control dimension" },
-    ParamSpec { key: "T", default: "100", kind: ParamKind::Int, doc: "the paper's T: states x_1..x_T, T-1 control stages" },
+    ParamSpec {
+        key: "n",
+        default: "100",
+        kind: ParamKind::Int,
+        doc: "state dimension",
+    },
+    ParamSpec {
+        key: "m",
+        default: "10",
+        kind: ParamKind::Int,
+        doc: "control dimension",
+    },
+    ParamSpec {
+        key: "T",
+        default: "100",
+        kind: ParamKind::Int,
+        doc: "the paper's T: states x_1..x_T, T-1 control stages",
+    },
 ];
 
 /// Test Problem 4.
@@ -42,7 +55,9 @@ impl Tp4 {
 
     /// `x_1`: `x_{1,i} = i / (2n)`.
     pub fn x0(&self) -> Vec<f64> {
-        (0..self.n).map(|i| (i + 1) as f64 / (2 * self.n) as f64).collect()
+        (0..self.n)
+            .map(|i| (i + 1) as f64 / (2 * self.n) as f64)
+            .collect()
     }
 }
 
@@ -93,12 +108,22 @@ impl Model for Tp4 {
             ftw: vec![0.0; self.m],
         }
     }
-    fn step(&self, _t: usize, x: &[f64], u: &[f64], next: &mut [f64], ws: &mut Tp4Workspace) -> f64 {
+    fn step(
+        &self,
+        _t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut Tp4Workspace,
+    ) -> f64 {
         for (s, uj) in ws.sin_u.iter_mut().zip(u) {
             *s = uj.sin();
         }
         for (i, ni) in next.iter_mut().enumerate() {
-            *ni = x[i].sin() + (0..self.m).map(|j| self.f[(i, j)] * ws.sin_u[j]).sum::<f64>();
+            *ni = x[i].sin()
+                + (0..self.m)
+                    .map(|j| self.f[(i, j)] * ws.sin_u[j])
+                    .sum::<f64>();
         }
         let xx: f64 = x.iter().map(|v| v * v).sum();
         let uu: f64 = u.iter().map(|v| v * v).sum();
@@ -170,7 +195,12 @@ impl Differentiable for Tp4 {
         }
     }
 
-    fn terminal_derivatives(&self, x: &[f64], out: &mut TerminalDerivatives, _ws: &mut Tp4Workspace) {
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        out: &mut TerminalDerivatives,
+        _ws: &mut Tp4Workspace,
+    ) {
         for (i, xi) in x.iter().enumerate() {
             out.x[i] = 2.0 * xi;
             out.xx[(i, i)] = 2.0;

@@ -4,7 +4,9 @@
 //! points, for a random weight vector w in the contraction w·f_zz.
 
 use rand::{Rng, SeedableRng};
-use stagewise::derivatives::{check_derivatives, compare_derivatives, AdModel, AutoDiff, DerivativeReport};
+use stagewise::derivatives::{
+    check_derivatives, compare_derivatives, AdModel, AutoDiff, DerivativeReport,
+};
 use stagewise::{Differentiable, Problem};
 use stagewise_problems::{Builtin, Visitor};
 
@@ -47,19 +49,31 @@ impl Visitor for RunChecks {
             ad = ad.worst(&compare_derivatives(p.model(), &ad_model, *t, x, u, &w));
             fd = fd.worst(&check_derivatives(p.model(), *t, x, u, &w));
         }
-        Check { ad, fd, points: points.len() }
+        Check {
+            ad,
+            fd,
+            points: points.len(),
+        }
     }
 }
 
 fn assert_problem(name: &str, set: &[(&str, &str)], stages: usize) {
-    let overrides: Vec<(String, String)> =
-        set.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    let overrides: Vec<(String, String)> = set
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
     let p = Builtin::build(name, &overrides).unwrap();
     let c = p.visit(RunChecks { seed: 7, stages });
     assert!(c.points >= 4);
     for ((block, ad), (_, fd)) in c.ad.blocks().iter().zip(c.fd.blocks().iter()) {
-        assert!(*ad < 1e-6, "{name} {set:?}: block {block} differs from AD by {ad:e}");
-        assert!(*fd < 1e-4, "{name} {set:?}: block {block} differs from FD by {fd:e}");
+        assert!(
+            *ad < 1e-6,
+            "{name} {set:?}: block {block} differs from AD by {ad:e}"
+        );
+        assert!(
+            *fd < 1e-4,
+            "{name} {set:?}: block {block} differs from FD by {fd:e}"
+        );
     }
 }
 
@@ -86,7 +100,11 @@ fn tp2_derivatives() {
 
 #[test]
 fn tp3_derivatives_small_and_default() {
-    assert_problem("tp3", &[("n", "7"), ("m", "4"), ("T", "6"), ("mu", "0.3")], 3);
+    assert_problem(
+        "tp3",
+        &[("n", "7"), ("m", "4"), ("T", "6"), ("mu", "0.3")],
+        3,
+    );
     assert_problem("tp3-t20", &[], 2);
 }
 
@@ -103,5 +121,9 @@ fn rk4_and_control_step_rule_derivatives() {
         assert_problem(name, &[("cost_rule", "control"), ("T", "5")], 2);
     }
     // a coarse grid makes the composition's second-order terms large
-    assert_problem("cartpole", &[("scheme", "rk4"), ("dt", "0.05"), ("T", "4")], 2);
+    assert_problem(
+        "cartpole",
+        &[("scheme", "rk4"), ("dt", "0.05"), ("T", "4")],
+        2,
+    );
 }

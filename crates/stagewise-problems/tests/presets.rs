@@ -11,10 +11,51 @@ fn build(name: &str) -> Builtin {
 #[test]
 fn continuous_presets_read_back() {
     // (name, T, Δt, substeps, Q, R, Qf, x0, xf)
-    let table: [(&str, usize, f64, usize, f64, f64, f64, Vec<f64>, Vec<f64>); 4] = [
-        ("pendulum", 50, 0.1, 100, 3.0, 3.0, 30.0, vec![0.0, 0.0], vec![std::f64::consts::PI, 0.0]),
-        ("cartpole", 30, 0.1, 100, 10.0, 0.001, 1e4, vec![0.0, 0.0, std::f64::consts::PI, 0.0], vec![0.0; 4]),
-        ("tp1", 2500, 0.01, 1000, 2.0, 2.0, 1e10, vec![1.0], vec![1.5]),
+    type Row = (
+        &'static str,
+        usize,
+        f64,
+        usize,
+        f64,
+        f64,
+        f64,
+        Vec<f64>,
+        Vec<f64>,
+    );
+    let table: [Row; 4] = [
+        (
+            "pendulum",
+            50,
+            0.1,
+            100,
+            3.0,
+            3.0,
+            30.0,
+            vec![0.0, 0.0],
+            vec![std::f64::consts::PI, 0.0],
+        ),
+        (
+            "cartpole",
+            30,
+            0.1,
+            100,
+            10.0,
+            0.001,
+            1e4,
+            vec![0.0, 0.0, std::f64::consts::PI, 0.0],
+            vec![0.0; 4],
+        ),
+        (
+            "tp1",
+            2500,
+            0.01,
+            1000,
+            2.0,
+            2.0,
+            1e10,
+            vec![1.0],
+            vec![1.5],
+        ),
         ("tp2", 50, 0.01, 100, 20.0, 2.0, 20.0, vec![5.0], vec![0.0]),
     ];
     for (name, t, dt, n, q, r, qf, x0, xf) in table {
@@ -57,12 +98,17 @@ fn continuous_presets_read_back() {
 
 #[test]
 fn test_problem_presets_read_back() {
-    for (name, n, m, stages, mu) in [("tp3", 100, 50, 99, 1.0 / 200.0), ("tp3-t20", 100, 50, 19, 1.0 / 20.0)] {
+    for (name, n, m, stages, mu) in [
+        ("tp3", 100, 50, 99, 1.0 / 200.0),
+        ("tp3-t20", 100, 50, 19, 1.0 / 20.0),
+    ] {
         let b = build(name);
         assert_eq!((b.nx(), b.nu(), b.horizon()), (n, m, stages));
         assert_eq!(b.params().real("mu"), mu);
         assert_eq!(b.params().real("offset"), 0.5);
-        let Instance::Tp3(p) = b.instance() else { unreachable!() };
+        let Instance::Tp3(p) = b.instance() else {
+            unreachable!()
+        };
         assert!(p.x0().iter().all(|v| *v == 0.0));
         // x_2 = A·0 + B u + 0 with u = e_1: column 1 of B, B_i1 = (i-1)/150
         let mut u = vec![0.0; stages * m];
@@ -74,7 +120,9 @@ fn test_problem_presets_read_back() {
     }
     let b = build("tp4");
     assert_eq!((b.nx(), b.nu(), b.horizon()), (100, 10, 99));
-    let Instance::Tp4(p) = b.instance() else { unreachable!() };
+    let Instance::Tp4(p) = b.instance() else {
+        unreachable!()
+    };
     assert_eq!(p.x0()[0], 1.0 / 200.0);
     assert_eq!(p.x0()[99], 100.0 / 200.0);
 }
@@ -103,20 +151,46 @@ fn starting_points_follow_the_tables() {
         assert_eq!(b.random_start(3), b.random_start(3));
         assert_ne!(b.random_start(3), b.random_start(4));
     }
-    assert!(matches!(build("pendulum").start(2), Err(ParamError::UnknownStart { count: 1, .. })));
+    assert!(matches!(
+        build("pendulum").start(2),
+        Err(ParamError::UnknownStart { count: 1, .. })
+    ));
 }
 
 #[test]
 fn bad_parameters_are_typed_errors() {
     let set = |k: &str, v: &str| vec![(k.to_string(), v.to_string())];
-    assert!(matches!(Builtin::build("nope", &[]), Err(ParamError::UnknownProblem { .. })));
-    assert!(matches!(Builtin::build("pendulum", &set("n", "3")), Err(ParamError::UnknownKey { .. })));
-    assert!(matches!(Builtin::build("pendulum", &set("T", "abc")), Err(ParamError::BadValue { .. })));
-    assert!(matches!(Builtin::build("pendulum", &set("T", "0")), Err(ParamError::BadValue { .. })));
-    assert!(matches!(Builtin::build("pendulum", &set("dt", "0.03")), Err(ParamError::BadValue { .. })));
-    assert!(matches!(Builtin::build("pendulum", &set("scheme", "rk5")), Err(ParamError::BadValue { .. })));
-    assert!(matches!(Builtin::build("tp3", &set("T", "1")), Err(ParamError::BadValue { .. })));
-    let e = Builtin::build("pendulum", &set("dt", "0.03")).unwrap_err().to_string();
+    assert!(matches!(
+        Builtin::build("nope", &[]),
+        Err(ParamError::UnknownProblem { .. })
+    ));
+    assert!(matches!(
+        Builtin::build("pendulum", &set("n", "3")),
+        Err(ParamError::UnknownKey { .. })
+    ));
+    assert!(matches!(
+        Builtin::build("pendulum", &set("T", "abc")),
+        Err(ParamError::BadValue { .. })
+    ));
+    assert!(matches!(
+        Builtin::build("pendulum", &set("T", "0")),
+        Err(ParamError::BadValue { .. })
+    ));
+    assert!(matches!(
+        Builtin::build("pendulum", &set("dt", "0.03")),
+        Err(ParamError::BadValue { .. })
+    ));
+    assert!(matches!(
+        Builtin::build("pendulum", &set("scheme", "rk5")),
+        Err(ParamError::BadValue { .. })
+    ));
+    assert!(matches!(
+        Builtin::build("tp3", &set("T", "1")),
+        Err(ParamError::BadValue { .. })
+    ));
+    let e = Builtin::build("pendulum", &set("dt", "0.03"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("dt") && e.contains("whole number"), "{e}");
     // fractions are accepted
     let b = Builtin::build("tp3", &set("mu", "1/20")).unwrap();

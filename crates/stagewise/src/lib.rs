@@ -23,6 +23,5 @@ pub mod model;
 
 pub use error::ModelError;
 pub use model::{
-    Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives,
-    TerminalDerivatives,
+    Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives, TerminalDerivatives,
 };

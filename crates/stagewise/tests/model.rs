@@ -35,32 +35,63 @@ impl AdModel for Linear {
 #[test]
 fn construction_errors_are_typed() {
     let m = |nx, nu| AutoDiff(Linear { nx, nu, a: 1.0 });
-    assert_eq!(Problem::new(m(2, 1), vec![0.0; 2], 0).unwrap_err(), ModelError::ZeroHorizon);
+    assert_eq!(
+        Problem::new(m(2, 1), vec![0.0; 2], 0).unwrap_err(),
+        ModelError::ZeroHorizon
+    );
     assert_eq!(
         Problem::new(m(2, 1), vec![0.0; 3], 4).unwrap_err(),
-        ModelError::X0Length { expected: 2, got: 3 }
+        ModelError::X0Length {
+            expected: 2,
+            got: 3
+        }
     );
     assert!(matches!(
         Problem::new(m(2, 1), vec![0.0, f64::NAN], 4).unwrap_err(),
         ModelError::NonFiniteX0 { index: 1, .. }
     ));
-    assert_eq!(Problem::new(m(0, 1), vec![], 4).unwrap_err(), ModelError::ZeroStateDim);
-    assert_eq!(Problem::new(m(1, 0), vec![0.0], 4).unwrap_err(), ModelError::ZeroControlDim);
+    assert_eq!(
+        Problem::new(m(0, 1), vec![], 4).unwrap_err(),
+        ModelError::ZeroStateDim
+    );
+    assert_eq!(
+        Problem::new(m(1, 0), vec![0.0], 4).unwrap_err(),
+        ModelError::ZeroControlDim
+    );
     // the message names what is wrong
     let e = Problem::new(m(2, 1), vec![0.0; 3], 4).unwrap_err();
-    assert_eq!(e.to_string(), "x0 has 3 entries, the model's state dimension is 2");
+    assert_eq!(
+        e.to_string(),
+        "x0 has 3 entries, the model's state dimension is 2"
+    );
 }
 
 #[test]
 fn rollout_validates_controls_and_reports_non_finite_stage() {
-    let p = Problem::new(AutoDiff(Linear { nx: 1, nu: 1, a: 2.0 }), vec![1.0], 3).unwrap();
+    let p = Problem::new(
+        AutoDiff(Linear {
+            nx: 1,
+            nu: 1,
+            a: 2.0,
+        }),
+        vec![1.0],
+        3,
+    )
+    .unwrap();
     assert_eq!(
         p.rollout(&[0.0; 2]).unwrap_err(),
-        ModelError::ControlsLength { expected: 3, got: 2 }
+        ModelError::ControlsLength {
+            expected: 3,
+            got: 2
+        }
     );
     assert!(matches!(
         p.rollout(&[0.0, f64::INFINITY, 0.0]).unwrap_err(),
-        ModelError::NonFiniteControl { stage: 1, index: 0, .. }
+        ModelError::NonFiniteControl {
+            stage: 1,
+            index: 0,
+            ..
+        }
     ));
     // x: 1, 2+1 = 3, 6, 12 ; cost 1+1 + 9 + 36 + 144 (hand computed)
     let r = p.rollout(&[1.0, 0.0, 0.0]).unwrap();
@@ -68,10 +99,22 @@ fn rollout_validates_controls_and_reports_non_finite_stage() {
     assert_eq!(r.stage_costs, vec![2.0, 9.0, 36.0, 144.0]);
     assert_eq!(r.cost, 191.0);
     // a = 1e300: x_1 = 1e300 is finite, c_1 = x_1² overflows to inf at stage 1
-    let p = Problem::new(AutoDiff(Linear { nx: 1, nu: 1, a: 1e300 }), vec![1.0], 3).unwrap();
+    let p = Problem::new(
+        AutoDiff(Linear {
+            nx: 1,
+            nu: 1,
+            a: 1e300,
+        }),
+        vec![1.0],
+        3,
+    )
+    .unwrap();
     assert_eq!(
         p.rollout(&[0.0; 3]).unwrap_err(),
-        ModelError::NonFinite { what: "stage cost", stage: 1 }
+        ModelError::NonFinite {
+            what: "stage cost",
+            stage: 1
+        }
     );
 }
 
@@ -162,6 +205,14 @@ fn discretization_rejects_bad_settings() {
         Discretized::new(Decay, cost(), 0.1, 0, Scheme::Euler, CostRule::Substeps).unwrap_err(),
         ModelError::InvalidParameter { name, .. } if name == "substeps"
     ));
-    let bad = QuadraticCost::new(Mat::zeros(2, 2), Mat::zeros(1, 1), Mat::zeros(1, 1), vec![0.0]);
-    assert!(matches!(bad.unwrap_err(), ModelError::Shape { what: "Q", .. }));
+    let bad = QuadraticCost::new(
+        Mat::zeros(2, 2),
+        Mat::zeros(1, 1),
+        Mat::zeros(1, 1),
+        vec![0.0],
+    );
+    assert!(matches!(
+        bad.unwrap_err(),
+        ModelError::Shape { what: "Q", .. }
+    ));
 }

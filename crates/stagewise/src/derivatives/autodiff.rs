@@ -7,9 +7,7 @@
 //! evaluations for `p = nx + nu` inputs: meant for small and medium models and as a reference;
 //! built-in models use hand-written derivatives.
 
-use crate::model::{
-    DynamicsHessian, Model, StageDerivatives, TerminalDerivatives,
-};
+use crate::model::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::Differentiable;
 use num_dual::{DualNum, HyperDual64};
 
@@ -92,7 +90,13 @@ impl<M: AdModel> AutoDiff<M> {
         self.0.stage(t, zx, zu, &mut ws.next)
     }
 
-    fn eval_terminal_pair(&self, x: &[f64], i: usize, j: usize, ws: &mut AdWorkspace) -> HyperDual64 {
+    fn eval_terminal_pair(
+        &self,
+        x: &[f64],
+        i: usize,
+        j: usize,
+        ws: &mut AdWorkspace,
+    ) -> HyperDual64 {
         let n = x.len();
         for (k, zk) in ws.z[..n].iter_mut().enumerate() {
             *zk = HyperDual64::new(
@@ -159,7 +163,13 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
                         out.cu[i - n] = c.eps1;
                     }
                 }
-                set_sym(out_blocks(&mut out.cxx, &mut out.cux, &mut out.cuu), n, i, j, c.eps1eps2);
+                set_sym(
+                    out_blocks(&mut out.cxx, &mut out.cux, &mut out.cuu),
+                    n,
+                    i,
+                    j,
+                    c.eps1eps2,
+                );
             }
         }
     }
@@ -179,7 +189,13 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
             for j in i..p {
                 self.eval_pair(t, x, u, i, j, ws);
                 let v: f64 = ws.next.iter().zip(w).map(|(f, wi)| f.eps1eps2 * wi).sum();
-                set_sym(out_blocks(&mut out.xx, &mut out.ux, &mut out.uu), n, i, j, v);
+                set_sym(
+                    out_blocks(&mut out.xx, &mut out.ux, &mut out.uu),
+                    n,
+                    i,
+                    j,
+                    v,
+                );
             }
         }
     }

@@ -441,7 +441,14 @@ impl<C: ContinuousDynamics> Discretized<C> {
                 if a != 0.0 {
                     // β_l = g_x(s_l)' ā_l
                     let al = &hi[(l - i - 1) * n..(l - i) * n];
-                    gemv_t(&mut ws.beta, &ws.gx[l * n * n..(l + 1) * n * n], al, n, 1.0, 0.0);
+                    gemv_t(
+                        &mut ws.beta,
+                        &ws.gx[l * n * n..(l + 1) * n * n],
+                        al,
+                        n,
+                        1.0,
+                        0.0,
+                    );
                     for r in 0..n {
                         ai[r] += h * a * ws.beta[r];
                     }
@@ -556,7 +563,9 @@ impl<C: ContinuousDynamics> Discretized<C> {
             let dt = self.control_dt;
             add_cost_hessian(&mut ws.p, &self.cost, dt, n, m);
             ws.xk.copy_from_slice(&ws.xs[..n]);
-            add_cost_gradient(&mut ws.mu, &mut ws.nu, &self.cost, &ws.xk, u, dt, &mut ws.dx);
+            add_cost_gradient(
+                &mut ws.mu, &mut ws.nu, &self.cost, &ws.xk, u, dt, &mut ws.dx,
+            );
         }
     }
 
@@ -783,7 +792,14 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         for (d, (xi, fi)) in ws.dx.iter_mut().zip(x.iter().zip(&self.cost.xf)) {
             *d = xi - fi;
         }
-        gemv(&mut out.x, qf_slice(&self.cost.qf, &mut ws.tmp, n), &ws.dx, n, 1.0, 0.0);
+        gemv(
+            &mut out.x,
+            qf_slice(&self.cost.qf, &mut ws.tmp, n),
+            &ws.dx,
+            n,
+            1.0,
+            0.0,
+        );
         out.xx.copy_from(&self.cost.qf);
     }
 }

@@ -129,9 +129,7 @@ impl<M: Model> Problem<M> {
             stage_costs[t] = c;
             total += c;
         }
-        let ct = self
-            .model
-            .terminal_cost(&states[t_max * nx..], ws);
+        let ct = self.model.terminal_cost(&states[t_max * nx..], ws);
         if !ct.is_finite() {
             return Err(ModelError::NonFinite {
                 what: "terminal cost",

@@ -1,0 +1,23 @@
+//! One module per subcommand.
+
+mod check;
+mod problems;
+
+use crate::cli::{Cli, Command};
+use crate::error::CliError;
+use std::io::Write;
+
+/// Runs a parsed command, writing its output to `out`.
+pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
+    match cli.command {
+        Command::Problems => problems::run(out),
+        Command::CheckDerivatives {
+            problem,
+            set,
+            stages,
+            random,
+            seed,
+            tol,
+        } => check::run(out, &problem, &set, stages, random, seed, tol),
+    }
+}

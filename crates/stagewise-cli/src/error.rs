@@ -1,0 +1,33 @@
+//! Errors of the command line; each is printed as `error: ...` with a non-zero exit code.
+
+use thiserror::Error;
+
+/// What went wrong in a command.
+#[derive(Debug, Error)]
+pub enum CliError {
+    /// A problem name, parameter or start is wrong.
+    #[error(transparent)]
+    Param(#[from] stagewise_problems::ParamError),
+    /// The model rejected an input.
+    #[error(transparent)]
+    Model(#[from] stagewise::ModelError),
+    /// Writing the output failed.
+    #[error("cannot write output: {0}")]
+    Io(#[from] std::io::Error),
+    /// A check ran and failed (exit code 1).
+    #[error("{0}")]
+    CheckFailed(String),
+    /// Any other invalid argument.
+    #[error("{0}")]
+    Usage(String),
+}
+
+impl CliError {
+    /// 1 for a failed check, 2 for bad input.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::CheckFailed(_) => 1,
+            _ => 2,
+        }
+    }
+}
