@@ -79,3 +79,47 @@ pub enum ModelError {
         got: String,
     },
 }
+
+/// What stops a solve from running at all (bad input or a model failure). Numerical outcomes
+/// (iteration limit, line-search failure) are a [`crate::Status`], not an error.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SolverError {
+    /// An option is out of its domain.
+    #[error("invalid option `{field}`: {reason}")]
+    InvalidOption {
+        /// the option
+        field: &'static str,
+        /// what is wrong
+        reason: String,
+    },
+    /// The initial controls or the problem are invalid, or a model returned a non-finite value
+    /// on the accepted trajectory.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A model returned a non-finite derivative.
+    #[error("the model returned a non-finite {what} at stage {stage}, iteration {iteration}")]
+    NonFiniteDerivative {
+        /// which block
+        what: &'static str,
+        /// stage t (T for the terminal cost)
+        stage: usize,
+        /// solver iteration
+        iteration: usize,
+    },
+    /// Unregularized: `Q_uu` is singular, no step exists.
+    #[error("Q_uu is singular at stage {stage}, iteration {iteration} (smallest |eigenvalue| {min_abs_eigenvalue:e}); use a regularization")]
+    SingularQuu {
+        /// stage t
+        stage: usize,
+        /// solver iteration
+        iteration: usize,
+        /// smallest absolute eigenvalue
+        min_abs_eigenvalue: f64,
+    },
+    /// The sparse KKT factorization failed.
+    #[error("the KKT system is singular at iteration {iteration}")]
+    SingularKkt {
+        /// solver iteration
+        iteration: usize,
+    },
+}

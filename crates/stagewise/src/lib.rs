@@ -13,15 +13,50 @@
 //!   continuous-time models with their exact discretization ([`model::Discretized`]);
 //! * [`derivatives`]: the automatic ([`derivatives::AutoDiff`]) and finite-difference
 //!   ([`derivatives::FiniteDiff`]) sources of derivatives and the checker
-//!   [`derivatives::check_derivatives`].
+//!   [`derivatives::check_derivatives`];
+//! * [`engine`]: the Riccati engine ([`Solver`], [`solve`]) and its [`Options`];
+//! * [`methods`]: iLQR, DDP, Stagewise Newton, Mixed, Newton-SQP and Hybrid as presets
+//!   ([`Method`]);
+//! * [`observer`]: per-iteration records for printing, plotting and early stops.
+//!
+//! ```
+//! use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+//! use stagewise::{solve, Method, NoObserver, Problem};
+//!
+//! /// x' = x + 0.1 (u - x³), c = x² + u², C_T = 10 (x - 1)²
+//! struct Cubic;
+//! impl AdModel for Cubic {
+//!     fn nx(&self) -> usize { 1 }
+//!     fn nu(&self) -> usize { 1 }
+//!     fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+//!         next[0] = x[0] + (u[0] - x[0] * x[0] * x[0]) * 0.1;
+//!         x[0] * x[0] + u[0] * u[0]
+//!     }
+//!     fn terminal<D: Scalar>(&self, x: &[D]) -> D { (x[0] - 1.0) * (x[0] - 1.0) * 10.0 }
+//! }
+//! let problem = Problem::new(AutoDiff(Cubic), vec![0.5], 20).unwrap();
+//! let result = solve(&problem, Method::Ddp.options(), &[0.0; 20], &mut NoObserver).unwrap();
+//! assert!(result.status.converged());
+//! assert!(result.trace.last().unwrap().gradient_norm < 1e-8);
+//! ```
 
 #![warn(missing_docs)]
 
 pub mod derivatives;
+pub mod engine;
 pub mod error;
+pub mod methods;
 pub mod model;
+pub mod observer;
 
-pub use error::ModelError;
+pub use engine::options::{
+    AlphaStart, Curvature, LineSearch, Options, Propagation, Regularization, StepSolver, Stopping,
+};
+pub use engine::trace::{ConvergedBy, IterationRecord, SolveResult, Status, Timings};
+pub use engine::{solve, Solver};
+pub use error::{ModelError, SolverError};
+pub use methods::Method;
+pub use observer::{NoObserver, Observer, VerbosePrinter};
 pub use model::{
     Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives, TerminalDerivatives,
 };

@@ -2,6 +2,7 @@
 
 mod check;
 mod problems;
+mod solve;
 
 use crate::cli::{Cli, Command};
 use crate::error::CliError;
@@ -19,5 +20,35 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
             seed,
             tol,
         } => check::run(out, &problem, &set, stages, random, seed, tol),
+        Command::Solve {
+            problem,
+            method,
+            start,
+            random_start,
+            set,
+            max_iter,
+            regularization,
+            paper_line_search,
+            keep_alpha,
+            step,
+            verbose,
+            json,
+        } => solve::run(
+            out,
+            &solve::Args {
+                problem,
+                method,
+                start,
+                random_start,
+                set,
+                max_iter,
+                regularization,
+                paper_line_search,
+                keep_alpha,
+                step,
+                verbose,
+                json,
+            },
+        ),
     }
 }

@@ -1,0 +1,192 @@
+//! `stagewise solve`: one problem, one method, a table or one JSON object.
+
+use crate::error::CliError;
+use serde::Serialize;
+use stagewise::{
+    AlphaStart, Differentiable, IterationRecord, LineSearch, Method, Observer, Problem, Regularization,
+    SolveResult, Solver, StepSolver, VerbosePrinter,
+};
+use stagewise::derivatives::AdModel;
+use stagewise_problems::{params::parse_overrides, Builtin, Visitor};
+use std::io::Write;
+use std::ops::ControlFlow;
+
+/// The arguments of `solve`.
+pub struct Args {
+    pub problem: String,
+    pub method: String,
+    pub start: Option<usize>,
+    pub random_start: Option<u64>,
+    pub set: Vec<String>,
+    pub max_iter: Option<usize>,
+    pub regularization: Option<String>,
+    pub paper_line_search: bool,
+    pub keep_alpha: bool,
+    pub step: String,
+    pub verbose: bool,
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Record {
+    iteration: usize,
+    cost: f64,
+    new_cost: f64,
+    alpha: f64,
+    predicted_reduction: f64,
+    predicted_reduction_accepted: f64,
+    actual_reduction: f64,
+    line_search_trials: usize,
+    regularization: f64,
+    min_quu_eigenvalue: f64,
+    quu_not_pd: usize,
+    gradient_norm: f64,
+    time_derivatives: f64,
+    time_backward: f64,
+    time_forward: f64,
+}
+
+impl From<&IterationRecord> for Record {
+    fn from(r: &IterationRecord) -> Self {
+        Self {
+            iteration: r.iteration,
+            cost: r.cost,
+            new_cost: r.new_cost,
+            alpha: r.alpha,
+            predicted_reduction: r.predicted_reduction,
+            predicted_reduction_accepted: r.predicted_reduction_accepted,
+            actual_reduction: r.actual_reduction,
+            line_search_trials: r.line_search_trials,
+            regularization: r.regularization,
+            min_quu_eigenvalue: r.min_quu_eigenvalue,
+            quu_not_pd: r.quu_not_pd,
+            gradient_norm: r.gradient_norm,
+            time_derivatives: r.timings.derivatives,
+            time_backward: r.timings.backward,
+            time_forward: r.timings.forward,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Output<'a> {
+    problem: &'a str,
+    method: &'a str,
+    status: &'a str,
+    converged: bool,
+    iterations: usize,
+    cost: f64,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    trace: Vec<Record>,
+    controls: &'a [f64],
+    states: &'a [f64],
+}
+
+/// Prints through a `VerbosePrinter` to stderr when asked.
+struct Printer(Option<VerbosePrinter<std::io::Stderr>>);
+impl Observer for Printer {
+    fn on_iteration(&mut self, r: &IterationRecord) -> ControlFlow<()> {
+        match &mut self.0 {
+            Some(p) => p.on_iteration(r),
+            None => ControlFlow::Continue(()),
+        }
+    }
+}
+
+struct Run {
+    options: stagewise::Options,
+    controls: Vec<f64>,
+    verbose: bool,
+}
+
+impl Visitor for Run {
+    type Output = Result<SolveResult, CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let mut solver = Solver::new(p, self.options, &self.controls).map_err(solver_err)?;
+        let mut printer = Printer(self.verbose.then(|| VerbosePrinter::new(std::io::stderr())));
+        solver.solve(&mut printer).map_err(solver_err)?;
+        Ok(solver.result())
+    }
+}
+
+fn solver_err(e: stagewise::SolverError) -> CliError {
+    CliError::Usage(e.to_string())
+}
+
+pub fn run(out: &mut dyn Write, a: &Args) -> Result<(), CliError> {
+    let method = Method::from_name(&a.method).ok_or_else(|| {
+        CliError::Usage(format!(
+            "unknown method `{}`; methods: ilqr, ddp, sn, mixed, sqp, hybrid",
+            a.method
+        ))
+    })?;
+    let b = Builtin::build(&a.problem, &parse_overrides(&a.set)?)?;
+    let mut options = method.options();
+    if let Some(r) = &a.regularization {
+        options.regularization = Regularization::from_name(r).ok_or_else(|| {
+            CliError::Usage(format!(
+                "unknown regularization `{r}`; choose none, shift, eigen-shift or lm"
+            ))
+        })?;
+    }
+    if a.paper_line_search {
+        options.line_search = LineSearch::paper();
+    }
+    if a.keep_alpha {
+        options.line_search.start = AlphaStart::Last;
+    }
+    if let Some(n) = a.max_iter {
+        options.stopping.max_iterations = n;
+    }
+    options.step = match a.step.as_str() {
+        "riccati" => StepSolver::Riccati,
+        "kkt" => StepSolver::Kkt,
+        s => return Err(CliError::Usage(format!("unknown step `{s}`; choose riccati or kkt"))),
+    };
+    let controls = match (a.start, a.random_start) {
+        (_, Some(seed)) => b.random_start(seed),
+        (k, None) => b.start(k.unwrap_or(1))?,
+    };
+    let r = b.visit(Run {
+        options,
+        controls,
+        verbose: a.verbose,
+    })?;
+    if a.json {
+        let o = Output {
+            problem: b.name(),
+            method: method.name(),
+            status: r.status.name(),
+            converged: r.status.converged(),
+            iterations: r.iterations,
+            cost: r.cost,
+            nx: b.nx(),
+            nu: b.nu(),
+            horizon: b.horizon(),
+            trace: r.trace.iter().map(Record::from).collect(),
+            controls: &r.controls,
+            states: &r.states,
+        };
+        serde_json::to_writer(&mut *out, &o).map_err(|e| CliError::Usage(e.to_string()))?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(out, "{} with {}: {}", b.name(), method.name(), r.status.name())?;
+    writeln!(out, "{}", VerbosePrinter::<Vec<u8>>::HEADER)?;
+    let mut table = VerbosePrinter::new(Vec::new());
+    for rec in &r.trace {
+        let _ = table.on_iteration(rec);
+    }
+    let text = String::from_utf8_lossy(&table_into(table)).into_owned();
+    for line in text.lines().filter(|l| !l.starts_with(" iter")) {
+        writeln!(out, "{line}")?;
+    }
+    writeln!(out, "iterations: {}, cost J = {:.10}", r.iterations, r.cost)?;
+    Ok(())
+}
+
+fn table_into(p: VerbosePrinter<Vec<u8>>) -> Vec<u8> {
+    p.into_inner()
+}

@@ -1,0 +1,912 @@
+//! The Riccati engine: one backward sweep and one forward pass, configured by [`Options`].
+//!
+//! Each iteration at the nominal trajectory `(x̄, ū)`:
+//!
+//! 1. [`Solver::compute_derivatives`]: `f_x, f_u, c_x, c_u, c_xx, c_ux, c_uu` of every stage,
+//!    the terminal derivatives, the costate `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}` and the
+//!    exact gradient `dJ/du_t = c_u + f_u' λ_{t+1}`;
+//! 2. [`Solver::backward_pass`]: from `v_T = C_T,x`, `S_T = C_T,xx`,
+//!
+//!    ```text
+//!    Q_x  = c_x  + f_x' v_{t+1}              Q_u  = c_u  + f_u' v_{t+1}
+//!    Q_xx = c_xx + f_x' S_{t+1} f_x + w·f_xx
+//!    Q_ux = c_ux + f_u' S_{t+1} f_x + w·f_ux
+//!    Q_uu = c_uu + f_u' S_{t+1} f_u + w·f_uu
+//!    k = -Q̃_uu^{-1} Q_u,   K = -Q̃_uu^{-1} Q̃_ux
+//!    v_t = Q_x + K' Q_uu k + K' Q_u + Q_ux' k
+//!    S_t = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K   (symmetrized)
+//!    ```
+//!
+//!    with `w` chosen by [`Curvature`] and `Q̃` the regularized blocks ([`Regularization`]);
+//!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q_uu k`;
+//! 3. [`Solver::try_step`]: the forward pass of [`Propagation`] for a step size `a`;
+//! 4. [`Solver::accept_step`].
+//!
+//! [`Solver::solve`] runs these with the line search and the stopping rules. Everything is
+//! allocated in [`Solver::new`]; an iteration allocates nothing.
+
+pub mod kkt;
+pub(crate) mod linalg;
+pub mod options;
+pub mod trace;
+
+use crate::error::SolverError;
+use crate::model::{DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
+use crate::observer::Observer;
+use crate::Differentiable;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
+use linalg::QuuFactor;
+use options::{AlphaStart, Curvature, Options, Propagation, Regularization, StepSolver};
+use std::time::Instant;
+use trace::{ConvergedBy, IterationRecord, SolveResult, Status};
+
+fn col(v: &[f64]) -> MatRef<'_, f64> {
+    MatRef::from_column_major_slice(v, v.len(), 1)
+}
+fn col_mut(v: &mut [f64]) -> MatMut<'_, f64> {
+    let n = v.len();
+    MatMut::from_column_major_slice_mut(v, n, 1)
+}
+fn mm(dst: MatMut<'_, f64>, accum: Accum, a: MatRef<'_, f64>, b: MatRef<'_, f64>, alpha: f64) {
+    matmul(dst, accum, a, b, alpha, Par::Seq);
+}
+fn symmetrize(mut a: MatMut<'_, f64>) {
+    let n = a.nrows();
+    for j in 0..n {
+        for i in (j + 1)..n {
+            let v = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = v;
+            a[(j, i)] = v;
+        }
+    }
+}
+
+/// Scratch of one stage of the backward sweep.
+struct Sweep {
+    qx: Mat<f64>,
+    qu: Mat<f64>,
+    qxx: Mat<f64>,
+    qux: Mat<f64>,
+    quu: Mat<f64>,
+    quu_r: Mat<f64>,
+    qux_r: Mat<f64>,
+    sfx: Mat<f64>,
+    sfu: Mat<f64>,
+    quu_k: Mat<f64>,
+    quu_kk: Mat<f64>,
+    factor: QuuFactor,
+}
+
+/// Why a backward sweep did not produce a step.
+enum SweepOutcome {
+    Done,
+    /// Levenberg-Marquardt: `Q̃_uu` not positive definite at this stage
+    NotPositiveDefinite,
+    /// `Q_uu` has a non-finite entry: the iterates diverged
+    NonFinite,
+}
+
+/// The solver: a problem, its options and every buffer an iteration needs.
+pub struct Solver<'p, M: Differentiable> {
+    problem: &'p Problem<M>,
+    opts: Options,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    ws: M::Workspace,
+    // the iterate and the candidate
+    xs: Vec<f64>,
+    us: Vec<f64>,
+    stage_costs: Vec<f64>,
+    cost: f64,
+    xs_new: Vec<f64>,
+    us_new: Vec<f64>,
+    stage_costs_new: Vec<f64>,
+    cost_new: f64,
+    // the best iterate
+    xs_best: Vec<f64>,
+    us_best: Vec<f64>,
+    cost_best: f64,
+    // derivatives at the iterate
+    derivs: Vec<StageDerivatives>,
+    hess: Vec<DynamicsHessian>,
+    term: TerminalDerivatives,
+    costate: Vec<f64>,
+    multipliers: Vec<f64>,
+    have_multipliers: bool,
+    gradient_norm: f64,
+    derivatives_fresh: bool,
+    // the QP solution
+    k: Vec<f64>,
+    gains: Vec<Mat<f64>>,
+    v: Vec<f64>,
+    s: Vec<Mat<f64>>,
+    d1: f64,
+    d2: f64,
+    dx: Vec<f64>,
+    dxn: Vec<f64>,
+    du: Vec<f64>,
+    qp_multipliers: Vec<f64>,
+    qp_du: Vec<f64>,
+    sweep: Sweep,
+    kkt: Option<kkt::KktSystem>,
+    // diagnostics of the last sweep
+    min_eig: f64,
+    not_pd: usize,
+    reg_used: f64,
+    sweeps: usize,
+    quu_eigs: Vec<f64>,
+    quu_profile: Option<Vec<f64>>,
+    // state of the iteration
+    mu: f64,
+    mu_delta: f64,
+    alpha_last: f64,
+    gauss_newton_now: bool,
+    iteration: usize,
+    trace: Vec<IterationRecord>,
+    status: Option<Status>,
+}
+
+impl<'p, M: Differentiable> Solver<'p, M> {
+    /// Validates the options and the initial controls (`T*nu`, stage-major), allocates every
+    /// buffer and rolls out the initial trajectory.
+    pub fn new(
+        problem: &'p Problem<M>,
+        options: Options,
+        initial_controls: &[f64],
+    ) -> Result<Self, SolverError> {
+        options.validate()?;
+        problem.check_controls(initial_controls)?;
+        let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+        let mut ws = problem.model().workspace();
+        let mut xs = vec![0.0; (horizon + 1) * nx];
+        let mut stage_costs = vec![0.0; horizon + 1];
+        let cost = problem.rollout_into(initial_controls, &mut xs, &mut stage_costs, &mut ws)?;
+        let mu = match options.regularization {
+            Regularization::LevenbergMarquardt { initial, .. } => initial,
+            _ => 0.0,
+        };
+        let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
+        let max_iter = options.stopping.max_iterations;
+        Ok(Self {
+            problem,
+            opts: options,
+            nx,
+            nu,
+            horizon,
+            ws,
+            xs_new: xs.clone(),
+            xs_best: xs.clone(),
+            xs,
+            us: initial_controls.to_vec(),
+            us_new: initial_controls.to_vec(),
+            us_best: initial_controls.to_vec(),
+            stage_costs_new: stage_costs.clone(),
+            stage_costs,
+            cost,
+            cost_new: cost,
+            cost_best: cost,
+            derivs: (0..horizon).map(|_| StageDerivatives::zeros(nx, nu)).collect(),
+            hess: (0..horizon).map(|_| DynamicsHessian::zeros(nx, nu)).collect(),
+            term: TerminalDerivatives::zeros(nx),
+            costate: vec![0.0; (horizon + 1) * nx],
+            multipliers: vec![0.0; (horizon + 1) * nx],
+            have_multipliers: false,
+            gradient_norm: f64::NAN,
+            derivatives_fresh: false,
+            k: vec![0.0; horizon * nu],
+            gains: (0..horizon).map(|_| Mat::zeros(nu, nx)).collect(),
+            v: vec![0.0; (horizon + 1) * nx],
+            s: (0..=horizon).map(|_| Mat::zeros(nx, nx)).collect(),
+            d1: 0.0,
+            d2: 0.0,
+            dx: vec![0.0; nx],
+            dxn: vec![0.0; nx],
+            du: vec![0.0; nu],
+            qp_multipliers: vec![0.0; (horizon + 1) * nx],
+            qp_du: vec![0.0; horizon * nu],
+            sweep: Sweep {
+                qx: Mat::zeros(nx, 1),
+                qu: Mat::zeros(nu, 1),
+                qxx: Mat::zeros(nx, nx),
+                qux: Mat::zeros(nu, nx),
+                quu: Mat::zeros(nu, nu),
+                quu_r: Mat::zeros(nu, nu),
+                qux_r: Mat::zeros(nu, nx),
+                sfx: Mat::zeros(nx, nx),
+                sfu: Mat::zeros(nx, nu),
+                quu_k: Mat::zeros(nu, 1),
+                quu_kk: Mat::zeros(nu, nx),
+                factor: QuuFactor::new(nu, nx),
+            },
+            kkt,
+            min_eig: f64::NAN,
+            not_pd: 0,
+            reg_used: 0.0,
+            sweeps: 0,
+            quu_eigs: vec![0.0; horizon * nu],
+            quu_profile: None,
+            mu,
+            mu_delta: 1.0,
+            alpha_last: 1.0,
+            gauss_newton_now: options.curvature == Curvature::GaussNewton,
+            iteration: 0,
+            trace: Vec::with_capacity(max_iter + 1),
+            status: None,
+        })
+    }
+
+    /// The options.
+    pub fn options(&self) -> &Options {
+        &self.opts
+    }
+    /// `J` of the current iterate.
+    pub fn cost(&self) -> f64 {
+        self.cost
+    }
+    /// The current states `(T+1)*nx`.
+    pub fn states(&self) -> &[f64] {
+        &self.xs
+    }
+    /// The current controls `T*nu`.
+    pub fn controls(&self) -> &[f64] {
+        &self.us
+    }
+    /// The costate `λ_0..λ_T` (`(T+1)*nx`) of the last [`compute_derivatives`](Self::compute_derivatives).
+    pub fn costate(&self) -> &[f64] {
+        &self.costate
+    }
+    /// `max_t ||c_u + f_u' λ_{t+1}||_∞` of the last [`compute_derivatives`](Self::compute_derivatives).
+    pub fn gradient_norm(&self) -> f64 {
+        self.gradient_norm
+    }
+    /// The exact gradient `dJ/du_t = c_u + f_u' λ_{t+1}` (`T*nu`), into `out`.
+    pub fn gradient(&self, out: &mut [f64]) {
+        let (nx, nu) = (self.nx, self.nu);
+        for t in 0..self.horizon {
+            let g = &mut out[t * nu..(t + 1) * nu];
+            g.copy_from_slice(&self.derivs[t].cu);
+            mm(
+                col_mut(g),
+                Accum::Add,
+                self.derivs[t].fu.transpose(),
+                col(&self.costate[(t + 1) * nx..(t + 2) * nx]),
+                1.0,
+            );
+        }
+    }
+    /// Feedforward `k_t` of the last sweep.
+    pub fn feedforward(&self, t: usize) -> &[f64] {
+        &self.k[t * self.nu..(t + 1) * self.nu]
+    }
+    /// Feedback `K_t` (nu×nx) of the last sweep.
+    pub fn feedback(&self, t: usize) -> MatRef<'_, f64> {
+        self.gains[t].as_ref()
+    }
+    /// Value gradient `v_t` of the last sweep.
+    pub fn value_gradient(&self, t: usize) -> &[f64] {
+        &self.v[t * self.nx..(t + 1) * self.nx]
+    }
+    /// Value Hessian `S_t` of the last sweep.
+    pub fn value_hessian(&self, t: usize) -> MatRef<'_, f64> {
+        self.s[t].as_ref()
+    }
+    /// `(d1, d2)` of the last sweep: `dJ(a) = a d1 + a²/2 d2`.
+    pub fn expected_change_terms(&self) -> (f64, f64) {
+        (self.d1, self.d2)
+    }
+    /// `dJ(a)`.
+    pub fn expected_change(&self, alpha: f64) -> f64 {
+        alpha * self.d1 + 0.5 * alpha * alpha * self.d2
+    }
+    /// The derivatives of stage `t` at the current iterate.
+    pub fn stage_derivatives(&self, t: usize) -> &StageDerivatives {
+        &self.derivs[t]
+    }
+    /// The weights `w_{t+1}` the next sweep uses for stage `t`, if they are known before the
+    /// sweep (costate or multipliers; `None` for Gauss-Newton and DDP).
+    pub fn curvature_weights(&self, t: usize) -> Option<&[f64]> {
+        let nx = self.nx;
+        match self.curvature_now() {
+            Curvature::Costate => Some(&self.costate[(t + 1) * nx..(t + 2) * nx]),
+            Curvature::Multipliers => {
+                let src = if self.have_multipliers { &self.multipliers } else { &self.costate };
+                Some(&src[(t + 1) * nx..(t + 2) * nx])
+            }
+            _ => None,
+        }
+    }
+    /// The multipliers `λ_t = v_t + S_t δx_t` of the last QP solution (`(T+1)*nx`).
+    pub fn qp_multipliers(&self) -> &[f64] {
+        &self.qp_multipliers
+    }
+    /// The control step `δu_t = k_t + K_t δx_t` of the last QP solution along the linearized
+    /// dynamics (`T*nu`): the full (a = 1) step of the QP.
+    pub fn qp_step(&self) -> &[f64] {
+        &self.qp_du
+    }
+
+    fn curvature_now(&self) -> Curvature {
+        if self.gauss_newton_now {
+            Curvature::GaussNewton
+        } else {
+            self.opts.curvature
+        }
+    }
+
+    /// Evaluates every stage's derivatives at the current iterate, the terminal derivatives,
+    /// the costate and the gradient; and, for the costate and multiplier curvatures, the
+    /// contractions `w·f_zz`.
+    pub fn compute_derivatives(&mut self) -> Result<(), SolverError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let model = self.problem.model();
+        let it = self.iteration;
+        for t in 0..self.horizon {
+            let d = &mut self.derivs[t];
+            d.clear();
+            model.derivatives(
+                t,
+                &self.xs[t * nx..(t + 1) * nx],
+                &self.us[t * nu..(t + 1) * nu],
+                d,
+                &mut self.ws,
+            );
+            if let Some(what) = d.first_non_finite() {
+                return Err(SolverError::NonFiniteDerivative { what, stage: t, iteration: it });
+            }
+        }
+        self.term.clear();
+        model.terminal_derivatives(&self.xs[self.horizon * nx..], &mut self.term, &mut self.ws);
+        if let Some(what) = self.term.first_non_finite() {
+            return Err(SolverError::NonFiniteDerivative { what, stage: self.horizon, iteration: it });
+        }
+        // costate and gradient
+        let t_end = self.horizon;
+        self.costate[t_end * nx..].copy_from_slice(&self.term.x);
+        let mut gmax = 0.0f64;
+        for t in (0..t_end).rev() {
+            let (lo, hi) = self.costate.split_at_mut((t + 1) * nx);
+            let lam_next = &hi[..nx];
+            let lam = &mut lo[t * nx..];
+            lam.copy_from_slice(&self.derivs[t].cx);
+            mm(col_mut(lam), Accum::Add, self.derivs[t].fx.transpose(), col(lam_next), 1.0);
+            self.du.copy_from_slice(&self.derivs[t].cu);
+            mm(col_mut(&mut self.du), Accum::Add, self.derivs[t].fu.transpose(), col(lam_next), 1.0);
+            gmax = self.du.iter().fold(gmax, |a, g| a.max(g.abs()));
+        }
+        self.gradient_norm = gmax;
+        // contractions known before the sweep
+        if matches!(self.curvature_now(), Curvature::Costate | Curvature::Multipliers) {
+            let src = if self.curvature_now() == Curvature::Multipliers && self.have_multipliers {
+                &self.multipliers
+            } else {
+                &self.costate
+            };
+            for t in 0..self.horizon {
+                let h = &mut self.hess[t];
+                h.clear();
+                model.dynamics_hessian(
+                    t,
+                    &self.xs[t * nx..(t + 1) * nx],
+                    &self.us[t * nu..(t + 1) * nu],
+                    &src[(t + 1) * nx..(t + 2) * nx],
+                    h,
+                    &mut self.ws,
+                );
+                if let Some(what) = h.first_non_finite() {
+                    return Err(SolverError::NonFiniteDerivative { what, stage: t, iteration: it });
+                }
+            }
+        }
+        self.derivatives_fresh = true;
+        Ok(())
+    }
+
+    /// Computes the QP step: the backward Riccati sweep (with the Levenberg-Marquardt retries
+    /// it needs) or, for [`StepSolver::Kkt`], the sparse KKT solve. `Ok(None)` when a step was
+    /// computed, `Ok(Some(status))` when it could not be (μ limit, divergence).
+    pub fn backward_pass(&mut self) -> Result<Option<Status>, SolverError> {
+        self.sweeps = 0;
+        if self.opts.step == StepSolver::Kkt {
+            self.sweeps = 1;
+            return self.kkt_step().map(|_| None);
+        }
+        loop {
+            self.sweeps += 1;
+            match self.sweep()? {
+                SweepOutcome::Done => return Ok(None),
+                SweepOutcome::NonFinite => return Ok(Some(Status::Diverged)),
+                SweepOutcome::NotPositiveDefinite => {
+                    if !self.increase_mu() {
+                        return Ok(Some(Status::RegularizationLimit));
+                    }
+                }
+            }
+        }
+    }
+
+    fn increase_mu(&mut self) -> bool {
+        if let Regularization::LevenbergMarquardt { min, max, factor, .. } = self.opts.regularization {
+            self.mu_delta = (self.mu_delta * factor).max(factor);
+            self.mu = (self.mu * self.mu_delta).max(min);
+            self.mu <= max
+        } else {
+            false
+        }
+    }
+
+    fn decrease_mu(&mut self) {
+        if let Regularization::LevenbergMarquardt { min, factor, .. } = self.opts.regularization {
+            self.mu_delta = (self.mu_delta / factor).min(1.0 / factor);
+            self.mu *= self.mu_delta;
+            if self.mu < min {
+                self.mu = 0.0;
+            }
+        }
+    }
+
+    fn sweep(&mut self) -> Result<SweepOutcome, SolverError> {
+        let (nx, nu, t_end) = (self.nx, self.nu, self.horizon);
+        let curvature = self.curvature_now();
+        let record_eigs = self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
+        let it = self.iteration;
+        self.v[t_end * nx..].copy_from_slice(&self.term.x);
+        self.s[t_end].copy_from(&self.term.xx);
+        self.d1 = 0.0;
+        self.d2 = 0.0;
+        self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
+        self.not_pd = 0;
+        self.reg_used = match self.opts.regularization {
+            Regularization::LevenbergMarquardt { .. } => self.mu,
+            _ => 0.0,
+        };
+        for t in (0..t_end).rev() {
+            let d = &self.derivs[t];
+            let sw = &mut self.sweep;
+            let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
+            let v_next = &v_hi[..nx];
+            let (s_lo, s_hi) = self.s.split_at_mut(t + 1);
+            let s_next = &s_hi[0];
+            // DDP: w = v_{t+1}, evaluated now
+            if curvature == Curvature::ValueGradient {
+                let h = &mut self.hess[t];
+                h.clear();
+                self.problem.model().dynamics_hessian(
+                    t,
+                    &self.xs[t * nx..(t + 1) * nx],
+                    &self.us[t * nu..(t + 1) * nu],
+                    v_next,
+                    h,
+                    &mut self.ws,
+                );
+                if let Some(what) = h.first_non_finite() {
+                    return Err(SolverError::NonFiniteDerivative { what, stage: t, iteration: it });
+                }
+            }
+            // Q_x, Q_u
+            sw.qx.col_as_slice_mut(0).copy_from_slice(&d.cx);
+            mm(sw.qx.as_mut(), Accum::Add, d.fx.transpose(), col(v_next), 1.0);
+            sw.qu.col_as_slice_mut(0).copy_from_slice(&d.cu);
+            mm(sw.qu.as_mut(), Accum::Add, d.fu.transpose(), col(v_next), 1.0);
+            // S f_x, S f_u
+            mm(sw.sfx.as_mut(), Accum::Replace, s_next.as_ref(), d.fx.as_ref(), 1.0);
+            mm(sw.sfu.as_mut(), Accum::Replace, s_next.as_ref(), d.fu.as_ref(), 1.0);
+            sw.qxx.copy_from(&d.cxx);
+            mm(sw.qxx.as_mut(), Accum::Add, d.fx.transpose(), sw.sfx.as_ref(), 1.0);
+            sw.qux.copy_from(&d.cux);
+            mm(sw.qux.as_mut(), Accum::Add, d.fu.transpose(), sw.sfx.as_ref(), 1.0);
+            sw.quu.copy_from(&d.cuu);
+            mm(sw.quu.as_mut(), Accum::Add, d.fu.transpose(), sw.sfu.as_ref(), 1.0);
+            if curvature != Curvature::GaussNewton {
+                let h = &self.hess[t];
+                sw.qxx += &h.xx;
+                sw.qux += &h.ux;
+                sw.quu += &h.uu;
+            }
+            symmetrize(sw.qxx.as_mut());
+            symmetrize(sw.quu.as_mut());
+            if (0..nu).any(|j| sw.quu.col_as_slice(j).iter().any(|v| !v.is_finite())) {
+                return Ok(SweepOutcome::NonFinite);
+            }
+            // diagnostics on the unregularized Q_uu
+            let lmin = if record_eigs {
+                let l = sw.factor.eigen(sw.quu.as_ref(), false);
+                for i in 0..nu {
+                    self.quu_eigs[t * nu + i] = sw.factor.evals[(i, 0)];
+                }
+                self.min_eig = self.min_eig.min(l);
+                if !(l > 0.0) {
+                    self.not_pd += 1;
+                }
+                l
+            } else {
+                if !sw.factor.cholesky(sw.quu.as_ref()) {
+                    self.not_pd += 1;
+                }
+                f64::NAN
+            };
+            // regularized blocks and the factorization
+            sw.quu_r.copy_from(&sw.quu);
+            sw.qux_r.copy_from(&sw.qux);
+            match self.opts.regularization {
+                Regularization::LevenbergMarquardt { .. } => {
+                    if self.mu > 0.0 {
+                        mm(sw.quu_r.as_mut(), Accum::Add, d.fu.transpose(), d.fu.as_ref(), self.mu);
+                        mm(sw.qux_r.as_mut(), Accum::Add, d.fu.transpose(), d.fx.as_ref(), self.mu);
+                    }
+                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                        return Ok(SweepOutcome::NotPositiveDefinite);
+                    }
+                }
+                Regularization::None => {
+                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                        sw.factor.eigen(sw.quu_r.as_ref(), true);
+                        let (mut amin, mut amax) = (f64::INFINITY, 0.0f64);
+                        for i in 0..nu {
+                            let a = sw.factor.evals[(i, 0)].abs();
+                            amin = amin.min(a);
+                            amax = amax.max(a);
+                        }
+                        if !(amin > 1e-13 * amax.max(1.0)) {
+                            return Err(SolverError::SingularQuu {
+                                stage: t,
+                                iteration: it,
+                                min_abs_eigenvalue: amin,
+                            });
+                        }
+                        sw.factor.use_eigen();
+                    }
+                }
+                Regularization::ShiftIfIndefinite { margin } => {
+                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                        let l = if lmin.is_nan() { sw.factor.eigen(sw.quu.as_ref(), false) } else { lmin };
+                        let beta = (-l).max(0.0) + margin;
+                        for i in 0..nu {
+                            sw.quu_r[(i, i)] += beta;
+                        }
+                        self.reg_used = self.reg_used.max(beta);
+                        if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                            // rounding: shift by the margin once more
+                            for i in 0..nu {
+                                sw.quu_r[(i, i)] += margin.max(1e-12 * beta);
+                            }
+                            if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                                return Err(SolverError::SingularQuu {
+                                    stage: t,
+                                    iteration: it,
+                                    min_abs_eigenvalue: l.abs(),
+                                });
+                            }
+                        }
+                    }
+                }
+                Regularization::EigenShift { delta } => {
+                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                        sw.factor.eigen(sw.quu_r.as_ref(), true);
+                        for i in 0..nu {
+                            let l = sw.factor.evals[(i, 0)];
+                            let lm = l.abs().max(delta);
+                            self.reg_used = self.reg_used.max(lm - l);
+                            sw.factor.evals[(i, 0)] = lm;
+                        }
+                        sw.factor.use_eigen();
+                    }
+                }
+            }
+            // gains
+            let kt = &mut self.k[t * nu..(t + 1) * nu];
+            sw.factor.solve_neg(sw.qu.as_ref(), col_mut(kt));
+            sw.factor.solve_neg(sw.qux_r.as_ref(), self.gains[t].as_mut());
+            let gk = &self.gains[t];
+            // value function with the unregularized blocks
+            mm(sw.quu_k.as_mut(), Accum::Replace, sw.quu.as_ref(), col(kt), 1.0);
+            let kt_ref: &[f64] = kt;
+            self.d1 += kt_ref.iter().zip(sw.qu.col_as_slice(0)).map(|(a, b)| a * b).sum::<f64>();
+            self.d2 += kt_ref.iter().zip(sw.quu_k.col_as_slice(0)).map(|(a, b)| a * b).sum::<f64>();
+            let vt = &mut v_lo[t * nx..];
+            vt.copy_from_slice(sw.qx.col_as_slice(0));
+            for (q, a) in sw.quu_k.col_as_slice_mut(0).iter_mut().zip(sw.qu.col_as_slice(0)) {
+                *q += a; // Q_uu k + Q_u
+            }
+            mm(col_mut(vt), Accum::Add, gk.transpose(), sw.quu_k.as_ref(), 1.0);
+            mm(col_mut(vt), Accum::Add, sw.qux.transpose(), col(kt_ref), 1.0);
+            let st = &mut s_lo[t];
+            st.copy_from(&sw.qxx);
+            mm(sw.quu_kk.as_mut(), Accum::Replace, sw.quu.as_ref(), gk.as_ref(), 1.0);
+            mm(st.as_mut(), Accum::Add, gk.transpose(), sw.quu_kk.as_ref(), 1.0);
+            mm(st.as_mut(), Accum::Add, gk.transpose(), sw.qux.as_ref(), 1.0);
+            mm(st.as_mut(), Accum::Add, sw.qux.transpose(), gk.as_ref(), 1.0);
+            symmetrize(st.as_mut());
+        }
+        if self.opts.quu_profile_iteration == Some(self.iteration) && self.quu_profile.is_none() {
+            // allocation outside the steady state: only at the requested iteration
+            self.quu_profile = Some(self.quu_eigs.clone());
+        }
+        self.compute_qp_multipliers();
+        Ok(SweepOutcome::Done)
+    }
+
+    /// `λ_t = v_t + S_t δx_t` along the linear propagation of the full step.
+    fn compute_qp_multipliers(&mut self) {
+        let (nx, nu) = (self.nx, self.nu);
+        self.dx.fill(0.0);
+        for t in 0..self.horizon {
+            let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
+            lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
+            mm(col_mut(lam), Accum::Add, self.s[t].as_ref(), col(&self.dx), 1.0);
+            // δu = k + K δx ; δx' = f_x δx + f_u δu
+            self.du.copy_from_slice(&self.k[t * nu..(t + 1) * nu]);
+            mm(col_mut(&mut self.du), Accum::Add, self.gains[t].as_ref(), col(&self.dx), 1.0);
+            self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
+            let d = &self.derivs[t];
+            mm(col_mut(&mut self.dxn), Accum::Replace, d.fx.as_ref(), col(&self.dx), 1.0);
+            mm(col_mut(&mut self.dxn), Accum::Add, d.fu.as_ref(), col(&self.du), 1.0);
+            std::mem::swap(&mut self.dx, &mut self.dxn);
+        }
+        let t = self.horizon;
+        let lam = &mut self.qp_multipliers[t * nx..];
+        lam.copy_from_slice(&self.v[t * nx..]);
+        mm(col_mut(lam), Accum::Add, self.s[t].as_ref(), col(&self.dx), 1.0);
+    }
+
+    fn kkt_step(&mut self) -> Result<(), SolverError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let weights = if self.have_multipliers { &self.multipliers } else { &self.costate };
+        let _ = weights;
+        let kkt = self.kkt.as_mut().expect("allocated for StepSolver::Kkt");
+        let use_hess = self.opts.curvature != Curvature::GaussNewton && !self.gauss_newton_now;
+        let hess = if use_hess { Some(&self.hess[..]) } else { None };
+        let (d1, d2) = kkt
+            .solve(&self.derivs, hess, &self.term)
+            .map_err(|_| SolverError::SingularKkt { iteration: self.iteration })?;
+        self.d1 = d1;
+        self.d2 = d2;
+        for t in 0..self.horizon {
+            self.k[t * nu..(t + 1) * nu].copy_from_slice(kkt.du(t));
+            self.gains[t].as_mut().fill(0.0);
+        }
+        self.qp_du.copy_from_slice(&self.k);
+        for t in 0..=self.horizon {
+            self.qp_multipliers[t * nx..(t + 1) * nx].copy_from_slice(kkt.lambda(t));
+        }
+        self.min_eig = f64::NAN;
+        self.not_pd = 0;
+        self.reg_used = 0.0;
+        Ok(())
+    }
+
+    /// The forward pass for step size `a` into the candidate; returns its cost (`+inf` if the
+    /// rollout left the finite numbers).
+    pub fn try_step(&mut self, alpha: f64) -> f64 {
+        let (nx, nu) = (self.nx, self.nu);
+        let model = self.problem.model();
+        self.xs_new[..nx].copy_from_slice(self.problem.x0());
+        self.dx.fill(0.0);
+        let mut total = 0.0;
+        for t in 0..self.horizon {
+            if self.opts.propagation == Propagation::Nonlinear {
+                for i in 0..nx {
+                    self.dx[i] = self.xs_new[t * nx + i] - self.xs[t * nx + i];
+                }
+            }
+            // δu = a k + K δx
+            for i in 0..nu {
+                self.du[i] = alpha * self.k[t * nu + i];
+            }
+            mm(col_mut(&mut self.du), Accum::Add, self.gains[t].as_ref(), col(&self.dx), 1.0);
+            for i in 0..nu {
+                self.us_new[t * nu + i] = self.us[t * nu + i] + self.du[i];
+            }
+            if self.opts.propagation == Propagation::Linear {
+                let d = &self.derivs[t];
+                mm(col_mut(&mut self.dxn), Accum::Replace, d.fx.as_ref(), col(&self.dx), 1.0);
+                mm(col_mut(&mut self.dxn), Accum::Add, d.fu.as_ref(), col(&self.du), 1.0);
+                std::mem::swap(&mut self.dx, &mut self.dxn);
+            }
+            let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
+            let c = model.step(
+                t,
+                &head[t * nx..],
+                &self.us_new[t * nu..(t + 1) * nu],
+                &mut tail[..nx],
+                &mut self.ws,
+            );
+            self.stage_costs_new[t] = c;
+            total += c;
+            if !total.is_finite() || tail[..nx].iter().any(|v| !v.is_finite()) {
+                self.cost_new = f64::INFINITY;
+                return self.cost_new;
+            }
+        }
+        let ct = model.terminal_cost(&self.xs_new[self.horizon * nx..], &mut self.ws);
+        self.stage_costs_new[self.horizon] = ct;
+        total += ct;
+        self.cost_new = if total.is_finite() { total } else { f64::INFINITY };
+        self.cost_new
+    }
+
+    /// Makes the candidate of the last [`try_step`](Self::try_step) (taken with step `alpha`)
+    /// the iterate; carries the QP multipliers for Newton-SQP (`λ ← λ + a (λ^QP - λ)`).
+    pub fn accept_step(&mut self, alpha: f64) {
+        if self.opts.curvature == Curvature::Multipliers {
+            if !self.have_multipliers {
+                self.multipliers.copy_from_slice(&self.costate);
+                self.have_multipliers = true;
+            }
+            for (m, q) in self.multipliers.iter_mut().zip(&self.qp_multipliers) {
+                *m += alpha * (q - *m);
+            }
+        }
+        std::mem::swap(&mut self.xs, &mut self.xs_new);
+        std::mem::swap(&mut self.us, &mut self.us_new);
+        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
+        self.cost = self.cost_new;
+        if self.cost < self.cost_best {
+            self.cost_best = self.cost;
+            self.xs_best.copy_from_slice(&self.xs);
+            self.us_best.copy_from_slice(&self.us);
+        }
+        self.derivatives_fresh = false;
+    }
+
+    fn finish(&mut self, status: Status, record: IterationRecord, observer: &mut dyn Observer) -> Status {
+        self.trace.push(record);
+        let _ = observer.on_iteration(&record);
+        self.status = Some(status);
+        status
+    }
+
+    /// Runs iterations until a stopping rule fires. Errors only for model failures and, with
+    /// [`Regularization::None`], a singular `Q_uu`; every numerical outcome is the status.
+    pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
+        let start = Instant::now();
+        let stop = self.opts.stopping;
+        let ls = self.opts.line_search;
+        loop {
+            if self.iteration >= stop.max_iterations {
+                self.status = Some(Status::MaxIterations);
+                return Ok(Status::MaxIterations);
+            }
+            if let Some(limit) = stop.time_limit {
+                if start.elapsed().as_secs_f64() >= limit {
+                    self.status = Some(Status::TimeLimit);
+                    return Ok(Status::TimeLimit);
+                }
+            }
+            let mut rec = IterationRecord::new(self.iteration, self.cost);
+            rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
+            let t0 = Instant::now();
+            if !self.derivatives_fresh {
+                self.compute_derivatives()?;
+            }
+            rec.gradient_norm = self.gradient_norm;
+            let t1 = Instant::now();
+            rec.timings.derivatives = (t1 - t0).as_secs_f64();
+            let failed = self.backward_pass()?;
+            rec.timings.backward = t1.elapsed().as_secs_f64();
+            rec.backward_sweeps = self.sweeps;
+            if let Some(status) = failed {
+                rec.regularization = self.mu;
+                return Ok(self.finish(status, rec, observer));
+            }
+            rec.regularization = self.reg_used;
+            rec.min_quu_eigenvalue = self.min_eig;
+            rec.quu_not_pd = self.not_pd;
+            rec.predicted_reduction = self.expected_change(1.0);
+            let scale = self.cost.abs().max(1.0);
+            if self.gradient_norm <= stop.gradient_tol {
+                return Ok(self.finish(Status::Converged(ConvergedBy::Gradient), rec, observer));
+            }
+            if rec.predicted_reduction.abs() <= stop.predicted_tol * scale {
+                return Ok(self.finish(Status::Converged(ConvergedBy::PredictedReduction), rec, observer));
+            }
+            // line search
+            let t2 = Instant::now();
+            let mut alpha = match ls.start {
+                AlphaStart::One => 1.0,
+                AlphaStart::Last => self.alpha_last,
+            };
+            let mut accepted = None;
+            while alpha >= ls.min_alpha {
+                rec.line_search_trials += 1;
+                let j = self.try_step(alpha);
+                let actual = j - self.cost;
+                let pred = self.expected_change(alpha);
+                let ratio = actual / pred;
+                let ok = j.is_finite()
+                    && ratio >= ls.accept_ratio
+                    && (!ls.require_decrease || actual < 0.0);
+                if ok {
+                    accepted = Some((alpha, actual, pred));
+                    break;
+                }
+                alpha *= ls.factor;
+            }
+            rec.timings.forward = t2.elapsed().as_secs_f64();
+            let Some((alpha, actual, pred)) = accepted else {
+                // Levenberg-Marquardt: more regularization and another sweep at this iterate
+                // (the KKT step has no regularization to increase)
+                if matches!(self.opts.regularization, Regularization::LevenbergMarquardt { .. })
+                    && self.opts.step == StepSolver::Riccati
+                {
+                    if self.increase_mu() {
+                        self.trace.push(rec);
+                        self.iteration += 1;
+                        if observer.on_iteration(&rec).is_break() {
+                            self.status = Some(Status::StoppedByObserver);
+                            return Ok(Status::StoppedByObserver);
+                        }
+                        continue;
+                    }
+                    return Ok(self.finish(Status::RegularizationLimit, rec, observer));
+                }
+                return Ok(self.finish(Status::LineSearchFailed, rec, observer));
+            };
+            let old = self.cost;
+            self.accept_step(alpha);
+            self.decrease_mu();
+            self.alpha_last = alpha;
+            rec.alpha = alpha;
+            rec.actual_reduction = actual;
+            rec.predicted_reduction_accepted = pred;
+            rec.new_cost = self.cost;
+            if let Some(threshold) = self.opts.switch_to_gauss_newton_below {
+                if alpha < threshold {
+                    self.gauss_newton_now = true;
+                }
+            }
+            self.trace.push(rec);
+            self.iteration += 1;
+            if observer.on_iteration(&rec).is_break() {
+                self.status = Some(Status::StoppedByObserver);
+                return Ok(Status::StoppedByObserver);
+            }
+            if (old - self.cost).abs() <= stop.cost_change_tol * old.abs().max(1.0) {
+                self.status = Some(Status::Converged(ConvergedBy::CostChange));
+                return Ok(Status::Converged(ConvergedBy::CostChange));
+            }
+        }
+    }
+
+    /// The trace so far.
+    pub fn trace(&self) -> &[IterationRecord] {
+        &self.trace
+    }
+
+    /// The result: the best iterate (lowest cost seen on the accepted trajectory), the gains
+    /// of the last backward sweep and the trace. Allocates.
+    pub fn result(&self) -> SolveResult {
+        let (nx, nu) = (self.nx, self.nu);
+        let mut feedback = Vec::with_capacity(self.horizon * nu * nx);
+        for g in &self.gains {
+            for j in 0..nx {
+                feedback.extend_from_slice(g.col_as_slice(j));
+            }
+        }
+        SolveResult {
+            status: self.status.unwrap_or(Status::MaxIterations),
+            iterations: self.iteration,
+            cost: self.cost_best,
+            states: self.xs_best.clone(),
+            controls: self.us_best.clone(),
+            feedback,
+            feedforward: self.k.clone(),
+            trace: self.trace.clone(),
+            quu_profile: self.quu_profile.clone(),
+        }
+    }
+}
+
+/// Solves `problem` from `initial_controls` with `options`: [`Solver::new`], then
+/// [`Solver::solve`], then [`Solver::result`].
+pub fn solve<M: Differentiable>(
+    problem: &Problem<M>,
+    options: Options,
+    initial_controls: &[f64],
+    observer: &mut dyn Observer,
+) -> Result<SolveResult, SolverError> {
+    let mut solver = Solver::new(problem, options, initial_controls)?;
+    solver.solve(observer)?;
+    Ok(solver.result())
+}

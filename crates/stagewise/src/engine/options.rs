@@ -1,0 +1,272 @@
+//! The engine's configuration: a method is a choice of curvature source, forward propagation,
+//! regularization, line search and stopping rules.
+
+use crate::error::SolverError;
+
+/// Which second-order dynamics term enters the Q-function: the weight vector `w_{t+1}` of
+/// `w·f_xx`, `w·f_ux`, `w·f_uu` in
+/// `Q_xx = c_xx + f_x' S f_x + w·f_xx` (likewise `Q_ux`, `Q_uu`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Curvature {
+    /// `w = 0`: Gauss-Newton (iLQR).
+    GaussNewton,
+    /// `w = v_{t+1}`, the value gradient of this backward sweep (DDP).
+    ValueGradient,
+    /// `w = λ_{t+1}`, the costate of the nominal trajectory:
+    /// `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}` (Stagewise Newton, Mixed).
+    Costate,
+    /// `w` = the multipliers of the previous QP solution, `λ_t = v_t + S_t δx_t`; the costate on
+    /// the first iteration (Newton-SQP).
+    Multipliers,
+}
+
+/// How the forward pass propagates the state perturbation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Propagation {
+    /// `u_t = ū_t + a k_t + K_t (x_t - x̄_t)`, `x_{t+1} = f(x_t, u_t)` (iLQR, DDP, Mixed).
+    Nonlinear,
+    /// `δu_t = a k_t + K_t δx̂_t`, `δx̂_{t+1} = f_x δx̂_t + f_u δu_t`; then the new controls
+    /// are rolled out through the true dynamics (Stagewise Newton, Newton-SQP).
+    Linear,
+}
+
+/// How `Q_uu` is made invertible (and the step a descent direction).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Regularization {
+    /// None (the paper's unregularized runs). If `Q_uu` is indefinite but invertible the step is
+    /// still computed (through its eigendecomposition) and the trace records it; a singular
+    /// `Q_uu` is an error naming stage and iteration.
+    None,
+    /// `Q_uu + β I` only where `Q_uu` is not positive definite, `β = -λ_min(Q_uu) + margin`
+    /// (the paper's iLQR setting for Test Problem 4).
+    ShiftIfIndefinite {
+        /// added to `-λ_min`
+        margin: f64,
+    },
+    /// Eigenvalue modification for DDP: `Q_uu = V diag(λ) V'` is replaced by
+    /// `V diag(max(|λ_i|, δ)) V'` where `Q_uu` is not positive definite (a per-stage shift of
+    /// the offending eigenvalues in the spirit of Liao & Shoemaker's shift schemes).
+    EigenShift {
+        /// smallest eigenvalue kept
+        delta: f64,
+    },
+    /// Adaptive Levenberg-Marquardt on the value Hessian (Tassa, Erez & Todorov 2012):
+    /// `Q̃_uu = Q_uu + μ f_u'f_u`, `Q̃_ux = Q_ux + μ f_u'f_x` in the gains; μ grows by a factor
+    /// that itself grows (`Δ ← max(Δ0, Δ Δ0)`, `μ ← max(μ_min, μ Δ)`) when a backward sweep
+    /// meets a non-positive-definite `Q̃_uu` or the line search fails, and shrinks
+    /// (`Δ ← min(1/Δ0, Δ/Δ0)`, `μ ← μ Δ`, 0 below μ_min) after an accepted step.
+    LevenbergMarquardt {
+        /// μ at the start
+        initial: f64,
+        /// below this μ is 0
+        min: f64,
+        /// above this the iteration fails (status `RegularizationLimit`)
+        max: f64,
+        /// Δ0 > 1
+        factor: f64,
+    },
+}
+
+impl Regularization {
+    /// The robust default: Levenberg-Marquardt starting at 0 (so a problem that needs none
+    /// gets none), `μ_min = 1e-6`, `μ_max = 1e10`, `Δ0 = 1.6`.
+    pub const fn levenberg_marquardt() -> Self {
+        Regularization::LevenbergMarquardt {
+            initial: 0.0,
+            min: 1e-6,
+            max: 1e10,
+            factor: 1.6,
+        }
+    }
+
+    /// Parses the CLI names `none`, `shift`, `eigen-shift`, `lm`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Some(match name {
+            "none" => Regularization::None,
+            "shift" | "shift-if-indefinite" => Regularization::ShiftIfIndefinite { margin: 1e-6 },
+            "eigen-shift" => Regularization::EigenShift { delta: 1e-6 },
+            "lm" | "levenberg-marquardt" => Self::levenberg_marquardt(),
+            _ => return None,
+        })
+    }
+}
+
+/// Where each iteration's backtracking starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AlphaStart {
+    /// At `a = 1` every iteration.
+    One,
+    /// At the step size accepted last (the "cooling" the paper plots).
+    Last,
+}
+
+/// Backtracking on the step size `a`: `a = a0, a0 ρ, a0 ρ², ...` while `a >= min_alpha`,
+/// accepting the first `a` with `(J(a) - J) / dJ(a) >= accept_ratio` where
+/// `dJ(a) = a d1 + a²/2 d2` is the predicted change, and, if `require_decrease`, `J(a) < J`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineSearch {
+    /// ρ in (0, 1), default 1/2
+    pub factor: f64,
+    /// smallest step tried, default 1e-8
+    pub min_alpha: f64,
+    /// threshold on actual/predicted, default 1e-4; the paper's rule is 0
+    pub accept_ratio: f64,
+    /// also require a cost decrease (default true; the paper's unregularized runs: false)
+    pub require_decrease: bool,
+    /// start each iteration at 1 (default) or at the last accepted `a`
+    pub start: AlphaStart,
+}
+
+impl Default for LineSearch {
+    fn default() -> Self {
+        Self {
+            factor: 0.5,
+            min_alpha: 1e-8,
+            accept_ratio: 1e-4,
+            require_decrease: true,
+            start: AlphaStart::One,
+        }
+    }
+}
+
+impl LineSearch {
+    /// The paper's rule: reduce `a` while the ratio of actual to predicted change is below 0.
+    pub fn paper() -> Self {
+        Self {
+            accept_ratio: 0.0,
+            require_decrease: false,
+            ..Self::default()
+        }
+    }
+}
+
+/// Stopping rules; every one is checked each iteration and the one that fired is reported.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stopping {
+    /// iteration limit (default 500)
+    pub max_iterations: usize,
+    /// converged when `max_t ||c_u + f_u' λ_{t+1}||_∞ <= gradient_tol` (default 1e-8)
+    pub gradient_tol: f64,
+    /// converged when `|dJ(1)| <= predicted_tol · max(1, |J|)` (default 1e-12)
+    pub predicted_tol: f64,
+    /// converged when an accepted step changes J by at most `cost_change_tol · max(1, |J|)`
+    /// (default 1e-12)
+    pub cost_change_tol: f64,
+    /// optional wall-clock limit in seconds
+    pub time_limit: Option<f64>,
+}
+
+impl Default for Stopping {
+    fn default() -> Self {
+        Self {
+            max_iterations: 500,
+            gradient_tol: 1e-8,
+            predicted_tol: 1e-12,
+            cost_change_tol: 1e-12,
+            time_limit: None,
+        }
+    }
+}
+
+/// How the QP step is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepSolver {
+    /// The backward Riccati sweep, O(T).
+    Riccati,
+    /// The direct sparse KKT solve of the same QP, the (m+2n)T system (only with
+    /// [`Propagation::Linear`]).
+    Kkt,
+}
+
+/// Everything the engine is configured by. Methods are presets of this
+/// ([`crate::Method::options`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Options {
+    /// the second-order dynamics term
+    pub curvature: Curvature,
+    /// the forward pass
+    pub propagation: Propagation,
+    /// regularization of `Q_uu`
+    pub regularization: Regularization,
+    /// the line search
+    pub line_search: LineSearch,
+    /// the stopping rules
+    pub stopping: Stopping,
+    /// Hybrid: switch to Gauss-Newton curvature for good once an accepted step size is below
+    /// this threshold
+    pub switch_to_gauss_newton_below: Option<f64>,
+    /// Riccati sweep or sparse KKT solve
+    pub step: StepSolver,
+    /// record the minimum eigenvalue of `Q_uu` over stages every iteration (costs an
+    /// eigenvalue decomposition of each `Q_uu`; default true)
+    pub quu_eigenvalues: bool,
+    /// record every stage's `Q_uu` eigenvalues at this iteration (the paper's Q_uu profile)
+    pub quu_profile_iteration: Option<usize>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        crate::Method::Ilqr.options()
+    }
+}
+
+impl Options {
+    /// Checks every setting; the error names the field.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        let bad = |field: &'static str, reason: String| Err(SolverError::InvalidOption { field, reason });
+        let ls = &self.line_search;
+        if !(ls.factor > 0.0 && ls.factor < 1.0) {
+            return bad("line_search.factor", format!("must be in (0, 1), got {}", ls.factor));
+        }
+        if !(ls.min_alpha > 0.0 && ls.min_alpha <= 1.0) {
+            return bad("line_search.min_alpha", format!("must be in (0, 1], got {}", ls.min_alpha));
+        }
+        if !ls.accept_ratio.is_finite() {
+            return bad("line_search.accept_ratio", "must be finite".into());
+        }
+        let st = &self.stopping;
+        for (field, v) in [
+            ("stopping.gradient_tol", st.gradient_tol),
+            ("stopping.predicted_tol", st.predicted_tol),
+            ("stopping.cost_change_tol", st.cost_change_tol),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(field, format!("must be finite and >= 0, got {v}"));
+            }
+        }
+        if let Some(t) = st.time_limit {
+            if !(t > 0.0) {
+                return bad("stopping.time_limit", format!("must be > 0, got {t}"));
+            }
+        }
+        match self.regularization {
+            Regularization::ShiftIfIndefinite { margin } if !(margin > 0.0 && margin.is_finite()) => {
+                return bad("regularization.margin", format!("must be > 0, got {margin}"));
+            }
+            Regularization::EigenShift { delta } if !(delta > 0.0 && delta.is_finite()) => {
+                return bad("regularization.delta", format!("must be > 0, got {delta}"));
+            }
+            Regularization::LevenbergMarquardt { initial, min, max, factor } => {
+                if !(factor > 1.0 && factor.is_finite()) {
+                    return bad("regularization.factor", format!("must be > 1, got {factor}"));
+                }
+                if !(min > 0.0 && max > min && max.is_finite() && initial >= 0.0 && initial <= max) {
+                    return bad(
+                        "regularization",
+                        format!("need 0 < min < max < inf and 0 <= initial <= max, got initial={initial}, min={min}, max={max}"),
+                    );
+                }
+            }
+            _ => {}
+        }
+        if self.step == StepSolver::Kkt && self.propagation != Propagation::Linear {
+            return bad("step", "the KKT step needs the linear forward propagation".into());
+        }
+        if let Some(a) = self.switch_to_gauss_newton_below {
+            if !(a > 0.0 && a <= 1.0) {
+                return bad("switch_to_gauss_newton_below", format!("must be in (0, 1], got {a}"));
+            }
+        }
+        Ok(())
+    }
+}
