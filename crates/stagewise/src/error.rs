@@ -106,8 +106,8 @@ pub enum SolverError {
         /// solver iteration
         iteration: usize,
     },
-    /// Unregularized: `Q_uu` is singular, no step exists.
-    #[error("Q_uu is singular at stage {stage}, iteration {iteration} (smallest |eigenvalue| {min_abs_eigenvalue:e}); use a regularization")]
+    /// Unregularized: `Q_uu` is singular (to rounding), no step exists.
+    #[error("Q_uu is singular at stage {stage}, iteration {iteration} (|eigenvalues| from {min_abs_eigenvalue:e} to {max_abs_eigenvalue:e}); use a regularization")]
     SingularQuu {
         /// stage t
         stage: usize,
@@ -115,6 +115,8 @@ pub enum SolverError {
         iteration: usize,
         /// smallest absolute eigenvalue
         min_abs_eigenvalue: f64,
+        /// largest absolute eigenvalue
+        max_abs_eigenvalue: f64,
     },
     /// The sparse KKT factorization failed.
     #[error("the KKT system is singular at iteration {iteration}")]

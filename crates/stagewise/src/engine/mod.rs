@@ -553,6 +553,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                                 stage: t,
                                 iteration: it,
                                 min_abs_eigenvalue: amin,
+                                max_abs_eigenvalue: amax,
                             });
                         }
                         sw.factor.use_eigen();
@@ -576,6 +577,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                                     stage: t,
                                     iteration: it,
                                     min_abs_eigenvalue: l.abs(),
+                                    max_abs_eigenvalue: beta,
                                 });
                             }
                         }

@@ -1,0 +1,373 @@
+//! The Riccati engine against independent computations: a dense KKT solve of an LQ problem,
+//! the sparse KKT step of the same QP, the exact gradient, and convergence rates.
+
+use faer::linalg::solvers::Solve;
+use faer::Mat;
+use proptest::prelude::*;
+use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+use stagewise::{
+    solve, Curvature, Method, NoObserver, Options, Problem, Propagation, Regularization, Solver,
+    Status, StepSolver,
+};
+
+/// Deterministic pseudo-random numbers in [-1, 1] (a hash of the index), for test data.
+fn rnd(seed: u64, i: u64) -> f64 {
+    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(i.wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// `x' = A x + B u + ε (sin(x_{i+1}) u_j + cos x_i)`, `c = 1/2 x'Qx + 1/2 u'Ru + x'N u + q'x + r'u`,
+/// `C_T = 1/2 x'Q_f x + q_f'x`. With ε = 0 this is a linear-quadratic problem.
+#[derive(Clone, Debug)]
+struct Test {
+    nx: usize,
+    nu: usize,
+    a: Mat<f64>,
+    b: Mat<f64>,
+    q: Mat<f64>,
+    r: Mat<f64>,
+    n: Mat<f64>,
+    lin_x: Vec<f64>,
+    lin_u: Vec<f64>,
+    eps: f64,
+}
+
+impl Test {
+    fn new(nx: usize, nu: usize, seed: u64, eps: f64) -> Self {
+        let mut k = 0u64;
+        let mut next = || {
+            k += 1;
+            rnd(seed, k)
+        };
+        let a = Mat::from_fn(nx, nx, |i, j| if i == j { 0.8 } else { 0.0 } + 0.2 * next());
+        let b = Mat::from_fn(nx, nu, |_, _| next());
+        // Q = G'G + I/10 (positive definite), R = H'H + I, N small so the stage Hessian is PD
+        let g = Mat::from_fn(nx, nx, |_, _| next());
+        let h = Mat::from_fn(nu, nu, |_, _| next());
+        let q = Mat::from_fn(nx, nx, |i, j| {
+            (0..nx).map(|k| g[(k, i)] * g[(k, j)]).sum::<f64>() + if i == j { 0.1 } else { 0.0 }
+        });
+        let r = Mat::from_fn(nu, nu, |i, j| {
+            (0..nu).map(|k| h[(k, i)] * h[(k, j)]).sum::<f64>() + if i == j { 1.0 } else { 0.0 }
+        });
+        let n = Mat::from_fn(nx, nu, |_, _| 0.05 * next());
+        let lin_x = (0..nx).map(|_| next()).collect();
+        let lin_u = (0..nu).map(|_| next()).collect();
+        Self { nx, nu, a, b, q, r, n, lin_x, lin_u, eps }
+    }
+
+    fn quad<D: Scalar>(m: &Mat<f64>, v: &[D]) -> D {
+        let mut s = D::from(0.0);
+        for i in 0..v.len() {
+            for j in 0..v.len() {
+                s += v[i] * v[j] * m[(i, j)];
+            }
+        }
+        s * 0.5
+    }
+}
+
+impl AdModel for Test {
+    fn nx(&self) -> usize {
+        self.nx
+    }
+    fn nu(&self) -> usize {
+        self.nu
+    }
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        for i in 0..self.nx {
+            let mut v = D::from(0.0);
+            for j in 0..self.nx {
+                v += x[j] * self.a[(i, j)];
+            }
+            for j in 0..self.nu {
+                v += u[j] * self.b[(i, j)];
+            }
+            // curvature: ε (sin(x_{i+1}) u_{i mod nu} + cos(x_i))
+            let xi1 = x[(i + 1) % self.nx];
+            v += (xi1.sin() * u[i % self.nu] + x[i].cos()) * self.eps;
+            next[i] = v;
+        }
+        let mut c = Self::quad(&self.q, x) + Self::quad(&self.r, u);
+        for i in 0..self.nx {
+            c += x[i] * self.lin_x[i];
+            for j in 0..self.nu {
+                c += x[i] * u[j] * self.n[(i, j)];
+            }
+        }
+        for j in 0..self.nu {
+            c += u[j] * self.lin_u[j];
+        }
+        c
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        let mut c = Self::quad(&self.q, x) * 3.0;
+        for i in 0..self.nx {
+            c += x[i] * self.lin_x[i];
+        }
+        c
+    }
+}
+
+fn problem(nx: usize, nu: usize, horizon: usize, seed: u64, eps: f64) -> Problem<AutoDiff<Test>> {
+    let x0 = (0..nx).map(|i| rnd(seed + 99, i as u64)).collect();
+    Problem::new(AutoDiff(Test::new(nx, nu, seed, eps)), x0, horizon).unwrap()
+}
+
+/// The LQ optimum by a direct dense solve of its KKT system (unknowns u_0..u_{T-1},
+/// x_1..x_T, λ_1..λ_T), independent of the engine.
+fn dense_kkt_lq(m: &Test, x0: &[f64], horizon: usize) -> Vec<f64> {
+    let (n, mu) = (m.nx, m.nu);
+    let nz = horizon * (n + mu);
+    let dim = nz + horizon * n;
+    let ui = |t: usize| t * mu;
+    let xi = |t: usize| horizon * mu + (t - 1) * n; // t >= 1
+    let li = |t: usize| nz + t * n; // constraint of stage t
+    let mut k = Mat::<f64>::zeros(dim, dim);
+    let mut rhs = Mat::<f64>::zeros(dim, 1);
+    for t in 0..horizon {
+        for i in 0..mu {
+            for j in 0..mu {
+                k[(ui(t) + i, ui(t) + j)] = m.r[(i, j)];
+            }
+            rhs[(ui(t) + i, 0)] = -m.lin_u[i];
+        }
+        if t == 0 {
+            // x_0 is fixed: its cross term N'x_0 is linear in u_0
+            for j in 0..mu {
+                rhs[(ui(0) + j, 0)] -= (0..n).map(|i| m.n[(i, j)] * x0[i]).sum::<f64>();
+            }
+        } else {
+            for i in 0..n {
+                for j in 0..n {
+                    k[(xi(t) + i, xi(t) + j)] = m.q[(i, j)];
+                }
+                for j in 0..mu {
+                    k[(xi(t) + i, ui(t) + j)] = m.n[(i, j)];
+                    k[(ui(t) + j, xi(t) + i)] = m.n[(i, j)];
+                }
+                rhs[(xi(t) + i, 0)] = -m.lin_x[i];
+            }
+        }
+        // x_{t+1} - A x_t - B u_t = (A x_0 for t = 0)
+        for i in 0..n {
+            let row = li(t) + i;
+            k[(row, xi(t + 1) + i)] = 1.0;
+            k[(xi(t + 1) + i, row)] = 1.0;
+            for j in 0..mu {
+                k[(row, ui(t) + j)] = -m.b[(i, j)];
+                k[(ui(t) + j, row)] = -m.b[(i, j)];
+            }
+            if t == 0 {
+                rhs[(row, 0)] = (0..n).map(|j| m.a[(i, j)] * x0[j]).sum();
+            } else {
+                for j in 0..n {
+                    k[(row, xi(t) + j)] = -m.a[(i, j)];
+                    k[(xi(t) + j, row)] = -m.a[(i, j)];
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        for j in 0..n {
+            k[(xi(horizon) + i, xi(horizon) + j)] += 3.0 * m.q[(i, j)];
+        }
+        rhs[(xi(horizon) + i, 0)] = -m.lin_x[i];
+    }
+    let sol = k.partial_piv_lu().solve(&rhs);
+    (0..horizon * mu).map(|i| sol[(i, 0)]).collect()
+}
+
+#[test]
+fn lq_every_method_converges_in_one_iteration_to_the_dense_kkt_solution() {
+    let (nx, nu, horizon) = (4, 2, 12);
+    let p = problem(nx, nu, horizon, 3, 0.0);
+    let reference = dense_kkt_lq(&p.model().0, p.x0(), horizon);
+    let u0 = vec![0.3; horizon * nu];
+    let mut solutions = Vec::new();
+    for method in Method::ALL {
+        for reg in [Regularization::None, Regularization::levenberg_marquardt()] {
+            let mut o = method.options();
+            o.regularization = reg;
+            let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
+            assert_eq!(r.status, Status::Converged(stagewise::ConvergedBy::Gradient), "{method:?}");
+            assert_eq!(r.iterations, 1, "{method:?} {reg:?}");
+            assert_eq!(r.trace[0].alpha, 1.0);
+            let err = r.controls.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(err < 1e-9, "{method:?} {reg:?}: {err:e}");
+            solutions.push(r.controls);
+        }
+    }
+    // DDP = SN = SQP = iLQR there
+    for s in &solutions[1..] {
+        let d = s.iter().zip(&solutions[0]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(d < 1e-11, "{d:e}");
+    }
+    // the sparse KKT step of sqp lands on the same point
+    let mut o = Method::Sqp.options();
+    o.step = StepSolver::Kkt;
+    let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
+    let err = r.controls.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(err < 1e-9, "kkt: {err:e}");
+}
+
+fn sqp_step(p: &Problem<AutoDiff<Test>>, u0: &[f64], step: StepSolver) -> (Vec<f64>, Vec<f64>) {
+    let mut o = Method::Sqp.options();
+    o.regularization = Regularization::None;
+    o.step = step;
+    let mut s = Solver::new(p, o, u0).unwrap();
+    s.compute_derivatives().unwrap();
+    assert!(s.backward_pass().unwrap().is_none());
+    (s.qp_step().to_vec(), s.qp_multipliers().to_vec())
+}
+
+#[test]
+fn newton_sqp_riccati_step_equals_sparse_kkt_step() {
+    for seed in 0..6 {
+        let (nx, nu, horizon) = (3 + seed as usize % 2, 2, 7 + seed as usize);
+        let p = problem(nx, nu, horizon, 10 + seed, 0.4);
+        let u0: Vec<f64> = (0..horizon * nu).map(|i| 0.5 * rnd(seed, 1000 + i as u64)).collect();
+        let (du_r, lam_r) = sqp_step(&p, &u0, StepSolver::Riccati);
+        let (du_k, lam_k) = sqp_step(&p, &u0, StepSolver::Kkt);
+        let scale = du_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+        let err = du_r.iter().zip(&du_k).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / scale;
+        assert!(err < 1e-8, "seed {seed}: step differs by {err:e}");
+        let lscale = lam_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+        let err = lam_r.iter().zip(&lam_k).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / lscale;
+        assert!(err < 1e-8, "seed {seed}: multipliers differ by {err:e}");
+    }
+}
+
+#[test]
+fn ilqr_step_is_a_descent_direction_under_assumptions_2_to_4() {
+    // convex quadratic costs (c_uu ≻ 0, C_T,xx ⪰ 0, stage Hessian ⪰ 0), nonlinear dynamics
+    for seed in 0..8 {
+        let (nx, nu, horizon) = (3, 2, 10);
+        let p = problem(nx, nu, horizon, 40 + seed, 0.5);
+        let u0: Vec<f64> = (0..horizon * nu).map(|i| rnd(seed, 7 + i as u64)).collect();
+        let mut o = Method::Ilqr.options();
+        o.regularization = Regularization::None;
+        let mut s = Solver::new(&p, o, &u0).unwrap();
+        s.compute_derivatives().unwrap();
+        assert!(s.backward_pass().unwrap().is_none());
+        let mut g = vec![0.0; horizon * nu];
+        s.gradient(&mut g);
+        let dir: f64 = g.iter().zip(s.qp_step()).map(|(a, b)| a * b).sum();
+        assert!(dir < 0.0, "seed {seed}: gradient'step = {dir:e}");
+        // Q_uu stays positive definite at every stage (Proposition 1)
+        assert!(s.trace().is_empty());
+        let (d1, d2) = s.expected_change_terms();
+        assert!(d1 < 0.0 && d2 > 0.0);
+    }
+}
+
+#[test]
+fn exact_gradient_matches_finite_differences_of_the_cost() {
+    let (nx, nu, horizon) = (3, 2, 6);
+    let p = problem(nx, nu, horizon, 5, 0.5);
+    let u0: Vec<f64> = (0..horizon * nu).map(|i| rnd(1, i as u64)).collect();
+    let mut s = Solver::new(&p, Method::Ilqr.options(), &u0).unwrap();
+    s.compute_derivatives().unwrap();
+    let mut g = vec![0.0; horizon * nu];
+    s.gradient(&mut g);
+    for i in 0..u0.len() {
+        let h = 1e-6;
+        let mut up = u0.clone();
+        up[i] += h;
+        let mut um = u0.clone();
+        um[i] -= h;
+        let fd = (p.rollout(&up).unwrap().cost - p.rollout(&um).unwrap().cost) / (2.0 * h);
+        assert!((fd - g[i]).abs() < 1e-6 * fd.abs().max(1.0), "{i}: {fd} vs {}", g[i]);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn accepted_ilqr_steps_never_increase_the_cost(seed in 0u64..10_000, eps in 0.0f64..1.0, scale in 0.1f64..3.0) {
+        let (nx, nu, horizon) = (3, 2, 8);
+        let p = problem(nx, nu, horizon, seed, eps);
+        let u0: Vec<f64> = (0..horizon * nu).map(|i| scale * rnd(seed, i as u64)).collect();
+        let mut o = Method::Ilqr.options();
+        o.stopping.max_iterations = 30;
+        let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
+        for rec in &r.trace {
+            prop_assert!(rec.new_cost <= rec.cost, "iteration {}: {} -> {}", rec.iteration, rec.cost, rec.new_cost);
+        }
+        prop_assert!(r.cost <= p.rollout(&u0).unwrap().cost);
+    }
+}
+
+/// `||u_k - u*||` for full steps (a = 1) of a method from `u0`, `u*` from a tight DDP solve.
+fn errors(p: &Problem<AutoDiff<Test>>, o: Options, u0: &[f64], ustar: &[f64], n: usize) -> Vec<f64> {
+    let mut s = Solver::new(p, o, u0).unwrap();
+    let mut e = Vec::new();
+    for _ in 0..n {
+        let d: f64 = s.controls().iter().zip(ustar).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        e.push(d);
+        if d < 1e-8 {
+            break;
+        }
+        s.compute_derivatives().unwrap();
+        assert!(s.backward_pass().unwrap().is_none());
+        s.try_step(1.0);
+        s.accept_step(1.0);
+    }
+    e
+}
+
+#[test]
+fn convergence_rates_quadratic_for_ddp_and_sn_linear_for_ilqr() {
+    let (nx, nu, horizon) = (3, 2, 10);
+    let p = problem(nx, nu, horizon, 77, 0.6);
+    let mut tight = Method::Ddp.options();
+    tight.stopping.gradient_tol = 1e-11;
+    tight.stopping.predicted_tol = 1e-18;
+    tight.stopping.cost_change_tol = 0.0;
+    let star = solve(&p, tight, &vec![0.0; horizon * nu], &mut NoObserver).unwrap();
+    assert!(star.status.converged(), "{:?} {:?}", star.status, star.trace.last());
+    let u0: Vec<f64> = star.controls.iter().enumerate().map(|(i, u)| u + 0.05 * rnd(3, i as u64)).collect();
+    for (name, curvature, propagation) in [
+        ("ddp", Curvature::ValueGradient, Propagation::Nonlinear),
+        ("sn", Curvature::Costate, Propagation::Linear),
+    ] {
+        let mut o = Method::Ddp.options();
+        o.curvature = curvature;
+        o.propagation = propagation;
+        o.regularization = Regularization::None;
+        let e = errors(&p, o, &u0, &star.controls, 8);
+        eprintln!("{name}: {e:?}");
+        assert!(*e.last().unwrap() < 1e-8, "{name}: {e:?}");
+        // e_{k+1} / e_k² bounded (u* is accurate to about 1e-10)
+        let ratios: Vec<f64> = e.windows(2).map(|w| w[1] / (w[0] * w[0])).collect();
+        assert!(!ratios.is_empty());
+        assert!(ratios.iter().all(|r| *r < 50.0), "{name}: e = {e:?}");
+    }
+    let mut o = Method::Ilqr.options();
+    o.regularization = Regularization::None;
+    let e = errors(&p, o, &u0, &star.controls, 12);
+    eprintln!("ilqr: {e:?}");
+    // linear: e_{k+1}/e_k stays bounded away from 0 and below 1 (here it oscillates in 0.35..0.7),
+    // so e_{k+1}/e_k² grows without bound
+    let lin: Vec<f64> = e.windows(2).map(|w| w[1] / w[0]).collect();
+    let tail = &lin[lin.len().saturating_sub(6)..];
+    assert!(tail.iter().all(|r| *r > 0.1 && *r < 0.95), "not linear: {lin:?}");
+    assert!(quad_last > 1e2, "iLQR looks quadratic: {e:?}");
+}
+
+#[test]
+fn bad_options_and_controls_are_typed_errors() {
+    let p = problem(2, 1, 5, 1, 0.1);
+    let mut o = Method::Ilqr.options();
+    o.line_search.factor = 1.5;
+    let e = Solver::new(&p, o, &[0.0; 5]).err().unwrap();
+    assert!(e.to_string().contains("line_search.factor"), "{e}");
+    let e = Solver::new(&p, Method::Ilqr.options(), &[0.0; 4]).err().unwrap();
+    assert!(e.to_string().contains("expected T*nu = 5"), "{e}");
+    let mut o = Method::Ddp.options();
+    o.step = StepSolver::Kkt;
+    assert!(Solver::new(&p, o, &[0.0; 5]).is_err());
+}
