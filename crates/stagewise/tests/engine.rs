@@ -355,6 +355,7 @@ fn convergence_rates_quadratic_for_ddp_and_sn_linear_for_ilqr() {
     let lin: Vec<f64> = e.windows(2).map(|w| w[1] / w[0]).collect();
     let tail = &lin[lin.len().saturating_sub(6)..];
     assert!(tail.iter().all(|r| *r > 0.1 && *r < 0.95), "not linear: {lin:?}");
+    let quad_last = e[e.len() - 1] / (e[e.len() - 2] * e[e.len() - 2]);
     assert!(quad_last > 1e2, "iLQR looks quadratic: {e:?}");
 }
 
