@@ -534,6 +534,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     if self.mu > 0.0 {
                         mm(sw.quu_r.as_mut(), Accum::Add, d.fu.transpose(), d.fu.as_ref(), self.mu);
                         mm(sw.qux_r.as_mut(), Accum::Add, d.fu.transpose(), d.fx.as_ref(), self.mu);
+                        for i in 0..nu {
+                            sw.quu_r[(i, i)] += self.mu;
+                        }
                     }
                     if !sw.factor.cholesky(sw.quu_r.as_ref()) {
                         return Ok(SweepOutcome::NotPositiveDefinite);

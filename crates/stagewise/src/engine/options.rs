@@ -50,8 +50,10 @@ pub enum Regularization {
         /// smallest eigenvalue kept
         delta: f64,
     },
-    /// Adaptive Levenberg-Marquardt on the value Hessian (Tassa, Erez & Todorov 2012):
-    /// `Q̃_uu = Q_uu + μ f_u'f_u`, `Q̃_ux = Q_ux + μ f_u'f_x` in the gains; μ grows by a factor
+    /// Adaptive Levenberg-Marquardt on the value Hessian (Tassa, Erez & Todorov 2012), with
+    /// the same μ on the controls: `Q̃_uu = Q_uu + μ (f_u'f_u + I)`, `Q̃_ux = Q_ux + μ f_u'f_x`
+    /// in the gains (the value-Hessian shift `S + μI` alone cannot make `Q_uu` positive
+    /// definite when `f_u` is rank deficient, as in Test Problem 4 whose F has rank 2); μ grows by a factor
     /// that itself grows (`Δ ← max(Δ0, Δ Δ0)`, `μ ← max(μ_min, μ Δ)`) when a backward sweep
     /// meets a non-positive-definite `Q̃_uu` or the line search fails, and shrinks
     /// (`Δ ← min(1/Δ0, Δ/Δ0)`, `μ ← μ Δ`, 0 below μ_min) after an accepted step.

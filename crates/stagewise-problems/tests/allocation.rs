@@ -1,0 +1,71 @@
+//! No allocation in the iteration loop: after `Solver::new` has built the workspace, a whole
+//! `solve` of a nonlinear problem allocates nothing, for every method. Counted by a global
+//! allocator that counts the allocations of the current thread.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+use stagewise::derivatives::AdModel;
+use stagewise::{Differentiable, Method, NoObserver, Problem, Solver};
+use stagewise_problems::{Builtin, Visitor};
+
+struct CountSolve(Method);
+
+impl Visitor for CountSolve {
+    type Output = (usize, usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> (usize, usize) {
+        let mut o = self.0.options();
+        o.stopping.max_iterations = 15;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        let mut solver = Solver::new(p, o, &u0).unwrap();
+        let before = allocations();
+        solver.solve(&mut NoObserver).unwrap();
+        let during = allocations() - before;
+        (during, solver.trace().len())
+    }
+}
+
+#[test]
+fn no_allocation_in_the_iteration_loop() {
+    let cases: [(&str, &[(&str, &str)]); 3] = [
+        ("pendulum", &[]),
+        ("cartpole", &[("T", "20")]),
+        ("tp4", &[("n", "12"), ("m", "4"), ("T", "15")]),
+    ];
+    for (name, set) in cases {
+        let set: Vec<(String, String)> = set.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let b = Builtin::build(name, &set).unwrap();
+        for m in Method::ALL {
+            let (n, iterations) = b.visit(CountSolve(m));
+            assert!(iterations >= 2, "{name} {m:?}: only {iterations} iterations ran");
+            assert_eq!(n, 0, "{name} {m:?}: {n} allocations in {iterations} iterations");
+        }
+    }
+}
