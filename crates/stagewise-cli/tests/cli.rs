@@ -62,3 +62,70 @@ fn bad_input_is_a_clear_error_with_non_zero_exit() {
     assert_eq!(code, 2);
     assert!(err.contains("unknown problem `rocket`"), "{err}");
 }
+
+#[test]
+fn solve_json_has_the_documented_fields() {
+    let (code, out, err) = stagewise(&["solve", "tp3-t20", "--regularization", "none", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    assert_eq!(v["problem"], "tp3-t20");
+    assert_eq!(v["method"], "ilqr");
+    assert_eq!(v["converged"], true);
+    assert!(v["status"].as_str().unwrap().starts_with("converged"));
+    let cost = v["cost"].as_f64().unwrap();
+    assert!((cost - 58.32139).abs() < 1e-5, "{cost}");
+    let trace = v["trace"].as_array().unwrap();
+    assert_eq!(trace.len(), v["iterations"].as_u64().unwrap() as usize + 1);
+    for key in [
+        "cost",
+        "alpha",
+        "predicted_reduction",
+        "actual_reduction",
+        "regularization",
+        "min_quu_eigenvalue",
+        "gradient_norm",
+    ] {
+        assert!(trace[0].get(key).is_some(), "trace record lacks {key}");
+    }
+    assert_eq!(trace[0]["alpha"].as_f64().unwrap(), 1.0);
+    assert_eq!(v["controls"].as_array().unwrap().len(), 19 * 50);
+    assert_eq!(v["states"].as_array().unwrap().len(), 20 * 100);
+}
+
+#[test]
+fn solve_table_and_errors() {
+    let (code, out, err) = stagewise(&[
+        "solve",
+        "pendulum",
+        "--method",
+        "ddp",
+        "--set",
+        "T=20",
+        "--max-iter",
+        "3",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.starts_with("pendulum with ddp: max iterations"),
+        "{out}"
+    );
+    assert!(out.contains("iterations: 3"));
+    let (code, _, err) = stagewise(&["solve", "pendulum", "--method", "newton"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown method `newton`"), "{err}");
+    let (code, _, err) = stagewise(&["solve", "pendulum", "--regularization", "big"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown regularization `big`"), "{err}");
+    let (code, _, err) = stagewise(&["solve", "pendulum", "--start", "3"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("starts 1..=1, not 3"), "{err}");
+    let (code, _, err) = stagewise(&["solve", "pendulum", "--method", "ilqr", "--step", "kkt"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("invalid option `step`"), "{err}");
+    // the KKT step computation of sqp
+    let (code, out, err) = stagewise(&[
+        "solve", "tp2", "--method", "sqp", "--step", "kkt", "--set", "T=10",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("converged"), "{out}");
+}

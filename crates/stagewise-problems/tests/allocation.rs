@@ -40,7 +40,10 @@ struct CountSolve(Method);
 
 impl Visitor for CountSolve {
     type Output = (usize, usize);
-    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> (usize, usize) {
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(
+        self,
+        p: &Problem<M>,
+    ) -> (usize, usize) {
         let mut o = self.0.options();
         o.stopping.max_iterations = 15;
         let u0 = vec![0.1; p.horizon() * p.nu()];
@@ -60,12 +63,21 @@ fn no_allocation_in_the_iteration_loop() {
         ("tp4", &[("n", "12"), ("m", "4"), ("T", "15")]),
     ];
     for (name, set) in cases {
-        let set: Vec<(String, String)> = set.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let set: Vec<(String, String)> = set
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
         let b = Builtin::build(name, &set).unwrap();
         for m in Method::ALL {
             let (n, iterations) = b.visit(CountSolve(m));
-            assert!(iterations >= 2, "{name} {m:?}: only {iterations} iterations ran");
-            assert_eq!(n, 0, "{name} {m:?}: {n} allocations in {iterations} iterations");
+            assert!(
+                iterations >= 2,
+                "{name} {m:?}: only {iterations} iterations ran"
+            );
+            assert_eq!(
+                n, 0,
+                "{name} {m:?}: {n} allocations in {iterations} iterations"
+            );
         }
     }
 }

@@ -56,7 +56,7 @@ pub use engine::trace::{ConvergedBy, IterationRecord, SolveResult, Status, Timin
 pub use engine::{solve, Solver};
 pub use error::{ModelError, SolverError};
 pub use methods::Method;
-pub use observer::{NoObserver, Observer, VerbosePrinter};
 pub use model::{
     Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives, TerminalDerivatives,
 };
+pub use observer::{NoObserver, Observer, VerbosePrinter};

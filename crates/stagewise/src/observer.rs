@@ -49,7 +49,7 @@ impl<W: Write> VerbosePrinter<W> {
 
 impl<W: Write> Observer for VerbosePrinter<W> {
     fn on_iteration(&mut self, r: &IterationRecord) -> ControlFlow<()> {
-        if self.printed % 20 == 0 {
+        if self.printed.is_multiple_of(20) {
             let _ = writeln!(self.out, "{}", Self::HEADER);
         }
         self.printed += 1;

@@ -12,7 +12,9 @@ use stagewise::{
 
 /// Deterministic pseudo-random numbers in [-1, 1] (a hash of the index), for test data.
 fn rnd(seed: u64, i: u64) -> f64 {
-    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(i.wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(i.wrapping_mul(0xBF58_476D_1CE4_E5B9));
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
@@ -56,7 +58,18 @@ impl Test {
         let n = Mat::from_fn(nx, nu, |_, _| 0.05 * next());
         let lin_x = (0..nx).map(|_| next()).collect();
         let lin_u = (0..nu).map(|_| next()).collect();
-        Self { nx, nu, a, b, q, r, n, lin_x, lin_u, eps }
+        Self {
+            nx,
+            nu,
+            a,
+            b,
+            q,
+            r,
+            n,
+            lin_x,
+            lin_u,
+            eps,
+        }
     }
 
     fn quad<D: Scalar>(m: &Mat<f64>, v: &[D]) -> D {
@@ -193,24 +206,42 @@ fn lq_every_method_converges_in_one_iteration_to_the_dense_kkt_solution() {
             let mut o = method.options();
             o.regularization = reg;
             let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
-            assert_eq!(r.status, Status::Converged(stagewise::ConvergedBy::Gradient), "{method:?}");
+            assert_eq!(
+                r.status,
+                Status::Converged(stagewise::ConvergedBy::Gradient),
+                "{method:?}"
+            );
             assert_eq!(r.iterations, 1, "{method:?} {reg:?}");
             assert_eq!(r.trace[0].alpha, 1.0);
-            let err = r.controls.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let err = r
+                .controls
+                .iter()
+                .zip(&reference)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             assert!(err < 1e-9, "{method:?} {reg:?}: {err:e}");
             solutions.push(r.controls);
         }
     }
     // DDP = SN = SQP = iLQR there
     for s in &solutions[1..] {
-        let d = s.iter().zip(&solutions[0]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let d = s
+            .iter()
+            .zip(&solutions[0])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(d < 1e-11, "{d:e}");
     }
     // the sparse KKT step of sqp lands on the same point
     let mut o = Method::Sqp.options();
     o.step = StepSolver::Kkt;
     let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
-    let err = r.controls.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let err = r
+        .controls
+        .iter()
+        .zip(&reference)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
     assert!(err < 1e-9, "kkt: {err:e}");
 }
 
@@ -229,14 +260,26 @@ fn newton_sqp_riccati_step_equals_sparse_kkt_step() {
     for seed in 0..6 {
         let (nx, nu, horizon) = (3 + seed as usize % 2, 2, 7 + seed as usize);
         let p = problem(nx, nu, horizon, 10 + seed, 0.4);
-        let u0: Vec<f64> = (0..horizon * nu).map(|i| 0.5 * rnd(seed, 1000 + i as u64)).collect();
+        let u0: Vec<f64> = (0..horizon * nu)
+            .map(|i| 0.5 * rnd(seed, 1000 + i as u64))
+            .collect();
         let (du_r, lam_r) = sqp_step(&p, &u0, StepSolver::Riccati);
         let (du_k, lam_k) = sqp_step(&p, &u0, StepSolver::Kkt);
         let scale = du_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-        let err = du_r.iter().zip(&du_k).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / scale;
+        let err = du_r
+            .iter()
+            .zip(&du_k)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / scale;
         assert!(err < 1e-8, "seed {seed}: step differs by {err:e}");
         let lscale = lam_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-        let err = lam_r.iter().zip(&lam_k).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / lscale;
+        let err = lam_r
+            .iter()
+            .zip(&lam_k)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / lscale;
         assert!(err < 1e-8, "seed {seed}: multipliers differ by {err:e}");
     }
 }
@@ -280,7 +323,11 @@ fn exact_gradient_matches_finite_differences_of_the_cost() {
         let mut um = u0.clone();
         um[i] -= h;
         let fd = (p.rollout(&up).unwrap().cost - p.rollout(&um).unwrap().cost) / (2.0 * h);
-        assert!((fd - g[i]).abs() < 1e-6 * fd.abs().max(1.0), "{i}: {fd} vs {}", g[i]);
+        assert!(
+            (fd - g[i]).abs() < 1e-6 * fd.abs().max(1.0),
+            "{i}: {fd} vs {}",
+            g[i]
+        );
     }
 }
 
@@ -302,11 +349,23 @@ proptest! {
 }
 
 /// `||u_k - u*||` for full steps (a = 1) of a method from `u0`, `u*` from a tight DDP solve.
-fn errors(p: &Problem<AutoDiff<Test>>, o: Options, u0: &[f64], ustar: &[f64], n: usize) -> Vec<f64> {
+fn errors(
+    p: &Problem<AutoDiff<Test>>,
+    o: Options,
+    u0: &[f64],
+    ustar: &[f64],
+    n: usize,
+) -> Vec<f64> {
     let mut s = Solver::new(p, o, u0).unwrap();
     let mut e = Vec::new();
     for _ in 0..n {
-        let d: f64 = s.controls().iter().zip(ustar).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        let d: f64 = s
+            .controls()
+            .iter()
+            .zip(ustar)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
         e.push(d);
         if d < 1e-8 {
             break;
@@ -328,8 +387,18 @@ fn convergence_rates_quadratic_for_ddp_and_sn_linear_for_ilqr() {
     tight.stopping.predicted_tol = 1e-18;
     tight.stopping.cost_change_tol = 0.0;
     let star = solve(&p, tight, &vec![0.0; horizon * nu], &mut NoObserver).unwrap();
-    assert!(star.status.converged(), "{:?} {:?}", star.status, star.trace.last());
-    let u0: Vec<f64> = star.controls.iter().enumerate().map(|(i, u)| u + 0.05 * rnd(3, i as u64)).collect();
+    assert!(
+        star.status.converged(),
+        "{:?} {:?}",
+        star.status,
+        star.trace.last()
+    );
+    let u0: Vec<f64> = star
+        .controls
+        .iter()
+        .enumerate()
+        .map(|(i, u)| u + 0.05 * rnd(3, i as u64))
+        .collect();
     for (name, curvature, propagation) in [
         ("ddp", Curvature::ValueGradient, Propagation::Nonlinear),
         ("sn", Curvature::Costate, Propagation::Linear),
@@ -354,7 +423,10 @@ fn convergence_rates_quadratic_for_ddp_and_sn_linear_for_ilqr() {
     // so e_{k+1}/e_k² grows without bound
     let lin: Vec<f64> = e.windows(2).map(|w| w[1] / w[0]).collect();
     let tail = &lin[lin.len().saturating_sub(6)..];
-    assert!(tail.iter().all(|r| *r > 0.1 && *r < 0.95), "not linear: {lin:?}");
+    assert!(
+        tail.iter().all(|r| *r > 0.1 && *r < 0.95),
+        "not linear: {lin:?}"
+    );
     let quad_last = e[e.len() - 1] / (e[e.len() - 2] * e[e.len() - 2]);
     assert!(quad_last > 1e2, "iLQR looks quadratic: {e:?}");
 }
@@ -366,7 +438,9 @@ fn bad_options_and_controls_are_typed_errors() {
     o.line_search.factor = 1.5;
     let e = Solver::new(&p, o, &[0.0; 5]).err().unwrap();
     assert!(e.to_string().contains("line_search.factor"), "{e}");
-    let e = Solver::new(&p, Method::Ilqr.options(), &[0.0; 4]).err().unwrap();
+    let e = Solver::new(&p, Method::Ilqr.options(), &[0.0; 4])
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("expected T*nu = 5"), "{e}");
     let mut o = Method::Ddp.options();
     o.step = StepSolver::Kkt;

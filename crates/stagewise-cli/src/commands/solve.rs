@@ -2,11 +2,11 @@
 
 use crate::error::CliError;
 use serde::Serialize;
-use stagewise::{
-    AlphaStart, Differentiable, IterationRecord, LineSearch, Method, Observer, Problem, Regularization,
-    SolveResult, Solver, StepSolver, VerbosePrinter,
-};
 use stagewise::derivatives::AdModel;
+use stagewise::{
+    AlphaStart, Differentiable, IterationRecord, LineSearch, Method, Observer, Problem,
+    Regularization, SolveResult, Solver, StepSolver, VerbosePrinter,
+};
 use stagewise_problems::{params::parse_overrides, Builtin, Visitor};
 use std::io::Write;
 use std::ops::ControlFlow;
@@ -143,7 +143,11 @@ pub fn run(out: &mut dyn Write, a: &Args) -> Result<(), CliError> {
     options.step = match a.step.as_str() {
         "riccati" => StepSolver::Riccati,
         "kkt" => StepSolver::Kkt,
-        s => return Err(CliError::Usage(format!("unknown step `{s}`; choose riccati or kkt"))),
+        s => {
+            return Err(CliError::Usage(format!(
+                "unknown step `{s}`; choose riccati or kkt"
+            )))
+        }
     };
     let controls = match (a.start, a.random_start) {
         (_, Some(seed)) => b.random_start(seed),
@@ -173,7 +177,13 @@ pub fn run(out: &mut dyn Write, a: &Args) -> Result<(), CliError> {
         writeln!(out)?;
         return Ok(());
     }
-    writeln!(out, "{} with {}: {}", b.name(), method.name(), r.status.name())?;
+    writeln!(
+        out,
+        "{} with {}: {}",
+        b.name(),
+        method.name(),
+        r.status.name()
+    )?;
     writeln!(out, "{}", VerbosePrinter::<Vec<u8>>::HEADER)?;
     let mut table = VerbosePrinter::new(Vec::new());
     for rec in &r.trace {

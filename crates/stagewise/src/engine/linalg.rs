@@ -33,7 +33,12 @@ pub(crate) struct QuuFactor {
 
 impl QuuFactor {
     pub(crate) fn new(m: usize, max_rhs: usize) -> Self {
-        let req = self_adjoint_evd_scratch::<f64>(m, ComputeEigenvectors::Yes, Par::Seq, Default::default());
+        let req = self_adjoint_evd_scratch::<f64>(
+            m,
+            ComputeEigenvectors::Yes,
+            Par::Seq,
+            Default::default(),
+        );
         Self {
             m,
             chol: Mat::zeros(m, m),
@@ -83,11 +88,17 @@ impl QuuFactor {
         }
         let stack = MemStack::new(&mut self.mem);
         let s = self.evals.as_mut().col_mut(0).as_diagonal_mut();
-        let u = if vectors { Some(self.evecs.as_mut()) } else { None };
+        let u = if vectors {
+            Some(self.evecs.as_mut())
+        } else {
+            None
+        };
         if self_adjoint_evd(a, s, u, Par::Seq, stack, Default::default()).is_err() {
             return f64::NAN;
         }
-        (0..self.m).map(|i| self.evals[(i, 0)]).fold(f64::INFINITY, f64::min)
+        (0..self.m)
+            .map(|i| self.evals[(i, 0)])
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Uses the eigendecomposition in `evecs`, `evals` for the inverse.

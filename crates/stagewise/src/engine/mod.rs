@@ -187,8 +187,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             cost,
             cost_new: cost,
             cost_best: cost,
-            derivs: (0..horizon).map(|_| StageDerivatives::zeros(nx, nu)).collect(),
-            hess: (0..horizon).map(|_| DynamicsHessian::zeros(nx, nu)).collect(),
+            derivs: (0..horizon)
+                .map(|_| StageDerivatives::zeros(nx, nu))
+                .collect(),
+            hess: (0..horizon)
+                .map(|_| DynamicsHessian::zeros(nx, nu))
+                .collect(),
             term: TerminalDerivatives::zeros(nx),
             costate: vec![0.0; (horizon + 1) * nx],
             multipliers: vec![0.0; (horizon + 1) * nx],
@@ -311,7 +315,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         match self.curvature_now() {
             Curvature::Costate => Some(&self.costate[(t + 1) * nx..(t + 2) * nx]),
             Curvature::Multipliers => {
-                let src = if self.have_multipliers { &self.multipliers } else { &self.costate };
+                let src = if self.have_multipliers {
+                    &self.multipliers
+                } else {
+                    &self.costate
+                };
                 Some(&src[(t + 1) * nx..(t + 2) * nx])
             }
             _ => None,
@@ -353,13 +361,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 &mut self.ws,
             );
             if let Some(what) = d.first_non_finite() {
-                return Err(SolverError::NonFiniteDerivative { what, stage: t, iteration: it });
+                return Err(SolverError::NonFiniteDerivative {
+                    what,
+                    stage: t,
+                    iteration: it,
+                });
             }
         }
         self.term.clear();
         model.terminal_derivatives(&self.xs[self.horizon * nx..], &mut self.term, &mut self.ws);
         if let Some(what) = self.term.first_non_finite() {
-            return Err(SolverError::NonFiniteDerivative { what, stage: self.horizon, iteration: it });
+            return Err(SolverError::NonFiniteDerivative {
+                what,
+                stage: self.horizon,
+                iteration: it,
+            });
         }
         // costate and gradient
         let t_end = self.horizon;
@@ -370,14 +386,29 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let lam_next = &hi[..nx];
             let lam = &mut lo[t * nx..];
             lam.copy_from_slice(&self.derivs[t].cx);
-            mm(col_mut(lam), Accum::Add, self.derivs[t].fx.transpose(), col(lam_next), 1.0);
+            mm(
+                col_mut(lam),
+                Accum::Add,
+                self.derivs[t].fx.transpose(),
+                col(lam_next),
+                1.0,
+            );
             self.du.copy_from_slice(&self.derivs[t].cu);
-            mm(col_mut(&mut self.du), Accum::Add, self.derivs[t].fu.transpose(), col(lam_next), 1.0);
+            mm(
+                col_mut(&mut self.du),
+                Accum::Add,
+                self.derivs[t].fu.transpose(),
+                col(lam_next),
+                1.0,
+            );
             gmax = self.du.iter().fold(gmax, |a, g| a.max(g.abs()));
         }
         self.gradient_norm = gmax;
         // contractions known before the sweep
-        if matches!(self.curvature_now(), Curvature::Costate | Curvature::Multipliers) {
+        if matches!(
+            self.curvature_now(),
+            Curvature::Costate | Curvature::Multipliers
+        ) {
             let src = if self.curvature_now() == Curvature::Multipliers && self.have_multipliers {
                 &self.multipliers
             } else {
@@ -395,7 +426,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     &mut self.ws,
                 );
                 if let Some(what) = h.first_non_finite() {
-                    return Err(SolverError::NonFiniteDerivative { what, stage: t, iteration: it });
+                    return Err(SolverError::NonFiniteDerivative {
+                        what,
+                        stage: t,
+                        iteration: it,
+                    });
                 }
             }
         }
@@ -427,7 +462,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
 
     fn increase_mu(&mut self) -> bool {
-        if let Regularization::LevenbergMarquardt { min, max, factor, .. } = self.opts.regularization {
+        if let Regularization::LevenbergMarquardt {
+            min, max, factor, ..
+        } = self.opts.regularization
+        {
             self.mu_delta = (self.mu_delta * factor).max(factor);
             self.mu = (self.mu * self.mu_delta).max(min);
             self.mu <= max
@@ -449,7 +487,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     fn sweep(&mut self) -> Result<SweepOutcome, SolverError> {
         let (nx, nu, t_end) = (self.nx, self.nu, self.horizon);
         let curvature = self.curvature_now();
-        let record_eigs = self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
+        let record_eigs =
+            self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
         let it = self.iteration;
         self.v[t_end * nx..].copy_from_slice(&self.term.x);
         self.s[t_end].copy_from(&self.term.xx);
@@ -481,23 +520,69 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     &mut self.ws,
                 );
                 if let Some(what) = h.first_non_finite() {
-                    return Err(SolverError::NonFiniteDerivative { what, stage: t, iteration: it });
+                    return Err(SolverError::NonFiniteDerivative {
+                        what,
+                        stage: t,
+                        iteration: it,
+                    });
                 }
             }
             // Q_x, Q_u
             sw.qx.col_as_slice_mut(0).copy_from_slice(&d.cx);
-            mm(sw.qx.as_mut(), Accum::Add, d.fx.transpose(), col(v_next), 1.0);
+            mm(
+                sw.qx.as_mut(),
+                Accum::Add,
+                d.fx.transpose(),
+                col(v_next),
+                1.0,
+            );
             sw.qu.col_as_slice_mut(0).copy_from_slice(&d.cu);
-            mm(sw.qu.as_mut(), Accum::Add, d.fu.transpose(), col(v_next), 1.0);
+            mm(
+                sw.qu.as_mut(),
+                Accum::Add,
+                d.fu.transpose(),
+                col(v_next),
+                1.0,
+            );
             // S f_x, S f_u
-            mm(sw.sfx.as_mut(), Accum::Replace, s_next.as_ref(), d.fx.as_ref(), 1.0);
-            mm(sw.sfu.as_mut(), Accum::Replace, s_next.as_ref(), d.fu.as_ref(), 1.0);
+            mm(
+                sw.sfx.as_mut(),
+                Accum::Replace,
+                s_next.as_ref(),
+                d.fx.as_ref(),
+                1.0,
+            );
+            mm(
+                sw.sfu.as_mut(),
+                Accum::Replace,
+                s_next.as_ref(),
+                d.fu.as_ref(),
+                1.0,
+            );
             sw.qxx.copy_from(&d.cxx);
-            mm(sw.qxx.as_mut(), Accum::Add, d.fx.transpose(), sw.sfx.as_ref(), 1.0);
+            mm(
+                sw.qxx.as_mut(),
+                Accum::Add,
+                d.fx.transpose(),
+                sw.sfx.as_ref(),
+                1.0,
+            );
             sw.qux.copy_from(&d.cux);
-            mm(sw.qux.as_mut(), Accum::Add, d.fu.transpose(), sw.sfx.as_ref(), 1.0);
+            mm(
+                sw.qux.as_mut(),
+                Accum::Add,
+                d.fu.transpose(),
+                sw.sfx.as_ref(),
+                1.0,
+            );
             sw.quu.copy_from(&d.cuu);
-            mm(sw.quu.as_mut(), Accum::Add, d.fu.transpose(), sw.sfu.as_ref(), 1.0);
+            mm(
+                sw.quu.as_mut(),
+                Accum::Add,
+                d.fu.transpose(),
+                sw.sfu.as_ref(),
+                1.0,
+            );
             if curvature != Curvature::GaussNewton {
                 let h = &self.hess[t];
                 sw.qxx += &h.xx;
@@ -532,8 +617,20 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             match self.opts.regularization {
                 Regularization::LevenbergMarquardt { .. } => {
                     if self.mu > 0.0 {
-                        mm(sw.quu_r.as_mut(), Accum::Add, d.fu.transpose(), d.fu.as_ref(), self.mu);
-                        mm(sw.qux_r.as_mut(), Accum::Add, d.fu.transpose(), d.fx.as_ref(), self.mu);
+                        mm(
+                            sw.quu_r.as_mut(),
+                            Accum::Add,
+                            d.fu.transpose(),
+                            d.fu.as_ref(),
+                            self.mu,
+                        );
+                        mm(
+                            sw.qux_r.as_mut(),
+                            Accum::Add,
+                            d.fu.transpose(),
+                            d.fx.as_ref(),
+                            self.mu,
+                        );
                         for i in 0..nu {
                             sw.quu_r[(i, i)] += self.mu;
                         }
@@ -564,7 +661,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
                 Regularization::ShiftIfIndefinite { margin } => {
                     if !sw.factor.cholesky(sw.quu_r.as_ref()) {
-                        let l = if lmin.is_nan() { sw.factor.eigen(sw.quu.as_ref(), false) } else { lmin };
+                        let l = if lmin.is_nan() {
+                            sw.factor.eigen(sw.quu.as_ref(), false)
+                        } else {
+                            lmin
+                        };
                         let beta = (-l).max(0.0) + margin;
                         for i in 0..nu {
                             sw.quu_r[(i, i)] += beta;
@@ -602,26 +703,82 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             // gains
             let kt = &mut self.k[t * nu..(t + 1) * nu];
             sw.factor.solve_neg(sw.qu.as_ref(), col_mut(kt));
-            sw.factor.solve_neg(sw.qux_r.as_ref(), self.gains[t].as_mut());
+            sw.factor
+                .solve_neg(sw.qux_r.as_ref(), self.gains[t].as_mut());
             let gk = &self.gains[t];
             // value function with the unregularized blocks
-            mm(sw.quu_k.as_mut(), Accum::Replace, sw.quu.as_ref(), col(kt), 1.0);
+            mm(
+                sw.quu_k.as_mut(),
+                Accum::Replace,
+                sw.quu.as_ref(),
+                col(kt),
+                1.0,
+            );
             let kt_ref: &[f64] = kt;
-            self.d1 += kt_ref.iter().zip(sw.qu.col_as_slice(0)).map(|(a, b)| a * b).sum::<f64>();
-            self.d2 += kt_ref.iter().zip(sw.quu_k.col_as_slice(0)).map(|(a, b)| a * b).sum::<f64>();
+            self.d1 += kt_ref
+                .iter()
+                .zip(sw.qu.col_as_slice(0))
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
+            self.d2 += kt_ref
+                .iter()
+                .zip(sw.quu_k.col_as_slice(0))
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
             let vt = &mut v_lo[t * nx..];
             vt.copy_from_slice(sw.qx.col_as_slice(0));
-            for (q, a) in sw.quu_k.col_as_slice_mut(0).iter_mut().zip(sw.qu.col_as_slice(0)) {
+            for (q, a) in sw
+                .quu_k
+                .col_as_slice_mut(0)
+                .iter_mut()
+                .zip(sw.qu.col_as_slice(0))
+            {
                 *q += a; // Q_uu k + Q_u
             }
-            mm(col_mut(vt), Accum::Add, gk.transpose(), sw.quu_k.as_ref(), 1.0);
-            mm(col_mut(vt), Accum::Add, sw.qux.transpose(), col(kt_ref), 1.0);
+            mm(
+                col_mut(vt),
+                Accum::Add,
+                gk.transpose(),
+                sw.quu_k.as_ref(),
+                1.0,
+            );
+            mm(
+                col_mut(vt),
+                Accum::Add,
+                sw.qux.transpose(),
+                col(kt_ref),
+                1.0,
+            );
             let st = &mut s_lo[t];
             st.copy_from(&sw.qxx);
-            mm(sw.quu_kk.as_mut(), Accum::Replace, sw.quu.as_ref(), gk.as_ref(), 1.0);
-            mm(st.as_mut(), Accum::Add, gk.transpose(), sw.quu_kk.as_ref(), 1.0);
-            mm(st.as_mut(), Accum::Add, gk.transpose(), sw.qux.as_ref(), 1.0);
-            mm(st.as_mut(), Accum::Add, sw.qux.transpose(), gk.as_ref(), 1.0);
+            mm(
+                sw.quu_kk.as_mut(),
+                Accum::Replace,
+                sw.quu.as_ref(),
+                gk.as_ref(),
+                1.0,
+            );
+            mm(
+                st.as_mut(),
+                Accum::Add,
+                gk.transpose(),
+                sw.quu_kk.as_ref(),
+                1.0,
+            );
+            mm(
+                st.as_mut(),
+                Accum::Add,
+                gk.transpose(),
+                sw.qux.as_ref(),
+                1.0,
+            );
+            mm(
+                st.as_mut(),
+                Accum::Add,
+                sw.qux.transpose(),
+                gk.as_ref(),
+                1.0,
+            );
             symmetrize(st.as_mut());
         }
         if self.opts.quu_profile_iteration == Some(self.iteration) && self.quu_profile.is_none() {
@@ -639,32 +796,68 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         for t in 0..self.horizon {
             let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
             lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
-            mm(col_mut(lam), Accum::Add, self.s[t].as_ref(), col(&self.dx), 1.0);
+            mm(
+                col_mut(lam),
+                Accum::Add,
+                self.s[t].as_ref(),
+                col(&self.dx),
+                1.0,
+            );
             // δu = k + K δx ; δx' = f_x δx + f_u δu
             self.du.copy_from_slice(&self.k[t * nu..(t + 1) * nu]);
-            mm(col_mut(&mut self.du), Accum::Add, self.gains[t].as_ref(), col(&self.dx), 1.0);
+            mm(
+                col_mut(&mut self.du),
+                Accum::Add,
+                self.gains[t].as_ref(),
+                col(&self.dx),
+                1.0,
+            );
             self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
             let d = &self.derivs[t];
-            mm(col_mut(&mut self.dxn), Accum::Replace, d.fx.as_ref(), col(&self.dx), 1.0);
-            mm(col_mut(&mut self.dxn), Accum::Add, d.fu.as_ref(), col(&self.du), 1.0);
+            mm(
+                col_mut(&mut self.dxn),
+                Accum::Replace,
+                d.fx.as_ref(),
+                col(&self.dx),
+                1.0,
+            );
+            mm(
+                col_mut(&mut self.dxn),
+                Accum::Add,
+                d.fu.as_ref(),
+                col(&self.du),
+                1.0,
+            );
             std::mem::swap(&mut self.dx, &mut self.dxn);
         }
         let t = self.horizon;
         let lam = &mut self.qp_multipliers[t * nx..];
         lam.copy_from_slice(&self.v[t * nx..]);
-        mm(col_mut(lam), Accum::Add, self.s[t].as_ref(), col(&self.dx), 1.0);
+        mm(
+            col_mut(lam),
+            Accum::Add,
+            self.s[t].as_ref(),
+            col(&self.dx),
+            1.0,
+        );
     }
 
     fn kkt_step(&mut self) -> Result<(), SolverError> {
         let (nx, nu) = (self.nx, self.nu);
-        let weights = if self.have_multipliers { &self.multipliers } else { &self.costate };
+        let weights = if self.have_multipliers {
+            &self.multipliers
+        } else {
+            &self.costate
+        };
         let _ = weights;
         let kkt = self.kkt.as_mut().expect("allocated for StepSolver::Kkt");
         let use_hess = self.opts.curvature != Curvature::GaussNewton && !self.gauss_newton_now;
         let hess = if use_hess { Some(&self.hess[..]) } else { None };
-        let (d1, d2) = kkt
-            .solve(&self.derivs, hess, &self.term)
-            .map_err(|_| SolverError::SingularKkt { iteration: self.iteration })?;
+        let (d1, d2) =
+            kkt.solve(&self.derivs, hess, &self.term)
+                .map_err(|_| SolverError::SingularKkt {
+                    iteration: self.iteration,
+                })?;
         self.d1 = d1;
         self.d2 = d2;
         for t in 0..self.horizon {
@@ -699,14 +892,32 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             for i in 0..nu {
                 self.du[i] = alpha * self.k[t * nu + i];
             }
-            mm(col_mut(&mut self.du), Accum::Add, self.gains[t].as_ref(), col(&self.dx), 1.0);
+            mm(
+                col_mut(&mut self.du),
+                Accum::Add,
+                self.gains[t].as_ref(),
+                col(&self.dx),
+                1.0,
+            );
             for i in 0..nu {
                 self.us_new[t * nu + i] = self.us[t * nu + i] + self.du[i];
             }
             if self.opts.propagation == Propagation::Linear {
                 let d = &self.derivs[t];
-                mm(col_mut(&mut self.dxn), Accum::Replace, d.fx.as_ref(), col(&self.dx), 1.0);
-                mm(col_mut(&mut self.dxn), Accum::Add, d.fu.as_ref(), col(&self.du), 1.0);
+                mm(
+                    col_mut(&mut self.dxn),
+                    Accum::Replace,
+                    d.fx.as_ref(),
+                    col(&self.dx),
+                    1.0,
+                );
+                mm(
+                    col_mut(&mut self.dxn),
+                    Accum::Add,
+                    d.fu.as_ref(),
+                    col(&self.du),
+                    1.0,
+                );
                 std::mem::swap(&mut self.dx, &mut self.dxn);
             }
             let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
@@ -727,7 +938,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let ct = model.terminal_cost(&self.xs_new[self.horizon * nx..], &mut self.ws);
         self.stage_costs_new[self.horizon] = ct;
         total += ct;
-        self.cost_new = if total.is_finite() { total } else { f64::INFINITY };
+        self.cost_new = if total.is_finite() {
+            total
+        } else {
+            f64::INFINITY
+        };
         self.cost_new
     }
 
@@ -755,7 +970,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.derivatives_fresh = false;
     }
 
-    fn finish(&mut self, status: Status, record: IterationRecord, observer: &mut dyn Observer) -> Status {
+    fn finish(
+        &mut self,
+        status: Status,
+        record: IterationRecord,
+        observer: &mut dyn Observer,
+    ) -> Status {
         self.trace.push(record);
         let _ = observer.on_iteration(&record);
         self.status = Some(status);
@@ -804,7 +1024,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 return Ok(self.finish(Status::Converged(ConvergedBy::Gradient), rec, observer));
             }
             if rec.predicted_reduction.abs() <= stop.predicted_tol * scale {
-                return Ok(self.finish(Status::Converged(ConvergedBy::PredictedReduction), rec, observer));
+                return Ok(self.finish(
+                    Status::Converged(ConvergedBy::PredictedReduction),
+                    rec,
+                    observer,
+                ));
             }
             // line search
             let t2 = Instant::now();
@@ -832,8 +1056,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let Some((alpha, actual, pred)) = accepted else {
                 // Levenberg-Marquardt: more regularization and another sweep at this iterate
                 // (the KKT step has no regularization to increase)
-                if matches!(self.opts.regularization, Regularization::LevenbergMarquardt { .. })
-                    && self.opts.step == StepSolver::Riccati
+                if matches!(
+                    self.opts.regularization,
+                    Regularization::LevenbergMarquardt { .. }
+                ) && self.opts.step == StepSolver::Riccati
                 {
                     if self.increase_mu() {
                         self.trace.push(rec);

@@ -215,13 +215,20 @@ impl Default for Options {
 impl Options {
     /// Checks every setting; the error names the field.
     pub fn validate(&self) -> Result<(), SolverError> {
-        let bad = |field: &'static str, reason: String| Err(SolverError::InvalidOption { field, reason });
+        let bad =
+            |field: &'static str, reason: String| Err(SolverError::InvalidOption { field, reason });
         let ls = &self.line_search;
         if !(ls.factor > 0.0 && ls.factor < 1.0) {
-            return bad("line_search.factor", format!("must be in (0, 1), got {}", ls.factor));
+            return bad(
+                "line_search.factor",
+                format!("must be in (0, 1), got {}", ls.factor),
+            );
         }
         if !(ls.min_alpha > 0.0 && ls.min_alpha <= 1.0) {
-            return bad("line_search.min_alpha", format!("must be in (0, 1], got {}", ls.min_alpha));
+            return bad(
+                "line_search.min_alpha",
+                format!("must be in (0, 1], got {}", ls.min_alpha),
+            );
         }
         if !ls.accept_ratio.is_finite() {
             return bad("line_search.accept_ratio", "must be finite".into());
@@ -242,17 +249,31 @@ impl Options {
             }
         }
         match self.regularization {
-            Regularization::ShiftIfIndefinite { margin } if !(margin > 0.0 && margin.is_finite()) => {
-                return bad("regularization.margin", format!("must be > 0, got {margin}"));
+            Regularization::ShiftIfIndefinite { margin }
+                if !(margin > 0.0 && margin.is_finite()) =>
+            {
+                return bad(
+                    "regularization.margin",
+                    format!("must be > 0, got {margin}"),
+                );
             }
             Regularization::EigenShift { delta } if !(delta > 0.0 && delta.is_finite()) => {
                 return bad("regularization.delta", format!("must be > 0, got {delta}"));
             }
-            Regularization::LevenbergMarquardt { initial, min, max, factor } => {
+            Regularization::LevenbergMarquardt {
+                initial,
+                min,
+                max,
+                factor,
+            } => {
                 if !(factor > 1.0 && factor.is_finite()) {
-                    return bad("regularization.factor", format!("must be > 1, got {factor}"));
+                    return bad(
+                        "regularization.factor",
+                        format!("must be > 1, got {factor}"),
+                    );
                 }
-                if !(min > 0.0 && max > min && max.is_finite() && initial >= 0.0 && initial <= max) {
+                if !(min > 0.0 && max > min && max.is_finite() && initial >= 0.0 && initial <= max)
+                {
                     return bad(
                         "regularization",
                         format!("need 0 < min < max < inf and 0 <= initial <= max, got initial={initial}, min={min}, max={max}"),
@@ -262,11 +283,17 @@ impl Options {
             _ => {}
         }
         if self.step == StepSolver::Kkt && self.propagation != Propagation::Linear {
-            return bad("step", "the KKT step needs the linear forward propagation".into());
+            return bad(
+                "step",
+                "the KKT step needs the linear forward propagation".into(),
+            );
         }
         if let Some(a) = self.switch_to_gauss_newton_below {
             if !(a > 0.0 && a <= 1.0) {
-                return bad("switch_to_gauss_newton_below", format!("must be in (0, 1], got {a}"));
+                return bad(
+                    "switch_to_gauss_newton_below",
+                    format!("must be in (0, 1], got {a}"),
+                );
             }
         }
         Ok(())
