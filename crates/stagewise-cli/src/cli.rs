@@ -74,4 +74,16 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Regenerate every table and figure of the paper into a report.
+    Reproduce {
+        /// Output folder.
+        #[arg(long, default_value = "results")]
+        out: std::path::PathBuf,
+        /// Only these items (the paper's labels, comma-separated), e.g. `tab:iterations,fig:Quu_pd`.
+        #[arg(long, value_delimiter = ',')]
+        only: Option<Vec<String>>,
+        /// Fewer Monte Carlo runs and iterations (under 30 s).
+        #[arg(long)]
+        quick: bool,
+    },
 }

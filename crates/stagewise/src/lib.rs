@@ -17,7 +17,8 @@
 //! * [`engine`]: the Riccati engine ([`Solver`], [`solve`]) and its [`Options`];
 //! * [`methods`]: iLQR, DDP, Stagewise Newton, Mixed, Newton-SQP and Hybrid as presets
 //!   ([`Method`]);
-//! * [`observer`]: per-iteration records for printing, plotting and early stops.
+//! * [`observer`]: per-iteration records for printing, plotting and early stops;
+//! * [`closed_loop`]: simulation of the feedback policy `u = u* + K (x - x*)` under noise.
 //!
 //! ```
 //! use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
@@ -42,6 +43,7 @@
 
 #![warn(missing_docs)]
 
+pub mod closed_loop;
 pub mod derivatives;
 pub mod engine;
 pub mod error;

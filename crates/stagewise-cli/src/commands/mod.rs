@@ -2,6 +2,7 @@
 
 mod check;
 mod problems;
+mod reproduce;
 mod solve;
 
 use crate::cli::{Cli, Command};
@@ -10,6 +11,7 @@ use std::io::Write;
 
 /// Runs a parsed command, writing its output to `out`.
 pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
+    let output = &mut *out;
     match cli.command {
         Command::Problems => problems::run(out),
         Command::CheckDerivatives {
@@ -20,6 +22,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
             seed,
             tol,
         } => check::run(out, &problem, &set, stages, random, seed, tol),
+        Command::Reproduce { out, only, quick } => reproduce::run(out, only, quick, output),
         Command::Solve {
             problem,
             method,

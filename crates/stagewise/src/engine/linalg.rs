@@ -8,6 +8,9 @@
 
 use dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::{self_adjoint_evd, self_adjoint_evd_scratch, ComputeEigenvectors};
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Mat, MatMut, MatRef, Par};
 
@@ -106,29 +109,47 @@ impl QuuFactor {
         self.inverse = Inverse::Eigen;
     }
 
+    /// `out = V diag(λ) V'` from the eigendecomposition.
+    pub(crate) fn reconstruct(&self, mut out: MatMut<'_, f64>) {
+        let m = self.m;
+        for j in 0..m {
+            for i in 0..m {
+                out[(i, j)] = (0..m)
+                    .map(|k| self.evecs[(i, k)] * self.evals[(k, 0)] * self.evecs[(j, k)])
+                    .sum();
+            }
+        }
+    }
+
+    /// `k' Q̃ k` for the factorized `Q̃` (`||L'k||²` or `sum λ̃_i (v_i'k)²`).
+    pub(crate) fn quad_form(&self, k: &[f64]) -> f64 {
+        let m = self.m;
+        match self.inverse {
+            Inverse::Cholesky => (0..m)
+                .map(|j| {
+                    let y: f64 = (j..m).map(|i| self.chol[(i, j)] * k[i]).sum();
+                    y * y
+                })
+                .sum(),
+            Inverse::Eigen => (0..m)
+                .map(|j| {
+                    let y: f64 = (0..m).map(|i| self.evecs[(i, j)] * k[i]).sum();
+                    self.evals[(j, 0)] * y * y
+                })
+                .sum(),
+        }
+    }
+
     /// `out = -Q̃^{-1} rhs` for `rhs` m×r.
     pub(crate) fn solve_neg(&mut self, rhs: MatRef<'_, f64>, mut out: MatMut<'_, f64>) {
         let (m, r) = (self.m, rhs.ncols());
         match self.inverse {
             Inverse::Cholesky => {
-                let l = &self.chol;
+                out.copy_from(rhs);
+                let l = self.chol.as_ref();
+                solve_lower_triangular_in_place(l, out.rb_mut(), Par::Seq);
+                solve_upper_triangular_in_place(l.transpose(), out.rb_mut(), Par::Seq);
                 for c in 0..r {
-                    // L y = rhs
-                    for i in 0..m {
-                        let mut s = rhs[(i, c)];
-                        for k in 0..i {
-                            s -= l[(i, k)] * out[(k, c)];
-                        }
-                        out[(i, c)] = s / l[(i, i)];
-                    }
-                    // L' x = y
-                    for i in (0..m).rev() {
-                        let mut s = out[(i, c)];
-                        for k in (i + 1)..m {
-                            s -= l[(k, i)] * out[(k, c)];
-                        }
-                        out[(i, c)] = s / l[(i, i)];
-                    }
                     for i in 0..m {
                         out[(i, c)] = -out[(i, c)];
                     }

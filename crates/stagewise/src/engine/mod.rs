@@ -18,7 +18,8 @@
 //!    ```
 //!
 //!    with `w` chosen by [`Curvature`] and `Q̃` the regularized blocks ([`Regularization`]);
-//!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q_uu k`;
+//!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`
+//!    (`Q̃_uu = Q_uu` when unregularized);
 //! 3. [`Solver::try_step`]: the forward pass of [`Propagation`] for a step size `a`;
 //! 4. [`Solver::accept_step`].
 //!
@@ -641,7 +642,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
                 Regularization::None => {
                     if !sw.factor.cholesky(sw.quu_r.as_ref()) {
-                        sw.factor.eigen(sw.quu_r.as_ref(), true);
+                        if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
+                            return Ok(SweepOutcome::NonFinite);
+                        }
                         let (mut amin, mut amax) = (f64::INFINITY, 0.0f64);
                         for i in 0..nu {
                             let a = sw.factor.evals[(i, 0)].abs();
@@ -666,7 +669,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                         } else {
                             lmin
                         };
-                        let beta = (-l).max(0.0) + margin;
+                        if !l.is_finite() {
+                            return Ok(SweepOutcome::NonFinite);
+                        }
+                        // the shifted Q_uu's smallest eigenvalue: the margin, but at least
+                        // 1e-3 of the largest |eigenvalue|, so that Q̃_uu^{-1} stays bounded
+                        let lmax = (0..nu)
+                            .map(|i| sw.factor.evals[(i, 0)].abs())
+                            .fold(0.0, f64::max);
+                        let floor = margin.max(1e-3 * lmax);
+                        let beta = (-l).max(0.0) + floor;
                         for i in 0..nu {
                             sw.quu_r[(i, i)] += beta;
                         }
@@ -689,14 +701,22 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
                 Regularization::EigenShift { delta } => {
                     if !sw.factor.cholesky(sw.quu_r.as_ref()) {
-                        sw.factor.eigen(sw.quu_r.as_ref(), true);
+                        if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
+                            return Ok(SweepOutcome::NonFinite);
+                        }
+                        let lmax = (0..nu)
+                            .map(|i| sw.factor.evals[(i, 0)].abs())
+                            .fold(0.0, f64::max);
+                        let floor = delta.max(1e-3 * lmax);
                         for i in 0..nu {
                             let l = sw.factor.evals[(i, 0)];
-                            let lm = l.abs().max(delta);
+                            let lm = l.abs().max(floor);
                             self.reg_used = self.reg_used.max(lm - l);
                             sw.factor.evals[(i, 0)] = lm;
                         }
                         sw.factor.use_eigen();
+                        // Q̃_uu = V diag(λ̃) V', for the value update below
+                        sw.factor.reconstruct(sw.quu_r.as_mut());
                     }
                 }
             }
@@ -706,25 +726,25 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             sw.factor
                 .solve_neg(sw.qux_r.as_ref(), self.gains[t].as_mut());
             let gk = &self.gains[t];
-            // value function with the unregularized blocks
-            mm(
-                sw.quu_k.as_mut(),
-                Accum::Replace,
-                sw.quu.as_ref(),
-                col(kt),
-                1.0,
-            );
+            // The value function: with the unregularized Q_uu for none and Levenberg-Marquardt
+            // (Tassa et al.), with the shifted Q̃_uu for the shift schemes, whose step is the
+            // solution of the QP with Q̃_uu (an indefinite Q_uu there would corrupt S).
+            let quu_v = match self.opts.regularization {
+                Regularization::ShiftIfIndefinite { .. } | Regularization::EigenShift { .. } => {
+                    sw.quu_r.as_ref()
+                }
+                _ => sw.quu.as_ref(),
+            };
+            mm(sw.quu_k.as_mut(), Accum::Replace, quu_v, col(kt), 1.0);
             let kt_ref: &[f64] = kt;
             self.d1 += kt_ref
                 .iter()
                 .zip(sw.qu.col_as_slice(0))
                 .map(|(a, b)| a * b)
                 .sum::<f64>();
-            self.d2 += kt_ref
-                .iter()
-                .zip(sw.quu_k.col_as_slice(0))
-                .map(|(a, b)| a * b)
-                .sum::<f64>();
+            // d2 = k' Q̃_uu k with the matrix the step minimizes (Q_uu itself when unregularized),
+            // so that a regularized step's prediction is consistent with the step
+            self.d2 += sw.factor.quad_form(kt_ref);
             let vt = &mut v_lo[t * nx..];
             vt.copy_from_slice(sw.qx.col_as_slice(0));
             for (q, a) in sw
@@ -751,13 +771,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             );
             let st = &mut s_lo[t];
             st.copy_from(&sw.qxx);
-            mm(
-                sw.quu_kk.as_mut(),
-                Accum::Replace,
-                sw.quu.as_ref(),
-                gk.as_ref(),
-                1.0,
-            );
+            mm(sw.quu_kk.as_mut(), Accum::Replace, quu_v, gk.as_ref(), 1.0);
             mm(
                 st.as_mut(),
                 Accum::Add,

@@ -37,15 +37,17 @@ pub enum Regularization {
     /// still computed (through its eigendecomposition) and the trace records it; a singular
     /// `Q_uu` is an error naming stage and iteration.
     None,
-    /// `Q_uu + β I` only where `Q_uu` is not positive definite, `β = -λ_min(Q_uu) + margin`
-    /// (the paper's iLQR setting for Test Problem 4).
+    /// `Q_uu + β I` only where `Q_uu` is not positive definite, `β = -λ_min(Q_uu) + f` with
+    /// `f = max(margin, 1e-3 max|λ(Q_uu)|)` (the paper's iLQR setting for Test Problem 4; the
+    /// relative floor keeps `Q̃_uu^{-1}` bounded).
     ShiftIfIndefinite {
         /// added to `-λ_min`
         margin: f64,
     },
     /// Eigenvalue modification for DDP: `Q_uu = V diag(λ) V'` is replaced by
-    /// `V diag(max(|λ_i|, δ)) V'` where `Q_uu` is not positive definite (a per-stage shift of
-    /// the offending eigenvalues in the spirit of Liao & Shoemaker's shift schemes).
+    /// `V diag(max(|λ_i|, f)) V'`, `f = max(δ, 1e-3 max|λ|)`, where `Q_uu` is not positive
+    /// definite (a per-stage shift of the offending eigenvalues in the spirit of Liao &
+    /// Shoemaker's shift schemes, whose exact schedule the paper does not give).
     EigenShift {
         /// smallest eigenvalue kept
         delta: f64,

@@ -143,3 +143,19 @@ pub struct SolveResult {
     /// per-stage `Q_uu` eigenvalues (`T*nu`, ascending per stage) at the requested iteration
     pub quu_profile: Option<Vec<f64>>,
 }
+
+impl SolveResult {
+    /// The first iterate `k` whose cost agrees with the returned cost to `digits` significant
+    /// digits, `|J_k - J| <= 5·10^{-digits} |J|` (the paper's tables print 7 digits). `J_k` is
+    /// the cost at iteration k of the trace; the iterate after the last record counts as
+    /// `trace.len()`.
+    pub fn iterations_to_digits(&self, digits: i32) -> usize {
+        let tol = 5.0 * 10f64.powi(-digits) * self.cost.abs();
+        self.trace
+            .iter()
+            .map(|r| r.cost)
+            .chain(std::iter::once(self.cost))
+            .position(|c| (c - self.cost).abs() <= tol)
+            .unwrap_or(self.trace.len())
+    }
+}

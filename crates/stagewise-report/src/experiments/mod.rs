@@ -1,0 +1,172 @@
+//! The experiments, grouped by the computations they share.
+
+mod cooling;
+pub(crate) mod feedback;
+mod forward_pass;
+mod near_optimum;
+mod quu;
+mod tables;
+
+use crate::{Item, Progress, ReportError};
+use stagewise::{
+    AlphaStart, Differentiable, LineSearch, Method, NoObserver, Options, Problem, Regularization,
+    SolveResult,
+};
+
+/// What every experiment gets.
+pub(crate) struct Context<'a> {
+    pub quick: bool,
+    pub progress: &'a dyn Progress,
+}
+
+/// Runs the experiment groups that produce any of `wanted`, returns the wanted items in order.
+pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item>, ReportError> {
+    type Group = (
+        &'static [&'static str],
+        fn(&Context<'_>) -> Result<Vec<Item>, ReportError>,
+        u64,
+    );
+    let groups: [Group; 6] = [
+        (
+            &[
+                "tab:iterations",
+                "tab:iterations_to_optimal",
+                "tab:test_problem_3_results_alt",
+            ],
+            tables::run,
+            3,
+        ),
+        (&["fig:Quu_pd"], quu::run, 1),
+        (
+            &[
+                "fig:cool_pendulum",
+                "fig:cool_cartpole",
+                "fig:cool_TP1",
+                "fig:cool_TP2",
+                "fig:correction_lr",
+                "tab:cost_pred_DDP_pen",
+                "tab:cost_pred_DDP",
+            ],
+            cooling::run,
+            4,
+        ),
+        (&["fig:DDP_fast"], near_optimum::run, 1),
+        (&["fig:alpha_comp_SN"], forward_pass::run, 1),
+        (
+            &[
+                "fig:feedback_comp",
+                "fig:cartpole_feedback_states",
+                "fig:pendulum_feedback_states",
+            ],
+            feedback::run,
+            2,
+        ),
+    ];
+    let needed: Vec<&Group> = groups
+        .iter()
+        .filter(|g| g.0.iter().any(|id| wanted.contains(id)))
+        .collect();
+    ctx.progress.start(needed.iter().map(|g| g.2).sum());
+    let mut items = Vec::new();
+    for g in needed {
+        items.extend(g.1(ctx)?);
+    }
+    let mut out = Vec::new();
+    for id in crate::ITEMS {
+        if wanted.contains(&id) {
+            if let Some(pos) = items.iter().position(|i| i.id == id) {
+                out.push(items.swap_remove(pos));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Dispatches a generic expression on the concrete problem type of a built-in problem.
+macro_rules! on_problem {
+    ($b:expr, $p:ident => $body:expr) => {
+        match $b.instance() {
+            stagewise_problems::Instance::Pendulum($p) => $body,
+            stagewise_problems::Instance::CartPole($p) => $body,
+            stagewise_problems::Instance::Tp1($p) => $body,
+            stagewise_problems::Instance::Tp2($p) => $body,
+            stagewise_problems::Instance::Tp3($p) => $body,
+            stagewise_problems::Instance::Tp4($p) => $body,
+        }
+    };
+}
+pub(crate) use on_problem;
+
+/// The paper's unregularized setting: no regularization, reduce `a` while actual/predicted < 0,
+/// each line search starting at the last accepted `a`.
+pub(crate) fn paper(method: Method, max_iterations: usize) -> Options {
+    let mut o = method.options();
+    o.regularization = Regularization::None;
+    o.line_search = LineSearch::paper();
+    o.line_search.start = AlphaStart::Last;
+    o.stopping.max_iterations = max_iterations;
+    o
+}
+
+/// The robust defaults of a method, without the per-iteration eigenvalue trace.
+pub(crate) fn robust(method: Method) -> Options {
+    let mut o = method.options();
+    o.quu_eigenvalues = false;
+    o
+}
+
+/// One line describing the options.
+pub(crate) fn describe(o: &Options) -> String {
+    let reg = match o.regularization {
+        Regularization::None => "none".to_string(),
+        Regularization::ShiftIfIndefinite { margin } => {
+            format!("shift-if-indefinite (margin {margin:e})")
+        }
+        Regularization::EigenShift { delta } => format!("eigen-shift (delta {delta:e})"),
+        Regularization::LevenbergMarquardt { .. } => "Levenberg-Marquardt (adaptive)".to_string(),
+    };
+    let ls = &o.line_search;
+    format!(
+        "curvature {:?}, forward {:?}, regularization {reg}, line search: a halved down to {:e}, accept actual/predicted >= {}{}, start at {}; stop: gradient <= {:e}, |dJ(1)| <= {:e} max(1,|J|), cost change <= {:e}, max {} iterations",
+        o.curvature,
+        o.propagation,
+        ls.min_alpha,
+        ls.accept_ratio,
+        if ls.require_decrease { " with a decrease" } else { "" },
+        match ls.start {
+            AlphaStart::One => "1",
+            AlphaStart::Last => "the last accepted a",
+        },
+        o.stopping.gradient_tol,
+        o.stopping.predicted_tol,
+        o.stopping.cost_change_tol,
+        o.stopping.max_iterations
+    )
+}
+
+/// Solves, naming the experiment in an error.
+pub(crate) fn solve<M: Differentiable>(
+    what: &str,
+    p: &Problem<M>,
+    o: Options,
+    u0: &[f64],
+) -> Result<SolveResult, ReportError> {
+    stagewise::solve(p, o, u0, &mut NoObserver)
+        .map_err(|e| ReportError::Solver(what.to_string(), e))
+}
+
+/// `(iteration, cost)` points: the cost at each iterate of the trace and the final one.
+pub(crate) fn cost_curve(r: &SolveResult) -> Vec<(f64, f64)> {
+    let mut v: Vec<(f64, f64)> = r
+        .trace
+        .iter()
+        .map(|t| (t.iteration as f64, t.cost))
+        .collect();
+    if r.trace.last().is_some_and(|t| t.alpha > 0.0) {
+        v.push((
+            r.trace.len() as f64,
+            r.trace.last().map_or(r.cost, |t| t.new_cost),
+        ));
+    }
+    v
+}

@@ -1,0 +1,102 @@
+//! `fig:Quu_pd`: Q_uu along the horizon at the first iteration, iLQR vs DDP.
+
+use super::{describe, on_problem, paper, Context};
+use crate::item::num;
+use crate::plot::{Figure, Panel, Series};
+use crate::{Item, ReportError, Table};
+use stagewise::{Differentiable, Method, Options, Problem, Solver};
+use stagewise_problems::Builtin;
+
+/// Q_uu (nu = 1) per stage and dJ(1) after the first backward sweep.
+fn first_sweep<M: Differentiable>(
+    p: &Problem<M>,
+    o: Options,
+    u0: &[f64],
+) -> Result<(Vec<f64>, f64, usize), ReportError> {
+    let mut o = o;
+    o.quu_profile_iteration = Some(0);
+    let what = |e| ReportError::Solver("fig:Quu_pd".into(), e);
+    let mut s = Solver::new(p, o, u0).map_err(what)?;
+    s.compute_derivatives().map_err(what)?;
+    s.backward_pass().map_err(what)?;
+    let r = s.result();
+    let profile = r.quu_profile.unwrap_or_default();
+    let not_pd = profile.iter().filter(|v| **v <= 0.0).count();
+    Ok((profile, s.expected_change(1.0), not_pd))
+}
+
+pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
+    ctx.progress
+        .step("fig:Quu_pd (first-iteration Q_uu, four problems)");
+    let seed = 1;
+    let cases = [
+        ("cartpole", "Cart-pole swing-up", "3.0172e7", "-5.5692e5"),
+        ("pendulum", "Pendulum swing-up", "-224.0154", "-272.9982"),
+        ("tp1", "Test Problem-1", "-4.2010e7", "-4.3949e7"),
+        ("tp2", "Test Problem-2", "-120.19", "-403.24"),
+    ];
+    let mut t = Table::new(
+        "",
+        &[
+            "problem",
+            "dJ iLQR",
+            "dJ DDP",
+            "stages Q_uu <= 0 iLQR",
+            "stages Q_uu <= 0 DDP",
+            "paper dJ iLQR",
+            "paper dJ DDP",
+        ],
+    );
+    let mut panels = Vec::new();
+    let mut ddp_indefinite = 0;
+    let mut ilqr_pd = 0;
+    let o_ilqr = paper(Method::Ilqr, 1);
+    let o_ddp = paper(Method::Ddp, 1);
+    for (name, title, paper_ddp, paper_ilqr) in cases {
+        let b = Builtin::build(name, &[])?;
+        let u0 = b.random_start(seed);
+        let (qi, di, ni) = on_problem!(b, p => first_sweep(p, o_ilqr, &u0))?;
+        let (qd, dd, nd) = on_problem!(b, p => first_sweep(p, o_ddp, &u0))?;
+        if nd > 0 {
+            ddp_indefinite += 1;
+        }
+        if ni == 0 {
+            ilqr_pd += 1;
+        }
+        t.row(vec![
+            name.into(),
+            num(di),
+            num(dd),
+            ni.to_string(),
+            nd.to_string(),
+            paper_ilqr.into(),
+            paper_ddp.into(),
+        ]);
+        let pts = |q: &[f64]| {
+            q.iter()
+                .enumerate()
+                .map(|(k, v)| (k as f64, *v))
+                .collect::<Vec<_>>()
+        };
+        panels.push(
+            Panel::new(title, "stage t", "Q_uu", false)
+                .with(Series::line("iLQR", pts(&qi)))
+                .with(Series::line("DDP", pts(&qd))),
+        );
+    }
+    Ok(vec![Item {
+        id: "fig:Quu_pd",
+        title: "Q_uu along the horizon at the first iteration from a random start, iLQR vs DDP, with the predicted dJ".into(),
+        settings: vec![
+            format!("start: N(0,1) controls, seed {seed}; one backward sweep, unregularized"),
+            format!("iLQR: {}", describe(&o_ilqr)),
+            format!("DDP: {}", describe(&o_ddp)),
+        ],
+        tables: vec![t],
+        figures: vec![Figure { suffix: String::new(), panels, cols: 2 }],
+        paper: "Q_uu stays positive for iLQR and turns negative at some stages for DDP; dJ_DDP = 3.0172e7 vs dJ_iLQR = -5.5692e5 (cart-pole), -224.0154 vs -272.9982 (pendulum), -4.2010e7 vs -4.3949e7 (TP-1), -120.19 vs -403.24 (TP-2).".into(),
+        agreement: format!(
+            "iLQR's Q_uu is positive at every stage of {ilqr_pd} of 4 problems and DDP's is not positive at some stages in {ddp_indefinite} of 4 (the paper: iLQR always positive, DDP negative at some stages); the dJ values differ because the paper's random starts are not published (ours are seeded)."
+        ),
+    }])
+}

@@ -1,0 +1,277 @@
+//! Figures: panels of line series (and shaded bands), drawn with plotters to SVG and PNG.
+//!
+//! The PNG text is rasterized with the bundled DejaVu Sans (`assets/`, Bitstream Vera
+//! license), so figures look the same on a machine without system fonts.
+
+use crate::ReportError;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use serde::Serialize;
+use std::sync::Once;
+
+/// One curve of a panel.
+#[derive(Debug, Clone, Serialize)]
+pub struct Series {
+    /// legend label
+    pub name: String,
+    /// `(x, y)` points (non-finite y and, on a log axis, y <= 0 are skipped)
+    pub points: Vec<(f64, f64)>,
+    /// for a band: the lower edge at the same x (the points are the upper edge)
+    pub lower: Option<Vec<f64>>,
+    /// draw markers at the points
+    pub markers: bool,
+}
+
+impl Series {
+    /// A line.
+    pub fn line(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            name: name.into(),
+            points,
+            lower: None,
+            markers: false,
+        }
+    }
+    /// A line with markers.
+    pub fn marked(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            markers: true,
+            ..Self::line(name, points)
+        }
+    }
+    /// A shaded band between `lower` and `upper` over `x`.
+    pub fn band(name: impl Into<String>, x: &[f64], lower: &[f64], upper: &[f64]) -> Self {
+        Self {
+            name: name.into(),
+            points: x.iter().copied().zip(upper.iter().copied()).collect(),
+            lower: Some(lower.to_vec()),
+            markers: false,
+        }
+    }
+}
+
+/// One chart of a figure.
+#[derive(Debug, Clone, Serialize)]
+pub struct Panel {
+    /// caption
+    pub title: String,
+    /// x-axis label
+    pub x_label: String,
+    /// y-axis label
+    pub y_label: String,
+    /// logarithmic y axis
+    pub log_y: bool,
+    /// the curves
+    pub series: Vec<Series>,
+}
+
+impl Panel {
+    /// An empty panel.
+    pub fn new(title: impl Into<String>, x_label: &str, y_label: &str, log_y: bool) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            log_y,
+            series: Vec::new(),
+        }
+    }
+    /// Adds a curve.
+    pub fn with(mut self, s: Series) -> Self {
+        self.series.push(s);
+        self
+    }
+}
+
+/// A figure: panels on a grid of `cols` columns.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// file name stem suffix (empty for the item's only figure)
+    pub suffix: String,
+    /// the panels
+    pub panels: Vec<Panel>,
+    /// grid columns
+    pub cols: usize,
+}
+
+static FONT: Once = Once::new();
+
+fn register_font() {
+    FONT.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        // the bundled font is valid; a failure would only lose the text of PNGs
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 190, 207),
+];
+
+fn err<E: std::fmt::Debug>(e: E) -> ReportError {
+    ReportError::Plot(format!("{e:?}"))
+}
+
+fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    let ok = |y: f64| y.is_finite() && (!p.log_y || y > 0.0);
+    for s in &p.series {
+        let lows = s.lower.iter().flatten().copied();
+        for (x, y) in s
+            .points
+            .iter()
+            .copied()
+            .chain(s.points.iter().map(|p| p.0).zip(lows))
+        {
+            if x.is_finite() && ok(y) {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if !x0.is_finite() {
+        return ((0.0, 1.0), if p.log_y { (0.1, 1.0) } else { (0.0, 1.0) });
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    if p.log_y {
+        if y1 <= y0 {
+            y1 = y0 * 10.0;
+        }
+        ((x0, x1), (y0 / 1.5, y1 * 1.5))
+    } else {
+        let pad = if y1 > y0 {
+            0.05 * (y1 - y0)
+        } else {
+            y0.abs().max(1.0) * 0.1
+        };
+        ((x0, x1), (y0 - pad, y1 + pad))
+    }
+}
+
+macro_rules! draw_panel {
+    ($area:expr, $panel:expr, $ycoord:expr) => {{
+        let p: &Panel = $panel;
+        let ((x0, x1), _) = ranges(p);
+        let mut chart = ChartBuilder::on($area)
+            .caption(&p.title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(38)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, $ycoord)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(p.x_label.as_str())
+            .y_desc(p.y_label.as_str())
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+        let ok = |y: f64| y.is_finite() && (!p.log_y || y > 0.0);
+        for (k, s) in p.series.iter().enumerate() {
+            let c = COLORS[k % COLORS.len()];
+            if let Some(lower) = &s.lower {
+                let mut poly: Vec<(f64, f64)> =
+                    s.points.iter().copied().filter(|q| ok(q.1)).collect();
+                poly.extend(
+                    s.points
+                        .iter()
+                        .zip(lower)
+                        .rev()
+                        .filter(|(_, l)| ok(**l))
+                        .map(|(q, l)| (q.0, *l)),
+                );
+                chart
+                    .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.25).filled())))
+                    .map_err(err)?
+                    .label(s.name.as_str())
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.mix(0.25).filled())
+                    });
+                continue;
+            }
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|q| q.0.is_finite() && ok(q.1))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(err)?
+                .label(s.name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            if s.markers {
+                chart
+                    .draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled())))
+                    .map_err(err)?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+    }};
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> Result<(), ReportError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(err)?;
+    let rows = fig.panels.len().div_ceil(fig.cols);
+    let areas = root.split_evenly((rows, fig.cols));
+    for (area, panel) in areas.iter().zip(&fig.panels) {
+        let (_, (y0, y1)) = ranges(panel);
+        if panel.log_y {
+            draw_panel!(area, panel, (y0..y1).log_scale());
+        } else {
+            draw_panel!(area, panel, y0..y1);
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// Pixel size of a figure.
+pub fn size(fig: &Figure) -> (u32, u32) {
+    let rows = fig.panels.len().div_ceil(fig.cols) as u32;
+    (560 * fig.cols as u32, 400 * rows)
+}
+
+/// The figure as an SVG document.
+pub fn to_svg(fig: &Figure) -> Result<String, ReportError> {
+    register_font();
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, size(fig)).into_drawing_area();
+        draw(root, fig)?;
+    }
+    Ok(s)
+}
+
+/// The figure as a PNG file at `path` (which must end in `.png`).
+pub fn to_png(fig: &Figure, path: &std::path::Path) -> Result<(), ReportError> {
+    register_font();
+    let root = BitMapBackend::new(path, size(fig)).into_drawing_area();
+    draw(root, fig)
+}

@@ -1,0 +1,114 @@
+//! Closed-loop simulation of a feedback policy under additive state noise.
+//!
+//! The policy is the neighbouring-extremal feedback around a nominal optimum `(x*, u*)`:
+//! `u_t = u*_t + K_t (x_t - x*_t)`, and the plant is `x_{t+1} = f_t(x_t, u_t) + w_t` with the
+//! noise `w_t` supplied by the caller (so that the library needs no random number generator
+//! and the caller controls seeding). Success, as in the paper's `fig:feedback_comp`, is
+//! `||x_T - x_target||_2 < tolerance`.
+
+use crate::error::ModelError;
+use crate::model::{Model, Problem};
+
+/// `u_t = u*_t + K_t (x_t - x*_t)`; slices stage-major, `K_t` nu×nx column-major
+/// (as in [`crate::SolveResult::feedback`]).
+#[derive(Debug, Clone, Copy)]
+pub struct FeedbackPolicy<'a> {
+    /// `x*_0..x*_T`, `(T+1)*nx`
+    pub states: &'a [f64],
+    /// `u*_0..u*_{T-1}`, `T*nu`
+    pub controls: &'a [f64],
+    /// `K_0..K_{T-1}`, `T*nu*nx`
+    pub gains: &'a [f64],
+}
+
+/// One simulated run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoopRun {
+    /// `(T+1)*nx` states
+    pub states: Vec<f64>,
+    /// `T*nu` applied controls
+    pub controls: Vec<f64>,
+    /// the cost of the run, `sum c_t(x_t, u_t) + C_T(x_T)`
+    pub cost: f64,
+}
+
+impl ClosedLoopRun {
+    /// `||x_T - target||_2`.
+    pub fn final_error(&self, target: &[f64]) -> f64 {
+        let nx = target.len();
+        let last = &self.states[self.states.len() - nx..];
+        last.iter()
+            .zip(target)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// `||x_T - target||_2 < tolerance`.
+    pub fn succeeded(&self, target: &[f64], tolerance: f64) -> bool {
+        self.final_error(target) < tolerance
+    }
+}
+
+/// Simulates `policy` on `problem` from its `x_0`; `noise(t, w)` fills `w_t` (nx entries)
+/// before each transition. Checks the policy's dimensions; a non-finite state is an error
+/// naming the stage.
+pub fn simulate<M: Model>(
+    problem: &Problem<M>,
+    policy: FeedbackPolicy<'_>,
+    mut noise: impl FnMut(usize, &mut [f64]),
+    ws: &mut M::Workspace,
+) -> Result<ClosedLoopRun, ModelError> {
+    let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+    let checks = [
+        ("policy states", policy.states.len(), (horizon + 1) * nx),
+        ("policy controls", policy.controls.len(), horizon * nu),
+        ("policy gains", policy.gains.len(), horizon * nu * nx),
+    ];
+    for (what, got, expected) in checks {
+        if got != expected {
+            return Err(ModelError::Shape {
+                what,
+                expected: expected.to_string(),
+                got: got.to_string(),
+            });
+        }
+    }
+    let mut states = vec![0.0; (horizon + 1) * nx];
+    let mut controls = vec![0.0; horizon * nu];
+    let mut w = vec![0.0; nx];
+    states[..nx].copy_from_slice(problem.x0());
+    let mut cost = 0.0;
+    for t in 0..horizon {
+        let (head, tail) = states.split_at_mut((t + 1) * nx);
+        let x = &head[t * nx..];
+        let u = &mut controls[t * nu..(t + 1) * nu];
+        let k = &policy.gains[t * nu * nx..(t + 1) * nu * nx];
+        for i in 0..nu {
+            let mut v = policy.controls[t * nu + i];
+            for j in 0..nx {
+                v += k[j * nu + i] * (x[j] - policy.states[t * nx + j]);
+            }
+            u[i] = v;
+        }
+        let next = &mut tail[..nx];
+        cost += problem.model().step(t, x, u, next, ws);
+        w.fill(0.0);
+        noise(t, &mut w);
+        for (n, wi) in next.iter_mut().zip(&w) {
+            *n += wi;
+        }
+        if next.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite {
+                what: "closed-loop state",
+                stage: t,
+            });
+        }
+    }
+    cost += problem.model().terminal_cost(&states[horizon * nx..], ws);
+    Ok(ClosedLoopRun {
+        states,
+        controls,
+        cost,
+    })
+}
