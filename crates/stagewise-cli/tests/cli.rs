@@ -129,3 +129,33 @@ fn solve_table_and_errors() {
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("converged"), "{out}");
 }
+
+#[test]
+fn reproduce_one_item_and_reject_unknown_ids() {
+    let dir = std::env::temp_dir().join(format!("stagewise-cli-reproduce-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let (code, out, err) = stagewise(&[
+        "reproduce",
+        "--quick",
+        "--out",
+        d,
+        "--only",
+        "fig:alpha_comp_SN",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("fig:alpha_comp_SN"), "{out}");
+    for f in [
+        "report.md",
+        "report.html",
+        "fig_alpha_comp_SN.svg",
+        "fig_alpha_comp_SN.png",
+        "fig_alpha_comp_SN.csv",
+        "fig_alpha_comp_SN.json",
+    ] {
+        assert!(dir.join(f).is_file(), "missing {f}");
+    }
+    let (code, _, err) = stagewise(&["reproduce", "--out", d, "--only", "fig:nope"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown item `fig:nope`"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

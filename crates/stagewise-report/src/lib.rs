@@ -165,7 +165,7 @@ fn write_all(dir: &Path, items: &[Item], quick: bool) -> Result<(), ReportError>
         "Random starts are standard-normal controls from ChaCha8 with the seed stated per item; noise is seeded per simulation.".to_string(),
     ];
     if quick {
-        header.push("QUICK RUN (--quick): 100 instead of 1000 Monte Carlo runs per noise level, 20 instead of 100 closed-loop runs for the state bands, starts 1 and 3 only in tab:iterations, fewer iterations for the cooling figures of TP-1; the full run is `stagewise reproduce`.".to_string());
+        header.push("QUICK RUN (--quick): 100 instead of 1000 Monte Carlo runs per noise level, 20 instead of 100 closed-loop runs for the state bands, starts 1 and 3 only in tab:iterations and tab:iterations_to_optimal, one multistart seed, at most 30 SN iterations on TP-4, at most 15 (TP-1: 2) iterations for the cooling figures and 20 for fig:DDP_fast; the full run is `stagewise reproduce`.".to_string());
     }
     write::write_report(dir, items, &header)
 }

@@ -117,6 +117,25 @@ fn err<E: std::fmt::Debug>(e: E) -> ReportError {
     ReportError::Plot(format!("{e:?}"))
 }
 
+/// A compact tick label: `1e-6`, `250`, `0.25`.
+fn tick(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        let e = a.log10().floor();
+        let m = v / 10f64.powf(e);
+        if (m.abs() - 1.0).abs() < 1e-9 {
+            format!("{}1e{}", if v < 0.0 { "-" } else { "" }, e as i32)
+        } else {
+            format!("{m:.1}e{}", e as i32)
+        }
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
 fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
@@ -175,6 +194,8 @@ macro_rules! draw_panel {
             .map_err(err)?;
         chart
             .configure_mesh()
+            .x_label_formatter(&|v: &f64| tick(*v))
+            .y_label_formatter(&|v: &f64| tick(*v))
             .x_desc(p.x_label.as_str())
             .y_desc(p.y_label.as_str())
             .label_style(("sans-serif", 13))

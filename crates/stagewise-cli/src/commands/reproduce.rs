@@ -23,14 +23,9 @@ pub fn run(
     }
     writeln!(
         out,
-        "wrote {} items to {} ({}report.md, report.html) in {:.1} s",
+        "wrote {} items, report.md and report.html to {} in {:.1} s",
         items.len(),
         out_dir.display(),
-        if out_dir.as_os_str().is_empty() {
-            ""
-        } else {
-            ""
-        },
         started.elapsed().as_secs_f64()
     )?;
     Ok(())

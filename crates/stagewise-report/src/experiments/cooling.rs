@@ -82,9 +82,9 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         ctx.progress.step(id);
         let b = Builtin::build(name, &[])?;
         let iters = match (name, ctx.quick) {
-            ("tp1", true) => 4,
+            ("tp1", true) => 2,
             ("tp1", false) => 30,
-            (_, true) => 20,
+            (_, true) => 15,
             _ => 50,
         };
         let u0 = b.random_start(seed);

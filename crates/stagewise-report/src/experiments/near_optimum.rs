@@ -17,11 +17,11 @@ fn gap_curve(r: &SolveResult, jstar: f64) -> Vec<(f64, f64)> {
 pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
     ctx.progress.step("fig:DDP_fast (near the optimum)");
     let seed = 2;
-    let scale = 0.01;
+    let scale = 0.002;
     let mut tight = robust(Method::Ddp);
     tight.stopping.gradient_tol = 1e-10;
     let mut o_ilqr = robust(Method::Ilqr);
-    o_ilqr.stopping.max_iterations = if ctx.quick { 30 } else { 100 };
+    o_ilqr.stopping.max_iterations = if ctx.quick { 20 } else { 100 };
     let mut o_ddp = robust(Method::Ddp);
     o_ddp.stopping.max_iterations = o_ilqr.stopping.max_iterations;
     let mut t = Table::new(

@@ -114,7 +114,10 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
     ilqr.regularization = Regularization::ShiftIfIndefinite { margin: 1e-6 };
     let mut ddp = robust(Method::Ddp);
     ddp.regularization = Regularization::EigenShift { delta: 1e-6 };
-    let sn = robust(Method::StagewiseNewton);
+    let mut sn = robust(Method::StagewiseNewton);
+    if ctx.quick {
+        sn.stopping.max_iterations = 30;
+    }
     let mut t = Table::new(
         "",
         &[
@@ -158,11 +161,13 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
         &[
             "seed",
             "scale of u",
-            "J (iLQR, shift)",
+            "J (iLQR, Levenberg-Marquardt)",
             "iterations (7 digits / solver)",
             "status",
         ],
     );
+    let mut ilqr_ms = robust(Method::Ilqr);
+    ilqr_ms.stopping.max_iterations = if ctx.quick { 50 } else { 200 };
     let seeds: Vec<u64> = if ctx.quick {
         vec![1]
     } else {
@@ -172,8 +177,7 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
     for &seed in &seeds {
         for scale in [1.0, 3.0] {
             let u0: Vec<f64> = b.random_start(seed).iter().map(|u| u * scale).collect();
-            let r =
-                on_problem!(b, p => solve("tab:iterations_to_optimal multistart", p, ilqr, &u0))?;
+            let r = on_problem!(b, p => solve("tab:iterations_to_optimal multistart", p, ilqr_ms, &u0))?;
             best = best.min(r.cost);
             ms.row(vec![
                 seed.to_string(),
@@ -191,7 +195,10 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
             format!("iLQR: {}", describe(&ilqr)),
             format!("DDP: {}", describe(&ddp)),
             format!("SN: {}", describe(&sn)),
-            format!("multistart: iLQR from scale * N(0,1) controls, ChaCha8 seeds {seeds:?}"),
+            format!(
+                "multistart: iLQR with Levenberg-Marquardt (shift-if-indefinite fails from these starts) from scale * N(0,1) controls, ChaCha8 seeds {seeds:?}, at most {} iterations",
+                ilqr_ms.stopping.max_iterations
+            ),
         ],
         tables: vec![t, ms],
         figures: vec![],
