@@ -96,7 +96,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         figures: vec![Figure { suffix: String::new(), panels, cols: 2 }],
         paper: "Q_uu stays positive for iLQR and turns negative at some stages for DDP; dJ_DDP = 3.0172e7 vs dJ_iLQR = -5.5692e5 (cart-pole), -224.0154 vs -272.9982 (pendulum), -4.2010e7 vs -4.3949e7 (TP-1), -120.19 vs -403.24 (TP-2).".into(),
         agreement: format!(
-            "iLQR's Q_uu is positive at every stage of {ilqr_pd} of 4 problems and DDP's is not positive at some stages in {ddp_indefinite} of 4 (the paper: iLQR always positive, DDP negative at some stages); the dJ values differ because the paper's random starts are not published (ours are seeded)."
+            "iLQR's Q_uu is positive at every stage of {ilqr_pd} of 4 problems and DDP's is not positive at some stages in {ddp_indefinite} of 4 (the paper: iLQR always positive, DDP negative at some stages). Where iLQR's Q_uu is not positive (TP-2), the cause is the cost integrated on the substeps: c_t(x_0, u) = sum h l(x_k(u), u) depends on u through the nonlinear substep states, so its c_uu carries dynamics curvature and Assumption 2 (c_uu > 0) fails; with --set cost_rule=control it holds. The dJ values differ because the paper's random starts are not published (ours are seeded)."
         ),
     }])
 }
