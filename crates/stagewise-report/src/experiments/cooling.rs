@@ -36,7 +36,7 @@ fn alpha_curve(r: &SolveResult) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn cost_table(r: &SolveResult, name: &str) -> (Table, usize) {
+fn cost_table(r: &SolveResult) -> (Table, usize) {
     let mut t = Table::new(
         "",
         &[
@@ -62,7 +62,6 @@ fn cost_table(r: &SolveResult, name: &str) -> (Table, usize) {
             if flag { "yes" } else { "" }.into(),
         ]);
     }
-    let _ = name;
     (t, below)
 }
 
@@ -200,7 +199,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         ("tab:cost_pred_DDP", cart_ddp, "iteration 0: J = 8.897408e5, dJ = -8.1926e5, J + dJ = 7.0481e4; 3: 6.011446e5, -9.3269e4, 5.0788e5; 5: 4.998068e5, -3.6467e7, -3.5968e7 (below 0).", "cart-pole swing-up"),
     ] {
         let Some((r, settings)) = run else { continue };
-        let (t, below) = cost_table(&r, id);
+        let (t, below) = cost_table(&r);
         items.push(Item {
             id,
             title: format!("J, predicted dJ and J + dJ over unregularized DDP iterations ({title}); the cost is quadratic, so J + dJ < 0 is an impossible prediction"),

@@ -858,12 +858,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
 
     fn kkt_step(&mut self) -> Result<(), SolverError> {
         let (nx, nu) = (self.nx, self.nu);
-        let weights = if self.have_multipliers {
-            &self.multipliers
-        } else {
-            &self.costate
-        };
-        let _ = weights;
         let kkt = self.kkt.as_mut().expect("allocated for StepSolver::Kkt");
         let use_hess = self.opts.curvature != Curvature::GaussNewton && !self.gauss_newton_now;
         let hess = if use_hess { Some(&self.hess[..]) } else { None };
