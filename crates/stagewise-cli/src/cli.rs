@@ -1,6 +1,6 @@
 //! Command-line arguments.
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 
 /// Trajectory optimization: iLQR, DDP, Stagewise Newton and Newton-SQP as one Riccati engine.
 #[derive(Debug, Parser)]
@@ -37,43 +37,7 @@ pub enum Command {
         tol: f64,
     },
     /// Solve a problem with one of the paper's methods.
-    Solve {
-        /// Problem name (see `stagewise problems`).
-        problem: String,
-        /// ilqr, ddp, sn, mixed, sqp or hybrid.
-        #[arg(long, default_value = "ilqr")]
-        method: String,
-        /// Numbered starting point (1 is u = 0).
-        #[arg(long, conflicts_with = "random_start")]
-        start: Option<usize>,
-        /// Seeded standard-normal random start.
-        #[arg(long, value_name = "SEED")]
-        random_start: Option<u64>,
-        /// Override a problem parameter, e.g. `--set n=20 --set T=10`.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Iteration limit.
-        #[arg(long)]
-        max_iter: Option<usize>,
-        /// none, shift (shift-if-indefinite), eigen-shift or lm (Levenberg-Marquardt, the default).
-        #[arg(long)]
-        regularization: Option<String>,
-        /// The paper's line search: reduce a while actual/predicted < 0, no decrease required.
-        #[arg(long)]
-        paper_line_search: bool,
-        /// Start each line search at the last accepted step size (the paper's cooling).
-        #[arg(long)]
-        keep_alpha: bool,
-        /// Step computation: riccati (default) or kkt (sparse KKT solve; sqp and sn only).
-        #[arg(long, default_value = "riccati")]
-        step: String,
-        /// Print one line per iteration.
-        #[arg(long)]
-        verbose: bool,
-        /// Print one JSON object instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
+    Solve(SolveArgs),
     /// Regenerate every table and figure of the paper into a report.
     Reproduce {
         /// Output folder.
@@ -86,4 +50,44 @@ pub enum Command {
         #[arg(long)]
         quick: bool,
     },
+}
+
+/// The arguments of `solve`.
+#[derive(Debug, Args)]
+pub struct SolveArgs {
+    /// Problem name (see `stagewise problems`).
+    pub problem: String,
+    /// ilqr, ddp, sn, mixed, sqp or hybrid.
+    #[arg(long, default_value = "ilqr")]
+    pub method: String,
+    /// Numbered starting point (1 is u = 0).
+    #[arg(long, conflicts_with = "random_start")]
+    pub start: Option<usize>,
+    /// Seeded standard-normal random start.
+    #[arg(long, value_name = "SEED")]
+    pub random_start: Option<u64>,
+    /// Override a problem parameter, e.g. `--set n=20 --set T=10`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Iteration limit.
+    #[arg(long)]
+    pub max_iter: Option<usize>,
+    /// none, shift (shift-if-indefinite), eigen-shift or lm (Levenberg-Marquardt, the default).
+    #[arg(long)]
+    pub regularization: Option<String>,
+    /// The paper's line search: reduce a while actual/predicted < 0, no decrease required.
+    #[arg(long)]
+    pub paper_line_search: bool,
+    /// Start each line search at the last accepted step size (the paper's cooling).
+    #[arg(long)]
+    pub keep_alpha: bool,
+    /// Step computation: riccati (default) or kkt (sparse KKT solve; sqp and sn only).
+    #[arg(long, default_value = "riccati")]
+    pub step: String,
+    /// Print one line per iteration.
+    #[arg(long)]
+    pub verbose: bool,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }

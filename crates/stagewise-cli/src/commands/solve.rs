@@ -1,5 +1,6 @@
 //! `stagewise solve`: one problem, one method, a table or one JSON object.
 
+use crate::cli::SolveArgs;
 use crate::error::CliError;
 use serde::Serialize;
 use stagewise::derivatives::AdModel;
@@ -10,22 +11,6 @@ use stagewise::{
 use stagewise_problems::{params::parse_overrides, Builtin, Visitor};
 use std::io::Write;
 use std::ops::ControlFlow;
-
-/// The arguments of `solve`.
-pub struct Args {
-    pub problem: String,
-    pub method: String,
-    pub start: Option<usize>,
-    pub random_start: Option<u64>,
-    pub set: Vec<String>,
-    pub max_iter: Option<usize>,
-    pub regularization: Option<String>,
-    pub paper_line_search: bool,
-    pub keep_alpha: bool,
-    pub step: String,
-    pub verbose: bool,
-    pub json: bool,
-}
 
 #[derive(Serialize)]
 struct Record {
@@ -115,7 +100,7 @@ fn solver_err(e: stagewise::SolverError) -> CliError {
     CliError::Usage(e.to_string())
 }
 
-pub fn run(out: &mut dyn Write, a: &Args) -> Result<(), CliError> {
+pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     let method = Method::from_name(&a.method).ok_or_else(|| {
         CliError::Usage(format!(
             "unknown method `{}`; methods: ilqr, ddp, sn, mixed, sqp, hybrid",
