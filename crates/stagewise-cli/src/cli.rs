@@ -38,6 +38,18 @@ pub enum Command {
     },
     /// Solve a problem with one of the paper's methods.
     Solve(SolveArgs),
+    /// Time the fixed benchmark suite (LQR phases vs the dgemm peak, solves, scaling, threads).
+    Bench {
+        /// quick (small, for the tests) or full.
+        #[arg(long, default_value = "full")]
+        suite: String,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Threads for the parallel-derivatives case (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Regenerate every table and figure of the paper into a report.
     Reproduce {
         /// Output folder.
@@ -90,4 +102,7 @@ pub struct SolveArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Threads for the per-stage derivatives (default: all cores; results are identical).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }

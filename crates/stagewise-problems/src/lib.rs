@@ -10,6 +10,7 @@
 //! | `tp3` | Test Problem 3, n=100, m=50, T=100, μ=1/200 (table `tab:iterations`) | [`tp3`] |
 //! | `tp3-t20` | Test Problem 3, n=100, m=50, T=20, μ=1/20 (table `tab:test_problem_3_results_alt`) | [`tp3`] |
 //! | `tp4` | Test Problem 4, n=100, m=10, T=100 | [`tp4`] |
+//! | `lqr` | the benchmark LQR of `stagewise bench` (not from the paper) | [`lqr`] |
 //!
 //! ```
 //! use stagewise_problems::Builtin;
@@ -20,6 +21,7 @@
 
 pub mod cartpole;
 mod common;
+pub mod lqr;
 pub mod params;
 pub mod pendulum;
 pub mod tp1;
@@ -92,6 +94,12 @@ pub const PROBLEMS: &[ProblemInfo] = &[
         params: tp4::PARAMS,
         numbered_starts: 5,
     },
+    ProblemInfo {
+        name: "lqr",
+        summary: "the benchmark LQR of `stagewise bench` (not from the paper)",
+        params: lqr::PARAMS,
+        numbered_starts: 1,
+    },
 ];
 
 /// The problem instances, one variant per model type.
@@ -109,6 +117,8 @@ pub enum Instance {
     Tp3(Problem<tp3::Tp3>),
     /// `tp4`
     Tp4(Problem<tp4::Tp4>),
+    /// `lqr`
+    Lqr(Problem<lqr::Lqr>),
 }
 
 /// Generic code run on a built-in problem of any model type (see [`Builtin::visit`]).
@@ -209,6 +219,14 @@ impl Builtin {
                 let x0 = model.x0();
                 Instance::Tp4(Problem::new(model, x0, stages).map_err(model_err)?)
             }
+            "lqr" => {
+                let (nx, nu) = (p.int_at_least("nx", 1)?, p.int_at_least("nu", 1)?);
+                let model = lqr::Lqr::new(nx, nu);
+                Instance::Lqr(
+                    Problem::new(model, vec![1.0; nx], p.int_at_least("T", 1)?)
+                        .map_err(model_err)?,
+                )
+            }
             other => unreachable!("problem {other} is listed but not built"),
         };
         Ok(Self {
@@ -244,6 +262,7 @@ impl Builtin {
             Instance::Tp2(p) => v.visit(p),
             Instance::Tp3(p) => v.visit(p),
             Instance::Tp4(p) => v.visit(p),
+            Instance::Lqr(p) => v.visit(p),
         }
     }
 

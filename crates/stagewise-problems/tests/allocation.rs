@@ -1,6 +1,7 @@
 //! No allocation in the iteration loop: after `Solver::new` has built the workspace, a whole
 //! `solve` of a nonlinear problem allocates nothing, for every method. Counted by a global
-//! allocator that counts the allocations of the current thread.
+//! allocator that counts the allocations of the current thread (with `threads = 1`; the
+//! parallel stage evaluation runs inside rayon, whose scheduler may allocate).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -46,6 +47,8 @@ impl Visitor for CountSolve {
     ) -> (usize, usize) {
         let mut o = self.0.options();
         o.stopping.max_iterations = 15;
+        // serial stage evaluation: rayon's scheduler (threads > 1) may allocate
+        o.threads = Some(1);
         let u0 = vec![0.1; p.horizon() * p.nu()];
         let mut solver = Solver::new(p, o, &u0).unwrap();
         let before = allocations();

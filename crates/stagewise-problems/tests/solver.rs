@@ -140,3 +140,46 @@ fn iteration_and_time_limits_are_statuses() {
     let r = solve(p, o, &u0, &mut NoObserver).unwrap();
     assert_eq!(r.status, Status::TimeLimit);
 }
+
+#[test]
+fn results_are_bit_identical_for_1_and_n_threads() {
+    for (name, set) in [
+        ("cartpole", vec![]),
+        (
+            "tp4",
+            vec![
+                ("n".to_string(), "20".to_string()),
+                ("T".to_string(), "30".to_string()),
+            ],
+        ),
+    ] {
+        let b = Builtin::build(name, &set).unwrap();
+        for method in [
+            Method::Ilqr,
+            Method::Ddp,
+            Method::StagewiseNewton,
+            Method::Sqp,
+        ] {
+            let run = |threads: usize| {
+                let mut o = method.options();
+                o.threads = Some(threads);
+                o.stopping.max_iterations = 25;
+                let u0 = b.random_start(3);
+                match b.instance() {
+                    Instance::CartPole(p) => solve(p, o, &u0, &mut NoObserver).unwrap(),
+                    Instance::Tp4(p) => solve(p, o, &u0, &mut NoObserver).unwrap(),
+                    _ => unreachable!(),
+                }
+            };
+            let one = run(1);
+            for n in [2, 3, 7] {
+                let many = run(n);
+                assert_eq!(one.controls, many.controls, "{name} {method:?} {n} threads");
+                assert_eq!(one.feedback, many.feedback, "{name} {method:?} {n} threads");
+                let c1: Vec<f64> = one.trace.iter().map(|t| t.cost).collect();
+                let cn: Vec<f64> = many.trace.iter().map(|t| t.cost).collect();
+                assert_eq!(c1, cn, "{name} {method:?} {n} threads");
+            }
+        }
+    }
+}

@@ -83,6 +83,7 @@ impl Method {
             step: StepSolver::Riccati,
             quu_eigenvalues: true,
             quu_profile_iteration: None,
+            threads: None,
         }
     }
 }

@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+mod bench;
 mod check;
 mod problems;
 mod reproduce;
@@ -22,6 +23,11 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
             seed,
             tol,
         } => check::run(out, &problem, &set, stages, random, seed, tol),
+        Command::Bench {
+            suite,
+            json,
+            threads,
+        } => bench::run(output, &suite, json, threads),
         Command::Reproduce { out, only, quick } => reproduce::run(out, only, quick, output),
         Command::Solve(args) => solve::run(output, &args),
     }

@@ -122,6 +122,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     if a.keep_alpha {
         options.line_search.start = AlphaStart::Last;
     }
+    options.threads = a.threads;
     if let Some(n) = a.max_iter {
         options.stopping.max_iterations = n;
     }

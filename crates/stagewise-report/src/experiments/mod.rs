@@ -92,6 +92,7 @@ macro_rules! on_problem {
             stagewise_problems::Instance::Tp2($p) => $body,
             stagewise_problems::Instance::Tp3($p) => $body,
             stagewise_problems::Instance::Tp4($p) => $body,
+            stagewise_problems::Instance::Lqr($p) => $body,
         }
     };
 }

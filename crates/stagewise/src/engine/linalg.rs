@@ -144,6 +144,29 @@ impl QuuFactor {
     pub(crate) fn solve_neg(&mut self, rhs: MatRef<'_, f64>, mut out: MatMut<'_, f64>) {
         let (m, r) = (self.m, rhs.ncols());
         match self.inverse {
+            Inverse::Cholesky if m <= 8 => {
+                // forward and back substitution by hand: below 8x8 faer's dispatch dominates
+                let l = &self.chol;
+                for c in 0..r {
+                    for i in 0..m {
+                        let mut s = rhs[(i, c)];
+                        for k in 0..i {
+                            s -= l[(i, k)] * out[(k, c)];
+                        }
+                        out[(i, c)] = s / l[(i, i)];
+                    }
+                    for i in (0..m).rev() {
+                        let mut s = out[(i, c)];
+                        for k in (i + 1)..m {
+                            s -= l[(k, i)] * out[(k, c)];
+                        }
+                        out[(i, c)] = s / l[(i, i)];
+                    }
+                    for i in 0..m {
+                        out[(i, c)] = -out[(i, c)];
+                    }
+                }
+            }
             Inverse::Cholesky => {
                 out.copy_from(rhs);
                 let l = self.chol.as_ref();

@@ -29,6 +29,7 @@
 pub mod kkt;
 pub(crate) mod linalg;
 pub mod options;
+mod parallel;
 pub mod trace;
 
 use crate::error::SolverError;
@@ -49,8 +50,28 @@ fn col_mut(v: &mut [f64]) -> MatMut<'_, f64> {
     let n = v.len();
     MatMut::from_column_major_slice_mut(v, n, 1)
 }
-fn mm(dst: MatMut<'_, f64>, accum: Accum, a: MatRef<'_, f64>, b: MatRef<'_, f64>, alpha: f64) {
-    matmul(dst, accum, a, b, alpha, Par::Seq);
+/// `dst (+)= alpha a b`. Products of at most `SMALL` multiply-adds are done by a plain loop:
+/// faer's dispatch costs about 50 ns a call, more than the arithmetic of the 4x4 and smaller
+/// blocks of small systems (nx <= 8); larger products go to faer's kernels.
+fn mm(mut dst: MatMut<'_, f64>, accum: Accum, a: MatRef<'_, f64>, b: MatRef<'_, f64>, alpha: f64) {
+    const SMALL: usize = 512;
+    let (m, k, n) = (a.nrows(), a.ncols(), b.ncols());
+    if m * k * n > SMALL {
+        matmul(dst, accum, a, b, alpha, Par::Seq);
+        return;
+    }
+    for j in 0..n {
+        for i in 0..m {
+            let mut s = 0.0;
+            for p in 0..k {
+                s += a[(i, p)] * b[(p, j)];
+            }
+            dst[(i, j)] = match accum {
+                Accum::Replace => alpha * s,
+                Accum::Add => dst[(i, j)] + alpha * s,
+            };
+        }
+    }
 }
 fn symmetrize(mut a: MatMut<'_, f64>) {
     let n = a.nrows();
@@ -96,6 +117,7 @@ pub struct Solver<'p, M: Differentiable> {
     nu: usize,
     horizon: usize,
     ws: M::Workspace,
+    stages: parallel::Stages<M::Workspace>,
     // the iterate and the candidate
     xs: Vec<f64>,
     us: Vec<f64>,
@@ -130,6 +152,7 @@ pub struct Solver<'p, M: Differentiable> {
     du: Vec<f64>,
     qp_multipliers: Vec<f64>,
     qp_du: Vec<f64>,
+    qp_fresh: bool,
     sweep: Sweep,
     kkt: Option<kkt::KktSystem>,
     // diagnostics of the last sweep
@@ -161,6 +184,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
         let mut ws = problem.model().workspace();
+        let stages =
+            parallel::Stages::new(options.threads, horizon, || problem.model().workspace())
+                .map_err(|reason| SolverError::InvalidOption {
+                    field: "threads",
+                    reason,
+                })?;
         let mut xs = vec![0.0; (horizon + 1) * nx];
         let mut stage_costs = vec![0.0; horizon + 1];
         let cost = problem.rollout_into(initial_controls, &mut xs, &mut stage_costs, &mut ws)?;
@@ -177,6 +206,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             nu,
             horizon,
             ws,
+            stages,
             xs_new: xs.clone(),
             xs_best: xs.clone(),
             xs,
@@ -211,6 +241,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             du: vec![0.0; nu],
             qp_multipliers: vec![0.0; (horizon + 1) * nx],
             qp_du: vec![0.0; horizon * nu],
+            qp_fresh: false,
             sweep: Sweep {
                 qx: Mat::zeros(nx, 1),
                 qu: Mat::zeros(nu, 1),
@@ -327,12 +358,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
     }
     /// The multipliers `λ_t = v_t + S_t δx_t` of the last QP solution (`(T+1)*nx`).
-    pub fn qp_multipliers(&self) -> &[f64] {
+    pub fn qp_multipliers(&mut self) -> &[f64] {
+        if !self.qp_fresh {
+            self.compute_qp_multipliers();
+        }
         &self.qp_multipliers
     }
     /// The control step `δu_t = k_t + K_t δx_t` of the last QP solution along the linearized
     /// dynamics (`T*nu`): the full (a = 1) step of the QP.
-    pub fn qp_step(&self) -> &[f64] {
+    pub fn qp_step(&mut self) -> &[f64] {
+        if !self.qp_fresh {
+            self.compute_qp_multipliers();
+        }
         &self.qp_du
     }
 
@@ -351,16 +388,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let (nx, nu) = (self.nx, self.nu);
         let model = self.problem.model();
         let it = self.iteration;
-        for t in 0..self.horizon {
-            let d = &mut self.derivs[t];
-            d.clear();
-            model.derivatives(
-                t,
-                &self.xs[t * nx..(t + 1) * nx],
-                &self.us[t * nu..(t + 1) * nu],
-                d,
-                &mut self.ws,
-            );
+        {
+            let (xs, us) = (&self.xs, &self.us);
+            self.stages.for_each(&mut self.derivs, |t, d, ws| {
+                d.clear();
+                model.derivatives(
+                    t,
+                    &xs[t * nx..(t + 1) * nx],
+                    &us[t * nu..(t + 1) * nu],
+                    d,
+                    ws,
+                );
+            });
+        }
+        // checked in stage order, so the error names the first bad stage whatever the threads
+        for (t, d) in self.derivs.iter().enumerate() {
             if let Some(what) = d.first_non_finite() {
                 return Err(SolverError::NonFiniteDerivative {
                     what,
@@ -415,17 +457,19 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             } else {
                 &self.costate
             };
-            for t in 0..self.horizon {
-                let h = &mut self.hess[t];
+            let (xs, us) = (&self.xs, &self.us);
+            self.stages.for_each(&mut self.hess, |t, h, ws| {
                 h.clear();
                 model.dynamics_hessian(
                     t,
-                    &self.xs[t * nx..(t + 1) * nx],
-                    &self.us[t * nu..(t + 1) * nu],
+                    &xs[t * nx..(t + 1) * nx],
+                    &us[t * nu..(t + 1) * nu],
                     &src[(t + 1) * nx..(t + 2) * nx],
                     h,
-                    &mut self.ws,
+                    ws,
                 );
+            });
+            for (t, h) in self.hess.iter().enumerate() {
                 if let Some(what) = h.first_non_finite() {
                     return Err(SolverError::NonFiniteDerivative {
                         what,
@@ -607,41 +651,60 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
                 l
             } else {
-                if !sw.factor.cholesky(sw.quu.as_ref()) {
+                // counted below from the factorization when Q̃_uu = Q_uu (no shift in force)
+                let unshifted = match self.opts.regularization {
+                    Regularization::LevenbergMarquardt { .. } => self.mu == 0.0,
+                    _ => true,
+                };
+                if !unshifted && !sw.factor.cholesky(sw.quu.as_ref()) {
                     self.not_pd += 1;
                 }
                 f64::NAN
             };
+            let count_from_factor = !record_eigs
+                && match self.opts.regularization {
+                    Regularization::LevenbergMarquardt { .. } => self.mu == 0.0,
+                    _ => true,
+                };
             // regularized blocks and the factorization
             sw.quu_r.copy_from(&sw.quu);
             sw.qux_r.copy_from(&sw.qux);
+            if matches!(
+                self.opts.regularization,
+                Regularization::LevenbergMarquardt { .. }
+            ) {
+                if self.mu > 0.0 {
+                    mm(
+                        sw.quu_r.as_mut(),
+                        Accum::Add,
+                        d.fu.transpose(),
+                        d.fu.as_ref(),
+                        self.mu,
+                    );
+                    mm(
+                        sw.qux_r.as_mut(),
+                        Accum::Add,
+                        d.fu.transpose(),
+                        d.fx.as_ref(),
+                        self.mu,
+                    );
+                    for i in 0..nu {
+                        sw.quu_r[(i, i)] += self.mu;
+                    }
+                }
+            }
+            let chol_ok = sw.factor.cholesky(sw.quu_r.as_ref());
+            if count_from_factor && !chol_ok {
+                self.not_pd += 1;
+            }
             match self.opts.regularization {
                 Regularization::LevenbergMarquardt { .. } => {
-                    if self.mu > 0.0 {
-                        mm(
-                            sw.quu_r.as_mut(),
-                            Accum::Add,
-                            d.fu.transpose(),
-                            d.fu.as_ref(),
-                            self.mu,
-                        );
-                        mm(
-                            sw.qux_r.as_mut(),
-                            Accum::Add,
-                            d.fu.transpose(),
-                            d.fx.as_ref(),
-                            self.mu,
-                        );
-                        for i in 0..nu {
-                            sw.quu_r[(i, i)] += self.mu;
-                        }
-                    }
-                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                    if !chol_ok {
                         return Ok(SweepOutcome::NotPositiveDefinite);
                     }
                 }
                 Regularization::None => {
-                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                    if !chol_ok {
                         if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
                             return Ok(SweepOutcome::NonFinite);
                         }
@@ -663,7 +726,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     }
                 }
                 Regularization::ShiftIfIndefinite { margin } => {
-                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                    if !chol_ok {
                         let l = if lmin.is_nan() {
                             sw.factor.eigen(sw.quu.as_ref(), false)
                         } else {
@@ -700,7 +763,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     }
                 }
                 Regularization::EigenShift { delta } => {
-                    if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                    if !chol_ok {
                         if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
                             return Ok(SweepOutcome::NonFinite);
                         }
@@ -799,12 +862,17 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             // allocation outside the steady state: only at the requested iteration
             self.quu_profile = Some(self.quu_eigs.clone());
         }
-        self.compute_qp_multipliers();
+        // the QP multipliers are needed every iteration only by Newton-SQP; otherwise on demand
+        self.qp_fresh = false;
+        if self.opts.curvature == Curvature::Multipliers {
+            self.compute_qp_multipliers();
+        }
         Ok(SweepOutcome::Done)
     }
 
     /// `λ_t = v_t + S_t δx_t` along the linear propagation of the full step.
     fn compute_qp_multipliers(&mut self) {
+        self.qp_fresh = true;
         let (nx, nu) = (self.nx, self.nu);
         self.dx.fill(0.0);
         for t in 0..self.horizon {
@@ -873,6 +941,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             self.gains[t].as_mut().fill(0.0);
         }
         self.qp_du.copy_from_slice(&self.k);
+        self.qp_fresh = true;
         for t in 0..=self.horizon {
             self.qp_multipliers[t * nx..(t + 1) * nx].copy_from_slice(kkt.lambda(t));
         }

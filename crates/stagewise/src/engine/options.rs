@@ -206,6 +206,10 @@ pub struct Options {
     pub quu_eigenvalues: bool,
     /// record every stage's `Q_uu` eigenvalues at this iteration (the paper's Q_uu profile)
     pub quu_profile_iteration: Option<usize>,
+    /// threads for the per-stage derivatives: `None` = all available cores, `Some(1)` = serial
+    /// (the only setting that never allocates: rayon's scheduler may). Results are
+    /// bit-identical for any number of threads.
+    pub threads: Option<usize>,
 }
 
 impl Default for Options {
@@ -289,6 +293,9 @@ impl Options {
                 "step",
                 "the KKT step needs the linear forward propagation".into(),
             );
+        }
+        if self.threads == Some(0) {
+            return bad("threads", "must be at least 1".into());
         }
         if let Some(a) = self.switch_to_gauss_newton_below {
             if !(a > 0.0 && a <= 1.0) {

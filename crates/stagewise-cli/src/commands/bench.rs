@@ -1,0 +1,560 @@
+//! `stagewise bench`: a fixed suite of timings, each case repeated (median and spread), with
+//! the core's dgemm peak measured in the same run so that the backward pass is also reported
+//! as GFLOP/s and as a fraction of that peak, beside the Crocoddyl 3.2.1 figures quoted in the
+//! issue (same machine type, one thread).
+//!
+//! Suites: `quick` (what the tests run: small sizes, few repetitions), `full` (default).
+
+use crate::error::CliError;
+use serde::Serialize;
+use stagewise::derivatives::AdModel;
+use stagewise::engine::kkt::KktSystem;
+use stagewise::{Differentiable, Method, NoObserver, Options, Problem, Solver};
+use stagewise_problems::{Builtin, Visitor};
+use std::io::Write;
+use std::time::Instant;
+
+/// Median and spread of repeated timings, in seconds.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Timing {
+    pub median: f64,
+    pub min: f64,
+    pub max: f64,
+    pub runs: usize,
+}
+
+fn timing(mut samples: Vec<f64>) -> Timing {
+    samples.sort_by(f64::total_cmp);
+    let n = samples.len();
+    Timing {
+        median: if n % 2 == 1 {
+            samples[n / 2]
+        } else {
+            0.5 * (samples[n / 2 - 1] + samples[n / 2])
+        },
+        min: samples[0],
+        max: samples[n - 1],
+        runs: n,
+    }
+}
+
+/// Flops of one backward sweep as the engine computes it (general products, no symmetry
+/// exploited): per stage `4n³ + 10mn² + 6m²n + m³/3` plus lower-order terms.
+pub fn backward_flops(n: usize, m: usize, horizon: usize) -> f64 {
+    let (n, m) = (n as f64, m as f64);
+    let stage = 4.0 * n * n * n
+        + 10.0 * m * n * n
+        + 6.0 * m * m * n
+        + m * m * m / 3.0
+        + 2.0 * n * n
+        + 6.0 * m * n;
+    stage * horizon as f64
+}
+
+#[derive(Serialize)]
+struct Peak {
+    size: usize,
+    gflops: f64,
+}
+
+#[derive(Serialize)]
+struct PhaseCase {
+    case: String,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    derivatives: Timing,
+    backward: Timing,
+    forward: Timing,
+    backward_gflops: f64,
+    fraction_of_peak: f64,
+    crocoddyl_backward: Option<f64>,
+    speedup_vs_crocoddyl: Option<f64>,
+    converged_in_one_iteration: Option<bool>,
+}
+
+#[derive(Serialize)]
+struct SolveCase {
+    case: String,
+    method: String,
+    per_iteration: f64,
+    iterations: usize,
+    to_convergence: f64,
+    converged: bool,
+    crocoddyl_per_iteration: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct ScalingCase {
+    case: String,
+    horizon: usize,
+    riccati_per_iteration: f64,
+    riccati_per_stage: f64,
+    kkt_step: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct ThreadsCase {
+    case: String,
+    threads: usize,
+    derivatives_1_thread: f64,
+    derivatives_n_threads: f64,
+    speedup: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    suite: String,
+    peak: Peak,
+    phases: Vec<PhaseCase>,
+    solves: Vec<SolveCase>,
+    scaling: Vec<ScalingCase>,
+    threads: Vec<ThreadsCase>,
+}
+
+fn peak(size: usize, reps: usize) -> Peak {
+    use faer::{linalg::matmul::matmul, Accum, Mat, Par};
+    let a = Mat::<f64>::from_fn(size, size, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0);
+    let b = a.clone();
+    let mut c = Mat::<f64>::zeros(size, size);
+    let mut samples = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        matmul(
+            c.as_mut(),
+            Accum::Replace,
+            a.as_ref(),
+            b.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        samples.push(t.elapsed().as_secs_f64());
+    }
+    let s = timing(samples);
+    Peak {
+        size,
+        gflops: 2.0 * (size as f64).powi(3) / s.median / 1e9,
+    }
+}
+
+fn serial(method: Method) -> Options {
+    let mut o = method.options();
+    o.quu_eigenvalues = false;
+    o.threads = Some(1);
+    o
+}
+
+/// Times the three phases of one iteration at the start (repeated `reps` times).
+struct Phases {
+    reps: usize,
+}
+
+impl Visitor for Phases {
+    type Output = Result<(Timing, Timing, Timing, Option<bool>), CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let (mut d, mut b, mut f) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..self.reps {
+            let t = Instant::now();
+            s.compute_derivatives()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            d.push(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            s.backward_pass()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            b.push(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            s.try_step(1.0);
+            f.push(t.elapsed().as_secs_f64());
+        }
+        Ok((timing(d), timing(b), timing(f), None))
+    }
+}
+
+/// iLQR on an LQR: one iteration must land on the Riccati solution (gradient ~ 0).
+struct LqrOneStep;
+impl Visitor for LqrOneStep {
+    type Output = Result<bool, CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        s.compute_derivatives()
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        s.backward_pass()
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let step = s.qp_step().to_vec();
+        s.solve(&mut NoObserver)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let r = s.result();
+        let diff = r
+            .controls
+            .iter()
+            .zip(&step)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        Ok(r.iterations == 1 && r.status.converged() && diff < 1e-10)
+    }
+}
+
+struct SolveTime {
+    method: Method,
+}
+impl Visitor for SolveTime {
+    type Output = Result<(f64, usize, f64, bool), CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let t = Instant::now();
+        let r = stagewise::solve(p, serial(self.method), &u0, &mut NoObserver)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let total = t.elapsed().as_secs_f64();
+        let its = r.trace.len().max(1);
+        Ok((
+            total / its as f64,
+            r.iterations,
+            total,
+            r.status.converged(),
+        ))
+    }
+}
+
+struct Scaling {
+    kkt: bool,
+}
+impl Visitor for Scaling {
+    type Output = Result<(f64, Option<f64>), CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut samples = Vec::new();
+        for _ in 0..3 {
+            let t = Instant::now();
+            s.compute_derivatives()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.backward_pass()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.try_step(1.0);
+            samples.push(t.elapsed().as_secs_f64());
+        }
+        let riccati = timing(samples).median;
+        let kkt = if self.kkt {
+            s.compute_derivatives()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            let derivs: Vec<_> = (0..p.horizon())
+                .map(|t| s.stage_derivatives(t).clone())
+                .collect();
+            let mut term = stagewise::TerminalDerivatives::zeros(p.nx());
+            let mut ws = p.model().workspace();
+            p.model()
+                .terminal_derivatives(&s.states()[p.horizon() * p.nx()..], &mut term, &mut ws);
+            let mut k = KktSystem::new(p.nx(), p.nu(), p.horizon());
+            let t = Instant::now();
+            k.solve(&derivs, None, &term)
+                .map_err(|_| CliError::Usage("KKT solve failed".into()))?;
+            Some(t.elapsed().as_secs_f64())
+        } else {
+            None
+        };
+        Ok((riccati, kkt))
+    }
+}
+
+struct DerivTime {
+    threads: Option<usize>,
+}
+impl Visitor for DerivTime {
+    type Output = Result<(f64, usize), CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let mut o = serial(Method::Ilqr);
+        o.threads = self.threads;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        let mut s = Solver::new(p, o, &u0).map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut samples = Vec::new();
+        for _ in 0..5 {
+            let t = Instant::now();
+            s.compute_derivatives()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            samples.push(t.elapsed().as_secs_f64());
+        }
+        let n = self
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        Ok((timing(samples).median, n))
+    }
+}
+
+fn build(name: &str, set: &[(&str, String)]) -> Result<Builtin, CliError> {
+    let s: Vec<(String, String)> = set
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect();
+    Ok(Builtin::build(name, &s)?)
+}
+
+pub fn run(
+    out: &mut dyn Write,
+    suite: &str,
+    json: bool,
+    threads: Option<usize>,
+) -> Result<(), CliError> {
+    let quick = match suite {
+        "quick" => true,
+        "full" => false,
+        s => {
+            return Err(CliError::Usage(format!(
+                "unknown suite `{s}`; suites: quick, full"
+            )))
+        }
+    };
+    if threads == Some(0) {
+        return Err(CliError::Usage("--threads must be at least 1".into()));
+    }
+    let pk = if quick { peak(256, 3) } else { peak(1024, 7) };
+    let crocoddyl = [
+        (4, 1, 33e-6),
+        (12, 4, 200e-6),
+        (50, 25, 8.1e-3),
+        (100, 50, 51.6e-3),
+    ];
+    let sizes: &[(usize, usize, f64)] = if quick { &crocoddyl[..2] } else { &crocoddyl };
+    let mut phases = Vec::new();
+    for &(nx, nu, croc) in sizes {
+        let b = build(
+            "lqr",
+            &[
+                ("nx", nx.to_string()),
+                ("nu", nu.to_string()),
+                ("T", "100".into()),
+            ],
+        )?;
+        let reps = if quick {
+            5
+        } else if nx <= 12 {
+            200
+        } else {
+            20
+        };
+        let (d, bw, f, _) = b.visit(Phases { reps })?;
+        let one = b.visit(LqrOneStep)?;
+        let gflops = backward_flops(nx, nu, 100) / bw.median / 1e9;
+        phases.push(PhaseCase {
+            case: format!("lqr {nx}x{nu}x100"),
+            nx,
+            nu,
+            horizon: 100,
+            derivatives: d,
+            backward: bw,
+            forward: f,
+            backward_gflops: gflops,
+            fraction_of_peak: gflops / pk.gflops,
+            crocoddyl_backward: Some(croc),
+            speedup_vs_crocoddyl: Some(croc / bw.median),
+            converged_in_one_iteration: Some(one),
+        });
+    }
+    let mut solves = Vec::new();
+    let solve_cases: Vec<(&str, Vec<(&str, String)>, Option<f64>)> = if quick {
+        vec![("pendulum", vec![("T", "20".into())], None)]
+    } else {
+        vec![
+            ("tp3", vec![], Some(64e-3)),
+            ("tp4", vec![], Some(35e-3)),
+            ("pendulum", vec![], None),
+            ("cartpole", vec![], None),
+        ]
+    };
+    for (name, set, croc) in solve_cases {
+        let b = build(name, &set)?;
+        for method in [Method::Ilqr, Method::Ddp] {
+            let (per, its, total, conv) = b.visit(SolveTime { method })?;
+            solves.push(SolveCase {
+                case: name.into(),
+                method: method.name().into(),
+                per_iteration: per,
+                iterations: its,
+                to_convergence: total,
+                converged: conv,
+                crocoddyl_per_iteration: croc,
+            });
+        }
+    }
+    let mut scaling = Vec::new();
+    let horizons: &[usize] = if quick {
+        &[10, 100]
+    } else {
+        &[10, 100, 1000, 10000, 100000]
+    };
+    for &h in horizons {
+        for (case, name, set) in [
+            ("lqr 4x1", "lqr", vec![("T", h.to_string())]),
+            ("pendulum", "pendulum", vec![("T", h.to_string())]),
+        ] {
+            let b = build(name, &set)?;
+            let kkt = case == "lqr 4x1" && h <= 10000;
+            let (r, k) = b.visit(Scaling { kkt })?;
+            scaling.push(ScalingCase {
+                case: case.into(),
+                horizon: h,
+                riccati_per_iteration: r,
+                riccati_per_stage: r / h as f64,
+                kkt_step: k,
+            });
+        }
+    }
+    let mut par = Vec::new();
+    let par_cases: Vec<(&str, Vec<(&str, String)>)> = if quick {
+        vec![("pendulum", vec![("T", "20".into())])]
+    } else {
+        vec![
+            ("pendulum", vec![]),
+            ("cartpole", vec![]),
+            ("tp3", vec![]),
+            ("tp1", vec![]),
+        ]
+    };
+    for (name, set) in par_cases {
+        let b = build(name, &set)?;
+        let (one, _) = b.visit(DerivTime { threads: Some(1) })?;
+        let (many, n) = b.visit(DerivTime { threads })?;
+        par.push(ThreadsCase {
+            case: name.into(),
+            threads: n,
+            derivatives_1_thread: one,
+            derivatives_n_threads: many,
+            speedup: one / many,
+        });
+    }
+    let report = Report {
+        suite: suite.into(),
+        peak: pk,
+        phases,
+        solves,
+        scaling,
+        threads: par,
+    };
+    if json {
+        serde_json::to_writer_pretty(&mut *out, &report)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    print_report(out, &report)?;
+    Ok(())
+}
+
+fn us(s: f64) -> String {
+    if s < 1e-3 {
+        format!("{:.1} us", s * 1e6)
+    } else if s < 1.0 {
+        format!("{:.2} ms", s * 1e3)
+    } else {
+        format!("{s:.2} s")
+    }
+}
+
+fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
+    writeln!(
+        out,
+        "stagewise bench --suite {} (one thread unless stated)",
+        r.suite
+    )?;
+    writeln!(
+        out,
+        "dgemm peak (faer, {}x{}): {:.1} GFLOP/s",
+        r.peak.size, r.peak.size, r.peak.gflops
+    )?;
+    writeln!(
+        out,
+        "\nLQR, one iteration at u = 0 (median over runs [min, max]):"
+    )?;
+    writeln!(
+        out,
+        "  {:<16} {:>12} {:>24} {:>12} {:>9} {:>7} {:>11} {:>9} {:>6}",
+        "case",
+        "derivatives",
+        "backward [min, max]",
+        "forward",
+        "GFLOP/s",
+        "peak",
+        "Crocoddyl",
+        "speedup",
+        "1-step"
+    )?;
+    for p in &r.phases {
+        writeln!(
+            out,
+            "  {:<16} {:>12} {:>24} {:>12} {:>9.1} {:>6.0}% {:>11} {:>8.2}x {:>6}",
+            p.case,
+            us(p.derivatives.median),
+            format!(
+                "{} [{}, {}]",
+                us(p.backward.median),
+                us(p.backward.min),
+                us(p.backward.max)
+            ),
+            us(p.forward.median),
+            p.backward_gflops,
+            100.0 * p.fraction_of_peak,
+            p.crocoddyl_backward.map_or("-".into(), us),
+            p.speedup_vs_crocoddyl.unwrap_or(f64::NAN),
+            p.converged_in_one_iteration
+                .map_or("-", |b| if b { "yes" } else { "NO" }),
+        )?;
+    }
+    writeln!(out, "\nSolves from start 1 (robust defaults):")?;
+    for s in &r.solves {
+        writeln!(
+            out,
+            "  {:<10} {:<5} {:>11}/iteration  {:>4} iterations  {:>10} total  {}{}",
+            s.case,
+            s.method,
+            us(s.per_iteration),
+            s.iterations,
+            us(s.to_convergence),
+            if s.converged {
+                "converged"
+            } else {
+                "not converged"
+            },
+            s.crocoddyl_per_iteration.map_or(String::new(), |c| format!(
+                "  (Crocoddyl {}/iteration)",
+                us(c)
+            ))
+        )?;
+    }
+    writeln!(
+        out,
+        "\nScaling in T (one iLQR iteration; sparse KKT step for the LQR):"
+    )?;
+    for s in &r.scaling {
+        writeln!(
+            out,
+            "  {:<10} T={:<7} {:>11}/iteration  {:>9}/stage  {}",
+            s.case,
+            s.horizon,
+            us(s.riccati_per_iteration),
+            us(s.riccati_per_stage),
+            s.kkt_step.map_or(String::new(), |k| format!(
+                "KKT step {} ({:.1}x the Riccati iteration)",
+                us(k),
+                k / s.riccati_per_iteration
+            ))
+        )?;
+    }
+    writeln!(out, "\nParallel derivatives:")?;
+    for t in &r.threads {
+        writeln!(
+            out,
+            "  {:<10} 1 thread {:>10}  {} threads {:>10}  speed-up {:.2}x",
+            t.case,
+            us(t.derivatives_1_thread),
+            t.threads,
+            us(t.derivatives_n_threads),
+            t.speedup
+        )?;
+    }
+    Ok(())
+}
