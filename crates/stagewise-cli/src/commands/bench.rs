@@ -286,6 +286,9 @@ impl Visitor for DerivTime {
     }
 }
 
+/// `(key, value)` parameter overrides.
+type Overrides = Vec<(&'static str, String)>;
+
 fn build(name: &str, set: &[(&str, String)]) -> Result<Builtin, CliError> {
     let s: Vec<(String, String)> = set
         .iter()
@@ -356,7 +359,7 @@ pub fn run(
         });
     }
     let mut solves = Vec::new();
-    let solve_cases: Vec<(&str, Vec<(&str, String)>, Option<f64>)> = if quick {
+    let solve_cases: Vec<(&str, Overrides, Option<f64>)> = if quick {
         vec![("pendulum", vec![("T", "20".into())], None)]
     } else {
         vec![
@@ -405,7 +408,7 @@ pub fn run(
         }
     }
     let mut par = Vec::new();
-    let par_cases: Vec<(&str, Vec<(&str, String)>)> = if quick {
+    let par_cases: Vec<(&str, Overrides)> = if quick {
         vec![("pendulum", vec![("T", "20".into())])]
     } else {
         vec![

@@ -669,28 +669,24 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             // regularized blocks and the factorization
             sw.quu_r.copy_from(&sw.quu);
             sw.qux_r.copy_from(&sw.qux);
-            if matches!(
-                self.opts.regularization,
-                Regularization::LevenbergMarquardt { .. }
-            ) {
-                if self.mu > 0.0 {
-                    mm(
-                        sw.quu_r.as_mut(),
-                        Accum::Add,
-                        d.fu.transpose(),
-                        d.fu.as_ref(),
-                        self.mu,
-                    );
-                    mm(
-                        sw.qux_r.as_mut(),
-                        Accum::Add,
-                        d.fu.transpose(),
-                        d.fx.as_ref(),
-                        self.mu,
-                    );
-                    for i in 0..nu {
-                        sw.quu_r[(i, i)] += self.mu;
-                    }
+            // μ is nonzero only under Levenberg-Marquardt
+            if self.mu > 0.0 {
+                mm(
+                    sw.quu_r.as_mut(),
+                    Accum::Add,
+                    d.fu.transpose(),
+                    d.fu.as_ref(),
+                    self.mu,
+                );
+                mm(
+                    sw.qux_r.as_mut(),
+                    Accum::Add,
+                    d.fu.transpose(),
+                    d.fx.as_ref(),
+                    self.mu,
+                );
+                for i in 0..nu {
+                    sw.quu_r[(i, i)] += self.mu;
                 }
             }
             let chol_ok = sw.factor.cholesky(sw.quu_r.as_ref());
