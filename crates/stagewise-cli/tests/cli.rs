@@ -159,3 +159,38 @@ fn reproduce_one_item_and_reject_unknown_ids() {
     assert!(err.contains("unknown item `fig:nope`"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_quick_suite_runs_end_to_end() {
+    // checks that every case produced a finite time and that the LQR cases converged in one
+    // iteration to the Riccati solution; no time is asserted
+    let (code, out, err) = stagewise(&["bench", "--suite", "quick", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    let finite_pos = |x: &serde_json::Value| x.as_f64().is_some_and(|t| t.is_finite() && t > 0.0);
+    assert!(finite_pos(&v["peak"]["gflops"]));
+    let phases = v["phases"].as_array().unwrap();
+    assert_eq!(phases.len(), 2);
+    for p in phases {
+        for phase in ["derivatives", "backward", "forward"] {
+            assert!(finite_pos(&p[phase]["median"]), "{phase}: {p}");
+        }
+        assert!(finite_pos(&p["backward_gflops"]));
+        assert_eq!(p["converged_in_one_iteration"], true, "{p}");
+    }
+    for key in ["solves", "scaling", "threads"] {
+        let cases = v[key].as_array().unwrap();
+        assert!(!cases.is_empty(), "{key}");
+        for c in cases {
+            let t = c
+                .get("per_iteration")
+                .or(c.get("riccati_per_iteration"))
+                .or(c.get("derivatives_n_threads"))
+                .unwrap();
+            assert!(finite_pos(t), "{key}: {c}");
+        }
+    }
+    let (code, _, err) = stagewise(&["bench", "--suite", "huge"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown suite `huge`"), "{err}");
+}

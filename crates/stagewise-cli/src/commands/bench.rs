@@ -88,8 +88,8 @@ struct SolveCase {
 struct ScalingCase {
     case: String,
     horizon: usize,
-    riccati_per_iteration: f64,
-    riccati_per_stage: f64,
+    riccati_per_iteration: Option<f64>,
+    riccati_per_stage: Option<f64>,
     kkt_step: Option<f64>,
 }
 
@@ -224,11 +224,14 @@ struct Scaling {
     kkt: bool,
 }
 impl Visitor for Scaling {
-    type Output = Result<(f64, Option<f64>), CliError>;
+    type Output = Result<Option<(f64, Option<f64>)>, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let u0 = vec![0.0; p.horizon() * p.nu()];
-        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        // the benchmark LQR's A is not stable (|eig| > 1): at T = 100000 the rollout of u = 0
+        // overflows; such a case is reported as not measurable, not as an error
+        let Ok(mut s) = Solver::new(p, serial(Method::Ilqr), &u0) else {
+            return Ok(None);
+        };
         let mut samples = Vec::new();
         for _ in 0..3 {
             let t = Instant::now();
@@ -258,7 +261,7 @@ impl Visitor for Scaling {
         } else {
             None
         };
-        Ok((riccati, kkt))
+        Ok(Some((riccati, kkt)))
     }
 }
 
@@ -397,13 +400,13 @@ pub fn run(
         ] {
             let b = build(name, &set)?;
             let kkt = case == "lqr 4x1" && h <= 10000;
-            let (r, k) = b.visit(Scaling { kkt })?;
+            let m = b.visit(Scaling { kkt })?;
             scaling.push(ScalingCase {
                 case: case.into(),
                 horizon: h,
-                riccati_per_iteration: r,
-                riccati_per_stage: r / h as f64,
-                kkt_step: k,
+                riccati_per_iteration: m.map(|x| x.0),
+                riccati_per_stage: m.map(|x| x.0 / h as f64),
+                kkt_step: m.and_then(|x| x.1),
             });
         }
     }
@@ -533,18 +536,24 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
         "\nScaling in T (one iLQR iteration; sparse KKT step for the LQR):"
     )?;
     for s in &r.scaling {
+        let (Some(it), Some(st)) = (s.riccati_per_iteration, s.riccati_per_stage) else {
+            writeln!(
+                out,
+                "  {:<10} T={:<7} not measurable: the rollout of u = 0 overflows",
+                s.case, s.horizon
+            )?;
+            continue;
+        };
+        let kkt = s.kkt_step.map_or(String::new(), |k| {
+            format!("KKT step {} ({:.1}x the Riccati iteration)", us(k), k / it)
+        });
         writeln!(
             out,
-            "  {:<10} T={:<7} {:>11}/iteration  {:>9}/stage  {}",
+            "  {:<10} T={:<7} {:>11}/iteration  {:>9}/stage  {kkt}",
             s.case,
             s.horizon,
-            us(s.riccati_per_iteration),
-            us(s.riccati_per_stage),
-            s.kkt_step.map_or(String::new(), |k| format!(
-                "KKT step {} ({:.1}x the Riccati iteration)",
-                us(k),
-                k / s.riccati_per_iteration
-            ))
+            us(it),
+            us(st)
         )?;
     }
     writeln!(out, "\nParallel derivatives:")?;
