@@ -37,6 +37,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
     );
     let mut panels = Vec::new();
     let mut faster = 0;
+    let mut faster_solver = 0;
     for (name, title, p_ilqr, p_ddp) in [
         ("pendulum", "Pendulum swing-up", 8, 5),
         ("cartpole", "Cart-pole swing-up", 17, 5),
@@ -54,6 +55,9 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         let rd = on_problem!(b, p => solve("fig:DDP_fast DDP", p, o_ddp, &u0))?;
         if rd.iterations_to_digits(7) < ri.iterations_to_digits(7) {
             faster += 1;
+        }
+        if rd.iterations < ri.iterations {
+            faster_solver += 1;
         }
         t.row(vec![
             name.into(),
@@ -80,10 +84,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         tables: vec![t],
         figures: vec![Figure { suffix: String::new(), panels, cols: 2 }],
         paper: "near the optimum DDP converges in 5 iterations vs 8 for iLQR (pendulum) and 5 vs 17 (cart-pole).".into(),
-        agreement: if faster == 2 {
-            "DDP needs fewer iterations than iLQR to 7 digits on both problems, as in the paper (quadratic vs linear local convergence).".into()
-        } else {
-            format!("DDP needs fewer iterations than iLQR to 7 digits on {faster} of 2 problems here, unlike the paper's 2 of 2; see the table.")
-        },
+        agreement: format!(
+            "to 7 digits DDP needs fewer iterations than iLQR on {faster} of 2 problems, to the solver's tolerance on {faster_solver} of 2 (paper: DDP fewer on both): iLQR gets close fast and then converges linearly, DDP quadratically once close; see the table."
+        ),
     }])
 }

@@ -171,7 +171,7 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
     let seeds: Vec<u64> = if ctx.quick {
         vec![1]
     } else {
-        (1..=6).collect()
+        (1..=4).collect()
     };
     let mut best = f64::INFINITY;
     for &seed in &seeds {
