@@ -124,6 +124,7 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
             "start",
             "iLQR (shift)",
             "DDP (eigen-shift)",
+            "DDP (Levenberg-Marquardt)",
             "SN",
             "J* iLQR",
             "paper iLQR",
@@ -141,7 +142,7 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
         let u0 = b.start(k)?;
         let mut row = vec![k.to_string()];
         let mut j = f64::NAN;
-        for (i, o) in [ilqr, ddp, sn].iter().enumerate() {
+        for (i, o) in [ilqr, ddp, robust(Method::Ddp), sn].iter().enumerate() {
             let r = on_problem!(b, p => solve(&format!("tab:iterations_to_optimal start {k}"), p, *o, &u0))?;
             if i == 0 {
                 j = r.cost;
@@ -193,8 +194,9 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
         title: "Test Problem 4 (n=100, m=10, T=100): iterations from the five starts of tab:starting_points, and a multistart".into(),
         settings: vec![
             format!("iLQR: {}", describe(&ilqr)),
-            format!("DDP: {}", describe(&ddp)),
+            format!("DDP: {}; and with the robust default {}", describe(&ddp), describe(&robust(Method::Ddp))),
             format!("SN: {}", describe(&sn)),
+            "eigen-shift DDP fails (0 / 0) where the flipped eigenvalues make S grow along the horizon (to 1e26 from start 2); the value-Hessian regularization of Levenberg-Marquardt does not".into(),
             format!(
                 "multistart: iLQR with Levenberg-Marquardt (shift-if-indefinite fails from these starts) from scale * N(0,1) controls, ChaCha8 seeds {seeds:?}, at most {} iterations",
                 ilqr_ms.stopping.max_iterations
