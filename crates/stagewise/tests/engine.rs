@@ -300,10 +300,14 @@ fn ilqr_step_is_a_descent_direction_under_assumptions_2_to_4() {
         s.gradient(&mut g);
         let dir: f64 = g.iter().zip(s.qp_step()).map(|(a, b)| a * b).sum();
         assert!(dir < 0.0, "seed {seed}: gradient'step = {dir:e}");
-        // Q_uu stays positive definite at every stage (Proposition 1)
-        assert!(s.trace().is_empty());
+        // Q_uu positive definite at every stage (Proposition 1) makes dJ(1) = d1 + d2/2 < 0
+        // with d1 = -d2 < 0
         let (d1, d2) = s.expected_change_terms();
         assert!(d1 < 0.0 && d2 > 0.0);
+        assert!(
+            (d1 + d2).abs() <= 1e-10 * d2,
+            "unregularized: d1 = -d2 ({d1}, {d2})"
+        );
     }
 }
 
