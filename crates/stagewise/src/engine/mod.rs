@@ -73,6 +73,13 @@ fn mm(mut dst: MatMut<'_, f64>, accum: Accum, a: MatRef<'_, f64>, b: MatRef<'_, 
         }
     }
 }
+/// `dst = src` column by column (faer's generic copy costs more than the copy for tiny blocks).
+fn copy(dst: &mut Mat<f64>, src: &Mat<f64>) {
+    for j in 0..src.ncols() {
+        dst.col_as_slice_mut(j).copy_from_slice(src.col_as_slice(j));
+    }
+}
+
 fn symmetrize(mut a: MatMut<'_, f64>) {
     let n = a.nrows();
     for j in 0..n {
@@ -604,7 +611,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 d.fu.as_ref(),
                 1.0,
             );
-            sw.qxx.copy_from(&d.cxx);
+            copy(&mut sw.qxx, &d.cxx);
             mm(
                 sw.qxx.as_mut(),
                 Accum::Add,
@@ -612,7 +619,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 sw.sfx.as_ref(),
                 1.0,
             );
-            sw.qux.copy_from(&d.cux);
+            copy(&mut sw.qux, &d.cux);
             mm(
                 sw.qux.as_mut(),
                 Accum::Add,
@@ -620,7 +627,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 sw.sfx.as_ref(),
                 1.0,
             );
-            sw.quu.copy_from(&d.cuu);
+            copy(&mut sw.quu, &d.cuu);
             mm(
                 sw.quu.as_mut(),
                 Accum::Add,
@@ -667,8 +674,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     _ => true,
                 };
             // regularized blocks and the factorization
-            sw.quu_r.copy_from(&sw.quu);
-            sw.qux_r.copy_from(&sw.qux);
+            copy(&mut sw.quu_r, &sw.quu);
+            copy(&mut sw.qux_r, &sw.qux);
             // μ is nonzero only under Levenberg-Marquardt
             if self.mu > 0.0 {
                 mm(
@@ -829,7 +836,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 1.0,
             );
             let st = &mut s_lo[t];
-            st.copy_from(&sw.qxx);
+            copy(st, &sw.qxx);
             mm(sw.quu_kk.as_mut(), Accum::Replace, quu_v, gk.as_ref(), 1.0);
             mm(
                 st.as_mut(),
