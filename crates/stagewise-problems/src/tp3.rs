@@ -20,74 +20,48 @@ use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
 use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 
+/// The parameters with the defaults of a preset: only the horizon and μ differ.
+const fn preset(horizon: &'static str, mu: &'static str) -> [ParamSpec; 5] {
+    [
+        ParamSpec {
+            key: "n",
+            default: "100",
+            kind: ParamKind::Int,
+            doc: "state dimension",
+        },
+        ParamSpec {
+            key: "m",
+            default: "50",
+            kind: ParamKind::Int,
+            doc: "control dimension",
+        },
+        ParamSpec {
+            key: "T",
+            default: horizon,
+            kind: ParamKind::Int,
+            doc: "the paper's T: states x_1..x_T, T-1 control stages",
+        },
+        ParamSpec {
+            key: "mu",
+            default: mu,
+            kind: ParamKind::Real,
+            doc: "bilinear coupling mu",
+        },
+        ParamSpec {
+            key: "offset",
+            default: "1/2",
+            kind: ParamKind::Real,
+            doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
+        },
+    ]
+}
+
 /// Parameters of the `tp3` preset (table `tab:iterations`: n=100, m=50, T=100, μ=1/200).
-pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "n",
-        default: "100",
-        kind: ParamKind::Int,
-        doc: "state dimension",
-    },
-    ParamSpec {
-        key: "m",
-        default: "50",
-        kind: ParamKind::Int,
-        doc: "control dimension",
-    },
-    ParamSpec {
-        key: "T",
-        default: "100",
-        kind: ParamKind::Int,
-        doc: "the paper's T: states x_1..x_T, T-1 control stages",
-    },
-    ParamSpec {
-        key: "mu",
-        default: "1/200",
-        kind: ParamKind::Real,
-        doc: "bilinear coupling mu",
-    },
-    ParamSpec {
-        key: "offset",
-        default: "1/2",
-        kind: ParamKind::Real,
-        doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
-    },
-];
+pub const PARAMS: &[ParamSpec] = &preset("100", "1/200");
 
 /// Parameters of the `tp3-t20` preset (table `tab:test_problem_3_results_alt`:
 /// n=100, m=50, T=20, μ=1/20).
-pub const PARAMS_T20: &[ParamSpec] = &[
-    ParamSpec {
-        key: "n",
-        default: "100",
-        kind: ParamKind::Int,
-        doc: "state dimension",
-    },
-    ParamSpec {
-        key: "m",
-        default: "50",
-        kind: ParamKind::Int,
-        doc: "control dimension",
-    },
-    ParamSpec {
-        key: "T",
-        default: "20",
-        kind: ParamKind::Int,
-        doc: "the paper's T: states x_1..x_T, T-1 control stages",
-    },
-    ParamSpec {
-        key: "mu",
-        default: "1/20",
-        kind: ParamKind::Real,
-        doc: "bilinear coupling mu",
-    },
-    ParamSpec {
-        key: "offset",
-        default: "1/2",
-        kind: ParamKind::Real,
-        doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
-    },
-];
+pub const PARAMS_T20: &[ParamSpec] = &preset("20", "1/20");
 
 /// Test Problem 3.
 #[derive(Debug, Clone)]

@@ -3,15 +3,6 @@
 use stagewise::{solve, Method, NoObserver, Regularization, Status};
 use stagewise_problems::{Builtin, Instance};
 
-/// Iterations until the cost agrees with `j_star` to 7 significant digits (the precision the
-/// paper prints): `|J_k - J*| <= 5e-7 |J*|`.
-fn iterations_to_7_digits(costs: &[f64], j_star: f64) -> usize {
-    costs
-        .iter()
-        .position(|c| (c - j_star).abs() <= 5e-7 * j_star.abs())
-        .expect("reaches J*")
-}
-
 #[test]
 fn test_problem_3_ilqr_unregularized_reaches_the_papers_optimum() {
     // Table tab:test_problem_3_results_alt: n=100, m=50, T=20, mu=1/20, iLQR, no
@@ -30,9 +21,12 @@ fn test_problem_3_ilqr_unregularized_reaches_the_papers_optimum() {
         .trace
         .iter()
         .all(|t| t.regularization == 0.0 && t.quu_not_pd == 0));
-    let mut costs: Vec<f64> = r.trace.iter().map(|t| t.cost).collect();
-    costs.push(r.cost);
-    assert_eq!(iterations_to_7_digits(&costs, r.cost), 6);
+    // iterations until |J_k - J*| <= 5e-7 |J*| (7 significant digits, as the paper prints)
+    assert_eq!(r.iterations_to_digits(7), 6);
+    let k = r.trace[6].cost;
+    assert!(
+        (k - r.cost).abs() <= 5e-7 * r.cost && (r.trace[5].cost - r.cost).abs() > 5e-7 * r.cost
+    );
 }
 
 #[test]

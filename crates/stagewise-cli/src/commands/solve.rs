@@ -175,14 +175,10 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     for rec in &r.trace {
         let _ = table.on_iteration(rec);
     }
-    let text = String::from_utf8_lossy(&table_into(table)).into_owned();
+    let text = String::from_utf8_lossy(&table.into_inner()).into_owned();
     for line in text.lines().filter(|l| !l.starts_with(" iter")) {
         writeln!(out, "{line}")?;
     }
     writeln!(out, "iterations: {}, cost J = {:.10}", r.iterations, r.cost)?;
     Ok(())
-}
-
-fn table_into(p: VerbosePrinter<Vec<u8>>) -> Vec<u8> {
-    p.into_inner()
 }

@@ -164,7 +164,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
                     }
                 }
                 set_sym(
-                    out_blocks(&mut out.cxx, &mut out.cux, &mut out.cuu),
+                    (&mut out.cxx, &mut out.cux, &mut out.cuu),
                     n,
                     i,
                     j,
@@ -189,13 +189,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
             for j in i..p {
                 self.eval_pair(t, x, u, i, j, ws);
                 let v: f64 = ws.next.iter().zip(w).map(|(f, wi)| f.eps1eps2 * wi).sum();
-                set_sym(
-                    out_blocks(&mut out.xx, &mut out.ux, &mut out.uu),
-                    n,
-                    i,
-                    j,
-                    v,
-                );
+                set_sym((&mut out.xx, &mut out.ux, &mut out.uu), n, i, j, v);
             }
         }
     }
@@ -220,14 +214,6 @@ type Blocks<'a> = (
     &'a mut faer::Mat<f64>,
     &'a mut faer::Mat<f64>,
 );
-
-fn out_blocks<'a>(
-    xx: &'a mut faer::Mat<f64>,
-    ux: &'a mut faer::Mat<f64>,
-    uu: &'a mut faer::Mat<f64>,
-) -> Blocks<'a> {
-    (xx, ux, uu)
-}
 
 /// Stores the symmetric entry `(i, j)`, `i <= j`, of a Hessian over `z = (x, u)` into its blocks.
 pub(crate) fn set_sym(blocks: Blocks<'_>, n: usize, i: usize, j: usize, v: f64) {

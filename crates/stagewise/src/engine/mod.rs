@@ -73,6 +73,18 @@ fn mm(mut dst: MatMut<'_, f64>, accum: Accum, a: MatRef<'_, f64>, b: MatRef<'_, 
         }
     }
 }
+/// `Err` naming the first non-finite derivative block of stage `stage`, if any.
+fn finite(what: Option<&'static str>, stage: usize, iteration: usize) -> Result<(), SolverError> {
+    match what {
+        Some(what) => Err(SolverError::NonFiniteDerivative {
+            what,
+            stage,
+            iteration,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// `dst = src` column by column (faer's generic copy costs more than the copy for tiny blocks).
 fn copy(dst: &mut Mat<f64>, src: &Mat<f64>) {
     for j in 0..src.ncols() {
@@ -410,23 +422,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
         // checked in stage order, so the error names the first bad stage whatever the threads
         for (t, d) in self.derivs.iter().enumerate() {
-            if let Some(what) = d.first_non_finite() {
-                return Err(SolverError::NonFiniteDerivative {
-                    what,
-                    stage: t,
-                    iteration: it,
-                });
-            }
+            finite(d.first_non_finite(), t, it)?;
         }
         self.term.clear();
         model.terminal_derivatives(&self.xs[self.horizon * nx..], &mut self.term, &mut self.ws);
-        if let Some(what) = self.term.first_non_finite() {
-            return Err(SolverError::NonFiniteDerivative {
-                what,
-                stage: self.horizon,
-                iteration: it,
-            });
-        }
+        finite(self.term.first_non_finite(), self.horizon, it)?;
         // costate and gradient
         let t_end = self.horizon;
         self.costate[t_end * nx..].copy_from_slice(&self.term.x);
@@ -477,13 +477,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 );
             });
             for (t, h) in self.hess.iter().enumerate() {
-                if let Some(what) = h.first_non_finite() {
-                    return Err(SolverError::NonFiniteDerivative {
-                        what,
-                        stage: t,
-                        iteration: it,
-                    });
-                }
+                finite(h.first_non_finite(), t, it)?;
             }
         }
         self.derivatives_fresh = true;
@@ -571,13 +565,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     h,
                     &mut self.ws,
                 );
-                if let Some(what) = h.first_non_finite() {
-                    return Err(SolverError::NonFiniteDerivative {
-                        what,
-                        stage: t,
-                        iteration: it,
-                    });
-                }
+                finite(h.first_non_finite(), t, it)?;
             }
             // Q_x, Q_u
             sw.qx.col_as_slice_mut(0).copy_from_slice(&d.cx);
@@ -647,6 +635,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 return Ok(SweepOutcome::NonFinite);
             }
             // diagnostics on the unregularized Q_uu
+            // μ > 0 only under Levenberg-Marquardt: then Q̃_uu differs from Q_uu
+            let unshifted = self.mu == 0.0;
             let lmin = if record_eigs {
                 let l = sw.factor.eigen(sw.quu.as_ref(), false);
                 for i in 0..nu {
@@ -659,25 +649,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 l
             } else {
                 // counted below from the factorization when Q̃_uu = Q_uu (no shift in force)
-                let unshifted = match self.opts.regularization {
-                    Regularization::LevenbergMarquardt { .. } => self.mu == 0.0,
-                    _ => true,
-                };
                 if !unshifted && !sw.factor.cholesky(sw.quu.as_ref()) {
                     self.not_pd += 1;
                 }
                 f64::NAN
             };
-            let count_from_factor = !record_eigs
-                && match self.opts.regularization {
-                    Regularization::LevenbergMarquardt { .. } => self.mu == 0.0,
-                    _ => true,
-                };
+            let count_from_factor = !record_eigs && unshifted;
             // regularized blocks and the factorization
             copy(&mut sw.quu_r, &sw.quu);
             copy(&mut sw.qux_r, &sw.qux);
-            // μ is nonzero only under Levenberg-Marquardt
-            if self.mu > 0.0 {
+            if !unshifted {
                 mm(
                     sw.quu_r.as_mut(),
                     Accum::Add,
