@@ -18,7 +18,6 @@ fn backward(c: &mut Criterion) {
             unreachable!()
         };
         let mut o = Method::Ilqr.options();
-        o.quu_eigenvalues = false;
         o.threads = Some(1);
         let mut s = Solver::new(p, o, &vec![0.0; 100 * nu]).unwrap();
         s.compute_derivatives().unwrap();
@@ -38,8 +37,7 @@ fn iteration(c: &mut Criterion) {
         unreachable!()
     };
     for m in Method::ALL {
-        let mut o = m.options();
-        o.quu_eigenvalues = false;
+        let o = m.options();
         let mut s = Solver::new(p, o, &b.random_start(1)).unwrap();
         g.bench_function(m.name(), |bch| {
             bch.iter(|| {

@@ -72,6 +72,7 @@ fn unregularized_ddp_meets_indefinite_quu_and_still_steps() {
     let mut o = Method::Ilqr.options();
     o.regularization = Regularization::None;
     o.stopping.max_iterations = 1;
+    o.quu_eigenvalues = true;
     let r = solve(p, o, &b.random_start(1), &mut NoObserver).unwrap();
     assert_eq!(r.trace[0].quu_not_pd, 0);
     assert!(r.trace[0].min_quu_eigenvalue > 0.0);

@@ -245,42 +245,144 @@ fn lq_every_method_converges_in_one_iteration_to_the_dense_kkt_solution() {
     assert!(err < 1e-9, "kkt: {err:e}");
 }
 
-fn sqp_step(p: &Problem<AutoDiff<Test>>, u0: &[f64], step: StepSolver) -> (Vec<f64>, Vec<f64>) {
+fn sqp_step(
+    p: &Problem<AutoDiff<Test>>,
+    u0: &[f64],
+    step: StepSolver,
+    fixed_size_kernels: bool,
+) -> (Vec<f64>, Vec<f64>) {
     let mut o = Method::Sqp.options();
     o.regularization = Regularization::None;
     o.step = step;
+    o.fixed_size_kernels = fixed_size_kernels;
     let mut s = Solver::new(p, o, u0).unwrap();
     s.compute_derivatives().unwrap();
     assert!(s.backward_pass().unwrap().is_none());
     (s.qp_step().to_vec(), s.qp_multipliers().to_vec())
 }
 
+// Sizes cover every capacity of the fixed-size kernels, with and without padding, and one
+// size beyond them; each Riccati step is computed by the kernels and by the general stage.
 #[test]
 fn newton_sqp_riccati_step_equals_sparse_kkt_step() {
-    for seed in 0..6 {
-        let (nx, nu, horizon) = (3 + seed as usize % 2, 2, 7 + seed as usize);
+    let sizes = [
+        (3, 2),
+        (4, 2),
+        (1, 1),
+        (5, 3),
+        (8, 8),
+        (11, 4),
+        (16, 5),
+        (17, 3),
+    ];
+    for (seed, (nx, nu)) in (0u64..).zip(sizes) {
+        let horizon = 7 + seed as usize;
         let p = problem(nx, nu, horizon, 10 + seed, 0.4);
         let u0: Vec<f64> = (0..horizon * nu)
             .map(|i| 0.5 * rnd(seed, 1000 + i as u64))
             .collect();
-        let (du_r, lam_r) = sqp_step(&p, &u0, StepSolver::Riccati);
-        let (du_k, lam_k) = sqp_step(&p, &u0, StepSolver::Kkt);
-        let scale = du_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-        let err = du_r
-            .iter()
-            .zip(&du_k)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max)
-            / scale;
-        assert!(err < 1e-8, "seed {seed}: step differs by {err:e}");
-        let lscale = lam_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-        let err = lam_r
-            .iter()
-            .zip(&lam_k)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max)
-            / lscale;
-        assert!(err < 1e-8, "seed {seed}: multipliers differ by {err:e}");
+        let (du_k, lam_k) = sqp_step(&p, &u0, StepSolver::Kkt, true);
+        for fixed in [true, false] {
+            let (du_r, lam_r) = sqp_step(&p, &u0, StepSolver::Riccati, fixed);
+            let scale = du_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+            let err = max_diff(&du_r, &du_k) / scale;
+            assert!(
+                err < 1e-8,
+                "{nx}x{nu} fixed {fixed}: step differs by {err:e}"
+            );
+            let lscale = lam_k.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+            let err = max_diff(&lam_r, &lam_k) / lscale;
+            assert!(
+                err < 1e-8,
+                "{nx}x{nu} fixed {fixed}: multipliers differ by {err:e}"
+            );
+        }
+    }
+}
+
+fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+/// Everything one backward sweep produces: `k_t`, `K_t`, `v_t`, `S_t` of every stage and the
+/// predicted-change terms `(d1, d2)`.
+fn sweep_outputs(p: &Problem<AutoDiff<Test>>, u0: &[f64], o: Options) -> (Vec<f64>, (f64, f64)) {
+    let mut s = Solver::new(p, o, u0).unwrap();
+    s.compute_derivatives().unwrap();
+    assert!(s.backward_pass().unwrap().is_none());
+    let (nx, nu) = (p.nx(), p.nu());
+    let mut out = Vec::new();
+    for t in 0..p.horizon() {
+        out.extend_from_slice(s.feedforward(t));
+        let (g, h) = (s.feedback(t), s.value_hessian(t));
+        out.extend((0..nx).flat_map(|j| (0..nu).map(move |i| g[(i, j)])));
+        out.extend((0..nx).flat_map(|j| (0..nx).map(move |i| h[(i, j)])));
+        out.extend_from_slice(s.value_gradient(t));
+    }
+    (out, s.expected_change_terms())
+}
+
+// The fixed-size kernels against the general stage (the reference: the path checked against
+// the dense and sparse KKT solves above when the kernels are off): every output of the sweep,
+// for every kernel capacity, padded and not, Gauss-Newton, value-gradient and costate
+// curvature, with and without a Levenberg-Marquardt shift μ.
+#[test]
+fn fixed_size_kernels_match_the_general_stage() {
+    let sizes = [
+        (1, 1),
+        (2, 2),
+        (3, 1),
+        (4, 4),
+        (5, 3),
+        (7, 2),
+        (8, 8),
+        (10, 6),
+        (12, 4),
+        (16, 8),
+    ];
+    for (seed, (nx, nu)) in (40u64..).zip(sizes) {
+        let horizon = 9;
+        let p = problem(nx, nu, horizon, seed, 0.3);
+        let u0: Vec<f64> = (0..horizon * nu)
+            .map(|i| 0.5 * rnd(seed, 2000 + i as u64))
+            .collect();
+        for method in [Method::Ilqr, Method::Ddp, Method::StagewiseNewton] {
+            for mu in [0.0, 0.7] {
+                let mut o = method.options();
+                o.regularization = match o.regularization {
+                    Regularization::LevenbergMarquardt {
+                        min, max, factor, ..
+                    } => Regularization::LevenbergMarquardt {
+                        initial: mu,
+                        min,
+                        max,
+                        factor,
+                    },
+                    r => r,
+                };
+                let (general, dg) = sweep_outputs(
+                    &p,
+                    &u0,
+                    Options {
+                        fixed_size_kernels: false,
+                        ..o
+                    },
+                );
+                let (fixed, df) = sweep_outputs(&p, &u0, o);
+                let scale = general.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+                let err = max_diff(&fixed, &general) / scale;
+                assert!(err < 1e-12, "{nx}x{nu} {method:?} mu {mu}: {err:e}");
+                assert!(
+                    (df.0 - dg.0).abs() <= 1e-12 * dg.0.abs().max(1.0)
+                        && (df.1 - dg.1).abs() <= 1e-12 * dg.1.abs().max(1.0),
+                    "{nx}x{nu} {method:?} mu {mu}: {df:?} vs {dg:?}"
+                );
+            }
+        }
     }
 }
 

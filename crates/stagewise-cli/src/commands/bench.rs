@@ -139,7 +139,6 @@ fn peak(size: usize, reps: usize) -> Peak {
 
 fn serial(method: Method) -> Options {
     let mut o = method.options();
-    o.quu_eigenvalues = false;
     o.threads = Some(1);
     o
 }

@@ -123,6 +123,8 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         options.line_search.start = AlphaStart::Last;
     }
     options.threads = a.threads;
+    // the table shows the minimum eigenvalue of Q_uu per iteration
+    options.quu_eigenvalues = true;
     if let Some(n) = a.max_iter {
         options.stopping.max_iterations = n;
     }

@@ -26,6 +26,7 @@
 //! [`Solver::solve`] runs these with the line search and the stopping rules. Everything is
 //! allocated in [`Solver::new`]; an iteration allocates nothing.
 
+mod fixed;
 pub mod kkt;
 pub(crate) mod linalg;
 pub mod options;
@@ -173,6 +174,8 @@ pub struct Solver<'p, M: Differentiable> {
     qp_du: Vec<f64>,
     qp_fresh: bool,
     sweep: Sweep,
+    /// the fixed-size stage kernel for this (nx, nu), if one covers it and it is enabled
+    fixed: Option<fixed::Kernel>,
     kkt: Option<kkt::KktSystem>,
     // diagnostics of the last sweep
     min_eig: f64,
@@ -274,6 +277,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 quu_k: Mat::zeros(nu, 1),
                 quu_kk: Mat::zeros(nu, nx),
                 factor: QuuFactor::new(nu, nx),
+            },
+            fixed: if options.fixed_size_kernels {
+                fixed::kernel(nx, nu)
+            } else {
+                None
             },
             kkt,
             min_eig: f64::NAN,
@@ -566,6 +574,32 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     &mut self.ws,
                 );
                 finite(h.first_non_finite(), t, it)?;
+            }
+            if let (Some(kernel), false) = (self.fixed, record_eigs) {
+                let inp = fixed::StageIn {
+                    d,
+                    h: (curvature != Curvature::GaussNewton).then(|| &self.hess[t]),
+                    s_next,
+                    v_next,
+                    mu: self.mu,
+                };
+                let mut out = fixed::StageOut {
+                    k: &mut self.k[t * nu..(t + 1) * nu],
+                    gain: &mut self.gains[t],
+                    v: &mut v_lo[t * nx..],
+                    s: &mut s_lo[t],
+                };
+                match kernel(&inp, &mut out) {
+                    fixed::Outcome::Done { d1, d2, quu_not_pd } => {
+                        self.d1 += d1;
+                        self.d2 += d2;
+                        self.not_pd += usize::from(quu_not_pd);
+                        continue;
+                    }
+                    fixed::Outcome::NonFinite => return Ok(SweepOutcome::NonFinite),
+                    // the general stage below handles it (fallbacks, diagnostics)
+                    fixed::Outcome::NotPositiveDefinite => {}
+                }
             }
             // Q_x, Q_u
             sw.qx.col_as_slice_mut(0).copy_from_slice(&d.cx);

@@ -201,11 +201,17 @@ pub struct Options {
     pub switch_to_gauss_newton_below: Option<f64>,
     /// Riccati sweep or sparse KKT solve
     pub step: StepSolver,
-    /// record the minimum eigenvalue of `Q_uu` over stages every iteration (costs an
-    /// eigenvalue decomposition of each `Q_uu`; default true)
+    /// record the minimum eigenvalue of `Q_uu` over stages every iteration (a diagnostic: it
+    /// costs an eigenvalue decomposition of each `Q_uu` and takes the stages off the
+    /// fixed-size kernels; default false, when the trace records NaN; `stagewise solve`
+    /// turns it on)
     pub quu_eigenvalues: bool,
     /// record every stage's `Q_uu` eigenvalues at this iteration (the paper's Q_uu profile)
     pub quu_profile_iteration: Option<usize>,
+    /// run the stages of small systems (`nx <= 16`, `nu <= 8`) in the fixed-size kernels of
+    /// the engine (default true). Same equations, same results to rounding; `false` forces the
+    /// general dynamic-size stage, e.g. to measure the kernels against it.
+    pub fixed_size_kernels: bool,
     /// threads for the per-stage derivatives: `None` = all available cores, `Some(1)` = serial
     /// (the only setting that never allocates: rayon's scheduler may). Results are
     /// bit-identical for any number of threads.

@@ -1,0 +1,329 @@
+//! Fixed-size stage kernels: one stage of the backward sweep for small systems
+//! (`nx <= 16`, `nu <= 8`), with the dimensions known at compile time.
+//!
+//! Written by hand because no crate does this job: faer's dynamic-size products cost about
+//! 50 ns of dispatch a call, more than the arithmetic of a 4x4 block, and a general-size loop
+//! over runtime dimensions runs in the scalar remainder of the vectorizer at these sizes. With
+//! `N` and `M` constants the compiler unrolls and vectorizes every product of the stage.
+//!
+//! A stage of size `(nx, nu)` runs in the kernel of capacity `(N, M)`, the smallest
+//! `N ∈ {2, 4, 8, 12, 16}` and `M ∈ {1, 2, 4, 8}` that hold it. The padding is exact: padded
+//! states have zero derivatives and padded controls zero gradients, a unit diagonal in `Q̃_uu`
+//! and no coupling, so their gains are zero and the real entries are computed by the same
+//! operations plus exact zeros.
+//!
+//! The kernel computes what the general stage of [`super::Solver`] computes (the equations in
+//! the [module documentation](super)): `Q`, the Levenberg-Marquardt blocks
+//! `Q̃_uu = Q_uu + μ (f_u'f_u + I)`, `Q̃_ux = Q_ux + μ f_u'f_x`, the Cholesky factor of `Q̃_uu`,
+//! the gains `k = -Q̃_uu^{-1} Q_u`, `K = -Q̃_uu^{-1} Q̃_ux` and the value function with the
+//! unregularized blocks. It handles the common case only: when `Q̃_uu` is not positive definite
+//! it reports so and writes nothing, and the general stage (with its eigenvalue-based
+//! fallbacks) runs instead.
+
+use crate::model::{DynamicsHessian, StageDerivatives};
+use faer::Mat;
+
+/// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
+type Cols<const R: usize, const C: usize> = [[f64; R]; C];
+
+/// The inputs of one stage.
+pub(crate) struct StageIn<'a> {
+    pub d: &'a StageDerivatives,
+    /// `w·f_zz`, added to the `Q` blocks when the curvature is not Gauss-Newton
+    pub h: Option<&'a DynamicsHessian>,
+    pub s_next: &'a Mat<f64>,
+    pub v_next: &'a [f64],
+    /// Levenberg-Marquardt μ (0: no shift)
+    pub mu: f64,
+}
+
+/// Where one stage's results go.
+pub(crate) struct StageOut<'a> {
+    pub k: &'a mut [f64],
+    pub gain: &'a mut Mat<f64>,
+    pub v: &'a mut [f64],
+    pub s: &'a mut Mat<f64>,
+}
+
+/// What a kernel call did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Outcome {
+    /// Stage done: its terms of `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`, and whether the
+    /// unregularized `Q_uu` is not positive definite (checked only when μ > 0; with μ = 0 it is
+    /// the factorized matrix).
+    Done { d1: f64, d2: f64, quu_not_pd: bool },
+    /// `Q̃_uu` is not positive definite; nothing was written.
+    NotPositiveDefinite,
+    /// `Q_uu` has a non-finite entry; nothing was written.
+    NonFinite,
+}
+
+/// A stage kernel of some capacity.
+pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> Outcome;
+
+/// The kernel for a stage of `nx` states and `nu` controls, if one covers it.
+pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
+    let n = [2, 4, 8, 12, 16].into_iter().find(|&c| nx <= c)?;
+    let m = [1, 2, 4, 8].into_iter().find(|&c| nu <= c)?;
+    macro_rules! table {
+        ($(($a:literal, $b:literal)),*) => {
+            match (n, m) {
+                $(($a, $b) => Some(stage::<$a, $b> as Kernel),)*
+                _ => None,
+            }
+        };
+    }
+    table!(
+        (2, 1),
+        (2, 2),
+        (4, 1),
+        (4, 2),
+        (4, 4),
+        (8, 1),
+        (8, 2),
+        (8, 4),
+        (8, 8),
+        (12, 1),
+        (12, 2),
+        (12, 4),
+        (12, 8),
+        (16, 1),
+        (16, 2),
+        (16, 4),
+        (16, 8),
+        (2, 4),
+        (2, 8),
+        (4, 8)
+    )
+}
+
+fn load<const R: usize, const C: usize>(a: &Mat<f64>) -> Cols<R, C> {
+    let mut out = [[0.0; R]; C];
+    for j in 0..a.ncols() {
+        out[j][..a.nrows()].copy_from_slice(a.col_as_slice(j));
+    }
+    out
+}
+
+fn store<const R: usize, const C: usize>(a: &Cols<R, C>, out: &mut Mat<f64>) {
+    let r = out.nrows();
+    for j in 0..out.ncols() {
+        out.col_as_slice_mut(j).copy_from_slice(&a[j][..r]);
+    }
+}
+
+fn load_vec<const R: usize>(a: &[f64]) -> [f64; R] {
+    let mut out = [0.0; R];
+    out[..a.len()].copy_from_slice(a);
+    out
+}
+
+fn dot<const R: usize>(a: &[f64; R], b: &[f64; R]) -> f64 {
+    let mut s = 0.0;
+    for i in 0..R {
+        s += a[i] * b[i];
+    }
+    s
+}
+
+/// `a b` (R×P times P×C), column by column as combinations of `a`'s columns.
+fn mul<const R: usize, const P: usize, const C: usize>(
+    a: &Cols<R, P>,
+    b: &Cols<P, C>,
+) -> Cols<R, C> {
+    let mut out = [[0.0; R]; C];
+    for j in 0..C {
+        for p in 0..P {
+            let bpj = b[j][p];
+            for i in 0..R {
+                out[j][i] += a[p][i] * bpj;
+            }
+        }
+    }
+    out
+}
+
+/// `c += alpha a' b` (a: P×R, b: P×C), every entry a dot product of two columns.
+fn add_tn<const P: usize, const R: usize, const C: usize>(
+    c: &mut Cols<R, C>,
+    a: &Cols<P, R>,
+    b: &Cols<P, C>,
+    alpha: f64,
+) {
+    for j in 0..C {
+        for i in 0..R {
+            c[j][i] += alpha * dot(&a[i], &b[j]);
+        }
+    }
+}
+
+fn add<const R: usize, const C: usize>(c: &mut Cols<R, C>, a: &Cols<R, C>) {
+    for j in 0..C {
+        for i in 0..R {
+            c[j][i] += a[j][i];
+        }
+    }
+}
+
+fn symmetrize<const R: usize>(a: &mut Cols<R, R>) {
+    for j in 0..R {
+        for i in (j + 1)..R {
+            let v = 0.5 * (a[j][i] + a[i][j]);
+            a[j][i] = v;
+            a[i][j] = v;
+        }
+    }
+}
+
+/// Lower Cholesky factor `L` (`l[j][i] = L(i, j)`) of the lower triangle of `a`; `None` if
+/// `a` is not numerically positive definite. Same operation order as the general path's.
+fn cholesky<const M: usize>(a: &Cols<M, M>) -> Option<Cols<M, M>> {
+    let mut l = [[0.0; M]; M];
+    for j in 0..M {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= l[k][j] * l[k][j];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return None;
+        }
+        let djj = d.sqrt();
+        l[j][j] = djj;
+        for i in (j + 1)..M {
+            let mut s = a[j][i];
+            for k in 0..j {
+                s -= l[k][i] * l[k][j];
+            }
+            l[j][i] = s / djj;
+        }
+    }
+    Some(l)
+}
+
+/// `-(L L')^{-1} b` by forward and back substitution.
+fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
+    let mut y = [0.0; M];
+    for i in 0..M {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[k][i] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    for i in (0..M).rev() {
+        let mut s = y[i];
+        for k in (i + 1)..M {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    for v in &mut y {
+        *v = -*v;
+    }
+    y
+}
+
+/// The stage in capacity `(N, M)`.
+fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
+    let d = inp.d;
+    let nu = d.cu.len();
+    let fx: Cols<N, N> = load(&d.fx);
+    let fu: Cols<N, M> = load(&d.fu);
+    let s_next: Cols<N, N> = load(inp.s_next);
+    let v_next: [f64; N] = load_vec(inp.v_next);
+    // Q_x = c_x + f_x' v, Q_u = c_u + f_u' v
+    let mut qx: [f64; N] = load_vec(&d.cx);
+    for i in 0..N {
+        qx[i] += dot(&fx[i], &v_next);
+    }
+    let mut qu: [f64; M] = load_vec(&d.cu);
+    for i in 0..M {
+        qu[i] += dot(&fu[i], &v_next);
+    }
+    // Q_xx, Q_ux, Q_uu from S f_x and S f_u
+    let sfx = mul(&s_next, &fx);
+    let sfu = mul(&s_next, &fu);
+    let mut qxx: Cols<N, N> = load(&d.cxx);
+    add_tn(&mut qxx, &fx, &sfx, 1.0);
+    let mut qux: Cols<M, N> = load(&d.cux);
+    add_tn(&mut qux, &fu, &sfx, 1.0);
+    let mut quu: Cols<M, M> = load(&d.cuu);
+    add_tn(&mut quu, &fu, &sfu, 1.0);
+    if let Some(h) = inp.h {
+        add(&mut qxx, &load(&h.xx));
+        add(&mut qux, &load(&h.ux));
+        add(&mut quu, &load(&h.uu));
+    }
+    symmetrize(&mut qxx);
+    symmetrize(&mut quu);
+    if quu.iter().flatten().any(|v| !v.is_finite()) {
+        return Outcome::NonFinite;
+    }
+    // regularized blocks; padded controls get a unit diagonal
+    let (mut quu_r, mut qux_r) = (quu, qux);
+    let mut quu_not_pd = false;
+    if inp.mu > 0.0 {
+        add_tn(&mut quu_r, &fu, &fu, inp.mu);
+        add_tn(&mut qux_r, &fu, &fx, inp.mu);
+        for i in 0..M {
+            quu_r[i][i] += inp.mu;
+        }
+        let mut q = quu;
+        for i in nu..M {
+            q[i][i] = 1.0;
+        }
+        quu_not_pd = cholesky(&q).is_none();
+    }
+    for i in nu..M {
+        quu_r[i][i] = 1.0;
+    }
+    let Some(l) = cholesky(&quu_r) else {
+        return Outcome::NotPositiveDefinite;
+    };
+    // gains
+    let k = solve_neg(&l, &qu);
+    let mut gain = [[0.0; M]; N];
+    for j in 0..N {
+        gain[j] = solve_neg(&l, &qux_r[j]);
+    }
+    let d1 = dot(&k, &qu);
+    let mut d2 = 0.0;
+    for j in 0..M {
+        let mut y = 0.0;
+        for i in j..M {
+            y += l[j][i] * k[i];
+        }
+        d2 += y * y;
+    }
+    let mut v = qx;
+    let mut s = qxx;
+    if inp.mu > 0.0 {
+        // v = Q_x + K'(Q_uu k + Q_u) + Q_ux' k
+        let mut h = qu;
+        for p in 0..M {
+            for i in 0..M {
+                h[i] += quu[p][i] * k[p];
+            }
+        }
+        for i in 0..N {
+            v[i] += dot(&gain[i], &h) + dot(&qux[i], &k);
+        }
+        // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
+        let quu_gain = mul(&quu, &gain);
+        add_tn(&mut s, &gain, &quu_gain, 1.0);
+        add_tn(&mut s, &gain, &qux, 1.0);
+    } else {
+        // Q̃ = Q: K'(Q_uu k + Q_u) = 0 and K' Q_uu K + K' Q_ux = 0, so
+        // v = Q_x + Q_ux' k and S = Q_xx + Q_ux' K
+        for i in 0..N {
+            v[i] += dot(&qux[i], &k);
+        }
+    }
+    add_tn(&mut s, &qux, &gain, 1.0);
+    symmetrize(&mut s);
+    out.k.copy_from_slice(&k[..nu]);
+    store(&gain, out.gain);
+    out.v.copy_from_slice(&v[..out.v.len()]);
+    store(&s, out.s);
+    Outcome::Done { d1, d2, quu_not_pd }
+}
