@@ -177,6 +177,10 @@ fn bench_quick_suite_runs_end_to_end() {
         }
         assert!(finite_pos(&p["backward_gflops"]));
         assert_eq!(p["converged_in_one_iteration"], true, "{p}");
+        // the quick sizes (4x1, 12x4) run in the fixed-size kernels: the general stage is
+        // timed beside them
+        assert!(finite_pos(&p["general_backward"]["median"]), "{p}");
+        assert!(finite_pos(&p["kernel_speedup"]), "{p}");
     }
     for key in ["solves", "scaling", "threads"] {
         let cases = v[key].as_array().unwrap();

@@ -38,16 +38,21 @@ fn timing(mut samples: Vec<f64>) -> Timing {
     }
 }
 
-/// Flops of one backward sweep as the engine computes it (general products, no symmetry
-/// exploited): per stage `4n³ + 10mn² + 6m²n + m³/3` plus lower-order terms.
+/// Flops of one backward sweep without a Levenberg-Marquardt shift, as the engine computes it
+/// (general products, no symmetry exploited), per stage: `S f_x`, `f_x' S f_x` (`2n³` each),
+/// `S f_u`, `f_u' S f_x`, `Q_ux' K` (`2n²m` each), `f_u' S f_u` and the two triangular solves
+/// for `K` (`2m²n` each), the Cholesky factorization (`m³/3`) and the vector terms
+/// (`Q_x`, `Q_u`, `k`, `v`: `2n² + 4nm + 2m²`). The fixed-size kernels of small systems are
+/// credited with the same count for the unpadded sizes.
 pub fn backward_flops(n: usize, m: usize, horizon: usize) -> f64 {
     let (n, m) = (n as f64, m as f64);
     let stage = 4.0 * n * n * n
-        + 10.0 * m * n * n
-        + 6.0 * m * m * n
+        + 6.0 * m * n * n
+        + 4.0 * m * m * n
         + m * m * m / 3.0
         + 2.0 * n * n
-        + 6.0 * m * n;
+        + 4.0 * m * n
+        + 2.0 * m * m;
     stage * horizon as f64
 }
 
@@ -65,6 +70,10 @@ struct PhaseCase {
     horizon: usize,
     derivatives: Timing,
     backward: Timing,
+    /// the backward pass with the fixed-size kernels off (general stage), when they apply
+    general_backward: Option<Timing>,
+    /// `general_backward / backward`: what the fixed-size kernels gain, same run
+    kernel_speedup: Option<f64>,
     forward: Timing,
     backward_gflops: f64,
     fraction_of_peak: f64,
@@ -146,14 +155,16 @@ fn serial(method: Method) -> Options {
 /// Times the three phases of one iteration at the start (repeated `reps` times).
 struct Phases {
     reps: usize,
+    fixed_size_kernels: bool,
 }
 
 impl Visitor for Phases {
     type Output = Result<(Timing, Timing, Timing, Option<bool>), CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let u0 = vec![0.0; p.horizon() * p.nu()];
-        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut o = serial(Method::Ilqr);
+        o.fixed_size_kernels = self.fixed_size_kernels;
+        let mut s = Solver::new(p, o, &u0).map_err(|e| CliError::Usage(e.to_string()))?;
         let (mut d, mut b, mut f) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..self.reps {
             let t = Instant::now();
@@ -342,7 +353,21 @@ pub fn run(
         } else {
             20
         };
-        let (d, bw, f, _) = b.visit(Phases { reps })?;
+        let (d, bw, f, _) = b.visit(Phases {
+            reps,
+            fixed_size_kernels: true,
+        })?;
+        let general = if stagewise::engine::fixed_size_kernel_covers(nx, nu) {
+            Some(
+                b.visit(Phases {
+                    reps,
+                    fixed_size_kernels: false,
+                })?
+                .1,
+            )
+        } else {
+            None
+        };
         let one = b.visit(LqrOneStep)?;
         let gflops = backward_flops(nx, nu, 100) / bw.median / 1e9;
         phases.push(PhaseCase {
@@ -352,6 +377,8 @@ pub fn run(
             horizon: 100,
             derivatives: d,
             backward: bw,
+            general_backward: general,
+            kernel_speedup: general.map(|g| g.median / bw.median),
             forward: f,
             backward_gflops: gflops,
             fraction_of_peak: gflops / pk.gflops,
@@ -477,10 +504,11 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     )?;
     writeln!(
         out,
-        "  {:<16} {:>12} {:>24} {:>12} {:>9} {:>7} {:>11} {:>9} {:>6}",
+        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>11} {:>9} {:>6}",
         "case",
         "derivatives",
         "backward [min, max]",
+        "general stage",
         "forward",
         "GFLOP/s",
         "peak",
@@ -491,7 +519,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     for p in &r.phases {
         writeln!(
             out,
-            "  {:<16} {:>12} {:>24} {:>12} {:>9.1} {:>6.0}% {:>11} {:>8.2}x {:>6}",
+            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>11} {:>8.2}x {:>6}",
             p.case,
             us(p.derivatives.median),
             format!(
@@ -500,6 +528,10 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
                 us(p.backward.min),
                 us(p.backward.max)
             ),
+            match (p.general_backward, p.kernel_speedup) {
+                (Some(g), Some(x)) => format!("{} ({x:.2}x)", us(g.median)),
+                _ => "-".into(),
+            },
             us(p.forward.median),
             p.backward_gflops,
             100.0 * p.fraction_of_peak,

@@ -176,7 +176,7 @@ fn symmetrize<const R: usize>(a: &mut Cols<R, R>) {
 }
 
 /// Lower Cholesky factor `L` (`l[j][i] = L(i, j)`) of the lower triangle of `a`; `None` if
-/// `a` is not numerically positive definite. Same operation order as the general path's.
+/// `a` is not numerically positive definite.
 fn cholesky<const M: usize>(a: &Cols<M, M>) -> Option<Cols<M, M>> {
     let mut l = [[0.0; M]; M];
     for j in 0..M {

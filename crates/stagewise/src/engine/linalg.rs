@@ -30,6 +30,8 @@ pub(crate) struct QuuFactor {
     pub(crate) evals: Mat<f64>,
     pub(crate) evecs: Mat<f64>,
     tmp: Mat<f64>,
+    /// one column of the factor, for the trailing update
+    col: Vec<f64>,
     mem: MemBuffer,
     pub(crate) inverse: Inverse,
 }
@@ -48,32 +50,40 @@ impl QuuFactor {
             evals: Mat::zeros(m, 1),
             evecs: Mat::zeros(m, m),
             tmp: Mat::zeros(m, max_rhs.max(1)),
+            col: vec![0.0; m],
             mem: MemBuffer::new(req),
             inverse: Inverse::Cholesky,
         }
     }
 
-    /// In-place Cholesky `a = L L'` of the lower triangle of `a` into `chol`. Returns false if
-    /// `a` is not (numerically) positive definite.
-    pub(crate) fn cholesky(&mut self, a: MatRef<'_, f64>) -> bool {
+    /// Cholesky `a = L L'` of the lower triangle of `a` into `chol`. Returns false if `a` is
+    /// not (numerically) positive definite. Right-looking, column by column: the trailing
+    /// update is an axpy on contiguous columns, which vectorizes (a row-oriented loop over a
+    /// column-major matrix does not).
+    pub(crate) fn cholesky(&mut self, a: &Mat<f64>) -> bool {
         let m = self.m;
-        let l = &mut self.chol;
+        let (l, lj) = (&mut self.chol, &mut self.col);
         for j in 0..m {
-            let mut d = a[(j, j)];
-            for k in 0..j {
-                d -= l[(j, k)] * l[(j, k)];
-            }
+            l.col_as_slice_mut(j)[j..].copy_from_slice(&a.col_as_slice(j)[j..]);
+        }
+        for j in 0..m {
+            let d = l[(j, j)];
             if !(d > 0.0) || !d.is_finite() {
                 return false;
             }
             let djj = d.sqrt();
-            l[(j, j)] = djj;
-            for i in (j + 1)..m {
-                let mut s = a[(i, j)];
-                for k in 0..j {
-                    s -= l[(i, k)] * l[(j, k)];
+            let inv = 1.0 / djj;
+            let cj = l.col_as_slice_mut(j);
+            cj[j] = djj;
+            for v in &mut cj[j + 1..] {
+                *v *= inv;
+            }
+            lj[j + 1..].copy_from_slice(&cj[j + 1..]);
+            for k in (j + 1)..m {
+                let lkj = lj[k];
+                for (c, v) in l.col_as_slice_mut(k)[k..].iter_mut().zip(&lj[k..]) {
+                    *c -= lkj * v;
                 }
-                l[(i, j)] = s / djj;
             }
         }
         self.inverse = Inverse::Cholesky;
@@ -107,18 +117,6 @@ impl QuuFactor {
     /// Uses the eigendecomposition in `evecs`, `evals` for the inverse.
     pub(crate) fn use_eigen(&mut self) {
         self.inverse = Inverse::Eigen;
-    }
-
-    /// `out = V diag(λ) V'` from the eigendecomposition.
-    pub(crate) fn reconstruct(&self, mut out: MatMut<'_, f64>) {
-        let m = self.m;
-        for j in 0..m {
-            for i in 0..m {
-                out[(i, j)] = (0..m)
-                    .map(|k| self.evecs[(i, k)] * self.evals[(k, 0)] * self.evecs[(j, k)])
-                    .sum();
-            }
-        }
     }
 
     /// `k' Q̃ k` for the factorized `Q̃` (`||L'k||²` or `sum λ̃_i (v_i'k)²`).
@@ -218,7 +216,7 @@ mod tests {
         let rhs = faer::mat![[1.0], [2.0]];
         let expect = [-(3.0 - 2.0) / 11.0, -(-1.0 + 8.0) / 11.0];
         let mut f = QuuFactor::new(2, 1);
-        assert!(f.cholesky(a.as_ref()));
+        assert!(f.cholesky(&a));
         let mut out = Mat::zeros(2, 1);
         f.solve_neg(rhs.as_ref(), out.as_mut());
         assert!((out[(0, 0)] - expect[0]).abs() < 1e-15 && (out[(1, 0)] - expect[1]).abs() < 1e-15);
@@ -228,7 +226,7 @@ mod tests {
         f.solve_neg(rhs.as_ref(), out.as_mut());
         assert!((out[(0, 0)] - expect[0]).abs() < 1e-14 && (out[(1, 0)] - expect[1]).abs() < 1e-14);
         let b = faer::mat![[1.0, 2.0], [2.0, 1.0]];
-        assert!(!f.cholesky(b.as_ref()));
+        assert!(!f.cholesky(&b));
         assert!((f.eigen(b.as_ref(), false) + 1.0).abs() < 1e-14);
     }
 }

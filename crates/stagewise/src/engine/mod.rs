@@ -104,11 +104,16 @@ fn symmetrize(mut a: MatMut<'_, f64>) {
     }
 }
 
+/// Whether a fixed-size stage kernel covers systems of `nx` states and `nu` controls (then
+/// [`Options::fixed_size_kernels`] selects it): `nx <= 16` and `nu <= 8`.
+pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
+    fixed::kernel(nx, nu).is_some()
+}
+
 /// Scratch of one stage of the backward sweep.
 struct Sweep {
     qx: Mat<f64>,
     qu: Mat<f64>,
-    qxx: Mat<f64>,
     qux: Mat<f64>,
     quu: Mat<f64>,
     quu_r: Mat<f64>,
@@ -267,7 +272,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             sweep: Sweep {
                 qx: Mat::zeros(nx, 1),
                 qu: Mat::zeros(nu, 1),
-                qxx: Mat::zeros(nx, nx),
                 qux: Mat::zeros(nu, nx),
                 quu: Mat::zeros(nu, nu),
                 quu_r: Mat::zeros(nu, nu),
@@ -633,9 +637,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 d.fu.as_ref(),
                 1.0,
             );
-            copy(&mut sw.qxx, &d.cxx);
+            // Q_xx is formed in S_t's buffer, which the value update below completes
+            let st = &mut s_lo[t];
+            copy(st, &d.cxx);
             mm(
-                sw.qxx.as_mut(),
+                st.as_mut(),
                 Accum::Add,
                 d.fx.transpose(),
                 sw.sfx.as_ref(),
@@ -659,11 +665,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             );
             if curvature != Curvature::GaussNewton {
                 let h = &self.hess[t];
-                sw.qxx += &h.xx;
+                *st += &h.xx;
                 sw.qux += &h.ux;
                 sw.quu += &h.uu;
             }
-            symmetrize(sw.qxx.as_mut());
+            // Q_xx is not symmetrized: S_t is, and symmetrizing is linear
             symmetrize(sw.quu.as_mut());
             if (0..nu).any(|j| sw.quu.col_as_slice(j).iter().any(|v| !v.is_finite())) {
                 return Ok(SweepOutcome::NonFinite);
@@ -683,7 +689,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 l
             } else {
                 // counted below from the factorization when Q̃_uu = Q_uu (no shift in force)
-                if !unshifted && !sw.factor.cholesky(sw.quu.as_ref()) {
+                if !unshifted && !sw.factor.cholesky(&sw.quu) {
                     self.not_pd += 1;
                 }
                 f64::NAN
@@ -691,8 +697,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let count_from_factor = !record_eigs && unshifted;
             // regularized blocks and the factorization
             copy(&mut sw.quu_r, &sw.quu);
-            copy(&mut sw.qux_r, &sw.qux);
             if !unshifted {
+                copy(&mut sw.qux_r, &sw.qux);
                 mm(
                     sw.quu_r.as_mut(),
                     Accum::Add,
@@ -711,7 +717,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     sw.quu_r[(i, i)] += self.mu;
                 }
             }
-            let chol_ok = sw.factor.cholesky(sw.quu_r.as_ref());
+            let chol_ok = sw.factor.cholesky(&sw.quu_r);
             if count_from_factor && !chol_ok {
                 self.not_pd += 1;
             }
@@ -764,12 +770,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                             sw.quu_r[(i, i)] += beta;
                         }
                         self.reg_used = self.reg_used.max(beta);
-                        if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                        if !sw.factor.cholesky(&sw.quu_r) {
                             // rounding: shift by the margin once more
                             for i in 0..nu {
                                 sw.quu_r[(i, i)] += margin.max(1e-12 * beta);
                             }
-                            if !sw.factor.cholesky(sw.quu_r.as_ref()) {
+                            if !sw.factor.cholesky(&sw.quu_r) {
                                 return Err(SolverError::SingularQuu {
                                     stage: t,
                                     iteration: it,
@@ -796,27 +802,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                             sw.factor.evals[(i, 0)] = lm;
                         }
                         sw.factor.use_eigen();
-                        // Q̃_uu = V diag(λ̃) V', for the value update below
-                        sw.factor.reconstruct(sw.quu_r.as_mut());
                     }
                 }
             }
-            // gains
+            // gains (Q̃_ux = Q_ux without a μ shift)
+            let qux_r = if unshifted { &sw.qux } else { &sw.qux_r };
             let kt = &mut self.k[t * nu..(t + 1) * nu];
             sw.factor.solve_neg(sw.qu.as_ref(), col_mut(kt));
-            sw.factor
-                .solve_neg(sw.qux_r.as_ref(), self.gains[t].as_mut());
+            sw.factor.solve_neg(qux_r.as_ref(), self.gains[t].as_mut());
             let gk = &self.gains[t];
-            // The value function: with the unregularized Q_uu for none and Levenberg-Marquardt
-            // (Tassa et al.), with the shifted Q̃_uu for the shift schemes, whose step is the
-            // solution of the QP with Q̃_uu (an indefinite Q_uu there would corrupt S).
-            let quu_v = match self.opts.regularization {
-                Regularization::ShiftIfIndefinite { .. } | Regularization::EigenShift { .. } => {
-                    sw.quu_r.as_ref()
-                }
-                _ => sw.quu.as_ref(),
-            };
-            mm(sw.quu_k.as_mut(), Accum::Replace, quu_v, col(kt), 1.0);
             let kt_ref: &[f64] = kt;
             self.d1 += kt_ref
                 .iter()
@@ -828,43 +822,63 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             self.d2 += sw.factor.quad_form(kt_ref);
             let vt = &mut v_lo[t * nx..];
             vt.copy_from_slice(sw.qx.col_as_slice(0));
-            for (q, a) in sw
-                .quu_k
-                .col_as_slice_mut(0)
-                .iter_mut()
-                .zip(sw.qu.col_as_slice(0))
-            {
-                *q += a; // Q_uu k + Q_u
+            if !unshifted {
+                // Levenberg-Marquardt (Tassa et al.): the value function of the step with the
+                // unregularized blocks, v = Q_x + K'(Q_uu k + Q_u) + Q_ux' k and
+                // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
+                mm(
+                    sw.quu_k.as_mut(),
+                    Accum::Replace,
+                    sw.quu.as_ref(),
+                    col(kt_ref),
+                    1.0,
+                );
+                for (q, a) in sw
+                    .quu_k
+                    .col_as_slice_mut(0)
+                    .iter_mut()
+                    .zip(sw.qu.col_as_slice(0))
+                {
+                    *q += a;
+                }
+                mm(
+                    col_mut(vt),
+                    Accum::Add,
+                    gk.transpose(),
+                    sw.quu_k.as_ref(),
+                    1.0,
+                );
+                mm(
+                    sw.quu_kk.as_mut(),
+                    Accum::Replace,
+                    sw.quu.as_ref(),
+                    gk.as_ref(),
+                    1.0,
+                );
+                mm(
+                    st.as_mut(),
+                    Accum::Add,
+                    gk.transpose(),
+                    sw.quu_kk.as_ref(),
+                    1.0,
+                );
+                mm(
+                    st.as_mut(),
+                    Accum::Add,
+                    gk.transpose(),
+                    sw.qux.as_ref(),
+                    1.0,
+                );
             }
-            mm(
-                col_mut(vt),
-                Accum::Add,
-                gk.transpose(),
-                sw.quu_k.as_ref(),
-                1.0,
-            );
+            // Without a μ shift the gains solve with the matrix of the value function (Q_uu,
+            // or the shifted Q̃_uu of the shift schemes, whose step is the solution of the QP
+            // with Q̃_uu), K = -Q̃_uu^{-1} Q_ux, so K'(Q̃_uu k + Q_u) = 0 and
+            // K' Q̃_uu K + K' Q_ux = 0: v = Q_x + Q_ux' k, S = Q_xx + Q_ux' K.
             mm(
                 col_mut(vt),
                 Accum::Add,
                 sw.qux.transpose(),
                 col(kt_ref),
-                1.0,
-            );
-            let st = &mut s_lo[t];
-            copy(st, &sw.qxx);
-            mm(sw.quu_kk.as_mut(), Accum::Replace, quu_v, gk.as_ref(), 1.0);
-            mm(
-                st.as_mut(),
-                Accum::Add,
-                gk.transpose(),
-                sw.quu_kk.as_ref(),
-                1.0,
-            );
-            mm(
-                st.as_mut(),
-                Accum::Add,
-                gk.transpose(),
-                sw.qux.as_ref(),
                 1.0,
             );
             mm(
