@@ -17,7 +17,12 @@
 //!    S_t = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K   (symmetrized)
 //!    ```
 //!
-//!    with `w` chosen by [`Curvature`] and `Q̃` the regularized blocks ([`Regularization`]);
+//!    with `w` chosen by [`Curvature`] and `Q̃` the regularized blocks ([`Regularization`]).
+//!    Without a Levenberg-Marquardt shift μ the gains solve with the matrix of the value
+//!    function (`Q_uu`, or the shifted `Q̃_uu` of the shift schemes) and `Q̃_ux = Q_ux`, so the
+//!    sweep uses the equal short forms `v_t = Q_x + Q_ux' k`, `S_t = Q_xx + Q_ux' K`.
+//!    Systems with `nx <= 16`, `nu <= 8` run each stage in a fixed-size kernel
+//!    ([`Options::fixed_size_kernels`]) that computes the same equations;
 //!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`
 //!    (`Q̃_uu = Q_uu` when unregularized);
 //! 3. [`Solver::try_step`]: the forward pass of [`Propagation`] for a step size `a`;
