@@ -259,7 +259,11 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     if quu.iter().flatten().any(|v| !v.is_finite()) {
         return Outcome::NonFinite;
     }
-    // regularized blocks; padded controls get a unit diagonal
+    // padded controls get a unit diagonal (their gains are zero, so the value update does
+    // not see it); then the regularized blocks
+    for i in nu..M {
+        quu[i][i] = 1.0;
+    }
     let (mut quu_r, mut qux_r) = (quu, qux);
     let mut quu_not_pd = false;
     if inp.mu > 0.0 {
@@ -268,14 +272,7 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
         for i in 0..M {
             quu_r[i][i] += inp.mu;
         }
-        let mut q = quu;
-        for i in nu..M {
-            q[i][i] = 1.0;
-        }
-        quu_not_pd = cholesky(&q).is_none();
-    }
-    for i in nu..M {
-        quu_r[i][i] = 1.0;
+        quu_not_pd = cholesky(&quu).is_none();
     }
     let Some(l) = cholesky(&quu_r) else {
         return Outcome::NotPositiveDefinite;

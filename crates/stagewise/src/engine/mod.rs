@@ -115,6 +115,26 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
     fixed::kernel(nx, nu).is_some()
 }
 
+/// `out = c + f' w`: `Q_x`, `Q_u` of the sweep (`w = v_{t+1}`), the costate and the gradient
+/// (`w = λ_{t+1}`).
+fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
+    out.copy_from_slice(c);
+    mm(col_mut(out), Accum::Add, f.transpose(), col(w), 1.0);
+}
+
+/// `δx ← f_x δx + f_u δu`, the linearized dynamics of stage `d` (`scratch`: nx).
+fn linear_step(d: &StageDerivatives, dx: &mut Vec<f64>, du: &[f64], scratch: &mut Vec<f64>) {
+    mm(
+        col_mut(scratch),
+        Accum::Replace,
+        d.fx.as_ref(),
+        col(dx),
+        1.0,
+    );
+    mm(col_mut(scratch), Accum::Add, d.fu.as_ref(), col(du), 1.0);
+    std::mem::swap(dx, scratch);
+}
+
 /// Scratch of one stage of the backward sweep.
 struct Sweep {
     qx: Mat<f64>,
@@ -337,14 +357,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn gradient(&self, out: &mut [f64]) {
         let (nx, nu) = (self.nx, self.nu);
         for t in 0..self.horizon {
-            let g = &mut out[t * nu..(t + 1) * nu];
-            g.copy_from_slice(&self.derivs[t].cu);
-            mm(
-                col_mut(g),
-                Accum::Add,
-                self.derivs[t].fu.transpose(),
-                col(&self.costate[(t + 1) * nx..(t + 2) * nx]),
-                1.0,
+            first_order(
+                &mut out[t * nu..(t + 1) * nu],
+                &self.derivs[t].cu,
+                &self.derivs[t].fu,
+                &self.costate[(t + 1) * nx..(t + 2) * nx],
             );
         }
     }
@@ -452,22 +469,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let (lo, hi) = self.costate.split_at_mut((t + 1) * nx);
             let lam_next = &hi[..nx];
             let lam = &mut lo[t * nx..];
-            lam.copy_from_slice(&self.derivs[t].cx);
-            mm(
-                col_mut(lam),
-                Accum::Add,
-                self.derivs[t].fx.transpose(),
-                col(lam_next),
-                1.0,
-            );
-            self.du.copy_from_slice(&self.derivs[t].cu);
-            mm(
-                col_mut(&mut self.du),
-                Accum::Add,
-                self.derivs[t].fu.transpose(),
-                col(lam_next),
-                1.0,
-            );
+            let d = &self.derivs[t];
+            first_order(lam, &d.cx, &d.fx, lam_next);
+            first_order(&mut self.du, &d.cu, &d.fu, lam_next);
             gmax = self.du.iter().fold(gmax, |a, g| a.max(g.abs()));
         }
         self.gradient_norm = gmax;
@@ -611,22 +615,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
             }
             // Q_x, Q_u
-            sw.qx.col_as_slice_mut(0).copy_from_slice(&d.cx);
-            mm(
-                sw.qx.as_mut(),
-                Accum::Add,
-                d.fx.transpose(),
-                col(v_next),
-                1.0,
-            );
-            sw.qu.col_as_slice_mut(0).copy_from_slice(&d.cu);
-            mm(
-                sw.qu.as_mut(),
-                Accum::Add,
-                d.fu.transpose(),
-                col(v_next),
-                1.0,
-            );
+            first_order(sw.qx.col_as_slice_mut(0), &d.cx, &d.fx, v_next);
+            first_order(sw.qu.col_as_slice_mut(0), &d.cu, &d.fu, v_next);
             // S f_x, S f_u
             mm(
                 sw.sfx.as_mut(),
@@ -912,7 +902,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.qp_fresh = true;
         let (nx, nu) = (self.nx, self.nu);
         self.dx.fill(0.0);
-        for t in 0..self.horizon {
+        for t in 0..=self.horizon {
             let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
             lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
             mm(
@@ -922,6 +912,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 col(&self.dx),
                 1.0,
             );
+            if t == self.horizon {
+                break;
+            }
             // δu = k + K δx ; δx' = f_x δx + f_u δu
             self.du.copy_from_slice(&self.k[t * nu..(t + 1) * nu]);
             mm(
@@ -932,33 +925,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 1.0,
             );
             self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
-            let d = &self.derivs[t];
-            mm(
-                col_mut(&mut self.dxn),
-                Accum::Replace,
-                d.fx.as_ref(),
-                col(&self.dx),
-                1.0,
-            );
-            mm(
-                col_mut(&mut self.dxn),
-                Accum::Add,
-                d.fu.as_ref(),
-                col(&self.du),
-                1.0,
-            );
-            std::mem::swap(&mut self.dx, &mut self.dxn);
+            linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
         }
-        let t = self.horizon;
-        let lam = &mut self.qp_multipliers[t * nx..];
-        lam.copy_from_slice(&self.v[t * nx..]);
-        mm(
-            col_mut(lam),
-            Accum::Add,
-            self.s[t].as_ref(),
-            col(&self.dx),
-            1.0,
-        );
     }
 
     fn kkt_step(&mut self) -> Result<(), SolverError> {
@@ -1017,22 +985,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 self.us_new[t * nu + i] = self.us[t * nu + i] + self.du[i];
             }
             if self.opts.propagation == Propagation::Linear {
-                let d = &self.derivs[t];
-                mm(
-                    col_mut(&mut self.dxn),
-                    Accum::Replace,
-                    d.fx.as_ref(),
-                    col(&self.dx),
-                    1.0,
-                );
-                mm(
-                    col_mut(&mut self.dxn),
-                    Accum::Add,
-                    d.fu.as_ref(),
-                    col(&self.du),
-                    1.0,
-                );
-                std::mem::swap(&mut self.dx, &mut self.dxn);
+                linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
             }
             let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
             let c = model.step(
