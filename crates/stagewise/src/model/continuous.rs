@@ -730,26 +730,17 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         ws: &mut DiscretizedWorkspace,
     ) {
         let (n, m) = (self.ode.nx(), self.ode.nu());
-        let p = n + m;
         self.forward_store(x, u, ws);
         self.backward(u, None, true, true, ws);
         for c in 0..n {
-            for r in 0..n {
-                out.fx[(r, c)] = ws.m[c * n + r];
-                out.cxx[(r, c)] = ws.p[c * p + r];
-            }
-            for r in 0..m {
-                out.cux[(r, c)] = ws.p[c * p + n + r];
-            }
+            out.fx.col_as_slice_mut(c).copy_from_slice(&ws.m[c * n..(c + 1) * n]);
         }
         for c in 0..m {
-            for r in 0..n {
-                out.fu[(r, c)] = ws.m[(n + c) * n + r];
-            }
-            for r in 0..m {
-                out.cuu[(r, c)] = ws.p[(n + c) * p + n + r];
-            }
+            out.fu
+                .col_as_slice_mut(c)
+                .copy_from_slice(&ws.m[(n + c) * n..(n + c + 1) * n]);
         }
+        split_hessian(&ws.p, n, m, &mut out.cxx, &mut out.cux, &mut out.cuu);
         out.cx.copy_from_slice(&ws.mu);
         out.cu.copy_from_slice(&ws.nu);
     }
@@ -764,22 +755,9 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         ws: &mut DiscretizedWorkspace,
     ) {
         let (n, m) = (self.ode.nx(), self.ode.nu());
-        let p = n + m;
         self.forward_store(x, u, ws);
         self.backward(u, Some(w), false, false, ws);
-        for c in 0..n {
-            for r in 0..n {
-                out.xx[(r, c)] = ws.p[c * p + r];
-            }
-            for r in 0..m {
-                out.ux[(r, c)] = ws.p[c * p + n + r];
-            }
-        }
-        for c in 0..m {
-            for r in 0..m {
-                out.uu[(r, c)] = ws.p[(n + c) * p + n + r];
-            }
-        }
+        split_hessian(&ws.p, n, m, &mut out.xx, &mut out.ux, &mut out.uu);
     }
 
     fn terminal_derivatives(
@@ -806,6 +784,28 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
 
 /// Copies `qf` into a column-major scratch slice (`tmp` has at least n*n entries when
 /// p*p >= n*n, which holds since p = n + nu).
+/// The blocks `xx` (n×n), `ux` (m×n), `uu` (m×m) of the column-major `(n+m)×(n+m)` Hessian `h`
+/// over `z = (x, u)`.
+fn split_hessian(
+    h: &[f64],
+    n: usize,
+    m: usize,
+    xx: &mut Mat<f64>,
+    ux: &mut Mat<f64>,
+    uu: &mut Mat<f64>,
+) {
+    let p = n + m;
+    for c in 0..n {
+        xx.col_as_slice_mut(c).copy_from_slice(&h[c * p..c * p + n]);
+        ux.col_as_slice_mut(c)
+            .copy_from_slice(&h[c * p + n..(c + 1) * p]);
+    }
+    for c in 0..m {
+        uu.col_as_slice_mut(c)
+            .copy_from_slice(&h[(n + c) * p + n..(n + c + 1) * p]);
+    }
+}
+
 fn qf_slice<'a>(qf: &Mat<f64>, tmp: &'a mut [f64], n: usize) -> &'a [f64] {
     for c in 0..n {
         tmp[c * n..(c + 1) * n].copy_from_slice(qf.col_as_slice(c));

@@ -64,33 +64,12 @@ pub(crate) fn gemm_tn(
 
 /// `y = beta*y + alpha * a' x` with `a` k×m, `x` of length k, `y` of length m.
 pub(crate) fn gemv_t(y: &mut [f64], a: &[f64], x: &[f64], k: usize, alpha: f64, beta: f64) {
-    for (i, yi) in y.iter_mut().enumerate() {
-        let ai = &a[i * k..(i + 1) * k];
-        let dot: f64 = ai.iter().zip(x).map(|(p, q)| p * q).sum();
-        *yi = if beta == 0.0 {
-            alpha * dot
-        } else {
-            beta * *yi + alpha * dot
-        };
-    }
+    gemm_tn(y, a, x, y.len(), k, 1, alpha, beta);
 }
 
 /// `y = beta*y + alpha * a x` with `a` m×k.
 pub(crate) fn gemv(y: &mut [f64], a: &[f64], x: &[f64], k: usize, alpha: f64, beta: f64) {
-    let m = y.len();
-    if beta == 0.0 {
-        y.fill(0.0);
-    } else if beta != 1.0 {
-        y.iter_mut().for_each(|v| *v *= beta);
-    }
-    for (p, &xp) in x.iter().enumerate().take(k) {
-        let s = alpha * xp;
-        if s != 0.0 {
-            for (yi, ai) in y.iter_mut().zip(&a[p * m..(p + 1) * m]) {
-                *yi += s * ai;
-            }
-        }
-    }
+    gemm(y, a, x, y.len(), k, 1, alpha, beta);
 }
 
 #[cfg(test)]
