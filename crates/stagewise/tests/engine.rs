@@ -213,35 +213,21 @@ fn lq_every_method_converges_in_one_iteration_to_the_dense_kkt_solution() {
             );
             assert_eq!(r.iterations, 1, "{method:?} {reg:?}");
             assert_eq!(r.trace[0].alpha, 1.0);
-            let err = r
-                .controls
-                .iter()
-                .zip(&reference)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let err = max_diff(&r.controls, &reference);
             assert!(err < 1e-9, "{method:?} {reg:?}: {err:e}");
             solutions.push(r.controls);
         }
     }
     // DDP = SN = SQP = iLQR there
     for s in &solutions[1..] {
-        let d = s
-            .iter()
-            .zip(&solutions[0])
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let d = max_diff(s, &solutions[0]);
         assert!(d < 1e-11, "{d:e}");
     }
     // the sparse KKT step of sqp lands on the same point
     let mut o = Method::Sqp.options();
     o.step = StepSolver::Kkt;
     let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
-    let err = r
-        .controls
-        .iter()
-        .zip(&reference)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let err = max_diff(&r.controls, &reference);
     assert!(err < 1e-9, "kkt: {err:e}");
 }
 

@@ -114,6 +114,13 @@ impl QuuFactor {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// `(min |λ|, max |λ|)` over the eigenvalues in `evals`.
+    pub(crate) fn abs_eigenvalue_range(&self) -> (f64, f64) {
+        (0..self.m)
+            .map(|i| self.evals[(i, 0)].abs())
+            .fold((f64::INFINITY, 0.0), |(lo, hi), a| (lo.min(a), hi.max(a)))
+    }
+
     /// Uses the eigendecomposition in `evecs`, `evals` for the inverse.
     pub(crate) fn use_eigen(&mut self) {
         self.inverse = Inverse::Eigen;

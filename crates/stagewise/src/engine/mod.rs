@@ -727,12 +727,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                         if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
                             return Ok(SweepOutcome::NonFinite);
                         }
-                        let (mut amin, mut amax) = (f64::INFINITY, 0.0f64);
-                        for i in 0..nu {
-                            let a = sw.factor.evals[(i, 0)].abs();
-                            amin = amin.min(a);
-                            amax = amax.max(a);
-                        }
+                        let (amin, amax) = sw.factor.abs_eigenvalue_range();
                         if !(amin > 1e-13 * amax.max(1.0)) {
                             return Err(SolverError::SingularQuu {
                                 stage: t,
@@ -756,9 +751,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                         }
                         // the shifted Q_uu's smallest eigenvalue: the margin, but at least
                         // 1e-3 of the largest |eigenvalue|, so that Q̃_uu^{-1} stays bounded
-                        let lmax = (0..nu)
-                            .map(|i| sw.factor.evals[(i, 0)].abs())
-                            .fold(0.0, f64::max);
+                        let lmax = sw.factor.abs_eigenvalue_range().1;
                         let floor = margin.max(1e-3 * lmax);
                         let beta = (-l).max(0.0) + floor;
                         for i in 0..nu {
@@ -786,9 +779,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                         if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
                             return Ok(SweepOutcome::NonFinite);
                         }
-                        let lmax = (0..nu)
-                            .map(|i| sw.factor.evals[(i, 0)].abs())
-                            .fold(0.0, f64::max);
+                        let lmax = sw.factor.abs_eigenvalue_range().1;
                         let floor = delta.max(1e-3 * lmax);
                         for i in 0..nu {
                             let l = sw.factor.evals[(i, 0)];

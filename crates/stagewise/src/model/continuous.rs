@@ -733,7 +733,9 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         self.forward_store(x, u, ws);
         self.backward(u, None, true, true, ws);
         for c in 0..n {
-            out.fx.col_as_slice_mut(c).copy_from_slice(&ws.m[c * n..(c + 1) * n]);
+            out.fx
+                .col_as_slice_mut(c)
+                .copy_from_slice(&ws.m[c * n..(c + 1) * n]);
         }
         for c in 0..m {
             out.fu
