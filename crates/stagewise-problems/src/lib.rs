@@ -121,6 +121,25 @@ pub enum Instance {
     Lqr(Problem<lqr::Lqr>),
 }
 
+/// Evaluates `$body` with `$p` bound to the concrete `&Problem<_>` of the [`Builtin`] `$b`:
+/// the closure-like twin of [`Builtin::visit`] for code that uses local variables, e.g.
+/// `with_problem!(b, p => stagewise::solve(p, options, &u0, &mut NoObserver))`. The one
+/// place that lists the [`Instance`] variants for dispatch.
+#[macro_export]
+macro_rules! with_problem {
+    ($b:expr, $p:ident => $body:expr) => {
+        match $b.instance() {
+            $crate::Instance::Pendulum($p) => $body,
+            $crate::Instance::CartPole($p) => $body,
+            $crate::Instance::Tp1($p) => $body,
+            $crate::Instance::Tp2($p) => $body,
+            $crate::Instance::Tp3($p) => $body,
+            $crate::Instance::Tp4($p) => $body,
+            $crate::Instance::Lqr($p) => $body,
+        }
+    };
+}
+
 /// Generic code run on a built-in problem of any model type (see [`Builtin::visit`]).
 pub trait Visitor {
     /// What the visit returns.
@@ -255,15 +274,7 @@ impl Builtin {
 
     /// Runs `v` on the concrete problem.
     pub fn visit<V: Visitor>(&self, v: V) -> V::Output {
-        match &self.instance {
-            Instance::Pendulum(p) => v.visit(p),
-            Instance::CartPole(p) => v.visit(p),
-            Instance::Tp1(p) => v.visit(p),
-            Instance::Tp2(p) => v.visit(p),
-            Instance::Tp3(p) => v.visit(p),
-            Instance::Tp4(p) => v.visit(p),
-            Instance::Lqr(p) => v.visit(p),
-        }
+        with_problem!(self, p => v.visit(p))
     }
 
     /// `(nx, nu, T)`.

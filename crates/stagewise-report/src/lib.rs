@@ -40,12 +40,16 @@ pub enum ReportError {
     Plot(String),
 }
 
-/// The items, in the paper's order, with the group of experiments that produces each.
+/// The items, in the paper's order; each comment names the experiment group that produces the
+/// items below it (`experiments::run` takes the groups as ranges of this list).
 pub const ITEMS: [&str; 16] = [
+    // 0..3: tables
     "tab:iterations",
     "tab:iterations_to_optimal",
     "tab:test_problem_3_results_alt",
+    // 3..4: quu
     "fig:Quu_pd",
+    // 4..11: cooling
     "fig:cool_pendulum",
     "fig:cool_cartpole",
     "fig:cool_TP1",
@@ -53,8 +57,11 @@ pub const ITEMS: [&str; 16] = [
     "fig:correction_lr",
     "tab:cost_pred_DDP_pen",
     "tab:cost_pred_DDP",
+    // 11..12: near_optimum
     "fig:DDP_fast",
+    // 12..13: forward_pass
     "fig:alpha_comp_SN",
+    // 13..16: feedback
     "fig:feedback_comp",
     "fig:cartpole_feedback_states",
     "fig:pendulum_feedback_states",

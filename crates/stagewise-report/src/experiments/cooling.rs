@@ -1,11 +1,12 @@
 //! `fig:cool_*`, `fig:correction_lr`, `tab:cost_pred_DDP_pen`, `tab:cost_pred_DDP`: the step
 //! size and cost of iLQR, unregularized DDP and Hybrid from seeded random starts.
 
-use super::{cost_curve, describe, on_problem, paper, Context};
+use super::{cost_curve, describe, paper, Context};
 use crate::item::num;
 use crate::plot::{Figure, Panel, Series};
 use crate::{Item, ReportError, Table};
 use stagewise::{Differentiable, Method, NoObserver, Options, Problem, SolveResult, Solver};
+use stagewise_problems::with_problem;
 use stagewise_problems::Builtin;
 
 /// Solves and keeps the iterations run even if the solve stops with an error (possible without
@@ -93,7 +94,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         o_hyb.switch_to_gauss_newton_below = Some(HYBRID_SWITCH);
         let mut notes = Vec::new();
         let mut go = |o: Options, label: &str| -> Result<SolveResult, ReportError> {
-            let (r, note) = on_problem!(b, p => solve_keep(p, o, &u0))?;
+            let (r, note) = with_problem!(b, p => solve_keep(p, o, &u0))?;
             if let Some(n) = note {
                 notes.push(format!("{label}: stopped with: {n}"));
             }

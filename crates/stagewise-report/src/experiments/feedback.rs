@@ -1,7 +1,7 @@
 //! `fig:feedback_comp`, `fig:cartpole_feedback_states`, `fig:pendulum_feedback_states`: the
 //! neighbouring-extremal feedback `u = u* + K (x - x*)` under Gaussian state noise.
 
-use super::{describe, on_problem, robust, solve, Context};
+use super::{describe, robust, solve, Context};
 use crate::item::num;
 use crate::plot::{Figure, Panel, Series};
 use crate::{Item, ReportError, Table};
@@ -10,6 +10,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use stagewise::closed_loop::{simulate, ClosedLoopRun, FeedbackPolicy};
 use stagewise::{Differentiable, Method, Model, Problem, Solver};
+use stagewise_problems::with_problem;
 use stagewise_problems::Builtin;
 
 /// The optimum and its gains: DDP's (the neighbouring-extremal feedback) and iLQR's.
@@ -48,9 +49,9 @@ pub fn optimum(name: &str) -> Result<Optimum, ReportError> {
     let mut o = robust(Method::Ddp);
     o.stopping.gradient_tol = 1e-10;
     let u0 = b.start(1)?;
-    let star = on_problem!(b, p => solve("feedback optimum", p, o, &u0))?;
-    let ddp_gains = on_problem!(b, p => gains_at(p, Method::Ddp, &star.controls))?;
-    let ilqr_gains = on_problem!(b, p => gains_at(p, Method::Ilqr, &star.controls))?;
+    let star = with_problem!(b, p => solve("feedback optimum", p, o, &u0))?;
+    let ddp_gains = with_problem!(b, p => gains_at(p, Method::Ddp, &star.controls))?;
+    let ilqr_gains = with_problem!(b, p => gains_at(p, Method::Ilqr, &star.controls))?;
     let target = match name {
         "pendulum" => vec![std::f64::consts::PI, 0.0],
         _ => vec![0.0; b.nx()],
@@ -118,7 +119,7 @@ pub fn success_rates(
             .into_par_iter()
             .map(|i| {
                 // a run whose state leaves the finite numbers has failed
-                match on_problem!(b, p => run_one(p, policy, sigma, seed(base_seed, l, i))) {
+                match with_problem!(b, p => run_one(p, policy, sigma, seed(base_seed, l, i))) {
                     Ok(r) => Ok(r.succeeded(&opt.target, 0.1)),
                     Err(ReportError::Model(..)) => Ok(false),
                     Err(e) => Err(e),
@@ -146,7 +147,9 @@ fn state_bands(
     };
     let all: Result<Vec<Vec<f64>>, ReportError> = (0..runs)
         .into_par_iter()
-        .map(|i| Ok(on_problem!(b, p => run_one(p, policy, sigma, seed(base_seed, 99, i)))?.states))
+        .map(|i| {
+            Ok(with_problem!(b, p => run_one(p, policy, sigma, seed(base_seed, 99, i)))?.states)
+        })
         .collect();
     let all = all?;
     let len = all[0].len();

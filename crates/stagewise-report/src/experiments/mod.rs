@@ -26,41 +26,15 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
         fn(&Context<'_>) -> Result<Vec<Item>, ReportError>,
         u64,
     );
+    // contiguous ranges of ITEMS (the paper's order), so that every id is written once
+    let ids = &crate::ITEMS;
     let groups: [Group; 6] = [
-        (
-            &[
-                "tab:iterations",
-                "tab:iterations_to_optimal",
-                "tab:test_problem_3_results_alt",
-            ],
-            tables::run,
-            3,
-        ),
-        (&["fig:Quu_pd"], quu::run, 1),
-        (
-            &[
-                "fig:cool_pendulum",
-                "fig:cool_cartpole",
-                "fig:cool_TP1",
-                "fig:cool_TP2",
-                "fig:correction_lr",
-                "tab:cost_pred_DDP_pen",
-                "tab:cost_pred_DDP",
-            ],
-            cooling::run,
-            4,
-        ),
-        (&["fig:DDP_fast"], near_optimum::run, 1),
-        (&["fig:alpha_comp_SN"], forward_pass::run, 1),
-        (
-            &[
-                "fig:feedback_comp",
-                "fig:cartpole_feedback_states",
-                "fig:pendulum_feedback_states",
-            ],
-            feedback::run,
-            2,
-        ),
+        (&ids[0..3], tables::run, 3),
+        (&ids[3..4], quu::run, 1),
+        (&ids[4..11], cooling::run, 4),
+        (&ids[11..12], near_optimum::run, 1),
+        (&ids[12..13], forward_pass::run, 1),
+        (&ids[13..16], feedback::run, 2),
     ];
     let needed: Vec<&Group> = groups
         .iter()
@@ -81,22 +55,6 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
     }
     Ok(out)
 }
-
-/// Dispatches a generic expression on the concrete problem type of a built-in problem.
-macro_rules! on_problem {
-    ($b:expr, $p:ident => $body:expr) => {
-        match $b.instance() {
-            stagewise_problems::Instance::Pendulum($p) => $body,
-            stagewise_problems::Instance::CartPole($p) => $body,
-            stagewise_problems::Instance::Tp1($p) => $body,
-            stagewise_problems::Instance::Tp2($p) => $body,
-            stagewise_problems::Instance::Tp3($p) => $body,
-            stagewise_problems::Instance::Tp4($p) => $body,
-            stagewise_problems::Instance::Lqr($p) => $body,
-        }
-    };
-}
-pub(crate) use on_problem;
 
 /// The paper's unregularized setting: no regularization, reduce `a` while actual/predicted < 0,
 /// each line search starting at the last accepted `a`.

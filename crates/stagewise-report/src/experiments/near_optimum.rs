@@ -1,10 +1,11 @@
 //! `fig:DDP_fast`: iLQR vs DDP started near the optimum.
 
-use super::{describe, on_problem, robust, solve, Context};
+use super::{describe, robust, solve, Context};
 use crate::item::num;
 use crate::plot::{Figure, Panel, Series};
 use crate::{Item, ReportError, Table};
 use stagewise::{Method, SolveResult};
+use stagewise_problems::with_problem;
 use stagewise_problems::Builtin;
 
 fn gap_curve(r: &SolveResult, jstar: f64) -> Vec<(f64, f64)> {
@@ -43,7 +44,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         ("cartpole", "Cart-pole swing-up", 17, 5),
     ] {
         let b = Builtin::build(name, &[])?;
-        let star = on_problem!(b, p => solve("fig:DDP_fast optimum", p, tight, &b.start(1)?))?;
+        let star = with_problem!(b, p => solve("fig:DDP_fast optimum", p, tight, &b.start(1)?))?;
         let umax = star.controls.iter().fold(0.0f64, |a, u| a.max(u.abs()));
         let u0: Vec<f64> = star
             .controls
@@ -51,8 +52,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             .zip(b.random_start(seed))
             .map(|(u, n)| u + scale * umax * n)
             .collect();
-        let ri = on_problem!(b, p => solve("fig:DDP_fast iLQR", p, o_ilqr, &u0))?;
-        let rd = on_problem!(b, p => solve("fig:DDP_fast DDP", p, o_ddp, &u0))?;
+        let ri = with_problem!(b, p => solve("fig:DDP_fast iLQR", p, o_ilqr, &u0))?;
+        let rd = with_problem!(b, p => solve("fig:DDP_fast DDP", p, o_ddp, &u0))?;
         if rd.iterations_to_digits(7) < ri.iterations_to_digits(7) {
             faster += 1;
         }

@@ -1,10 +1,11 @@
 //! `fig:Quu_pd`: Q_uu along the horizon at the first iteration, iLQR vs DDP.
 
-use super::{describe, on_problem, paper, Context};
+use super::{describe, paper, Context};
 use crate::item::num;
 use crate::plot::{Figure, Panel, Series};
 use crate::{Item, ReportError, Table};
 use stagewise::{Differentiable, Method, Options, Problem, Solver};
+use stagewise_problems::with_problem;
 use stagewise_problems::Builtin;
 
 /// Q_uu (nu = 1) per stage and dJ(1) after the first backward sweep.
@@ -55,8 +56,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
     for (name, title, paper_ddp, paper_ilqr) in cases {
         let b = Builtin::build(name, &[])?;
         let u0 = b.random_start(seed);
-        let (qi, di, ni) = on_problem!(b, p => first_sweep(p, o_ilqr, &u0))?;
-        let (qd, dd, nd) = on_problem!(b, p => first_sweep(p, o_ddp, &u0))?;
+        let (qi, di, ni) = with_problem!(b, p => first_sweep(p, o_ilqr, &u0))?;
+        let (qd, dd, nd) = with_problem!(b, p => first_sweep(p, o_ddp, &u0))?;
         if nd > 0 {
             ddp_indefinite += 1;
         }

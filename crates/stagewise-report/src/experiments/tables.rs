@@ -1,9 +1,10 @@
 //! The iteration tables of Test Problems 3 and 4.
 
-use super::{describe, on_problem, robust, solve, Context};
+use super::{describe, robust, solve, Context};
 use crate::item::num;
 use crate::{Item, ReportError, Table};
 use stagewise::{Method, Regularization, SolveResult};
+use stagewise_problems::with_problem;
 use stagewise_problems::Builtin;
 
 fn counts(r: &SolveResult) -> String {
@@ -68,7 +69,7 @@ fn tp3_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
         let mut row = vec![k.to_string()];
         let mut jstar = f64::NAN;
         for (i, (name, o)) in methods.iter().enumerate() {
-            let r = on_problem!(b, p => solve(&format!("tab:iterations {name} start {k}"), p, *o, &u0))?;
+            let r = with_problem!(b, p => solve(&format!("tab:iterations {name} start {k}"), p, *o, &u0))?;
             if i == 0 {
                 jstar = r.cost;
                 if r.iterations_to_digits(7) == paper_ilqr[k - 1] {
@@ -143,7 +144,7 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
         let mut row = vec![k.to_string()];
         let mut j = f64::NAN;
         for (i, o) in [ilqr, ddp, robust(Method::Ddp), sn].iter().enumerate() {
-            let r = on_problem!(b, p => solve(&format!("tab:iterations_to_optimal start {k}"), p, *o, &u0))?;
+            let r = with_problem!(b, p => solve(&format!("tab:iterations_to_optimal start {k}"), p, *o, &u0))?;
             if i == 0 {
                 j = r.cost;
             }
@@ -178,7 +179,7 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
     for &seed in &seeds {
         for scale in [1.0, 3.0] {
             let u0: Vec<f64> = b.random_start(seed).iter().map(|u| u * scale).collect();
-            let r = on_problem!(b, p => solve("tab:iterations_to_optimal multistart", p, ilqr_ms, &u0))?;
+            let r = with_problem!(b, p => solve("tab:iterations_to_optimal multistart", p, ilqr_ms, &u0))?;
             best = best.min(r.cost);
             ms.row(vec![
                 seed.to_string(),
@@ -248,7 +249,7 @@ fn tp3_t20(ctx: &Context<'_>) -> Result<Item, ReportError> {
     ];
     let mut ilqr_iters = 0;
     for (name, o) in runs {
-        let r = on_problem!(b, p => solve(&format!("tab:test_problem_3_results_alt {name}"), p, o, &u0))?;
+        let r = with_problem!(b, p => solve(&format!("tab:test_problem_3_results_alt {name}"), p, o, &u0))?;
         if name == "iLQR" {
             ilqr_j = r.cost;
             ilqr_iters = r.iterations_to_digits(7);
