@@ -13,73 +13,23 @@
 //! The derivatives are written by hand over the three variables `(θ, θ̇, u)` the accelerations
 //! depend on, with the product and quotient rules spelled out (`θ̈ = N/D`, `ẍ = tmp - a c θ̈ / M`).
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::MatMut;
 use stagewise::derivatives::Scalar;
 use stagewise::model::ContinuousDynamics;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "T",
-        default: "30",
-        kind: ParamKind::Int,
-        doc: "number of control stages",
-    },
-    ParamSpec {
-        key: "Dt",
-        default: "0.1",
-        kind: ParamKind::Real,
-        doc: "control interval [s]",
-    },
-    ParamSpec {
-        key: "dt",
-        default: "1e-3",
-        kind: ParamKind::Real,
-        doc: "integration substep [s]",
-    },
-    ParamSpec {
-        key: "mc",
-        default: "1",
-        kind: ParamKind::Real,
-        doc: "cart mass [kg]",
-    },
-    ParamSpec {
-        key: "mp",
-        default: "0.1",
-        kind: ParamKind::Real,
-        doc: "pole mass [kg]",
-    },
-    ParamSpec {
-        key: "l",
-        default: "0.5",
-        kind: ParamKind::Real,
-        doc: "pole half-length [m]",
-    },
-    ParamSpec {
-        key: "g",
-        default: "9.81",
-        kind: ParamKind::Real,
-        doc: "gravity [m/s^2]",
-    },
-    ParamSpec {
-        key: "Q",
-        default: "10",
-        kind: ParamKind::Real,
-        doc: "running state weight (Q = q I)",
-    },
-    ParamSpec {
-        key: "R",
-        default: "0.001",
-        kind: ParamKind::Real,
-        doc: "control weight",
-    },
-    ParamSpec {
-        key: "Qf",
-        default: "1e4",
-        kind: ParamKind::Real,
-        doc: "terminal weight (Q_f = qf I)",
-    },
+    ParamSpec::int("T", "30", "number of control stages"),
+    ParamSpec::real("Dt", "0.1", "control interval [s]"),
+    ParamSpec::real("dt", "1e-3", "integration substep [s]"),
+    ParamSpec::real("mc", "1", "cart mass [kg]"),
+    ParamSpec::real("mp", "0.1", "pole mass [kg]"),
+    ParamSpec::real("l", "0.5", "pole half-length [m]"),
+    ParamSpec::real("g", "9.81", "gravity [m/s^2]"),
+    ParamSpec::real("Q", "10", "running state weight (Q = q I)"),
+    ParamSpec::real("R", "0.001", "control weight"),
+    ParamSpec::real("Qf", "1e4", "terminal weight (Q_f = qf I)"),
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];

@@ -4,31 +4,16 @@
 //! `A = I + 0.1 S`; `B_ij = 0.1 cos(0.53 (i+1) + 1.31 (j+1))`; running cost
 //! `1/2 x'x + 1/2 u'(0.1 I)u`; terminal `1/2 x'x`; `x_0 = 1`; start `u = 0`.
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
 use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 
 /// Parameters and defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "nx",
-        default: "4",
-        kind: ParamKind::Int,
-        doc: "state dimension",
-    },
-    ParamSpec {
-        key: "nu",
-        default: "1",
-        kind: ParamKind::Int,
-        doc: "control dimension",
-    },
-    ParamSpec {
-        key: "T",
-        default: "100",
-        kind: ParamKind::Int,
-        doc: "number of control stages",
-    },
+    ParamSpec::int("nx", "4", "state dimension"),
+    ParamSpec::int("nu", "1", "control dimension"),
+    ParamSpec::int("T", "100", "number of control stages"),
 ];
 
 /// The benchmark LQR.

@@ -27,6 +27,27 @@ pub struct ParamSpec {
     pub doc: &'static str,
 }
 
+impl ParamSpec {
+    /// A real-valued parameter.
+    pub const fn real(key: &'static str, default: &'static str, doc: &'static str) -> Self {
+        Self {
+            key,
+            default,
+            kind: ParamKind::Real,
+            doc,
+        }
+    }
+    /// A non-negative integer parameter.
+    pub const fn int(key: &'static str, default: &'static str, doc: &'static str) -> Self {
+        Self {
+            key,
+            default,
+            kind: ParamKind::Int,
+            doc,
+        }
+    }
+}
+
 /// What is wrong with a problem name or parameter.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ParamError {

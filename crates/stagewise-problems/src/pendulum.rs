@@ -4,67 +4,22 @@
 //! Paper (Table `tab:sys_params`): T = 50, Δt = 0.1, dt = 1e-3, Q = 3I, R = 3, Q_f = 30I,
 //! x_0 = [0, 0], x_f = [π, 0]. Angles are not wrapped.
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::MatMut;
 use stagewise::derivatives::Scalar;
 use stagewise::model::ContinuousDynamics;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "T",
-        default: "50",
-        kind: ParamKind::Int,
-        doc: "number of control stages",
-    },
-    ParamSpec {
-        key: "Dt",
-        default: "0.1",
-        kind: ParamKind::Real,
-        doc: "control interval [s]",
-    },
-    ParamSpec {
-        key: "dt",
-        default: "1e-3",
-        kind: ParamKind::Real,
-        doc: "integration substep [s]",
-    },
-    ParamSpec {
-        key: "m",
-        default: "1",
-        kind: ParamKind::Real,
-        doc: "mass [kg]",
-    },
-    ParamSpec {
-        key: "l",
-        default: "1",
-        kind: ParamKind::Real,
-        doc: "length [m]",
-    },
-    ParamSpec {
-        key: "g",
-        default: "9.81",
-        kind: ParamKind::Real,
-        doc: "gravity [m/s^2]",
-    },
-    ParamSpec {
-        key: "Q",
-        default: "3",
-        kind: ParamKind::Real,
-        doc: "running state weight (Q = q I)",
-    },
-    ParamSpec {
-        key: "R",
-        default: "3",
-        kind: ParamKind::Real,
-        doc: "control weight",
-    },
-    ParamSpec {
-        key: "Qf",
-        default: "30",
-        kind: ParamKind::Real,
-        doc: "terminal weight (Q_f = qf I)",
-    },
+    ParamSpec::int("T", "50", "number of control stages"),
+    ParamSpec::real("Dt", "0.1", "control interval [s]"),
+    ParamSpec::real("dt", "1e-3", "integration substep [s]"),
+    ParamSpec::real("m", "1", "mass [kg]"),
+    ParamSpec::real("l", "1", "length [m]"),
+    ParamSpec::real("g", "9.81", "gravity [m/s^2]"),
+    ParamSpec::real("Q", "3", "running state weight (Q = q I)"),
+    ParamSpec::real("R", "3", "control weight"),
+    ParamSpec::real("Qf", "30", "terminal weight (Q_f = qf I)"),
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];

@@ -2,61 +2,21 @@
 //!
 //! Paper: T = 2500, Δt = 0.01, dt = 1e-5, Q = 2, R = 2, Q_f = 1e10, x_0 = 1, x_f = 1.5.
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::MatMut;
 use stagewise::derivatives::Scalar;
 use stagewise::model::ContinuousDynamics;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "T",
-        default: "2500",
-        kind: ParamKind::Int,
-        doc: "number of control stages",
-    },
-    ParamSpec {
-        key: "Dt",
-        default: "0.01",
-        kind: ParamKind::Real,
-        doc: "control interval [s]",
-    },
-    ParamSpec {
-        key: "dt",
-        default: "1e-5",
-        kind: ParamKind::Real,
-        doc: "integration substep [s]",
-    },
-    ParamSpec {
-        key: "Q",
-        default: "2",
-        kind: ParamKind::Real,
-        doc: "running state weight",
-    },
-    ParamSpec {
-        key: "R",
-        default: "2",
-        kind: ParamKind::Real,
-        doc: "control weight",
-    },
-    ParamSpec {
-        key: "Qf",
-        default: "1e10",
-        kind: ParamKind::Real,
-        doc: "terminal weight",
-    },
-    ParamSpec {
-        key: "x0",
-        default: "1",
-        kind: ParamKind::Real,
-        doc: "initial state",
-    },
-    ParamSpec {
-        key: "xf",
-        default: "1.5",
-        kind: ParamKind::Real,
-        doc: "target state",
-    },
+    ParamSpec::int("T", "2500", "number of control stages"),
+    ParamSpec::real("Dt", "0.01", "control interval [s]"),
+    ParamSpec::real("dt", "1e-5", "integration substep [s]"),
+    ParamSpec::real("Q", "2", "running state weight"),
+    ParamSpec::real("R", "2", "control weight"),
+    ParamSpec::real("Qf", "1e10", "terminal weight"),
+    ParamSpec::real("x0", "1", "initial state"),
+    ParamSpec::real("xf", "1.5", "target state"),
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];

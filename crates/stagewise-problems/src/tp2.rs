@@ -2,61 +2,21 @@
 //!
 //! Paper: T = 50, Δt = 0.01, dt = 1e-4, Q = 20, R = 2, Q_f = 20, x_0 = 5, x_f = 0.
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::MatMut;
 use stagewise::derivatives::Scalar;
 use stagewise::model::ContinuousDynamics;
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "T",
-        default: "50",
-        kind: ParamKind::Int,
-        doc: "number of control stages",
-    },
-    ParamSpec {
-        key: "Dt",
-        default: "0.01",
-        kind: ParamKind::Real,
-        doc: "control interval [s]",
-    },
-    ParamSpec {
-        key: "dt",
-        default: "1e-4",
-        kind: ParamKind::Real,
-        doc: "integration substep [s]",
-    },
-    ParamSpec {
-        key: "Q",
-        default: "20",
-        kind: ParamKind::Real,
-        doc: "running state weight",
-    },
-    ParamSpec {
-        key: "R",
-        default: "2",
-        kind: ParamKind::Real,
-        doc: "control weight",
-    },
-    ParamSpec {
-        key: "Qf",
-        default: "20",
-        kind: ParamKind::Real,
-        doc: "terminal weight",
-    },
-    ParamSpec {
-        key: "x0",
-        default: "5",
-        kind: ParamKind::Real,
-        doc: "initial state",
-    },
-    ParamSpec {
-        key: "xf",
-        default: "0",
-        kind: ParamKind::Real,
-        doc: "target state",
-    },
+    ParamSpec::int("T", "50", "number of control stages"),
+    ParamSpec::real("Dt", "0.01", "control interval [s]"),
+    ParamSpec::real("dt", "1e-4", "integration substep [s]"),
+    ParamSpec::real("Q", "20", "running state weight"),
+    ParamSpec::real("R", "2", "control weight"),
+    ParamSpec::real("Qf", "20", "terminal weight"),
+    ParamSpec::real("x0", "5", "initial state"),
+    ParamSpec::real("xf", "0", "target state"),
     crate::common::SCHEME,
     crate::common::COST_RULE,
 ];

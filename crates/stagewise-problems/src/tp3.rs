@@ -15,7 +15,7 @@
 //! `(u_j + 1/2)^4` reproduces 58.32139 (58.32138114). The printed formula has a typo; the offset
 //! is the parameter `offset`, default 1/2.
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
 use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
@@ -23,36 +23,19 @@ use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, Termin
 /// The parameters with the defaults of a preset: only the horizon and μ differ.
 const fn preset(horizon: &'static str, mu: &'static str) -> [ParamSpec; 5] {
     [
-        ParamSpec {
-            key: "n",
-            default: "100",
-            kind: ParamKind::Int,
-            doc: "state dimension",
-        },
-        ParamSpec {
-            key: "m",
-            default: "50",
-            kind: ParamKind::Int,
-            doc: "control dimension",
-        },
-        ParamSpec {
-            key: "T",
-            default: horizon,
-            kind: ParamKind::Int,
-            doc: "the paper's T: states x_1..x_T, T-1 control stages",
-        },
-        ParamSpec {
-            key: "mu",
-            default: mu,
-            kind: ParamKind::Real,
-            doc: "bilinear coupling mu",
-        },
-        ParamSpec {
-            key: "offset",
-            default: "1/2",
-            kind: ParamKind::Real,
-            doc: "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
-        },
+        ParamSpec::int("n", "100", "state dimension"),
+        ParamSpec::int("m", "50", "control dimension"),
+        ParamSpec::int(
+            "T",
+            horizon,
+            "the paper's T: states x_1..x_T, T-1 control stages",
+        ),
+        ParamSpec::real("mu", mu, "bilinear coupling mu"),
+        ParamSpec::real(
+            "offset",
+            "1/2",
+            "control offset o in (u_j + o)^4 (paper prints 1/4: a typo)",
+        ),
     ]
 }
 

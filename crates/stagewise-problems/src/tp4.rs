@@ -7,31 +7,20 @@
 //!
 //! (1-based i, j). As for Test Problem 3, T counts the states, so there are T-1 control stages.
 
-use crate::params::{ParamKind, ParamSpec};
+use crate::params::ParamSpec;
 use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
 use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 
 /// Parameters and defaults (table `tab:iterations_to_optimal`: n=100, m=10, T=100).
 pub const PARAMS: &[ParamSpec] = &[
-    ParamSpec {
-        key: "n",
-        default: "100",
-        kind: ParamKind::Int,
-        doc: "state dimension",
-    },
-    ParamSpec {
-        key: "m",
-        default: "10",
-        kind: ParamKind::Int,
-        doc: "control dimension",
-    },
-    ParamSpec {
-        key: "T",
-        default: "100",
-        kind: ParamKind::Int,
-        doc: "the paper's T: states x_1..x_T, T-1 control stages",
-    },
+    ParamSpec::int("n", "100", "state dimension"),
+    ParamSpec::int("m", "10", "control dimension"),
+    ParamSpec::int(
+        "T",
+        "100",
+        "the paper's T: states x_1..x_T, T-1 control stages",
+    ),
 ];
 
 /// Test Problem 4.
