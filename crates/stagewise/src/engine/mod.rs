@@ -122,6 +122,13 @@ fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
     mm(col_mut(out), Accum::Add, f.transpose(), col(w), 1.0);
 }
 
+/// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
+/// or `S_{t+1} f_u`).
+fn second_order(out: &mut Mat<f64>, c: &Mat<f64>, f: &Mat<f64>, sg: &Mat<f64>) {
+    copy(out, c);
+    mm(out.as_mut(), Accum::Add, f.transpose(), sg.as_ref(), 1.0);
+}
+
 /// `δx ← f_x δx + f_u δu`, the linearized dynamics of stage `d` (`scratch`: nx).
 fn linear_step(d: &StageDerivatives, dx: &mut Vec<f64>, du: &[f64], scratch: &mut Vec<f64>) {
     mm(
@@ -634,30 +641,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             );
             // Q_xx is formed in S_t's buffer, which the value update below completes
             let st = &mut s_lo[t];
-            copy(st, &d.cxx);
-            mm(
-                st.as_mut(),
-                Accum::Add,
-                d.fx.transpose(),
-                sw.sfx.as_ref(),
-                1.0,
-            );
-            copy(&mut sw.qux, &d.cux);
-            mm(
-                sw.qux.as_mut(),
-                Accum::Add,
-                d.fu.transpose(),
-                sw.sfx.as_ref(),
-                1.0,
-            );
-            copy(&mut sw.quu, &d.cuu);
-            mm(
-                sw.quu.as_mut(),
-                Accum::Add,
-                d.fu.transpose(),
-                sw.sfu.as_ref(),
-                1.0,
-            );
+            second_order(st, &d.cxx, &d.fx, &sw.sfx);
+            second_order(&mut sw.qux, &d.cux, &d.fu, &sw.sfx);
+            second_order(&mut sw.quu, &d.cuu, &d.fu, &sw.sfu);
             if curvature != Curvature::GaussNewton {
                 let h = &self.hess[t];
                 *st += &h.xx;
