@@ -538,3 +538,108 @@ fn bad_options_and_controls_are_typed_errors() {
     o.step = StepSolver::Kkt;
     assert!(Solver::new(&p, o, &[0.0; 5]).is_err());
 }
+
+/// The test model with chosen derivative blocks poisoned: `f_u[0,0] = NaN` at the stages in
+/// `bad_fu`, `(w·f_xx)[0,0] = inf` at the stages in `bad_hess`.
+struct Poisoned {
+    inner: AutoDiff<Test>,
+    bad_fu: &'static [usize],
+    bad_hess: &'static [usize],
+}
+
+impl stagewise::Model for Poisoned {
+    type Workspace = <AutoDiff<Test> as stagewise::Model>::Workspace;
+    fn nx(&self) -> usize {
+        self.inner.nx()
+    }
+    fn nu(&self) -> usize {
+        self.inner.nu()
+    }
+    fn workspace(&self) -> Self::Workspace {
+        self.inner.workspace()
+    }
+    fn step(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut Self::Workspace,
+    ) -> f64 {
+        self.inner.step(t, x, u, next, ws)
+    }
+    fn terminal_cost(&self, x: &[f64], ws: &mut Self::Workspace) -> f64 {
+        self.inner.terminal_cost(x, ws)
+    }
+}
+
+impl stagewise::Differentiable for Poisoned {
+    fn derivatives(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        out: &mut stagewise::StageDerivatives,
+        ws: &mut Self::Workspace,
+    ) {
+        self.inner.derivatives(t, x, u, out, ws);
+        if self.bad_fu.contains(&t) {
+            out.fu[(0, 0)] = f64::NAN;
+        }
+    }
+    fn dynamics_hessian(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        out: &mut stagewise::DynamicsHessian,
+        ws: &mut Self::Workspace,
+    ) {
+        self.inner.dynamics_hessian(t, x, u, w, out, ws);
+        if self.bad_hess.contains(&t) {
+            out.xx[(0, 0)] = f64::INFINITY;
+        }
+    }
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        out: &mut stagewise::TerminalDerivatives,
+        ws: &mut Self::Workspace,
+    ) {
+        self.inner.terminal_derivatives(x, out, ws)
+    }
+}
+
+// The error names the first poisoned stage (in stage order, whichever thread evaluated it)
+// and the block, for the stage derivatives and for the w·f_zz contraction of Stagewise Newton
+// (evaluated before the sweep), with 1 and 3 threads.
+#[test]
+fn non_finite_derivatives_name_the_first_bad_stage_and_block() {
+    let (nx, nu, horizon) = (3, 2, 12);
+    let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
+    for threads in [1, 3] {
+        for (method, bad_fu, bad_hess, stage, what) in [
+            (Method::Ilqr, &[9, 4, 10][..], &[][..], 4, "f_u"),
+            (Method::StagewiseNewton, &[][..], &[11, 6][..], 6, "w·f_xx"),
+        ] {
+            let model = Poisoned {
+                inner: AutoDiff(Test::new(nx, nu, 5, 0.3)),
+                bad_fu,
+                bad_hess,
+            };
+            let p = Problem::new(model, x0.clone(), horizon).unwrap();
+            let mut o = method.options();
+            o.threads = Some(threads);
+            let mut s = Solver::new(&p, o, &vec![0.1; horizon * nu]).unwrap();
+            match s.compute_derivatives() {
+                Err(stagewise::SolverError::NonFiniteDerivative {
+                    what: w,
+                    stage: t,
+                    iteration: 0,
+                }) => assert_eq!((w, t), (what, stage), "{method:?}, {threads} threads"),
+                other => panic!("{method:?}, {threads} threads: {other:?}"),
+            }
+        }
+    }
+}

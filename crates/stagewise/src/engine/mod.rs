@@ -190,6 +190,8 @@ pub struct Solver<'p, M: Differentiable> {
     cost_best: f64,
     // derivatives at the iterate
     derivs: Vec<StageDerivatives>,
+    /// per stage: the first non-finite derivative block of the last evaluation, if any
+    non_finite: Vec<Option<&'static str>>,
     hess: Vec<DynamicsHessian>,
     term: TerminalDerivatives,
     costate: Vec<f64>,
@@ -277,6 +279,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             cost,
             cost_new: cost,
             cost_best: cost,
+            non_finite: vec![None; horizon],
             derivs: (0..horizon)
                 .map(|_| StageDerivatives::zeros(nx, nu))
                 .collect(),
@@ -450,20 +453,22 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let it = self.iteration;
         {
             let (xs, us) = (&self.xs, &self.us);
-            self.stages.for_each(&mut self.derivs, |t, d, ws| {
-                d.clear();
-                model.derivatives(
-                    t,
-                    &xs[t * nx..(t + 1) * nx],
-                    &us[t * nu..(t + 1) * nu],
-                    d,
-                    ws,
-                );
-            });
+            self.stages
+                .for_each(&mut self.derivs, &mut self.non_finite, |t, d, ws| {
+                    d.clear();
+                    model.derivatives(
+                        t,
+                        &xs[t * nx..(t + 1) * nx],
+                        &us[t * nu..(t + 1) * nu],
+                        d,
+                        ws,
+                    );
+                    d.first_non_finite()
+                });
         }
         // checked in stage order, so the error names the first bad stage whatever the threads
-        for (t, d) in self.derivs.iter().enumerate() {
-            finite(d.first_non_finite(), t, it)?;
+        for (t, what) in self.non_finite.iter().enumerate() {
+            finite(*what, t, it)?;
         }
         self.term.clear();
         model.terminal_derivatives(&self.xs[self.horizon * nx..], &mut self.term, &mut self.ws);
@@ -493,19 +498,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 &self.costate
             };
             let (xs, us) = (&self.xs, &self.us);
-            self.stages.for_each(&mut self.hess, |t, h, ws| {
-                h.clear();
-                model.dynamics_hessian(
-                    t,
-                    &xs[t * nx..(t + 1) * nx],
-                    &us[t * nu..(t + 1) * nu],
-                    &src[(t + 1) * nx..(t + 2) * nx],
-                    h,
-                    ws,
-                );
-            });
-            for (t, h) in self.hess.iter().enumerate() {
-                finite(h.first_non_finite(), t, it)?;
+            self.stages
+                .for_each(&mut self.hess, &mut self.non_finite, |t, h, ws| {
+                    h.clear();
+                    model.dynamics_hessian(
+                        t,
+                        &xs[t * nx..(t + 1) * nx],
+                        &us[t * nu..(t + 1) * nu],
+                        &src[(t + 1) * nx..(t + 2) * nx],
+                        h,
+                        ws,
+                    );
+                    h.first_non_finite()
+                });
+            for (t, what) in self.non_finite.iter().enumerate() {
+                finite(*what, t, it)?;
             }
         }
         self.derivatives_fresh = true;

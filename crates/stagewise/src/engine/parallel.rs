@@ -41,29 +41,32 @@ impl<W: Send> Stages<W> {
         })
     }
 
-    /// Runs `f(t, &mut out[t], workspace)` for every stage t.
-    pub(crate) fn for_each<T: Send>(
+    /// Runs `results[t] = f(t, &mut out[t], workspace)` for every stage t (`results` as long
+    /// as `out`): a per-stage check (finiteness) runs while the stage's data is still in cache.
+    pub(crate) fn for_each<T: Send, R: Send>(
         &mut self,
         out: &mut [T],
-        f: impl Fn(usize, &mut T, &mut W) + Sync,
+        results: &mut [R],
+        f: impl Fn(usize, &mut T, &mut W) -> R + Sync,
     ) {
         let chunk = self.chunk;
         match &self.pool {
             None => {
                 let ws = &mut self.workspaces[0];
-                for (t, o) in out.iter_mut().enumerate() {
-                    f(t, o, ws);
+                for (t, (o, r)) in out.iter_mut().zip(results.iter_mut()).enumerate() {
+                    *r = f(t, o, ws);
                 }
             }
             Some(pool) => {
                 let workspaces = &mut self.workspaces;
                 pool.install(|| {
                     out.par_chunks_mut(chunk)
+                        .zip(results.par_chunks_mut(chunk))
                         .zip(workspaces.par_iter_mut())
                         .enumerate()
-                        .for_each(|(c, (outs, ws))| {
-                            for (i, o) in outs.iter_mut().enumerate() {
-                                f(c * chunk + i, o, ws);
+                        .for_each(|(c, ((outs, rs), ws))| {
+                            for (i, (o, r)) in outs.iter_mut().zip(rs.iter_mut()).enumerate() {
+                                *r = f(c * chunk + i, o, ws);
                             }
                         })
                 });
