@@ -163,17 +163,26 @@ impl TerminalDerivatives {
     }
 }
 
+/// The exponent bits of an IEEE double: all ones exactly for ±inf and NaN.
+const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+
+/// The largest exponent field in `v` (`EXPONENT` iff some entry is not finite). A max over
+/// integers, which the compiler vectorizes; a short-circuiting `any(!is_finite)` is a branch
+/// per entry and cost more than the derivatives of small models.
+fn max_exponent(v: &[f64]) -> u64 {
+    v.iter().map(|x| x.to_bits() & EXPONENT).max().unwrap_or(0)
+}
+
 fn non_finite_mat(m: &Mat<f64>, name: &'static str) -> Option<&'static str> {
-    for j in 0..m.ncols() {
-        if m.col_as_slice(j).iter().any(|v| !v.is_finite()) {
-            return Some(name);
-        }
-    }
-    None
+    let e = (0..m.ncols())
+        .map(|j| max_exponent(m.col_as_slice(j)))
+        .max()
+        .unwrap_or(0);
+    (e == EXPONENT).then_some(name)
 }
 
 fn non_finite_vec(v: &[f64], name: &'static str) -> Option<&'static str> {
-    v.iter().any(|v| !v.is_finite()).then_some(name)
+    (max_exponent(v) == EXPONENT).then_some(name)
 }
 
 /// Values of one stage and of the terminal cost: the zeroth-order part of the model contract.
