@@ -216,3 +216,46 @@ fn discretization_rejects_bad_settings() {
         ModelError::Shape { what: "Q", .. }
     ));
 }
+
+// Every block, every kind of non-finite value (NaN, ±inf), at the last entry of the block
+// (beyond the vectorized part of a column); the extreme finite values (f64::MAX, the
+// smallest subnormal, -0) are finite.
+#[test]
+fn first_non_finite_names_the_block_for_nan_and_both_infinities() {
+    use stagewise::StageDerivatives;
+    let names = ["f_x", "f_u", "c_x", "c_u", "c_xx", "c_ux", "c_uu"];
+    let (nx, nu) = (11, 3);
+    let mut d = StageDerivatives::zeros(nx, nu);
+    fn mat(m: &mut Mat<f64>) -> &mut f64 {
+        let (r, c) = (m.nrows() - 1, m.ncols() - 1);
+        &mut m[(r, c)]
+    }
+    fn last(d: &mut StageDerivatives, b: usize) -> &mut f64 {
+        match b {
+            0 => mat(&mut d.fx),
+            1 => mat(&mut d.fu),
+            2 => d.cx.last_mut().unwrap(),
+            3 => d.cu.last_mut().unwrap(),
+            4 => mat(&mut d.cxx),
+            5 => mat(&mut d.cux),
+            _ => mat(&mut d.cuu),
+        }
+    }
+    for (b, name) in names.iter().enumerate() {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            d.clear();
+            *last(&mut d, b) = bad;
+            assert_eq!(d.first_non_finite(), Some(*name), "{bad} in {name}");
+        }
+        for fine in [f64::MAX, -f64::MAX, f64::from_bits(1), -0.0] {
+            d.clear();
+            *last(&mut d, b) = fine;
+            assert_eq!(d.first_non_finite(), None, "{fine} in {name}");
+        }
+    }
+    // two bad blocks: the first in the documented order
+    d.clear();
+    d.cuu[(0, 0)] = f64::NAN;
+    d.cx[0] = f64::INFINITY;
+    assert_eq!(d.first_non_finite(), Some("c_x"));
+}
