@@ -659,7 +659,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             // Q_xx is not symmetrized: S_t is, and symmetrizing is linear
             symmetrize(sw.quu.as_mut());
-            if (0..nu).any(|j| sw.quu.col_as_slice(j).iter().any(|v| !v.is_finite())) {
+            if !crate::model::all_finite(&sw.quu) {
                 return Ok(SweepOutcome::NonFinite);
             }
             // diagnostics on the unregularized Q_uu

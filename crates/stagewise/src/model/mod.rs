@@ -173,12 +173,17 @@ fn max_exponent(v: &[f64]) -> u64 {
     v.iter().map(|x| x.to_bits() & EXPONENT).max().unwrap_or(0)
 }
 
-fn non_finite_mat(m: &Mat<f64>, name: &'static str) -> Option<&'static str> {
+/// Whether every entry of `m` is finite.
+pub(crate) fn all_finite(m: &Mat<f64>) -> bool {
     let e = (0..m.ncols())
         .map(|j| max_exponent(m.col_as_slice(j)))
         .max()
         .unwrap_or(0);
-    (e == EXPONENT).then_some(name)
+    e != EXPONENT
+}
+
+fn non_finite_mat(m: &Mat<f64>, name: &'static str) -> Option<&'static str> {
+    (!all_finite(m)).then_some(name)
 }
 
 fn non_finite_vec(v: &[f64], name: &'static str) -> Option<&'static str> {
