@@ -14,6 +14,36 @@ use faer::linalg::triangular_solve::{
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Mat, MatMut, MatRef, Par};
 
+/// Columns per block of the blocked Cholesky factorization.
+pub(crate) const CHOL_BLOCK: usize = 16;
+
+/// Unblocked right-looking Cholesky of the diagonal block `k0..k1` of `l` (whose trailing
+/// part is already updated by the earlier blocks), in place; `lj` is scratch of length
+/// `l.nrows()`. False at a pivot that is not positive (or not finite).
+fn factor_diagonal_block(l: &mut Mat<f64>, lj: &mut [f64], k0: usize, k1: usize) -> bool {
+    for j in k0..k1 {
+        let d = l[(j, j)];
+        if !(d > 0.0) || !d.is_finite() {
+            return false;
+        }
+        let djj = d.sqrt();
+        let inv = 1.0 / djj;
+        let cj = &mut l.col_as_slice_mut(j)[j..k1];
+        cj[0] = djj;
+        for v in &mut cj[1..] {
+            *v *= inv;
+        }
+        lj[j + 1..k1].copy_from_slice(&cj[1..]);
+        for k in (j + 1)..k1 {
+            let lkj = lj[k];
+            for (c, v) in l.col_as_slice_mut(k)[k..k1].iter_mut().zip(&lj[k..k1]) {
+                *c -= lkj * v;
+            }
+        }
+    }
+    true
+}
+
 /// How `Q̃_uu^{-1}` is applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Inverse {
@@ -30,6 +60,8 @@ pub(crate) struct QuuFactor {
     pub(crate) evals: Mat<f64>,
     pub(crate) evecs: Mat<f64>,
     tmp: Mat<f64>,
+    /// `max_rhs x m`: the transposed right-hand side of the triangular solves
+    tmp_t: Mat<f64>,
     /// one column of the factor, for the trailing update
     col: Vec<f64>,
     mem: MemBuffer,
@@ -50,40 +82,55 @@ impl QuuFactor {
             evals: Mat::zeros(m, 1),
             evecs: Mat::zeros(m, m),
             tmp: Mat::zeros(m, max_rhs.max(1)),
+            tmp_t: Mat::zeros(max_rhs.max(1), m),
             col: vec![0.0; m],
             mem: MemBuffer::new(req),
             inverse: Inverse::Cholesky,
         }
     }
 
-    /// Cholesky `a = L L'` of the lower triangle of `a` into `chol`. Returns false if `a` is
-    /// not (numerically) positive definite. Right-looking, column by column: the trailing
-    /// update is an axpy on contiguous columns, which vectorizes (a row-oriented loop over a
-    /// column-major matrix does not).
+    /// Cholesky `a = L L'` of the lower triangle of `a` into `chol` (zero above the diagonal
+    /// after a successful factorization). Returns false if `a` is not (numerically) positive
+    /// definite. Blocked right-looking in blocks of [`CHOL_BLOCK`] columns: each diagonal
+    /// block is factored column by column (an axpy on contiguous columns), the panel below it
+    /// by one triangular solve and the trailing matrix updated by one product. Unblocked, the
+    /// m²/2 short axpys cost more than their arithmetic (m = 50: 8.8 us against 5.1 us in the sweep).
     pub(crate) fn cholesky(&mut self, a: &Mat<f64>) -> bool {
         let m = self.m;
         let (l, lj) = (&mut self.chol, &mut self.col);
         for j in 0..m {
             l.col_as_slice_mut(j)[j..].copy_from_slice(&a.col_as_slice(j)[j..]);
         }
-        for j in 0..m {
-            let d = l[(j, j)];
-            if !(d > 0.0) || !d.is_finite() {
+        let mut k0 = 0;
+        while k0 < m {
+            let k1 = (k0 + CHOL_BLOCK).min(m);
+            if !factor_diagonal_block(l, lj, k0, k1) {
                 return false;
             }
-            let djj = d.sqrt();
-            let inv = 1.0 / djj;
-            let cj = l.col_as_slice_mut(j);
-            cj[j] = djj;
-            for v in &mut cj[j + 1..] {
-                *v *= inv;
+            if k1 < m {
+                let (top, bottom) = l.as_mut().split_at_row_mut(k1);
+                let l11 = top.rb().submatrix(k0, k0, k1 - k0, k1 - k0);
+                let (left, a22) = bottom.split_at_col_mut(k1);
+                let mut l21 = left.submatrix_mut(0, k0, m - k1, k1 - k0);
+                // L21 L11' = A21, solved as L11 L21' = A21'
+                solve_lower_triangular_in_place(l11, l21.rb_mut().transpose_mut(), Par::Seq);
+                // A22 -= L21 L21' (the full square; the strict upper triangle is zeroed below)
+                faer::linalg::matmul::matmul(
+                    a22,
+                    faer::Accum::Add,
+                    l21.rb(),
+                    l21.rb().transpose(),
+                    -1.0,
+                    Par::Seq,
+                );
             }
-            lj[j + 1..].copy_from_slice(&cj[j + 1..]);
-            for k in (j + 1)..m {
-                let lkj = lj[k];
-                for (c, v) in l.col_as_slice_mut(k)[k..].iter_mut().zip(&lj[k..]) {
-                    *c -= lkj * v;
-                }
+            k0 = k1;
+        }
+        if m > CHOL_BLOCK {
+            // the trailing products wrote into the strict upper triangle: zero it, so that
+            // `chol` is exactly L for every reader (m²/2 stores, a few % of the factorization)
+            for j in 1..m {
+                l.col_as_slice_mut(j)[..j].fill(0.0);
             }
         }
         self.inverse = Inverse::Cholesky;
@@ -173,13 +220,23 @@ impl QuuFactor {
                 }
             }
             Inverse::Cholesky => {
-                out.copy_from(rhs);
+                // L L' X = rhs on a transposed copy (X' stored column-major, r x m): faer's
+                // triangular solves run 10-35% faster on that layout at m = 9..50, r = 2m
+                // (measured with the copies included); out = -X
+                let mut xt = self.tmp_t.as_mut().submatrix_mut(0, 0, r, m);
+                xt.rb_mut().transpose_mut().copy_from(rhs);
                 let l = self.chol.as_ref();
-                solve_lower_triangular_in_place(l, out.rb_mut(), Par::Seq);
-                solve_upper_triangular_in_place(l.transpose(), out.rb_mut(), Par::Seq);
+                solve_lower_triangular_in_place(l, xt.rb_mut().transpose_mut(), Par::Seq);
+                solve_upper_triangular_in_place(
+                    l.transpose(),
+                    xt.rb_mut().transpose_mut(),
+                    Par::Seq,
+                );
+                out.copy_from(xt.rb().transpose());
                 for c in 0..r {
+                    let mut dst = out.rb_mut().col_mut(c);
                     for i in 0..m {
-                        out[(i, c)] = -out[(i, c)];
+                        dst[i] = -dst[i];
                     }
                 }
             }
@@ -214,6 +271,7 @@ impl QuuFactor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use faer::linalg::solvers::Solve;
 
     // Reference: the inverse of [[4, 1], [1, 3]] is [[3, -1], [-1, 4]] / 11 (by hand), and
     // [[1, 2], [2, 1]] has eigenvalues -1 and 3.
@@ -235,5 +293,78 @@ mod tests {
         let b = faer::mat![[1.0, 2.0], [2.0, 1.0]];
         assert!(!f.cholesky(&b));
         assert!((f.eigen(b.as_ref(), false) + 1.0).abs() < 1e-14);
+    }
+
+    /// A well-conditioned SPD test matrix `B B' / m + I` from a hash.
+    fn spd(m: usize, seed: u64) -> Mat<f64> {
+        let b = Mat::from_fn(m, m, |i, j| {
+            (((i * 31 + j * 17) as u64 ^ seed) as f64 * 0.618).sin()
+        });
+        let mut a = &b * b.transpose() * (1.0 / m as f64);
+        for i in 0..m {
+            a[(i, i)] += 1.0;
+        }
+        a
+    }
+
+    // Reference: faer's own Cholesky (an independent implementation) and faer's LLT solve, at
+    // sizes around the block size (1 block, exact multiples, a remainder of one column).
+    #[test]
+    fn blocked_cholesky_and_solve_match_faer() {
+        let nb = CHOL_BLOCK;
+        for m in [
+            1,
+            2,
+            7,
+            8,
+            9,
+            nb - 1,
+            nb,
+            nb + 1,
+            2 * nb,
+            2 * nb + 1,
+            50,
+            3 * nb + 2,
+            70,
+        ] {
+            let a = spd(m, m as u64);
+            let mut f = QuuFactor::new(m, 2 * m + 1);
+            assert!(f.cholesky(&a), "m = {m}");
+            let llt = a.llt(faer::Side::Lower).unwrap();
+            let lref = llt.L();
+            let mut err = 0.0f64;
+            for j in 0..m {
+                for i in j..m {
+                    err = err.max((f.chol[(i, j)] - lref[(i, j)]).abs());
+                }
+            }
+            assert!(err < 1e-13, "m = {m}: |L - L_faer| = {err:e}");
+            assert!(
+                (1..m).all(|j| (0..j).all(|i| f.chol[(i, j)] == 0.0)),
+                "m = {m}: upper"
+            );
+            let rhs = Mat::from_fn(m, 2 * m + 1, |i, j| ((i * 3 + j * 7) as f64).cos());
+            let mut out = Mat::zeros(m, 2 * m + 1);
+            f.solve_neg(rhs.as_ref(), out.as_mut());
+            let expect = -llt.solve(&rhs);
+            let e = (&out - &expect).norm_max() / expect.norm_max();
+            assert!(e < 1e-13, "m = {m}: solve error {e:e}");
+        }
+    }
+
+    // Not positive definite in the last block (a negative eigenvalue there only), and a NaN
+    // below the diagonal of the last row: both reported as false.
+    #[test]
+    fn blocked_cholesky_rejects_indefinite_and_non_finite() {
+        for m in [5, CHOL_BLOCK + 3, 50] {
+            let mut a = spd(m, 7);
+            a[(m - 1, m - 1)] -= 10.0 * m as f64;
+            let mut f = QuuFactor::new(m, 1);
+            assert!(!f.cholesky(&a), "indefinite, m = {m}");
+            let mut a = spd(m, 7);
+            a[(m - 1, 0)] = f64::NAN;
+            assert!(!f.cholesky(&a), "NaN, m = {m}");
+            assert!(f.cholesky(&spd(m, 7)), "m = {m}");
+        }
     }
 }
