@@ -14,6 +14,26 @@ use faer::linalg::triangular_solve::{
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Mat, MatMut, MatRef, Par};
 
+/// `a · b` with eight partial sums, which the compiler keeps in one SIMD register: a single
+/// running sum is a chain of dependent additions (m = 50: `quad_form` 1.5 us against 0.3 us).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    const L: usize = 8;
+    let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut acc = [0.0; L];
+    for (x, y) in ca.zip(cb) {
+        for l in 0..L {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
 /// Columns per block of the blocked Cholesky factorization.
 pub(crate) const CHOL_BLOCK: usize = 16;
 
@@ -179,13 +199,13 @@ impl QuuFactor {
         match self.inverse {
             Inverse::Cholesky => (0..m)
                 .map(|j| {
-                    let y: f64 = (j..m).map(|i| self.chol[(i, j)] * k[i]).sum();
+                    let y = dot(&self.chol.col_as_slice(j)[j..], &k[j..]);
                     y * y
                 })
                 .sum(),
             Inverse::Eigen => (0..m)
                 .map(|j| {
-                    let y: f64 = (0..m).map(|i| self.evecs[(i, j)] * k[i]).sum();
+                    let y = dot(self.evecs.col_as_slice(j), k);
                     self.evals[(j, 0)] * y * y
                 })
                 .sum(),
