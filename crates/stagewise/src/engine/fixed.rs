@@ -166,11 +166,10 @@ fn add<const R: usize, const C: usize>(c: &mut Cols<R, C>, a: &Cols<R, C>) {
 }
 
 fn symmetrize<const R: usize>(a: &mut Cols<R, R>) {
-    for j in 0..R {
-        for i in (j + 1)..R {
-            let v = 0.5 * (a[j][i] + a[i][j]);
-            a[j][i] = v;
-            a[i][j] = v;
+    // as the general stage: the lower triangle copied onto the upper one
+    for j in 1..R {
+        for i in 0..j {
+            a[j][i] = a[i][j];
         }
     }
 }
