@@ -685,8 +685,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             };
             let count_from_factor = !record_eigs && unshifted;
             // regularized blocks and the factorization
-            copy(&mut sw.quu_r, &sw.quu);
             if !unshifted {
+                copy(&mut sw.quu_r, &sw.quu);
                 copy(&mut sw.qux_r, &sw.qux);
                 mm(
                     sw.quu_r.as_mut(),
@@ -706,7 +706,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     sw.quu_r[(i, i)] += self.mu;
                 }
             }
-            let chol_ok = sw.factor.cholesky(&sw.quu_r);
+            let chol_ok = sw
+                .factor
+                .cholesky(if unshifted { &sw.quu } else { &sw.quu_r });
+            if !chol_ok && unshifted {
+                // the fallbacks below work on Q̃_uu
+                copy(&mut sw.quu_r, &sw.quu);
+            }
             if count_from_factor && !chol_ok {
                 self.not_pd += 1;
             }
