@@ -181,6 +181,8 @@ fn bench_quick_suite_runs_end_to_end() {
         // timed beside them
         assert!(finite_pos(&p["general_backward"]["median"]), "{p}");
         assert!(finite_pos(&p["kernel_speedup"]), "{p}");
+        assert!(finite_pos(&p["in_cache_backward_per_stage"]), "{p}");
+        assert!(finite_pos(&p["in_cache_fraction_of_peak"]), "{p}");
     }
     for key in ["solves", "scaling", "threads"] {
         let cases = v[key].as_array().unwrap();

@@ -4,6 +4,12 @@
 //! issue (same machine type, one thread).
 //!
 //! Suites: `quick` (what the tests run: small sizes, few repetitions), `full` (default).
+//!
+//! Each LQR size is also timed "in cache": the same sweep over T = 2 stages, whose data
+//! (derivatives, value functions, gains: about 1 MB at 100x50) stays in the core's L2. At
+//! T = 100 every stage's derivatives (260 KB at 100x50) come from L3 or memory instead; the
+//! difference between the two per-stage times is that traffic, which the sweep cannot hide
+//! behind its products (they are faer's, and a software prefetch burst only moves the wait).
 
 use crate::error::CliError;
 use serde::Serialize;
@@ -77,6 +83,10 @@ struct PhaseCase {
     forward: Timing,
     backward_gflops: f64,
     fraction_of_peak: f64,
+    /// the backward pass per stage over T = 2 stages (the data stays in cache), seconds
+    in_cache_backward_per_stage: f64,
+    /// its GFLOP/s as a fraction of the peak
+    in_cache_fraction_of_peak: f64,
     crocoddyl_backward: Option<f64>,
     speedup_vs_crocoddyl: Option<f64>,
     converged_in_one_iteration: Option<bool>,
@@ -180,6 +190,31 @@ impl Visitor for Phases {
             f.push(t.elapsed().as_secs_f64());
         }
         Ok((timing(d), timing(b), timing(f), None))
+    }
+}
+
+/// The backward pass repeated on the same derivatives (evaluated once): on a short horizon
+/// its data stays in cache.
+struct RepeatedBackward {
+    reps: usize,
+}
+
+impl Visitor for RepeatedBackward {
+    type Output = Result<Timing, CliError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        s.compute_derivatives()
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut b = Vec::with_capacity(self.reps);
+        for _ in 0..self.reps {
+            let t = Instant::now();
+            s.backward_pass()
+                .map_err(|e| CliError::Usage(e.to_string()))?;
+            b.push(t.elapsed().as_secs_f64());
+        }
+        Ok(timing(b))
     }
 }
 
@@ -370,6 +405,16 @@ pub fn run(
         };
         let one = b.visit(LqrOneStep)?;
         let gflops = backward_flops(nx, nu, 100) / bw.median / 1e9;
+        let hot = build(
+            "lqr",
+            &[
+                ("nx", nx.to_string()),
+                ("nu", nu.to_string()),
+                ("T", "2".into()),
+            ],
+        )?
+        .visit(RepeatedBackward { reps: reps * 20 })?;
+        let hot_gflops = backward_flops(nx, nu, 2) / hot.median / 1e9;
         phases.push(PhaseCase {
             case: format!("lqr {nx}x{nu}x100"),
             nx,
@@ -382,6 +427,8 @@ pub fn run(
             forward: f,
             backward_gflops: gflops,
             fraction_of_peak: gflops / pk.gflops,
+            in_cache_backward_per_stage: hot.median / 2.0,
+            in_cache_fraction_of_peak: hot_gflops / pk.gflops,
             crocoddyl_backward: Some(croc),
             speedup_vs_crocoddyl: Some(croc / bw.median),
             converged_in_one_iteration: Some(one),
@@ -504,7 +551,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     )?;
     writeln!(
         out,
-        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>11} {:>9} {:>6}",
+        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>23} {:>11} {:>9} {:>6}",
         "case",
         "derivatives",
         "backward [min, max]",
@@ -512,6 +559,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
         "forward",
         "GFLOP/s",
         "peak",
+        "in cache (peak)",
         "Crocoddyl",
         "speedup",
         "1-step"
@@ -519,7 +567,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     for p in &r.phases {
         writeln!(
             out,
-            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>11} {:>8.2}x {:>6}",
+            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>23} {:>11} {:>8.2}x {:>6}",
             p.case,
             us(p.derivatives.median),
             format!(
@@ -535,6 +583,11 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
             us(p.forward.median),
             p.backward_gflops,
             100.0 * p.fraction_of_peak,
+            format!(
+                "{:.2} us/stage ({:.0}%)",
+                p.in_cache_backward_per_stage * 1e6,
+                100.0 * p.in_cache_fraction_of_peak
+            ),
             p.crocoddyl_backward.map_or("-".into(), us),
             p.speedup_vs_crocoddyl.unwrap_or(f64::NAN),
             p.converged_in_one_iteration
