@@ -239,6 +239,29 @@ impl QuuFactor {
                     }
                 }
             }
+            Inverse::Cholesky if r == 1 => {
+                // one right-hand side (k): substitution along contiguous columns of L (faer's
+                // solve would run on a strided vector here)
+                let (l, y) = (&self.chol, &mut self.col);
+                for (i, v) in y.iter_mut().enumerate() {
+                    *v = rhs[(i, 0)];
+                }
+                for j in 0..m {
+                    let lj = l.col_as_slice(j);
+                    y[j] /= lj[j];
+                    let yj = y[j];
+                    for (v, a) in y[j + 1..].iter_mut().zip(&lj[j + 1..]) {
+                        *v -= yj * a;
+                    }
+                }
+                for j in (0..m).rev() {
+                    let lj = l.col_as_slice(j);
+                    y[j] = (y[j] - dot(&lj[j + 1..], &y[j + 1..])) / lj[j];
+                }
+                for (i, v) in y.iter().enumerate() {
+                    out[(i, 0)] = -v;
+                }
+            }
             Inverse::Cholesky => {
                 // L L' X = rhs on a transposed copy (X' stored column-major, r x m): faer's
                 // triangular solves run 10-35% faster on that layout at m = 9..50, r = 2m
@@ -369,6 +392,15 @@ mod tests {
             let expect = -llt.solve(&rhs);
             let e = (&out - &expect).norm_max() / expect.norm_max();
             assert!(e < 1e-13, "m = {m}: solve error {e:e}");
+            // one right-hand side (its own substitution), and another width
+            for cols in [1, m + 2] {
+                let rhs = rhs.subcols(0, cols);
+                let mut out = Mat::zeros(m, cols);
+                f.solve_neg(rhs, out.as_mut());
+                let expect = -llt.solve(rhs);
+                let e = (&out - &expect).norm_max() / expect.norm_max();
+                assert!(e < 1e-13, "m = {m}, {cols} columns: solve error {e:e}");
+            }
         }
     }
 
