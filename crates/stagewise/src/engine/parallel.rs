@@ -3,6 +3,13 @@
 //! The stages are split into contiguous chunks, one per thread, each with its own model
 //! workspace (created once). A stage's result depends only on its own inputs, so the results
 //! are bit-identical for any number of threads.
+//!
+//! The workspaces are written at every substep of a continuous-time model, so two of them
+//! must not share a cache line: each is created on the pool thread that will mostly use it
+//! (the allocator then serves it from that thread's arena, away from the others' buffers), and
+//! the slots holding them are padded to whole cache lines. Created side by side on the main
+//! thread, the small buffers of the pendulum's workspaces shared lines and its derivatives ran
+//! 1.15-1.19x faster on 2 threads instead of 1.29x.
 
 use rayon::prelude::*;
 
@@ -10,15 +17,19 @@ use rayon::prelude::*;
 pub(crate) struct Stages<W> {
     pool: Option<rayon::ThreadPool>,
     chunk: usize,
-    workspaces: Vec<W>,
+    workspaces: Vec<Padded<W>>,
 }
+
+/// A value alone on its cache lines (128 bytes: two lines, for the adjacent-line prefetcher).
+#[repr(align(128))]
+struct Padded<W>(W);
 
 impl<W: Send> Stages<W> {
     /// `threads`: `None` for all available cores, `Some(n)` for n.
     pub(crate) fn new(
         threads: Option<usize>,
         horizon: usize,
-        make: impl Fn() -> W,
+        make: impl Fn() -> W + Sync,
     ) -> Result<Self, String> {
         let n = threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -34,10 +45,14 @@ impl<W: Send> Stages<W> {
             None
         };
         let chunk = horizon.div_ceil(n).max(1);
+        let workspaces = match &pool {
+            Some(pool) => pool.broadcast(|_| Padded(make())),
+            None => vec![Padded(make())],
+        };
         Ok(Self {
             pool,
             chunk,
-            workspaces: (0..n).map(|_| make()).collect(),
+            workspaces,
         })
     }
 
@@ -52,7 +67,7 @@ impl<W: Send> Stages<W> {
         let chunk = self.chunk;
         match &self.pool {
             None => {
-                let ws = &mut self.workspaces[0];
+                let ws = &mut self.workspaces[0].0;
                 for (t, (o, r)) in out.iter_mut().zip(results.iter_mut()).enumerate() {
                     *r = f(t, o, ws);
                 }
@@ -64,7 +79,7 @@ impl<W: Send> Stages<W> {
                         .zip(results.par_chunks_mut(chunk))
                         .zip(workspaces.par_iter_mut())
                         .enumerate()
-                        .for_each(|(c, ((outs, rs), ws))| {
+                        .for_each(|(c, ((outs, rs), Padded(ws)))| {
                             for (i, (o, r)) in outs.iter_mut().zip(rs.iter_mut()).enumerate() {
                                 *r = f(c * chunk + i, o, ws);
                             }
