@@ -320,8 +320,14 @@ impl Visitor for DerivTime {
         o.threads = self.threads;
         let u0 = vec![0.1; p.horizon() * p.nu()];
         let mut s = Solver::new(p, o, &u0).map_err(|e| CliError::Usage(e.to_string()))?;
+        // one untimed evaluation (thread start-up, first touch of the buffers), then repeats
+        // until about 0.1 s or 3 runs, at most 41
+        let t = Instant::now();
+        s.compute_derivatives()
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let reps = ((0.1 / t.elapsed().as_secs_f64()) as usize).clamp(3, 41);
         let mut samples = Vec::new();
-        for _ in 0..5 {
+        for _ in 0..reps {
             let t = Instant::now();
             s.compute_derivatives()
                 .map_err(|e| CliError::Usage(e.to_string()))?;
