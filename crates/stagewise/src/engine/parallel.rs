@@ -8,8 +8,8 @@
 //! must not share a cache line: each is created on the pool thread that will mostly use it
 //! (the allocator then serves it from that thread's arena, away from the others' buffers), and
 //! the slots holding them are padded to whole cache lines. Created side by side on the main
-//! thread, the small buffers of the pendulum's workspaces shared lines and its derivatives ran
-//! 1.15-1.19x faster on 2 threads instead of 1.29x.
+//! thread they shared lines, and on 2 threads Test Problem 1's derivatives (100 substeps per
+//! stage) ran 1.06-1.16x faster than on 1 instead of 1.8-2.0x (`stagewise bench`).
 
 use rayon::prelude::*;
 
