@@ -91,6 +91,15 @@ fn finite(what: Option<&'static str>, stage: usize, iteration: usize) -> Result<
     }
 }
 
+/// `Err` for the first stage whose evaluation found a non-finite block: checked in stage
+/// order, so the error names the same stage whatever the number of threads.
+fn first_bad_stage(flags: &[Option<&'static str>], iteration: usize) -> Result<(), SolverError> {
+    flags
+        .iter()
+        .enumerate()
+        .try_for_each(|(t, what)| finite(*what, t, iteration))
+}
+
 /// `dst = src` column by column (faer's generic copy costs more than the copy for tiny blocks).
 fn copy(dst: &mut Mat<f64>, src: &Mat<f64>) {
     for j in 0..src.ncols() {
@@ -467,10 +476,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     d.first_non_finite()
                 });
         }
-        // checked in stage order, so the error names the first bad stage whatever the threads
-        for (t, what) in self.non_finite.iter().enumerate() {
-            finite(*what, t, it)?;
-        }
+        first_bad_stage(&self.non_finite, it)?;
         self.term.clear();
         model.terminal_derivatives(&self.xs[self.horizon * nx..], &mut self.term, &mut self.ws);
         finite(self.term.first_non_finite(), self.horizon, it)?;
@@ -512,9 +518,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     );
                     h.first_non_finite()
                 });
-            for (t, what) in self.non_finite.iter().enumerate() {
-                finite(*what, t, it)?;
-            }
+            first_bad_stage(&self.non_finite, it)?;
         }
         self.derivatives_fresh = true;
         Ok(())
