@@ -11,6 +11,9 @@ pub enum CliError {
     /// The model rejected an input.
     #[error(transparent)]
     Model(#[from] stagewise::ModelError),
+    /// The solver rejected its options or start, or a model's derivatives (exit code 2).
+    #[error(transparent)]
+    Solver(#[from] stagewise::SolverError),
     /// Writing the output failed.
     #[error("cannot write output: {0}")]
     Io(#[from] std::io::Error),

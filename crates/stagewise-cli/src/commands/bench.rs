@@ -162,6 +162,11 @@ fn serial(method: Method) -> Options {
     o
 }
 
+/// A solver for `p` from u = 0.
+fn from_zero<M: Differentiable>(p: &Problem<M>, o: Options) -> Result<Solver<'_, M>, CliError> {
+    Ok(Solver::new(p, o, &vec![0.0; p.horizon() * p.nu()])?)
+}
+
 /// Times the three phases of one iteration at the start (repeated `reps` times).
 struct Phases {
     reps: usize,
@@ -171,19 +176,16 @@ struct Phases {
 impl Visitor for Phases {
     type Output = Result<(Timing, Timing, Timing, Option<bool>), CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let u0 = vec![0.0; p.horizon() * p.nu()];
         let mut o = serial(Method::Ilqr);
         o.fixed_size_kernels = self.fixed_size_kernels;
-        let mut s = Solver::new(p, o, &u0).map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut s = from_zero(p, o)?;
         let (mut d, mut b, mut f) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..self.reps {
             let t = Instant::now();
-            s.compute_derivatives()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.compute_derivatives()?;
             d.push(t.elapsed().as_secs_f64());
             let t = Instant::now();
-            s.backward_pass()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.backward_pass()?;
             b.push(t.elapsed().as_secs_f64());
             let t = Instant::now();
             s.try_step(1.0);
@@ -202,16 +204,12 @@ struct RepeatedBackward {
 impl Visitor for RepeatedBackward {
     type Output = Result<Timing, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let u0 = vec![0.0; p.horizon() * p.nu()];
-        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
-        s.compute_derivatives()
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut s = from_zero(p, serial(Method::Ilqr))?;
+        s.compute_derivatives()?;
         let mut b = Vec::with_capacity(self.reps);
         for _ in 0..self.reps {
             let t = Instant::now();
-            s.backward_pass()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.backward_pass()?;
             b.push(t.elapsed().as_secs_f64());
         }
         Ok(timing(b))
@@ -223,16 +221,11 @@ struct LqrOneStep;
 impl Visitor for LqrOneStep {
     type Output = Result<bool, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let u0 = vec![0.0; p.horizon() * p.nu()];
-        let mut s = Solver::new(p, serial(Method::Ilqr), &u0)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
-        s.compute_derivatives()
-            .map_err(|e| CliError::Usage(e.to_string()))?;
-        s.backward_pass()
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut s = from_zero(p, serial(Method::Ilqr))?;
+        s.compute_derivatives()?;
+        s.backward_pass()?;
         let step = s.qp_step().to_vec();
-        s.solve(&mut NoObserver)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        s.solve(&mut NoObserver)?;
         let r = s.result();
         let diff = r
             .controls
@@ -252,8 +245,7 @@ impl Visitor for SolveTime {
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let u0 = vec![0.0; p.horizon() * p.nu()];
         let t = Instant::now();
-        let r = stagewise::solve(p, serial(self.method), &u0, &mut NoObserver)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        let r = stagewise::solve(p, serial(self.method), &u0, &mut NoObserver)?;
         let total = t.elapsed().as_secs_f64();
         let its = r.trace.len().max(1);
         Ok((
@@ -271,26 +263,22 @@ struct Scaling {
 impl Visitor for Scaling {
     type Output = Result<Option<(f64, Option<f64>)>, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let u0 = vec![0.0; p.horizon() * p.nu()];
         // the benchmark LQR's A is not stable (|eig| > 1): at T = 100000 the rollout of u = 0
         // overflows; such a case is reported as not measurable, not as an error
-        let Ok(mut s) = Solver::new(p, serial(Method::Ilqr), &u0) else {
+        let Ok(mut s) = from_zero(p, serial(Method::Ilqr)) else {
             return Ok(None);
         };
         let mut samples = Vec::new();
         for _ in 0..3 {
             let t = Instant::now();
-            s.compute_derivatives()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
-            s.backward_pass()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.compute_derivatives()?;
+            s.backward_pass()?;
             s.try_step(1.0);
             samples.push(t.elapsed().as_secs_f64());
         }
         let riccati = timing(samples).median;
         let kkt = if self.kkt {
-            s.compute_derivatives()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.compute_derivatives()?;
             let derivs: Vec<_> = (0..p.horizon())
                 .map(|t| s.stage_derivatives(t).clone())
                 .collect();
@@ -319,18 +307,16 @@ impl Visitor for DerivTime {
         let mut o = serial(Method::Ilqr);
         o.threads = self.threads;
         let u0 = vec![0.1; p.horizon() * p.nu()];
-        let mut s = Solver::new(p, o, &u0).map_err(|e| CliError::Usage(e.to_string()))?;
+        let mut s = Solver::new(p, o, &u0)?;
         // one untimed evaluation (thread start-up, first touch of the buffers), then repeats
         // until about 0.1 s or 3 runs, at most 41
         let t = Instant::now();
-        s.compute_derivatives()
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        s.compute_derivatives()?;
         let reps = ((0.1 / t.elapsed().as_secs_f64()) as usize).clamp(3, 41);
         let mut samples = Vec::new();
         for _ in 0..reps {
             let t = Instant::now();
-            s.compute_derivatives()
-                .map_err(|e| CliError::Usage(e.to_string()))?;
+            s.compute_derivatives()?;
             samples.push(t.elapsed().as_secs_f64());
         }
         let n = self
@@ -521,8 +507,7 @@ pub fn run(
         threads: par,
     };
     if json {
-        serde_json::to_writer_pretty(&mut *out, &report)
-            .map_err(|e| CliError::Usage(e.to_string()))?;
+        serde_json::to_writer_pretty(&mut *out, &report).map_err(std::io::Error::from)?;
         writeln!(out)?;
         return Ok(());
     }

@@ -89,15 +89,11 @@ struct Run {
 impl Visitor for Run {
     type Output = Result<SolveResult, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let mut solver = Solver::new(p, self.options, &self.controls).map_err(solver_err)?;
+        let mut solver = Solver::new(p, self.options, &self.controls)?;
         let mut printer = Printer(self.verbose.then(|| VerbosePrinter::new(std::io::stderr())));
-        solver.solve(&mut printer).map_err(solver_err)?;
+        solver.solve(&mut printer)?;
         Ok(solver.result())
     }
-}
-
-fn solver_err(e: stagewise::SolverError) -> CliError {
-    CliError::Usage(e.to_string())
 }
 
 pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
@@ -161,7 +157,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
             controls: &r.controls,
             states: &r.states,
         };
-        serde_json::to_writer(&mut *out, &o).map_err(|e| CliError::Usage(e.to_string()))?;
+        serde_json::to_writer(&mut *out, &o).map_err(std::io::Error::from)?;
         writeln!(out)?;
         return Ok(());
     }
