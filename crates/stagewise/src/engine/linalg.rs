@@ -82,7 +82,8 @@ pub(crate) struct QuuFactor {
     tmp: Mat<f64>,
     /// `max_rhs x m`: the transposed right-hand side of the triangular solves
     tmp_t: Mat<f64>,
-    /// one column of the factor, for the trailing update
+    /// m: one column of the factor (the factorization's scratch), or the vector being solved
+    /// for a single right-hand side
     col: Vec<f64>,
     mem: MemBuffer,
     pub(crate) inverse: Inverse,
@@ -264,7 +265,7 @@ impl QuuFactor {
             }
             Inverse::Cholesky => {
                 // L L' X = rhs on a transposed copy (X' stored column-major, r x m): faer's
-                // triangular solves run 10-35% faster on that layout at m = 9..50, r = 2m
+                // triangular solves run 9-20% faster on that layout at m = 9..50, r = 2m
                 // (measured with the copies included); out = -X
                 let mut xt = self.tmp_t.as_mut().submatrix_mut(0, 0, r, m);
                 xt.rb_mut().transpose_mut().copy_from(rhs);
