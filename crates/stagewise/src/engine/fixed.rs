@@ -97,24 +97,44 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
     )
 }
 
+// Unpadded columns are copied with the length known at compile time (inlined as a few vector
+// moves); a runtime length would be a call to memmove per column.
+#[inline(always)]
 fn load<const R: usize, const C: usize>(a: &Mat<f64>) -> Cols<R, C> {
     let mut out = [[0.0; R]; C];
-    for j in 0..a.ncols() {
-        out[j][..a.nrows()].copy_from_slice(a.col_as_slice(j));
+    let r = a.nrows();
+    for (j, o) in out.iter_mut().enumerate().take(a.ncols()) {
+        let col = a.col_as_slice(j);
+        if r == R {
+            o.copy_from_slice(&col[..R]);
+        } else {
+            o[..r].copy_from_slice(col);
+        }
     }
     out
 }
 
+#[inline(always)]
 fn store<const R: usize, const C: usize>(a: &Cols<R, C>, out: &mut Mat<f64>) {
     let r = out.nrows();
-    for j in 0..out.ncols() {
-        out.col_as_slice_mut(j).copy_from_slice(&a[j][..r]);
+    for (j, aj) in a.iter().enumerate().take(out.ncols()) {
+        let col = out.col_as_slice_mut(j);
+        if r == R {
+            col[..R].copy_from_slice(aj);
+        } else {
+            col.copy_from_slice(&aj[..r]);
+        }
     }
 }
 
+#[inline(always)]
 fn load_vec<const R: usize>(a: &[f64]) -> [f64; R] {
     let mut out = [0.0; R];
-    out[..a.len()].copy_from_slice(a);
+    if a.len() == R {
+        out.copy_from_slice(&a[..R]);
+    } else {
+        out[..a.len()].copy_from_slice(a);
+    }
     out
 }
 
@@ -127,6 +147,7 @@ fn dot<const R: usize>(a: &[f64; R], b: &[f64; R]) -> f64 {
 }
 
 /// `a b` (R×P times P×C), column by column as combinations of `a`'s columns.
+#[inline(always)]
 fn mul<const R: usize, const P: usize, const C: usize>(
     a: &Cols<R, P>,
     b: &Cols<P, C>,
@@ -144,6 +165,7 @@ fn mul<const R: usize, const P: usize, const C: usize>(
 }
 
 /// `c += alpha a' b` (a: P×R, b: P×C), every entry a dot product of two columns.
+#[inline(always)]
 fn add_tn<const P: usize, const R: usize, const C: usize>(
     c: &mut Cols<R, C>,
     a: &Cols<P, R>,
@@ -263,17 +285,24 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     for i in nu..M {
         quu[i][i] = 1.0;
     }
-    let (mut quu_r, mut qux_r) = (quu, qux);
+    // Q̃ = Q without a shift: no copies then (arrays of this size are moved by memmove)
+    let mut shifted: Option<(Cols<M, M>, Cols<M, N>)> = None;
     let mut quu_not_pd = false;
     if inp.mu > 0.0 {
+        let (mut quu_r, mut qux_r) = (quu, qux);
         add_tn(&mut quu_r, &fu, &fu, inp.mu);
         add_tn(&mut qux_r, &fu, &fx, inp.mu);
         for i in 0..M {
             quu_r[i][i] += inp.mu;
         }
         quu_not_pd = cholesky(&quu).is_none();
+        shifted = Some((quu_r, qux_r));
     }
-    let Some(l) = cholesky(&quu_r) else {
+    let (quu_r, qux_r) = match &shifted {
+        Some((a, b)) => (a, b),
+        None => (&quu, &qux),
+    };
+    let Some(l) = cholesky(quu_r) else {
         return Outcome::NotPositiveDefinite;
     };
     // gains
@@ -291,8 +320,7 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
         }
         d2 += y * y;
     }
-    let mut v = qx;
-    let mut s = qxx;
+    let (v, s) = (&mut qx, &mut qxx);
     if inp.mu > 0.0 {
         // v = Q_x + K'(Q_uu k + Q_u) + Q_ux' k
         let mut h = qu;
@@ -306,8 +334,8 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
         }
         // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
         let quu_gain = mul(&quu, &gain);
-        add_tn(&mut s, &gain, &quu_gain, 1.0);
-        add_tn(&mut s, &gain, &qux, 1.0);
+        add_tn(s, &gain, &quu_gain, 1.0);
+        add_tn(s, &gain, &qux, 1.0);
     } else {
         // Q̃ = Q: K'(Q_uu k + Q_u) = 0 and K' Q_uu K + K' Q_ux = 0, so
         // v = Q_x + Q_ux' k and S = Q_xx + Q_ux' K
@@ -315,11 +343,11 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
             v[i] += dot(&qux[i], &k);
         }
     }
-    add_tn(&mut s, &qux, &gain, 1.0);
-    symmetrize(&mut s);
+    add_tn(s, &qux, &gain, 1.0);
+    symmetrize(s);
     out.k.copy_from_slice(&k[..nu]);
     store(&gain, out.gain);
     out.v.copy_from_slice(&v[..out.v.len()]);
-    store(&s, out.s);
+    store(s, out.s);
     Outcome::Done { d1, d2, quu_not_pd }
 }
