@@ -78,8 +78,21 @@ impl Model for Lqr {
         self.b.ncols()
     }
     fn workspace(&self) {}
-    fn step(&self, t: usize, x: &[f64], u: &[f64], next: &mut [f64], _ws: &mut ()) -> f64 {
-        self.stage(t, x, u, next)
+    /// `A x + B u` as combinations of the columns of `A` and `B` (contiguous); the generic
+    /// [`AdModel::stage`] walks their rows, which is several times slower at nx = 100. The
+    /// same cost.
+    fn step(&self, _t: usize, x: &[f64], u: &[f64], next: &mut [f64], _ws: &mut ()) -> f64 {
+        next.fill(0.0);
+        for (m, v) in [(&self.a, x), (&self.b, u)] {
+            for (j, vj) in v.iter().enumerate() {
+                for (n, a) in next.iter_mut().zip(m.col_as_slice(j)) {
+                    *n += a * vj;
+                }
+            }
+        }
+        let xx: f64 = x.iter().map(|v| v * v).sum();
+        let uu: f64 = u.iter().map(|v| v * v).sum();
+        0.5 * xx + 0.05 * uu
     }
     fn terminal_cost(&self, x: &[f64], _ws: &mut ()) -> f64 {
         self.terminal(x)

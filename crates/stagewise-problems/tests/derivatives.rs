@@ -115,6 +115,36 @@ fn tp4_derivatives_small_and_default() {
 }
 
 #[test]
+fn lqr_derivatives_and_values() {
+    assert_problem("lqr", &[("nx", "5"), ("nu", "3"), ("T", "6")], 3);
+    assert_problem("lqr", &[("nx", "12"), ("nu", "4")], 2);
+    // the hand-written `Model::step` against the generic `AdModel::stage` evaluated in f64
+    // (the model as the issue defines it; finite differences would not see a constant offset)
+    use stagewise::Model;
+    use stagewise_problems::lqr::Lqr;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for (nx, nu) in [(1, 1), (5, 3), (12, 4), (50, 25)] {
+        let m = Lqr::new(nx, nu);
+        let x: Vec<f64> = (0..nx).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let u: Vec<f64> = (0..nu).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let (mut a, mut b) = (vec![0.0; nx], vec![0.0; nx]);
+        let ca = m.step(0, &x, &u, &mut a, &mut ());
+        let cb = AdModel::stage(&m, 0, &x, &u, &mut b);
+        assert!(
+            (ca - cb).abs() <= 1e-14 * cb.abs(),
+            "{nx}x{nu}: cost {ca} vs {cb}"
+        );
+        let scale = b.iter().fold(1.0f64, |s, v| s.max(v.abs()));
+        for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+            assert!(
+                (p - q).abs() <= 1e-14 * scale,
+                "{nx}x{nu}: x'[{i}] {p} vs {q}"
+            );
+        }
+    }
+}
+
+#[test]
 fn rk4_and_control_step_rule_derivatives() {
     for name in ["pendulum", "cartpole", "tp1", "tp2"] {
         assert_problem(name, &[("scheme", "rk4"), ("T", "5"), ("dt", "0.01")], 2);
