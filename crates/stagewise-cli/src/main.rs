@@ -1,4 +1,4 @@
-//! The `stagewise` command line: a thin `main` around [`run`], which returns a `Result`.
+//! The `stagewise` command line: a thin `main` around [`commands::run`], which returns a `Result`.
 
 mod cli;
 mod commands;

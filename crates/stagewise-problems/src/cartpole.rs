@@ -8,7 +8,7 @@
 //! ```
 //!
 //! Constants fixed for the project: m_c = 1, m_p = 0.1, l = 0.5 (half-length), g = 9.81.
-//! Paper: T = 30, Δt = 0.1, dt = 1e-3, Q = 10I, R = 0.001, Q_f = 1e4 I, x_0 = [0,0,π,0], x_f = 0.
+//! Paper: T = 30, Δt = 0.1, dt = 1e-3, Q = 10I, R = 0.001, Q_f = 1e4 I, x_0 = (0, 0, π, 0), x_f = 0.
 //!
 //! The derivatives are written by hand over the three variables `(θ, θ̇, u)` the accelerations
 //! depend on, with the product and quotient rules spelled out (`θ̈ = N/D`, `ẍ = tmp - a c θ̈ / M`).
