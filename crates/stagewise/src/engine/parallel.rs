@@ -8,7 +8,7 @@
 //! must not share a cache line: each is created on the pool thread that will mostly use it
 //! (the allocator then serves it from that thread's arena, away from the others' buffers), and
 //! the slots holding them are padded to whole cache lines. Created side by side on the main
-//! thread they shared lines, and on 2 threads Test Problem 1's derivatives (100 substeps per
+//! thread they shared lines, and on 2 threads Test Problem 1's derivatives (1000 substeps per
 //! stage) ran 1.06-1.16x faster than on 1 instead of 1.8-2.0x (`stagewise bench`).
 
 use rayon::prelude::*;
