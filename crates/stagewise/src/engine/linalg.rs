@@ -217,50 +217,30 @@ impl QuuFactor {
     pub(crate) fn solve_neg(&mut self, rhs: MatRef<'_, f64>, mut out: MatMut<'_, f64>) {
         let (m, r) = (self.m, rhs.ncols());
         match self.inverse {
-            Inverse::Cholesky if m <= 8 => {
-                // forward and back substitution by hand: below 8x8 faer's dispatch dominates
-                let l = &self.chol;
-                for c in 0..r {
-                    for i in 0..m {
-                        let mut s = rhs[(i, c)];
-                        for k in 0..i {
-                            s -= l[(i, k)] * out[(k, c)];
-                        }
-                        out[(i, c)] = s / l[(i, i)];
-                    }
-                    for i in (0..m).rev() {
-                        let mut s = out[(i, c)];
-                        for k in (i + 1)..m {
-                            s -= l[(k, i)] * out[(k, c)];
-                        }
-                        out[(i, c)] = s / l[(i, i)];
-                    }
-                    for i in 0..m {
-                        out[(i, c)] = -out[(i, c)];
-                    }
-                }
-            }
-            Inverse::Cholesky if r == 1 => {
-                // one right-hand side (k): substitution along contiguous columns of L (faer's
-                // solve would run on a strided vector here)
+            Inverse::Cholesky if m <= 8 || r == 1 => {
+                // by substitution along contiguous columns of L, one right-hand side at a time:
+                // below 8x8 faer's dispatch dominates, and for a single right-hand side (k)
+                // faer would solve a strided vector
                 let (l, y) = (&self.chol, &mut self.col);
-                for (i, v) in y.iter_mut().enumerate() {
-                    *v = rhs[(i, 0)];
-                }
-                for j in 0..m {
-                    let lj = l.col_as_slice(j);
-                    y[j] /= lj[j];
-                    let yj = y[j];
-                    for (v, a) in y[j + 1..].iter_mut().zip(&lj[j + 1..]) {
-                        *v -= yj * a;
+                for c in 0..r {
+                    for (i, v) in y.iter_mut().enumerate() {
+                        *v = rhs[(i, c)];
                     }
-                }
-                for j in (0..m).rev() {
-                    let lj = l.col_as_slice(j);
-                    y[j] = (y[j] - dot(&lj[j + 1..], &y[j + 1..])) / lj[j];
-                }
-                for (i, v) in y.iter().enumerate() {
-                    out[(i, 0)] = -v;
+                    for j in 0..m {
+                        let lj = l.col_as_slice(j);
+                        y[j] /= lj[j];
+                        let yj = y[j];
+                        for (v, a) in y[j + 1..].iter_mut().zip(&lj[j + 1..]) {
+                            *v -= yj * a;
+                        }
+                    }
+                    for j in (0..m).rev() {
+                        let lj = l.col_as_slice(j);
+                        y[j] = (y[j] - dot(&lj[j + 1..], &y[j + 1..])) / lj[j];
+                    }
+                    for (i, v) in y.iter().enumerate() {
+                        out[(i, c)] = -v;
+                    }
                 }
             }
             Inverse::Cholesky => {
@@ -276,13 +256,8 @@ impl QuuFactor {
                     xt.rb_mut().transpose_mut(),
                     Par::Seq,
                 );
-                out.copy_from(xt.rb().transpose());
-                for c in 0..r {
-                    let mut dst = out.rb_mut().col_mut(c);
-                    for i in 0..m {
-                        dst[i] = -dst[i];
-                    }
-                }
+                faer::zip!(out.rb_mut(), xt.rb().transpose())
+                    .for_each(|faer::unzip!(o, x)| *o = -*x);
             }
             Inverse::Eigen => {
                 let mut tmp = self.tmp.as_mut().submatrix_mut(0, 0, m, r);
