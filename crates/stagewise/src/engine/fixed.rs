@@ -277,7 +277,7 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     }
     symmetrize(&mut qxx);
     symmetrize(&mut quu);
-    if quu.iter().flatten().any(|v| !v.is_finite()) {
+    if !crate::model::all_finite_slice(quu.as_flattened()) {
         return Outcome::NonFinite;
     }
     // padded controls get a unit diagonal (their gains are zero, so the value update does

@@ -173,6 +173,11 @@ fn max_exponent(v: &[f64]) -> u64 {
     v.iter().map(|x| x.to_bits() & EXPONENT).max().unwrap_or(0)
 }
 
+/// Whether every entry of `v` is finite.
+pub(crate) fn all_finite_slice(v: &[f64]) -> bool {
+    max_exponent(v) != EXPONENT
+}
+
 /// Whether every entry of `m` is finite.
 pub(crate) fn all_finite(m: &Mat<f64>) -> bool {
     let e = (0..m.ncols())
@@ -187,7 +192,7 @@ fn non_finite_mat(m: &Mat<f64>, name: &'static str) -> Option<&'static str> {
 }
 
 fn non_finite_vec(v: &[f64], name: &'static str) -> Option<&'static str> {
-    (max_exponent(v) == EXPONENT).then_some(name)
+    (!all_finite_slice(v)).then_some(name)
 }
 
 /// Values of one stage and of the terminal cost: the zeroth-order part of the model contract.
