@@ -1,4 +1,5 @@
-//! Factorizing and inverting `Q_uu` without allocating.
+//! Small dense kernels of the sweep: products of tiny blocks, dot products, and factorizing
+//! and inverting `Q_uu` without allocating.
 //!
 //! The Cholesky factorization is written by hand: it works in place on a preallocated matrix,
 //! needs no scratch and reports failure as a value (faer's in-place variant needs a scratch
@@ -8,15 +9,16 @@
 
 use dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::{self_adjoint_evd, self_adjoint_evd_scratch, ComputeEigenvectors};
+use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::reborrow::{Reborrow, ReborrowMut};
-use faer::{Mat, MatMut, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 /// `a · b` with eight partial sums, which the compiler keeps in one SIMD register: a single
 /// running sum is a chain of dependent additions (m = 50: `quad_form` 1.5 us against 0.3 us).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     const L: usize = 8;
     let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
     let tail: f64 = ca
@@ -34,6 +36,78 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
+/// Multiply-adds up to which a product is done by plain loops rather than faer's kernels.
+pub(crate) const SMALL: usize = 512;
+
+/// `dst (+)= alpha a b`. Products of at most `SMALL` multiply-adds are done by plain loops:
+/// faer's dispatch costs about 50 ns a call, more than the arithmetic of the 4x4 and smaller
+/// blocks of small systems (nx <= 8); larger products go to faer's kernels. The loops run
+/// along contiguous columns: `a` column-major adds columns of `a` (`dst_j += a b_j`), `a` a
+/// transposed column-major matrix takes dot products of its columns (`f' w`).
+pub(crate) fn mm(
+    mut dst: MatMut<'_, f64>,
+    accum: Accum,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    alpha: f64,
+) {
+    let (m, k, n) = (a.nrows(), a.ncols(), b.ncols());
+    if m * k * n > SMALL {
+        matmul(dst, accum, a, b, alpha, Par::Seq);
+        return;
+    }
+    if accum == Accum::Replace {
+        dst.fill(0.0);
+    }
+    if a.row_stride() == 1 && dst.row_stride() == 1 {
+        for j in 0..n {
+            let dj = dst
+                .as_mut()
+                .col_mut(j)
+                .try_as_col_major_mut()
+                .unwrap()
+                .as_slice_mut();
+            for p in 0..k {
+                let ap = a.col(p).try_as_col_major().unwrap().as_slice();
+                let w = alpha * b[(p, j)];
+                for (d, x) in dj.iter_mut().zip(ap) {
+                    *d += w * x;
+                }
+            }
+        }
+    } else if a.col_stride() == 1 && b.row_stride() == 1 {
+        // a = g' with g column-major: dst_ij += alpha g_i . b_j
+        let g = a.transpose();
+        for j in 0..n {
+            let bj = b.col(j).try_as_col_major().unwrap().as_slice();
+            for i in 0..m {
+                let gi = g.col(i).try_as_col_major().unwrap().as_slice();
+                dst[(i, j)] += alpha * dot(gi, bj);
+            }
+        }
+    } else {
+        for j in 0..n {
+            mm_entries(dst.as_mut(), a, b, alpha, j);
+        }
+    }
+}
+
+/// Column `j` of `dst += alpha a b` entry by entry, for strided operands.
+fn mm_entries(
+    mut dst: MatMut<'_, f64>,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    alpha: f64,
+    j: usize,
+) {
+    for i in 0..a.nrows() {
+        let mut s = 0.0;
+        for p in 0..a.ncols() {
+            s += a[(i, p)] * b[(p, j)];
+        }
+        dst[(i, j)] += alpha * s;
+    }
+}
 /// Columns per block of the blocked Cholesky factorization.
 pub(crate) const CHOL_BLOCK: usize = 16;
 
@@ -312,6 +386,52 @@ mod tests {
         let b = faer::mat![[1.0, 2.0], [2.0, 1.0]];
         assert!(!f.cholesky(&b));
         assert!((f.eigen(b.as_ref(), false) + 1.0).abs() < 1e-14);
+    }
+
+    /// A test matrix from a hash, every entry nonzero.
+    fn hashed(r: usize, c: usize, seed: f64) -> Mat<f64> {
+        Mat::from_fn(r, c, |i, j| {
+            ((i * 7 + j * 13) as f64 * 0.37 + seed).sin() + 1.5
+        })
+    }
+
+    // Reference: faer's product. Every branch of `mm`'s small path (a column-major, a the
+    // transpose of a column-major matrix, strided operands), both accumulation modes, a
+    // non-unit alpha, and one product above the small-path limit.
+    #[test]
+    fn small_products_match_faer() {
+        let shapes = [
+            (4, 4, 1),
+            (1, 4, 4),
+            (4, 1, 1),
+            (12, 4, 1),
+            (4, 12, 1),
+            (8, 8, 8),
+            (3, 5, 2),
+        ];
+        for (m, k, n) in shapes {
+            let a = hashed(m, k, 0.1);
+            let at = hashed(k, m, 0.2); // used as at'
+            let b = hashed(k, n, 0.3);
+            let bt = hashed(n, k, 0.4); // used as bt' (row stride != 1)
+            let c0 = hashed(m, n, 0.5);
+            let cases: [(MatRef<'_, f64>, MatRef<'_, f64>); 4] = [
+                (a.as_ref(), b.as_ref()),
+                (at.transpose(), b.as_ref()),
+                (a.as_ref(), bt.transpose()),
+                (at.transpose(), bt.transpose()),
+            ];
+            for (lhs, rhs) in cases {
+                for accum in [Accum::Replace, Accum::Add] {
+                    let mut expect = c0.clone();
+                    matmul(expect.as_mut(), accum, lhs, rhs, -0.7, Par::Seq);
+                    let mut got = c0.clone();
+                    mm(got.as_mut(), accum, lhs, rhs, -0.7);
+                    let err = (&got - &expect).norm_max();
+                    assert!(err < 1e-13, "{m}x{k}x{n} {accum:?}: {err:e}");
+                }
+            }
+        }
     }
 
     /// A well-conditioned SPD test matrix `B B' / m + I` from a hash.

@@ -42,9 +42,8 @@ use crate::error::SolverError;
 use crate::model::{DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
 use crate::observer::Observer;
 use crate::Differentiable;
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatMut, MatRef, Par};
-use linalg::QuuFactor;
+use faer::{Accum, Mat, MatMut, MatRef};
+use linalg::{mm, QuuFactor};
 use options::{AlphaStart, Curvature, Options, Propagation, Regularization, StepSolver};
 use std::time::Instant;
 use trace::{ConvergedBy, IterationRecord, SolveResult, Status};
@@ -55,29 +54,6 @@ fn col(v: &[f64]) -> MatRef<'_, f64> {
 fn col_mut(v: &mut [f64]) -> MatMut<'_, f64> {
     let n = v.len();
     MatMut::from_column_major_slice_mut(v, n, 1)
-}
-/// `dst (+)= alpha a b`. Products of at most `SMALL` multiply-adds are done by a plain loop:
-/// faer's dispatch costs about 50 ns a call, more than the arithmetic of the 4x4 and smaller
-/// blocks of small systems (nx <= 8); larger products go to faer's kernels.
-fn mm(mut dst: MatMut<'_, f64>, accum: Accum, a: MatRef<'_, f64>, b: MatRef<'_, f64>, alpha: f64) {
-    const SMALL: usize = 512;
-    let (m, k, n) = (a.nrows(), a.ncols(), b.ncols());
-    if m * k * n > SMALL {
-        matmul(dst, accum, a, b, alpha, Par::Seq);
-        return;
-    }
-    for j in 0..n {
-        for i in 0..m {
-            let mut s = 0.0;
-            for p in 0..k {
-                s += a[(i, p)] * b[(p, j)];
-            }
-            dst[(i, j)] = match accum {
-                Accum::Replace => alpha * s,
-                Accum::Add => dst[(i, j)] + alpha * s,
-            };
-        }
-    }
 }
 /// `Err` naming the first non-finite derivative block of stage `stage`, if any.
 fn finite(what: Option<&'static str>, stage: usize, iteration: usize) -> Result<(), SolverError> {
@@ -126,10 +102,18 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 }
 
 /// `out = c + f' w`: `Q_x`, `Q_u` of the sweep (`w = v_{t+1}`), the costate and the gradient
-/// (`w = λ_{t+1}`).
+/// (`w = λ_{t+1}`). Small `f` by one dot product per column (the small path of [`mm`]),
+/// large by faer's matrix-vector product, which runs several columns at once (n = 100: 2.6
+/// against 4.6 us per stage for column dots).
 fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
-    out.copy_from_slice(c);
-    mm(col_mut(out), Accum::Add, f.transpose(), col(w), 1.0);
+    if f.nrows() * f.ncols() <= linalg::SMALL {
+        for (j, (o, c)) in out.iter_mut().zip(c).enumerate() {
+            *o = c + linalg::dot(f.col_as_slice(j), w);
+        }
+    } else {
+        out.copy_from_slice(c);
+        mm(col_mut(out), Accum::Add, f.transpose(), col(w), 1.0);
+    }
 }
 
 /// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
