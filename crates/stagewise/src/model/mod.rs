@@ -72,17 +72,29 @@ impl StageDerivatives {
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        self.fx.as_mut().fill(0.0);
-        self.fu.as_mut().fill(0.0);
+        zero(&mut self.fx);
+        zero(&mut self.fu);
         self.cx.fill(0.0);
         self.cu.fill(0.0);
-        self.cxx.as_mut().fill(0.0);
-        self.cux.as_mut().fill(0.0);
-        self.cuu.as_mut().fill(0.0);
+        zero(&mut self.cxx);
+        zero(&mut self.cux);
+        zero(&mut self.cuu);
     }
 
-    /// The name and the first non-finite block, if any.
+    /// The name and the first non-finite block, if any. One pass over all blocks, and the
+    /// block is looked for only when the pass found something: on small systems the seven
+    /// separate checks with a branch after each cost as much as the model's derivatives.
     pub fn first_non_finite(&self) -> Option<&'static str> {
+        let any = mat_bits(&self.fx)
+            | mat_bits(&self.fu)
+            | slice_bits(&self.cx)
+            | slice_bits(&self.cu)
+            | mat_bits(&self.cxx)
+            | mat_bits(&self.cux)
+            | mat_bits(&self.cuu);
+        if any & SIGN == 0 {
+            return None;
+        }
         non_finite_mat(&self.fx, "f_x")
             .or_else(|| non_finite_mat(&self.fu, "f_u"))
             .or_else(|| non_finite_vec(&self.cx, "c_x"))
@@ -90,6 +102,14 @@ impl StageDerivatives {
             .or_else(|| non_finite_mat(&self.cxx, "c_xx"))
             .or_else(|| non_finite_mat(&self.cux, "c_ux"))
             .or_else(|| non_finite_mat(&self.cuu, "c_uu"))
+    }
+}
+
+/// Sets every entry of `m` to zero, column by column (faer's `fill` costs more per column
+/// on the 4x4 and smaller blocks of small systems).
+fn zero(m: &mut Mat<f64>) {
+    for j in 0..m.ncols() {
+        m.col_as_slice_mut(j).fill(0.0);
     }
 }
 
@@ -166,25 +186,33 @@ impl TerminalDerivatives {
 /// The exponent bits of an IEEE double: all ones exactly for ±inf and NaN.
 const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
 
-/// The largest exponent field in `v` (`EXPONENT` iff some entry is not finite). A max over
-/// integers, which the compiler vectorizes; a short-circuiting `any(!is_finite)` is a branch
-/// per entry and cost more than the derivatives of small models.
-fn max_exponent(v: &[f64]) -> u64 {
-    v.iter().map(|x| x.to_bits() & EXPONENT).max().unwrap_or(0)
+/// The sign bit of an IEEE double.
+const SIGN: u64 = 1 << 63;
+
+/// An OR over the entries of `v` whose sign bit is set iff some entry is not finite: for each
+/// entry the exponent field plus one unit carries into the sign bit only when the field is
+/// all ones. Integer masks and additions only (no floating-point arithmetic, which subnormal
+/// entries would slow down), and no branch until all blocks are done. Measured per stage
+/// against a max over the exponent fields with a check after each block: 48 -> 29 ns at
+/// 4x1, 214 -> 145 ns at 12x4, 5.4 -> 4.6 us at 100x50 (a hand four-lane version was slower).
+fn slice_bits(v: &[f64]) -> u64 {
+    v.iter()
+        .fold(0, |acc, x| acc | ((x.to_bits() & EXPONENT) + (1 << 52)))
+}
+
+/// [`slice_bits`] over every column of `m`.
+fn mat_bits(m: &Mat<f64>) -> u64 {
+    (0..m.ncols()).fold(0, |acc, j| acc | slice_bits(m.col_as_slice(j)))
 }
 
 /// Whether every entry of `v` is finite.
 pub(crate) fn all_finite_slice(v: &[f64]) -> bool {
-    max_exponent(v) != EXPONENT
+    slice_bits(v) & SIGN == 0
 }
 
 /// Whether every entry of `m` is finite.
 pub(crate) fn all_finite(m: &Mat<f64>) -> bool {
-    let e = (0..m.ncols())
-        .map(|j| max_exponent(m.col_as_slice(j)))
-        .max()
-        .unwrap_or(0);
-    e != EXPONENT
+    mat_bits(m) & SIGN == 0
 }
 
 fn non_finite_mat(m: &Mat<f64>, name: &'static str) -> Option<&'static str> {
