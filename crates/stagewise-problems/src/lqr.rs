@@ -108,8 +108,12 @@ impl Differentiable for Lqr {
         out: &mut StageDerivatives,
         _ws: &mut (),
     ) {
-        out.fx.copy_from(&self.a);
-        out.fu.copy_from(&self.b);
+        // column by column: faer's `copy_from` costs more than the copy of a 4x4 block
+        for (dst, src) in [(&mut out.fx, &self.a), (&mut out.fu, &self.b)] {
+            for j in 0..src.ncols() {
+                dst.col_as_slice_mut(j).copy_from_slice(src.col_as_slice(j));
+            }
+        }
         for (i, xi) in x.iter().enumerate() {
             out.cx[i] = *xi;
             out.cxx[(i, i)] = 1.0;
