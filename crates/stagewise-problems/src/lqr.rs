@@ -108,8 +108,13 @@ impl Differentiable for Lqr {
         out: &mut StageDerivatives,
         _ws: &mut (),
     ) {
-        // column by column: faer's `copy_from` costs more than the copy of a 4x4 block
+        // small blocks column by column: faer's `copy_from` costs more than the copy of a
+        // 4x4 block (20 against 13 ns for A and B), but is the faster at nx = 100
         for (dst, src) in [(&mut out.fx, &self.a), (&mut out.fu, &self.b)] {
+            if src.nrows() > 16 {
+                dst.copy_from(src);
+                continue;
+            }
             for j in 0..src.ncols() {
                 dst.col_as_slice_mut(j).copy_from_slice(src.col_as_slice(j));
             }

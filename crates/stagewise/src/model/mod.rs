@@ -72,13 +72,13 @@ impl StageDerivatives {
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        zero(&mut self.fx);
-        zero(&mut self.fu);
+        self.fx.as_mut().fill(0.0);
+        self.fu.as_mut().fill(0.0);
         self.cx.fill(0.0);
         self.cu.fill(0.0);
-        zero(&mut self.cxx);
-        zero(&mut self.cux);
-        zero(&mut self.cuu);
+        self.cxx.as_mut().fill(0.0);
+        self.cux.as_mut().fill(0.0);
+        self.cuu.as_mut().fill(0.0);
     }
 
     /// The name and the first non-finite block, if any. One pass over all blocks, and the
@@ -102,14 +102,6 @@ impl StageDerivatives {
             .or_else(|| non_finite_mat(&self.cxx, "c_xx"))
             .or_else(|| non_finite_mat(&self.cux, "c_ux"))
             .or_else(|| non_finite_mat(&self.cuu, "c_uu"))
-    }
-}
-
-/// Sets every entry of `m` to zero, column by column (faer's `fill` costs more per column
-/// on the 4x4 and smaller blocks of small systems).
-fn zero(m: &mut Mat<f64>) {
-    for j in 0..m.ncols() {
-        m.col_as_slice_mut(j).fill(0.0);
     }
 }
 
