@@ -169,12 +169,36 @@ fn bench_quick_suite_runs_end_to_end() {
     let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
     let finite_pos = |x: &serde_json::Value| x.as_f64().is_some_and(|t| t.is_finite() && t > 0.0);
     assert!(finite_pos(&v["peak"]["gflops"]));
+    // the peak is the largest of its measurements (one before each LQR size, one after)
+    let peaks: Vec<f64> = v["peak"]["measurements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g.as_f64().unwrap())
+        .collect();
+    assert_eq!(peaks.len(), 3);
+    assert_eq!(
+        v["peak"]["gflops"].as_f64(),
+        peaks.iter().copied().reduce(f64::max)
+    );
     let phases = v["phases"].as_array().unwrap();
     assert_eq!(phases.len(), 2);
     for p in phases {
-        for phase in ["derivatives", "backward", "forward"] {
+        for phase in ["derivatives", "backward", "forward", "iteration"] {
             assert!(finite_pos(&p[phase]["median"]), "{phase}: {p}");
         }
+        // the whole iteration is timed as the sum of its phases in each run
+        let fastest: f64 = ["derivatives", "backward", "forward"]
+            .iter()
+            .map(|q| p[q]["min"].as_f64().unwrap())
+            .sum();
+        assert!(p["iteration"]["min"].as_f64().unwrap() >= fastest, "{p}");
+        let croc = p["crocoddyl_backward"].as_f64().unwrap();
+        let it = p["iteration"]["median"].as_f64().unwrap();
+        assert_eq!(
+            p["iteration_speedup_vs_crocoddyl"].as_f64(),
+            Some(croc / it)
+        );
         assert!(finite_pos(&p["backward_gflops"]));
         assert_eq!(p["converged_in_one_iteration"], true, "{p}");
         // the quick sizes (4x1, 12x4) run in the fixed-size kernels: the general stage is

@@ -5,6 +5,15 @@
 //!
 //! Suites: `quick` (what the tests run: small sizes, few repetitions), `full` (default).
 //!
+//! The peak is measured before each LQR size and once after them, and the largest
+//! measurement is the one the fractions are taken against: on a shared machine a single
+//! measurement taken during a busy moment read as low as 48 GFLOP/s against 66 in the next
+//! run, and made the same backward pass look like 86% of peak instead of 65%.
+//!
+//! The LQR rows give the backward pass against Crocoddyl's backward pass (the issue's figures
+//! are backward-only), and also the whole iteration (derivatives, backward and forward pass,
+//! timed together in each run) against the same figure: the stricter comparison.
+//!
 //! Each LQR size is also timed "in cache": the same sweep over T = 2 stages, whose data
 //! (derivatives, value functions, gains: about 1 MB at 100x50) stays in the core's L2. At
 //! T = 100 every stage's derivatives (260 KB at 100x50) come from L3 or memory instead; the
@@ -62,10 +71,15 @@ pub fn backward_flops(n: usize, m: usize, horizon: usize) -> f64 {
     stage * horizon as f64
 }
 
+/// The dgemm peak: the largest of several measurements spread through the run (before each
+/// LQR size and after them), so that a measurement taken while the shared machine was busy
+/// does not inflate the fractions of peak.
 #[derive(Serialize)]
 struct Peak {
     size: usize,
     gflops: f64,
+    /// each measurement (the median of its repetitions), GFLOP/s, in run order
+    measurements: Vec<f64>,
 }
 
 #[derive(Serialize)]
@@ -81,14 +95,22 @@ struct PhaseCase {
     /// `general_backward / backward`: what the fixed-size kernels gain, same run
     kernel_speedup: Option<f64>,
     forward: Timing,
+    /// the whole iteration: derivatives, backward and forward pass of the same run, summed
+    iteration: Timing,
     backward_gflops: f64,
     fraction_of_peak: f64,
     /// the backward pass per stage over T = 2 stages (the data stays in cache), seconds
     in_cache_backward_per_stage: f64,
+    in_cache_gflops: f64,
     /// its GFLOP/s as a fraction of the peak
     in_cache_fraction_of_peak: f64,
+    /// Crocoddyl's backward pass (the issue's figures)
     crocoddyl_backward: Option<f64>,
+    /// Crocoddyl's backward pass over ours
     speedup_vs_crocoddyl: Option<f64>,
+    /// Crocoddyl's backward pass over our whole iteration (the stricter comparison: theirs
+    /// leaves out the derivatives and the forward pass)
+    iteration_speedup_vs_crocoddyl: Option<f64>,
     converged_in_one_iteration: Option<bool>,
 }
 
@@ -131,7 +153,8 @@ struct Report {
     threads: Vec<ThreadsCase>,
 }
 
-fn peak(size: usize, reps: usize) -> Peak {
+/// One peak measurement: the median GFLOP/s of `reps` products of size `size`.
+fn peak(size: usize, reps: usize) -> f64 {
     use faer::{linalg::matmul::matmul, Accum, Mat, Par};
     let a = Mat::<f64>::from_fn(size, size, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0);
     let b = a.clone();
@@ -150,10 +173,7 @@ fn peak(size: usize, reps: usize) -> Peak {
         samples.push(t.elapsed().as_secs_f64());
     }
     let s = timing(samples);
-    Peak {
-        size,
-        gflops: 2.0 * (size as f64).powi(3) / s.median / 1e9,
-    }
+    2.0 * (size as f64).powi(3) / s.median / 1e9
 }
 
 fn serial(method: Method) -> Options {
@@ -174,24 +194,27 @@ struct Phases {
 }
 
 impl Visitor for Phases {
-    type Output = Result<(Timing, Timing, Timing, Option<bool>), CliError>;
+    /// derivatives, backward pass, forward pass, the three together
+    type Output = Result<(Timing, Timing, Timing, Timing), CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let mut o = serial(Method::Ilqr);
         o.fixed_size_kernels = self.fixed_size_kernels;
         let mut s = from_zero(p, o)?;
-        let (mut d, mut b, mut f) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut d, mut b, mut f, mut it) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..self.reps {
             let t = Instant::now();
             s.compute_derivatives()?;
-            d.push(t.elapsed().as_secs_f64());
-            let t = Instant::now();
+            let t1 = Instant::now();
             s.backward_pass()?;
-            b.push(t.elapsed().as_secs_f64());
-            let t = Instant::now();
+            let t2 = Instant::now();
             s.try_step(1.0);
-            f.push(t.elapsed().as_secs_f64());
+            let t3 = Instant::now();
+            d.push((t1 - t).as_secs_f64());
+            b.push((t2 - t1).as_secs_f64());
+            f.push((t3 - t2).as_secs_f64());
+            it.push((t3 - t).as_secs_f64());
         }
-        Ok((timing(d), timing(b), timing(f), None))
+        Ok((timing(d), timing(b), timing(f), timing(it)))
     }
 }
 
@@ -355,7 +378,8 @@ pub fn run(
     if threads == Some(0) {
         return Err(CliError::Usage("--threads must be at least 1".into()));
     }
-    let pk = if quick { peak(256, 3) } else { peak(1024, 7) };
+    let (peak_size, peak_reps) = if quick { (256, 3) } else { (1024, 7) };
+    let mut peaks = Vec::new();
     let crocoddyl = [
         (4, 1, 33e-6),
         (12, 4, 200e-6),
@@ -365,6 +389,7 @@ pub fn run(
     let sizes: &[(usize, usize, f64)] = if quick { &crocoddyl[..2] } else { &crocoddyl };
     let mut phases = Vec::new();
     for &(nx, nu, croc) in sizes {
+        peaks.push(peak(peak_size, peak_reps));
         let b = build(
             "lqr",
             &[
@@ -380,7 +405,7 @@ pub fn run(
         } else {
             20
         };
-        let (d, bw, f, _) = b.visit(Phases {
+        let (d, bw, f, it) = b.visit(Phases {
             reps,
             fixed_size_kernels: true,
         })?;
@@ -417,14 +442,27 @@ pub fn run(
             general_backward: general,
             kernel_speedup: general.map(|g| g.median / bw.median),
             forward: f,
+            iteration: it,
             backward_gflops: gflops,
-            fraction_of_peak: gflops / pk.gflops,
+            fraction_of_peak: f64::NAN,
             in_cache_backward_per_stage: hot.median / 2.0,
-            in_cache_fraction_of_peak: hot_gflops / pk.gflops,
+            in_cache_gflops: hot_gflops,
+            in_cache_fraction_of_peak: f64::NAN,
             crocoddyl_backward: Some(croc),
             speedup_vs_crocoddyl: Some(croc / bw.median),
+            iteration_speedup_vs_crocoddyl: Some(croc / it.median),
             converged_in_one_iteration: Some(one),
         });
+    }
+    peaks.push(peak(peak_size, peak_reps));
+    let pk = Peak {
+        size: peak_size,
+        gflops: peaks.iter().copied().fold(0.0, f64::max),
+        measurements: peaks,
+    };
+    for p in &mut phases {
+        p.fraction_of_peak = p.backward_gflops / pk.gflops;
+        p.in_cache_fraction_of_peak = p.in_cache_gflops / pk.gflops;
     }
     let mut solves = Vec::new();
     let solve_cases: Vec<(&str, Overrides, Option<f64>)> = if quick {
@@ -533,16 +571,26 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     )?;
     writeln!(
         out,
-        "dgemm peak (faer, {}x{}): {:.1} GFLOP/s",
-        r.peak.size, r.peak.size, r.peak.gflops
+        "dgemm peak (faer, {}x{}): {:.1} GFLOP/s, the largest of {} measurements through the run ({})",
+        r.peak.size,
+        r.peak.size,
+        r.peak.gflops,
+        r.peak.measurements.len(),
+        r.peak
+            .measurements
+            .iter()
+            .map(|g| format!("{g:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     )?;
     writeln!(
         out,
-        "\nLQR, one iteration at u = 0 (median over runs [min, max]):"
+        "\nLQR, one iteration at u = 0 (median over runs [min, max]; speedup: Crocoddyl's backward pass \
+         over our backward pass, then over our whole iteration):"
     )?;
     writeln!(
         out,
-        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>23} {:>11} {:>9} {:>6}",
+        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>23} {:>11} {:>9} {:>12} {:>9} {:>6}",
         "case",
         "derivatives",
         "backward [min, max]",
@@ -553,12 +601,14 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
         "in cache (peak)",
         "Crocoddyl",
         "speedup",
+        "iteration",
+        "speedup",
         "1-step"
     )?;
     for p in &r.phases {
         writeln!(
             out,
-            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>23} {:>11} {:>8.2}x {:>6}",
+            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>23} {:>11} {:>8.2}x {:>12} {:>8.2}x {:>6}",
             p.case,
             us(p.derivatives.median),
             format!(
@@ -581,6 +631,8 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
             ),
             p.crocoddyl_backward.map_or("-".into(), us),
             p.speedup_vs_crocoddyl.unwrap_or(f64::NAN),
+            us(p.iteration.median),
+            p.iteration_speedup_vs_crocoddyl.unwrap_or(f64::NAN),
             p.converged_in_one_iteration
                 .map_or("-", |b| if b { "yes" } else { "NO" }),
         )?;
