@@ -177,10 +177,9 @@ fn bench_quick_suite_runs_end_to_end() {
         .map(|g| g.as_f64().unwrap())
         .collect();
     assert_eq!(peaks.len(), 3);
-    assert_eq!(
-        v["peak"]["gflops"].as_f64(),
-        peaks.iter().copied().reduce(f64::max)
-    );
+    // (JSON numbers read back to within an ulp or two)
+    let largest = peaks.iter().copied().fold(0.0, f64::max);
+    assert!((v["peak"]["gflops"].as_f64().unwrap() / largest - 1.0).abs() < 1e-12);
     let phases = v["phases"].as_array().unwrap();
     assert_eq!(phases.len(), 2);
     for p in phases {
@@ -192,13 +191,14 @@ fn bench_quick_suite_runs_end_to_end() {
             .iter()
             .map(|q| p[q]["min"].as_f64().unwrap())
             .sum();
-        assert!(p["iteration"]["min"].as_f64().unwrap() >= fastest, "{p}");
+        assert!(
+            p["iteration"]["min"].as_f64().unwrap() >= fastest * (1.0 - 1e-12),
+            "{p}"
+        );
         let croc = p["crocoddyl_backward"].as_f64().unwrap();
         let it = p["iteration"]["median"].as_f64().unwrap();
-        assert_eq!(
-            p["iteration_speedup_vs_crocoddyl"].as_f64(),
-            Some(croc / it)
-        );
+        let speedup = p["iteration_speedup_vs_crocoddyl"].as_f64().unwrap();
+        assert!((speedup / (croc / it) - 1.0).abs() < 1e-12, "{p}");
         assert!(finite_pos(&p["backward_gflops"]));
         assert_eq!(p["converged_in_one_iteration"], true, "{p}");
         // the quick sizes (4x1, 12x4) run in the fixed-size kernels: the general stage is
