@@ -102,7 +102,7 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 }
 
 /// `out = c + f' w`: `Q_x`, `Q_u` of the sweep (`w = v_{t+1}`), the costate and the gradient
-/// (`w = λ_{t+1}`). Small `f` by one dot product per column (the small path of [`mm`]),
+/// (`w = λ_{t+1}`). Small `f` by one dot product per column,
 /// large by faer's matrix-vector product, which runs several columns at once (n = 100: 2.6
 /// against 4.6 us per stage for column dots).
 fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
@@ -114,6 +114,24 @@ fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
         out.copy_from_slice(c);
         mm(col_mut(out), Accum::Add, f.transpose(), col(w), 1.0);
     }
+}
+
+/// One step of the costate recursion `λ_t = c_x + f_x' λ_{t+1}` and of the gradient
+/// `∂J/∂u_t = c_u + f_u' λ_{t+1}` (in `du`); returns `gmax` updated with the gradient's
+/// largest |entry|. Stage `t`'s costate is written, `λ_{t+1}` must be there.
+fn costate_step(
+    costate: &mut [f64],
+    du: &mut [f64],
+    d: &StageDerivatives,
+    t: usize,
+    nx: usize,
+    gmax: f64,
+) -> f64 {
+    let (lo, hi) = costate.split_at_mut((t + 1) * nx);
+    let lam_next = &hi[..nx];
+    first_order(&mut lo[t * nx..], &d.cx, &d.fx, lam_next);
+    first_order(du, &d.cu, &d.fu, lam_next);
+    du.iter().fold(gmax, |a, g| a.max(g.abs()))
 }
 
 /// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
@@ -445,7 +463,29 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let (nx, nu) = (self.nx, self.nu);
         let model = self.problem.model();
         let it = self.iteration;
-        {
+        let t_end = self.horizon;
+        self.term.clear();
+        model.terminal_derivatives(&self.xs[t_end * nx..], &mut self.term, &mut self.ws);
+        self.costate[t_end * nx..].copy_from_slice(&self.term.x);
+        let mut gmax = 0.0f64;
+        if self.stages.is_serial() {
+            // one pass from the last stage back: the costate step runs while the stage's
+            // derivatives are still in cache (a second pass over them cost 35-40% of the
+            // derivatives of the 4x1 LQR at T = 10^4 and 10^5)
+            for t in (0..t_end).rev() {
+                let d = &mut self.derivs[t];
+                d.clear();
+                model.derivatives(
+                    t,
+                    &self.xs[t * nx..(t + 1) * nx],
+                    &self.us[t * nu..(t + 1) * nu],
+                    d,
+                    &mut self.ws,
+                );
+                self.non_finite[t] = d.first_non_finite();
+                gmax = costate_step(&mut self.costate, &mut self.du, d, t, nx, gmax);
+            }
+        } else {
             let (xs, us) = (&self.xs, &self.us);
             self.stages
                 .for_each(&mut self.derivs, &mut self.non_finite, |t, d, ws| {
@@ -459,24 +499,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     );
                     d.first_non_finite()
                 });
+            for t in (0..t_end).rev() {
+                gmax = costate_step(
+                    &mut self.costate,
+                    &mut self.du,
+                    &self.derivs[t],
+                    t,
+                    nx,
+                    gmax,
+                );
+            }
         }
+        // the stages' errors first (in stage order, whatever the evaluation order), then the
+        // terminal one
         first_bad_stage(&self.non_finite, it)?;
-        self.term.clear();
-        model.terminal_derivatives(&self.xs[self.horizon * nx..], &mut self.term, &mut self.ws);
-        finite(self.term.first_non_finite(), self.horizon, it)?;
-        // costate and gradient
-        let t_end = self.horizon;
-        self.costate[t_end * nx..].copy_from_slice(&self.term.x);
-        let mut gmax = 0.0f64;
-        for t in (0..t_end).rev() {
-            let (lo, hi) = self.costate.split_at_mut((t + 1) * nx);
-            let lam_next = &hi[..nx];
-            let lam = &mut lo[t * nx..];
-            let d = &self.derivs[t];
-            first_order(lam, &d.cx, &d.fx, lam_next);
-            first_order(&mut self.du, &d.cu, &d.fu, lam_next);
-            gmax = self.du.iter().fold(gmax, |a, g| a.max(g.abs()));
-        }
+        finite(self.term.first_non_finite(), t_end, it)?;
         self.gradient_norm = gmax;
         // contractions known before the sweep
         if matches!(

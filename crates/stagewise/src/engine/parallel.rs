@@ -56,6 +56,11 @@ impl<W: Send> Stages<W> {
         })
     }
 
+    /// Whether the stages run on the calling thread alone.
+    pub(crate) fn is_serial(&self) -> bool {
+        self.pool.is_none()
+    }
+
     /// Runs `results[t] = f(t, &mut out[t], workspace)` for every stage t (`results` as long
     /// as `out`): a per-stage check (finiteness) runs while the stage's data is still in cache.
     pub(crate) fn for_each<T: Send, R: Send>(
