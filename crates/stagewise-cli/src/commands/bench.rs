@@ -10,6 +10,12 @@
 //! measurement taken during a busy moment read as low as 48 GFLOP/s against 66 in the next
 //! run, and made the same backward pass look like 86% of peak instead of 65%.
 //!
+//! The scaling cases start from u = 0, as the suite defines, except where that rollout is not
+//! finite: the benchmark LQR's A has |eigenvalues| > 1 and its cost overflows at T = 100000.
+//! There the iteration starts from a stabilizing feedback rollout ([`feedback_start`]; the
+//! time per iteration of a linear-quadratic problem does not depend on the iterate), and the
+//! output says so.
+//!
 //! The LQR rows give the backward pass against Crocoddyl's backward pass (the figures
 //! are backward-only), and also the whole iteration (derivatives, backward and forward pass,
 //! timed together in each run) against the same figure: the stricter comparison.
@@ -132,6 +138,8 @@ struct ScalingCase {
     riccati_per_iteration: Option<f64>,
     riccati_per_stage: Option<f64>,
     kkt_step: Option<f64>,
+    /// where the timed iteration started (`None`: not measurable)
+    start: Option<Start>,
 }
 
 #[derive(Serialize)]
@@ -280,16 +288,67 @@ impl Visitor for SolveTime {
     }
 }
 
+/// Horizon of the sweep whose first-stage gain makes the stabilizing start of [`feedback_start`].
+const GAIN_HORIZON: usize = 200;
+
+/// Controls `u_t = K x_t` along their own rollout, with `K` the first gain of one iLQR
+/// sweep over [`GAIN_HORIZON`] stages from u = 0 (for a linear-quadratic problem, the
+/// Riccati gain of that horizon, which stabilizes the closed loop). `None` if that rollout is
+/// not finite either.
+fn feedback_start<M: Differentiable + Clone>(p: &Problem<M>) -> Result<Option<Vec<f64>>, CliError> {
+    let short = Problem::new(p.model().clone(), p.x0().to_vec(), GAIN_HORIZON)?;
+    let mut s = from_zero(&short, serial(Method::Ilqr))?;
+    s.compute_derivatives()?;
+    if s.backward_pass()?.is_some() {
+        return Ok(None);
+    }
+    let k = s.feedback(0);
+    let (nx, nu, model) = (p.nx(), p.nu(), p.model());
+    let mut ws = model.workspace();
+    let (mut x, mut next) = (p.x0().to_vec(), vec![0.0; nx]);
+    let mut us = vec![0.0; p.horizon() * nu];
+    for t in 0..p.horizon() {
+        let u = &mut us[t * nu..(t + 1) * nu];
+        for (i, ui) in u.iter_mut().enumerate() {
+            *ui = (0..nx).map(|j| k[(i, j)] * x[j]).sum();
+        }
+        let c = model.step(t, &x, u, &mut next, &mut ws);
+        if !c.is_finite() || next.iter().any(|v| !v.is_finite()) {
+            return Ok(None);
+        }
+        std::mem::swap(&mut x, &mut next);
+    }
+    Ok(Some(us))
+}
+
+/// Where a scaling case starts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+enum Start {
+    /// u = 0, as the suite defines
+    Zero,
+    /// `u_t = K x_t` ([`feedback_start`]): the rollout of u = 0 overflows
+    Feedback,
+}
+
 struct Scaling {
     kkt: bool,
 }
 impl Visitor for Scaling {
-    type Output = Result<Option<(f64, Option<f64>)>, CliError>;
+    type Output = Result<Option<(f64, Option<f64>, Start)>, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         // the benchmark LQR's A is not stable (|eig| > 1): at T = 100000 the rollout of u = 0
-        // overflows; such a case is reported as not measurable, not as an error
-        let Ok(mut s) = from_zero(p, serial(Method::Ilqr)) else {
-            return Ok(None);
+        // overflows. The time per iteration of a linear-quadratic problem does not depend on
+        // the iterate, so such a case starts from a stabilizing feedback rollout instead, and
+        // says so; if that fails too, the case is reported as not measurable, not as an error
+        let (mut s, start) = match from_zero(p, serial(Method::Ilqr)) {
+            Ok(s) => (s, Start::Zero),
+            Err(_) => {
+                let Some(us) = feedback_start(p)? else {
+                    return Ok(None);
+                };
+                (Solver::new(p, serial(Method::Ilqr), &us)?, Start::Feedback)
+            }
         };
         let mut samples = Vec::new();
         for _ in 0..3 {
@@ -317,7 +376,7 @@ impl Visitor for Scaling {
         } else {
             None
         };
-        Ok(Some((riccati, kkt)))
+        Ok(Some((riccati, kkt, start)))
     }
 }
 
@@ -510,6 +569,7 @@ pub fn run(
                 riccati_per_iteration: m.map(|x| x.0),
                 riccati_per_stage: m.map(|x| x.0 / h as f64),
                 kkt_step: m.and_then(|x| x.1),
+                start: m.map(|x| x.2),
             });
         }
     }
@@ -666,14 +726,17 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
         let (Some(it), Some(st)) = (s.riccati_per_iteration, s.riccati_per_stage) else {
             writeln!(
                 out,
-                "  {:<10} T={:<7} not measurable: the rollout of u = 0 overflows",
+                "  {:<10} T={:<7} not measurable: the rollouts of u = 0 and of the feedback start overflow",
                 s.case, s.horizon
             )?;
             continue;
         };
-        let kkt = s.kkt_step.map_or(String::new(), |k| {
+        let mut kkt = s.kkt_step.map_or(String::new(), |k| {
             format!("KKT step {} ({:.1}x the Riccati iteration)", us(k), k / it)
         });
+        if s.start == Some(Start::Feedback) {
+            kkt.push_str("(from u_t = K x_t: the rollout of u = 0 overflows)");
+        }
         writeln!(
             out,
             "  {:<10} T={:<7} {:>11}/iteration  {:>9}/stage  {kkt}",
@@ -696,4 +759,49 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use stagewise::Model;
+    use stagewise_problems::lqr::Lqr;
+
+    /// The states and the total cost of `p`'s rollout of `us`, by the model's own step.
+    fn rollout(p: &Problem<Lqr>, us: &[f64]) -> (Vec<Vec<f64>>, f64) {
+        let (m, nu) = (p.model(), p.nu());
+        let mut xs = vec![p.x0().to_vec()];
+        let mut cost = 0.0;
+        for t in 0..p.horizon() {
+            let mut next = vec![0.0; p.nx()];
+            cost += m.step(t, &xs[t], &us[t * nu..(t + 1) * nu], &mut next, &mut ());
+            xs.push(next);
+        }
+        let terminal = m.terminal_cost(&xs[p.horizon()], &mut ());
+        (xs, cost + terminal)
+    }
+
+    // Reference: the model's rollout. At T = 10^5 the cost of the benchmark LQR's rollout of
+    // u = 0 overflows (|eig(A)| > 1), the feedback start's states decay: it stabilizes the
+    // closed loop.
+    #[test]
+    fn feedback_start_stabilizes_the_lqr_where_u_zero_overflows() {
+        let p = Problem::new(Lqr::new(4, 1), vec![1.0; 4], 100_000).unwrap();
+        let (_, free) = rollout(&p, &vec![0.0; p.horizon()]);
+        assert!(!free.is_finite());
+        assert!(from_zero(&p, serial(Method::Ilqr)).is_err());
+        let us = feedback_start(&p).unwrap().expect("a stabilizing start");
+        let (xs, cost) = rollout(&p, &us);
+        assert!(cost.is_finite());
+        let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(xs.iter().all(|x| x.iter().all(|v| v.is_finite())));
+        // |x_t| at t = 0, 10^3, 10^4, 10^5: 2, 0.041, 0.031, 0.0024 (one mode is weakly
+        // controlled, so the decay is slow, but it decays)
+        let at: Vec<f64> = [0, 1000, 10_000, 100_000]
+            .iter()
+            .map(|&t| norm(&xs[t]))
+            .collect();
+        assert!(at.windows(2).all(|w| w[1] < w[0]), "{at:?}");
+        assert!(at[3] < 0.01 * at[0], "{at:?}");
+    }
 }
