@@ -272,6 +272,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
         let max_iter = options.stopping.max_iterations;
+        let gauss_newton_only = options.curvature == Curvature::GaussNewton;
         Ok(Self {
             problem,
             opts: options,
@@ -295,9 +296,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             derivs: (0..horizon)
                 .map(|_| StageDerivatives::zeros(nx, nu))
                 .collect(),
-            hess: (0..horizon)
-                .map(|_| DynamicsHessian::zeros(nx, nu))
-                .collect(),
+            // w·f_zz enters only the curvatures other than Gauss-Newton (iLQR never reads it:
+            // at nx = 4 its three blocks are a sixth of the solver's memory per stage)
+            hess: if gauss_newton_only {
+                Vec::new()
+            } else {
+                (0..horizon)
+                    .map(|_| DynamicsHessian::zeros(nx, nu))
+                    .collect()
+            },
             term: TerminalDerivatives::zeros(nx),
             costate: vec![0.0; (horizon + 1) * nx],
             multipliers: vec![0.0; (horizon + 1) * nx],
