@@ -297,7 +297,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 .map(|_| StageDerivatives::zeros(nx, nu))
                 .collect(),
             // w·f_zz enters only the curvatures other than Gauss-Newton (iLQR never reads it:
-            // at nx = 4 its three blocks are a sixth of the solver's memory per stage)
+            // at nx = 4 its three blocks were a quarter of the solver's memory per stage)
             hess: if gauss_newton_only {
                 Vec::new()
             } else {
