@@ -102,9 +102,9 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 }
 
 /// `out = c + f' w`: `Q_x`, `Q_u` of the sweep (`w = v_{t+1}`), the costate and the gradient
-/// (`w = λ_{t+1}`). Small `f` by one dot product per column,
-/// large by faer's matrix-vector product, which runs several columns at once (n = 100: 2.6
-/// against 4.6 us per stage for column dots).
+/// (`w = λ_{t+1}`). Small `f` by one dot product per column, large by faer's matrix-vector
+/// product, which runs several columns at once (n = 100: 2.6 against 4.6 us per stage for
+/// column dots).
 fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
     if f.nrows() * f.ncols() <= linalg::SMALL {
         for (j, (o, c)) in out.iter_mut().zip(c).enumerate() {
