@@ -476,21 +476,38 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.costate[t_end * nx..].copy_from_slice(&self.term.x);
         let mut gmax = 0.0f64;
         if self.stages.is_serial() {
-            // one pass from the last stage back: the costate step runs while the stage's
-            // derivatives are still in cache (a second pass over them cost 35-40% of the
-            // derivatives of the 4x1 LQR at T = 10^4 and 10^5)
-            for t in (0..t_end).rev() {
-                let d = &mut self.derivs[t];
-                d.clear();
-                model.derivatives(
-                    t,
-                    &self.xs[t * nx..(t + 1) * nx],
-                    &self.us[t * nu..(t + 1) * nu],
-                    d,
-                    &mut self.ws,
-                );
-                self.non_finite[t] = d.first_non_finite();
-                gmax = costate_step(&mut self.costate, &mut self.du, d, t, nx, gmax);
+            // blocks of stages from the last block back, each evaluated in stage order and
+            // then swept by the costate step while its derivatives are still in cache (a
+            // separate pass over all stages cost 35-40% of the derivatives of the 4x1 LQR at
+            // T = 10^4); a block holds about 256 KB of derivatives
+            let per_stage = 8 * (2 * nx * nx + 2 * nx * nu + nu * nu + nx + nu);
+            let block = (256 * 1024 / per_stage).max(1);
+            let mut hi = t_end;
+            while hi > 0 {
+                let lo = hi.saturating_sub(block);
+                for t in lo..hi {
+                    let d = &mut self.derivs[t];
+                    d.clear();
+                    model.derivatives(
+                        t,
+                        &self.xs[t * nx..(t + 1) * nx],
+                        &self.us[t * nu..(t + 1) * nu],
+                        d,
+                        &mut self.ws,
+                    );
+                    self.non_finite[t] = d.first_non_finite();
+                }
+                for t in (lo..hi).rev() {
+                    gmax = costate_step(
+                        &mut self.costate,
+                        &mut self.du,
+                        &self.derivs[t],
+                        t,
+                        nx,
+                        gmax,
+                    );
+                }
+                hi = lo;
             }
         } else {
             let (xs, us) = (&self.xs, &self.us);
