@@ -207,6 +207,17 @@ fn bench_quick_suite_runs_end_to_end() {
         assert!(finite_pos(&p["kernel_speedup"]), "{p}");
         assert!(finite_pos(&p["in_cache_backward_per_stage"]), "{p}");
         assert!(finite_pos(&p["in_cache_fraction_of_peak"]), "{p}");
+        // the in-cache figure is the best of three solver instances
+        let inst: Vec<f64> = p["in_cache_instances_per_stage"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(inst.len(), 3, "{p}");
+        let best = inst.iter().copied().fold(f64::INFINITY, f64::min);
+        let reported = p["in_cache_backward_per_stage"].as_f64().unwrap();
+        assert!((reported / best - 1.0).abs() < 1e-12, "{p}");
     }
     for key in ["solves", "scaling", "threads"] {
         let cases = v[key].as_array().unwrap();

@@ -105,8 +105,11 @@ struct PhaseCase {
     iteration: Timing,
     backward_gflops: f64,
     fraction_of_peak: f64,
-    /// the backward pass per stage over T = 2 stages (the data stays in cache), seconds
+    /// the backward pass per stage over T = 2 stages (the data stays in cache), seconds: the
+    /// best of the solver instances below
     in_cache_backward_per_stage: f64,
+    /// the same for each solver instance (each the median of its sweeps)
+    in_cache_instances_per_stage: Vec<f64>,
     in_cache_gflops: f64,
     /// its GFLOP/s as a fraction of the peak
     in_cache_fraction_of_peak: f64,
@@ -227,23 +230,38 @@ impl Visitor for Phases {
 }
 
 /// The backward pass repeated on the same derivatives (evaluated once): on a short horizon
-/// its data stays in cache.
+/// its data stays in cache. Timed on [`IN_CACHE_INSTANCES`] solvers alive at once (so that
+/// their buffers lie at different places in the heap), each the median of `reps` sweeps:
+/// the in-cache sweep depends on where the allocator put its buffers (at 50x25, 27 us per
+/// stage in a fresh process, 33-46 us after other solvers were dropped, 83 us in one bench
+/// run), so one instance can misreport it.
 struct RepeatedBackward {
     reps: usize,
 }
 
+/// Solver instances of the in-cache timing.
+const IN_CACHE_INSTANCES: usize = 3;
+
 impl Visitor for RepeatedBackward {
-    type Output = Result<Timing, CliError>;
+    type Output = Result<Vec<f64>, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let mut s = from_zero(p, serial(Method::Ilqr))?;
-        s.compute_derivatives()?;
-        let mut b = Vec::with_capacity(self.reps);
-        for _ in 0..self.reps {
-            let t = Instant::now();
-            s.backward_pass()?;
-            b.push(t.elapsed().as_secs_f64());
+        let mut solvers = Vec::with_capacity(IN_CACHE_INSTANCES);
+        for _ in 0..IN_CACHE_INSTANCES {
+            let mut s = from_zero(p, serial(Method::Ilqr))?;
+            s.compute_derivatives()?;
+            solvers.push(s);
         }
-        Ok(timing(b))
+        let mut medians = Vec::with_capacity(IN_CACHE_INSTANCES);
+        for s in &mut solvers {
+            let mut b = Vec::with_capacity(self.reps);
+            for _ in 0..self.reps {
+                let t = Instant::now();
+                s.backward_pass()?;
+                b.push(t.elapsed().as_secs_f64());
+            }
+            medians.push(timing(b).median);
+        }
+        Ok(medians)
     }
 }
 
@@ -490,7 +508,8 @@ pub fn run(
             ],
         )?
         .visit(RepeatedBackward { reps: reps * 20 })?;
-        let hot_gflops = backward_flops(nx, nu, 2) / hot.median / 1e9;
+        let hot_best = hot.iter().copied().fold(f64::INFINITY, f64::min);
+        let hot_gflops = backward_flops(nx, nu, 2) / hot_best / 1e9;
         phases.push(PhaseCase {
             case: format!("lqr {nx}x{nu}x100"),
             nx,
@@ -504,7 +523,8 @@ pub fn run(
             iteration: it,
             backward_gflops: gflops,
             fraction_of_peak: f64::NAN,
-            in_cache_backward_per_stage: hot.median / 2.0,
+            in_cache_backward_per_stage: hot_best / 2.0,
+            in_cache_instances_per_stage: hot.iter().map(|h| h / 2.0).collect(),
             in_cache_gflops: hot_gflops,
             in_cache_fraction_of_peak: f64::NAN,
             crocoddyl_backward: Some(croc),
@@ -645,12 +665,13 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     )?;
     writeln!(
         out,
-        "\nLQR, one iteration at u = 0 (median over runs [min, max]; speedup: Crocoddyl's backward pass \
-         over our backward pass, then over our whole iteration):"
+        "\nLQR, one iteration at u = 0 (median over runs [min, max]; in cache: the best of 3 solver \
+         instances, worst: the slowest instance, us/stage; speedup: Crocoddyl's backward pass over \
+         our backward pass, then over our whole iteration):"
     )?;
     writeln!(
         out,
-        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>23} {:>11} {:>9} {:>12} {:>9} {:>6}",
+        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>23} {:>8} {:>11} {:>9} {:>12} {:>9} {:>6}",
         "case",
         "derivatives",
         "backward [min, max]",
@@ -659,6 +680,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
         "GFLOP/s",
         "peak",
         "in cache (peak)",
+        "worst",
         "Crocoddyl",
         "speedup",
         "iteration",
@@ -668,7 +690,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
     for p in &r.phases {
         writeln!(
             out,
-            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>23} {:>11} {:>8.2}x {:>12} {:>8.2}x {:>6}",
+            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>23} {:>8.2} {:>11} {:>8.2}x {:>12} {:>8.2}x {:>6}",
             p.case,
             us(p.derivatives.median),
             format!(
@@ -689,6 +711,11 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
                 p.in_cache_backward_per_stage * 1e6,
                 100.0 * p.in_cache_fraction_of_peak
             ),
+            p.in_cache_instances_per_stage
+                .iter()
+                .copied()
+                .fold(0.0, f64::max)
+                * 1e6,
             p.crocoddyl_backward.map_or("-".into(), us),
             p.speedup_vs_crocoddyl.unwrap_or(f64::NAN),
             us(p.iteration.median),
