@@ -110,6 +110,7 @@ struct PhaseCase {
     in_cache_backward_per_stage: f64,
     /// the same for each solver instance (each the median of its sweeps)
     in_cache_instances_per_stage: Vec<f64>,
+    /// GFLOP/s of the best instance
     in_cache_gflops: f64,
     /// its GFLOP/s as a fraction of the peak
     in_cache_fraction_of_peak: f64,
