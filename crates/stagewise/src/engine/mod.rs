@@ -116,22 +116,26 @@ fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
     }
 }
 
-/// One step of the costate recursion `λ_t = c_x + f_x' λ_{t+1}` and of the gradient
-/// `∂J/∂u_t = c_u + f_u' λ_{t+1}` (in `du`); returns `gmax` updated with the gradient's
-/// largest |entry|. Stage `t`'s costate is written, `λ_{t+1}` must be there.
-fn costate_step(
+/// The costate recursion `λ_t = c_x + f_x' λ_{t+1}` and the gradient
+/// `∂J/∂u_t = c_u + f_u' λ_{t+1}` (in `du`, one stage at a time) for `t` from `hi - 1` down
+/// to `lo`; returns `gmax` updated with the gradient's largest |entry|. `λ_hi` must be there.
+fn costate_pass(
     costate: &mut [f64],
     du: &mut [f64],
-    d: &StageDerivatives,
-    t: usize,
+    derivs: &[StageDerivatives],
     nx: usize,
-    gmax: f64,
+    (lo, hi): (usize, usize),
+    mut gmax: f64,
 ) -> f64 {
-    let (lo, hi) = costate.split_at_mut((t + 1) * nx);
-    let lam_next = &hi[..nx];
-    first_order(&mut lo[t * nx..], &d.cx, &d.fx, lam_next);
-    first_order(du, &d.cu, &d.fu, lam_next);
-    du.iter().fold(gmax, |a, g| a.max(g.abs()))
+    for t in (lo..hi).rev() {
+        let (head, tail) = costate.split_at_mut((t + 1) * nx);
+        let lam_next = &tail[..nx];
+        let d = &derivs[t];
+        first_order(&mut head[t * nx..], &d.cx, &d.fx, lam_next);
+        first_order(du, &d.cu, &d.fu, lam_next);
+        gmax = du.iter().fold(gmax, |a, g| a.max(g.abs()));
+    }
+    gmax
 }
 
 /// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
@@ -475,6 +479,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         model.terminal_derivatives(&self.xs[t_end * nx..], &mut self.term, &mut self.ws);
         self.costate[t_end * nx..].copy_from_slice(&self.term.x);
         let mut gmax = 0.0f64;
+        let (xs, us) = (&self.xs, &self.us);
+        let eval = |t: usize, d: &mut StageDerivatives, ws: &mut M::Workspace| {
+            d.clear();
+            model.derivatives(
+                t,
+                &xs[t * nx..(t + 1) * nx],
+                &us[t * nu..(t + 1) * nu],
+                d,
+                ws,
+            );
+            d.first_non_finite()
+        };
         if self.stages.is_serial() {
             // blocks of stages from the last block back, each evaluated in stage order and
             // then swept by the costate step while its derivatives are still in cache (a
@@ -486,53 +502,29 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             while hi > 0 {
                 let lo = hi.saturating_sub(block);
                 for t in lo..hi {
-                    let d = &mut self.derivs[t];
-                    d.clear();
-                    model.derivatives(
-                        t,
-                        &self.xs[t * nx..(t + 1) * nx],
-                        &self.us[t * nu..(t + 1) * nu],
-                        d,
-                        &mut self.ws,
-                    );
-                    self.non_finite[t] = d.first_non_finite();
+                    self.non_finite[t] = eval(t, &mut self.derivs[t], &mut self.ws);
                 }
-                for t in (lo..hi).rev() {
-                    gmax = costate_step(
-                        &mut self.costate,
-                        &mut self.du,
-                        &self.derivs[t],
-                        t,
-                        nx,
-                        gmax,
-                    );
-                }
+                gmax = costate_pass(
+                    &mut self.costate,
+                    &mut self.du,
+                    &self.derivs,
+                    nx,
+                    (lo, hi),
+                    gmax,
+                );
                 hi = lo;
             }
         } else {
-            let (xs, us) = (&self.xs, &self.us);
             self.stages
-                .for_each(&mut self.derivs, &mut self.non_finite, |t, d, ws| {
-                    d.clear();
-                    model.derivatives(
-                        t,
-                        &xs[t * nx..(t + 1) * nx],
-                        &us[t * nu..(t + 1) * nu],
-                        d,
-                        ws,
-                    );
-                    d.first_non_finite()
-                });
-            for t in (0..t_end).rev() {
-                gmax = costate_step(
-                    &mut self.costate,
-                    &mut self.du,
-                    &self.derivs[t],
-                    t,
-                    nx,
-                    gmax,
-                );
-            }
+                .for_each(&mut self.derivs, &mut self.non_finite, eval);
+            gmax = costate_pass(
+                &mut self.costate,
+                &mut self.du,
+                &self.derivs,
+                nx,
+                (0, t_end),
+                gmax,
+            );
         }
         // the stages' errors first (in stage order, whatever the evaluation order), then the
         // terminal one
