@@ -59,6 +59,7 @@ pub(crate) fn mm(
     if accum == Accum::Replace {
         dst.fill(0.0);
     }
+    // (the `unwrap`s below cannot fail: each view's unit row stride is checked first)
     if a.row_stride() == 1 && dst.row_stride() == 1 {
         for j in 0..n {
             let dj = dst
