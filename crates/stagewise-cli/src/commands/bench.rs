@@ -28,9 +28,12 @@
 
 use crate::error::CliError;
 use serde::Serialize;
+use stagewise::closed_loop::{self, FeedbackPolicy};
 use stagewise::derivatives::AdModel;
 use stagewise::engine::kkt::KktSystem;
-use stagewise::{Differentiable, Method, NoObserver, Options, Problem, Solver};
+use stagewise::{
+    Differentiable, Method, ModelError, NoObserver, Options, Problem, Solver, SolverError,
+};
 use stagewise_problems::{Builtin, Visitor};
 use std::io::Write;
 use std::time::Instant;
@@ -310,10 +313,11 @@ impl Visitor for SolveTime {
 /// Horizon of the sweep whose first-stage gain makes the stabilizing start of [`feedback_start`].
 const GAIN_HORIZON: usize = 200;
 
-/// Controls `u_t = K x_t` along their own rollout, with `K` the first gain of one iLQR
-/// sweep over [`GAIN_HORIZON`] stages from u = 0 (for a linear-quadratic problem, the
-/// Riccati gain of that horizon, which stabilizes the closed loop). `None` if that rollout is
-/// not finite either.
+/// Controls `u_t = K x_t` along their own closed-loop rollout ([`closed_loop::simulate`] with
+/// `x* = 0`, `u* = 0` and no noise), with `K` the first gain of one iLQR sweep over
+/// [`GAIN_HORIZON`] stages from u = 0 (for a linear-quadratic problem, the Riccati gain of
+/// that horizon, which stabilizes the closed loop). `None` if that rollout is not finite
+/// either.
 fn feedback_start<M: Differentiable + Clone>(p: &Problem<M>) -> Result<Option<Vec<f64>>, CliError> {
     let short = Problem::new(p.model().clone(), p.x0().to_vec(), GAIN_HORIZON)?;
     let mut s = from_zero(&short, serial(Method::Ilqr))?;
@@ -321,23 +325,32 @@ fn feedback_start<M: Differentiable + Clone>(p: &Problem<M>) -> Result<Option<Ve
     if s.backward_pass()?.is_some() {
         return Ok(None);
     }
+    let (nx, nu, horizon) = (p.nx(), p.nu(), p.horizon());
+    // the same gain at every stage, nu x nx column-major as the policy takes it
     let k = s.feedback(0);
-    let (nx, nu, model) = (p.nx(), p.nu(), p.model());
-    let mut ws = model.workspace();
-    let (mut x, mut next) = (p.x0().to_vec(), vec![0.0; nx]);
-    let mut us = vec![0.0; p.horizon() * nu];
-    for t in 0..p.horizon() {
-        let u = &mut us[t * nu..(t + 1) * nu];
-        for (i, ui) in u.iter_mut().enumerate() {
-            *ui = (0..nx).map(|j| k[(i, j)] * x[j]).sum();
-        }
-        let c = model.step(t, &x, u, &mut next, &mut ws);
-        if !c.is_finite() || next.iter().any(|v| !v.is_finite()) {
-            return Ok(None);
-        }
-        std::mem::swap(&mut x, &mut next);
+    let k: Vec<f64> = (0..nx)
+        .flat_map(|j| (0..nu).map(move |i| k[(i, j)]))
+        .collect();
+    let gains = k.repeat(horizon);
+    let (states, controls) = (vec![0.0; (horizon + 1) * nx], vec![0.0; horizon * nu]);
+    let policy = FeedbackPolicy {
+        states: &states,
+        controls: &controls,
+        gains: &gains,
+    };
+    match closed_loop::simulate(p, policy, |_, _| {}, &mut p.model().workspace()) {
+        Ok(run) => Ok(Some(run.controls)),
+        Err(ModelError::NonFinite { .. }) => Ok(None),
+        Err(e) => Err(e.into()),
     }
-    Ok(Some(us))
+}
+
+/// Whether `e` is [`Solver::new`] rejecting a start whose rollout is not finite.
+fn rollout_overflows(e: &CliError) -> bool {
+    matches!(
+        e,
+        CliError::Solver(SolverError::Model(ModelError::NonFinite { .. }))
+    )
 }
 
 /// Where a scaling case starts.
@@ -362,12 +375,17 @@ impl Visitor for Scaling {
         // says so; if that fails too, the case is reported as not measurable, not as an error
         let (mut s, start) = match from_zero(p, serial(Method::Ilqr)) {
             Ok(s) => (s, Start::Zero),
-            Err(_) => {
+            Err(e) if rollout_overflows(&e) => {
                 let Some(us) = feedback_start(p)? else {
                     return Ok(None);
                 };
-                (Solver::new(p, serial(Method::Ilqr), &us)?, Start::Feedback)
+                match Solver::new(p, serial(Method::Ilqr), &us).map_err(CliError::from) {
+                    Ok(s) => (s, Start::Feedback),
+                    Err(e) if rollout_overflows(&e) => return Ok(None),
+                    Err(e) => return Err(e),
+                }
             }
+            Err(e) => return Err(e),
         };
         let mut samples = Vec::new();
         for _ in 0..3 {
@@ -759,15 +777,15 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
             )?;
             continue;
         };
-        let mut kkt = s.kkt_step.map_or(String::new(), |k| {
+        let mut note = s.kkt_step.map_or(String::new(), |k| {
             format!("KKT step {} ({:.1}x the Riccati iteration)", us(k), k / it)
         });
         if s.start == Some(Start::Feedback) {
-            kkt.push_str("(from u_t = K x_t: the rollout of u = 0 overflows)");
+            note.push_str("(from u_t = K x_t: the rollout of u = 0 overflows)");
         }
         writeln!(
             out,
-            "  {:<10} T={:<7} {:>11}/iteration  {:>9}/stage  {kkt}",
+            "  {:<10} T={:<7} {:>11}/iteration  {:>9}/stage  {note}",
             s.case,
             s.horizon,
             us(it),
