@@ -81,27 +81,17 @@ impl StageDerivatives {
         self.cuu.as_mut().fill(0.0);
     }
 
-    /// The name and the first non-finite block, if any. One pass over all blocks, and the
-    /// block is looked for only when the pass found something: on small systems the seven
-    /// separate checks with a branch after each cost as much as the model's derivatives.
+    /// The name of the first non-finite block, if any (see [`first_flagged`]).
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        let any = mat_bits(&self.fx)
-            | mat_bits(&self.fu)
-            | slice_bits(&self.cx)
-            | slice_bits(&self.cu)
-            | mat_bits(&self.cxx)
-            | mat_bits(&self.cux)
-            | mat_bits(&self.cuu);
-        if any & SIGN == 0 {
-            return None;
-        }
-        non_finite_mat(&self.fx, "f_x")
-            .or_else(|| non_finite_mat(&self.fu, "f_u"))
-            .or_else(|| non_finite_vec(&self.cx, "c_x"))
-            .or_else(|| non_finite_vec(&self.cu, "c_u"))
-            .or_else(|| non_finite_mat(&self.cxx, "c_xx"))
-            .or_else(|| non_finite_mat(&self.cux, "c_ux"))
-            .or_else(|| non_finite_mat(&self.cuu, "c_uu"))
+        first_flagged([
+            ("f_x", mat_bits(&self.fx)),
+            ("f_u", mat_bits(&self.fu)),
+            ("c_x", slice_bits(&self.cx)),
+            ("c_u", slice_bits(&self.cu)),
+            ("c_xx", mat_bits(&self.cxx)),
+            ("c_ux", mat_bits(&self.cux)),
+            ("c_uu", mat_bits(&self.cuu)),
+        ])
     }
 }
 
@@ -139,9 +129,11 @@ impl DynamicsHessian {
 
     /// The name of the first non-finite block, if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        non_finite_mat(&self.xx, "w·f_xx")
-            .or_else(|| non_finite_mat(&self.ux, "w·f_ux"))
-            .or_else(|| non_finite_mat(&self.uu, "w·f_uu"))
+        first_flagged([
+            ("w·f_xx", mat_bits(&self.xx)),
+            ("w·f_ux", mat_bits(&self.ux)),
+            ("w·f_uu", mat_bits(&self.uu)),
+        ])
     }
 }
 
@@ -171,7 +163,10 @@ impl TerminalDerivatives {
 
     /// The name of the first non-finite block, if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        non_finite_vec(&self.x, "C_T,x").or_else(|| non_finite_mat(&self.xx, "C_T,xx"))
+        first_flagged([
+            ("C_T,x", slice_bits(&self.x)),
+            ("C_T,xx", mat_bits(&self.xx)),
+        ])
     }
 }
 
@@ -207,12 +202,13 @@ pub(crate) fn all_finite(m: &Mat<f64>) -> bool {
     mat_bits(m) & SIGN == 0
 }
 
-fn non_finite_mat(m: &Mat<f64>, name: &'static str) -> Option<&'static str> {
-    (!all_finite(m)).then_some(name)
-}
-
-fn non_finite_vec(v: &[f64], name: &'static str) -> Option<&'static str> {
-    (!all_finite_slice(v)).then_some(name)
+/// The first name whose [`slice_bits`] flag a non-finite entry. Every block's bits are
+/// computed before the one search (no branch per block: on small systems a check with a
+/// branch after each of the seven blocks cost as much as the model's derivatives).
+fn first_flagged<const N: usize>(blocks: [(&'static str, u64); N]) -> Option<&'static str> {
+    blocks
+        .into_iter()
+        .find_map(|(name, bits)| (bits & SIGN != 0).then_some(name))
 }
 
 /// Values of one stage and of the terminal cost: the zeroth-order part of the model contract.
