@@ -81,7 +81,7 @@ impl StageDerivatives {
         self.cuu.as_mut().fill(0.0);
     }
 
-    /// The name of the first non-finite block, if any (see [`first_flagged`]).
+    /// The name of the first non-finite block, if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
         first_flagged([
             ("f_x", mat_bits(&self.fx)),
