@@ -87,28 +87,16 @@ pub(crate) fn mm(
             }
         }
     } else {
+        // strided operands: entry by entry
         for j in 0..n {
-            mm_entries(dst.as_mut(), a, b, alpha, j);
+            for i in 0..m {
+                let s: f64 = (0..k).map(|p| a[(i, p)] * b[(p, j)]).sum();
+                dst[(i, j)] += alpha * s;
+            }
         }
     }
 }
 
-/// Column `j` of `dst += alpha a b` entry by entry, for strided operands.
-fn mm_entries(
-    mut dst: MatMut<'_, f64>,
-    a: MatRef<'_, f64>,
-    b: MatRef<'_, f64>,
-    alpha: f64,
-    j: usize,
-) {
-    for i in 0..a.nrows() {
-        let mut s = 0.0;
-        for p in 0..a.ncols() {
-            s += a[(i, p)] * b[(p, j)];
-        }
-        dst[(i, j)] += alpha * s;
-    }
-}
 /// Columns per block of the blocked Cholesky factorization.
 pub(crate) const CHOL_BLOCK: usize = 16;
 
@@ -409,6 +397,7 @@ mod tests {
             (4, 12, 1),
             (8, 8, 8),
             (3, 5, 2),
+            (9, 8, 8), // 576 multiply-adds: faer's product
         ];
         for (m, k, n) in shapes {
             let a = hashed(m, k, 0.1);
