@@ -42,6 +42,13 @@ impl Lqr {
     }
 }
 
+/// `1/2 x'x + 1/2 u'(0.1 I)u`, for the generic stage and the hand-written `Model::step`.
+fn running_cost<D: Scalar>(x: &[D], u: &[D]) -> D {
+    let xx = x.iter().fold(D::from(0.0), |s, v| s + *v * *v);
+    let uu = u.iter().fold(D::from(0.0), |s, v| s + *v * *v);
+    xx * 0.5 + uu * 0.05
+}
+
 impl AdModel for Lqr {
     fn nx(&self) -> usize {
         self.a.nrows()
@@ -60,9 +67,7 @@ impl AdModel for Lqr {
             }
             *n = v;
         }
-        let xx = x.iter().fold(D::from(0.0), |s, v| s + *v * *v);
-        let uu = u.iter().fold(D::from(0.0), |s, v| s + *v * *v);
-        xx * 0.5 + uu * 0.05
+        running_cost(x, u)
     }
     fn terminal<D: Scalar>(&self, x: &[D]) -> D {
         x.iter().fold(D::from(0.0), |s, v| s + *v * *v) * 0.5
@@ -80,7 +85,7 @@ impl Model for Lqr {
     fn workspace(&self) {}
     /// `A x + B u` as combinations of the columns of `A` and `B` (contiguous); the generic
     /// [`AdModel::stage`] walks their rows, which is several times slower at nx = 100. The
-    /// same cost.
+    /// cost is the stage's own.
     fn step(&self, _t: usize, x: &[f64], u: &[f64], next: &mut [f64], _ws: &mut ()) -> f64 {
         next.fill(0.0);
         for (m, v) in [(&self.a, x), (&self.b, u)] {
@@ -90,9 +95,7 @@ impl Model for Lqr {
                 }
             }
         }
-        let xx: f64 = x.iter().map(|v| v * v).sum();
-        let uu: f64 = u.iter().map(|v| v * v).sum();
-        0.5 * xx + 0.05 * uu
+        running_cost(x, u)
     }
     fn terminal_cost(&self, x: &[f64], _ws: &mut ()) -> f64 {
         self.terminal(x)

@@ -119,7 +119,9 @@ fn lqr_derivatives_and_values() {
     assert_problem("lqr", &[("nx", "5"), ("nu", "3"), ("T", "6")], 3);
     assert_problem("lqr", &[("nx", "12"), ("nu", "4")], 2);
     // the hand-written `Model::step` against the generic `AdModel::stage` evaluated in f64
-    // (the model as the issue defines it; finite differences would not see a constant offset)
+    // (the model as the issue defines it; finite differences would not see a constant offset).
+    // The dynamics are written twice (by columns in `step`, by rows in `stage`); the cost is
+    // one function, so its comparison guards the wiring only
     use stagewise::Model;
     use stagewise_problems::lqr::Lqr;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
