@@ -102,9 +102,10 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 }
 
 /// `out = c + f' w`: `Q_x`, `Q_u` of the sweep (`w = v_{t+1}`), the costate and the gradient
-/// (`w = λ_{t+1}`). Small `f` by one dot product per column, large by faer's matrix-vector
-/// product, which runs several columns at once (n = 100: 2.6 against 4.6 us per stage for
-/// column dots).
+/// (`w = λ_{t+1}`). Small `f` by one dot product per column, directly rather than through
+/// [`mm`]'s copy-then-add (4x1 LQR derivatives 9.6 against 11.2 us); large `f` by faer's
+/// matrix-vector product, which runs several columns at once (n = 100: 2.6 against 4.6 us
+/// per stage for column dots).
 fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
     if f.nrows() * f.ncols() <= linalg::SMALL {
         for (j, (o, c)) in out.iter_mut().zip(c).enumerate() {
@@ -115,6 +116,10 @@ fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
         mm(col_mut(out), Accum::Add, f.transpose(), col(w), 1.0);
     }
 }
+
+/// Bytes of stage derivatives (unpadded) that one thread evaluates before running the costate
+/// step over them, from the last block of stages back: about an eighth of the 2 MiB L2.
+const DERIVATIVE_BLOCK_BYTES: usize = 256 * 1024;
 
 /// The costate recursion `λ_t = c_x + f_x' λ_{t+1}` and the gradient
 /// `∂J/∂u_t = c_u + f_u' λ_{t+1}` (in `du`, one stage at a time) for `t` from `hi - 1` down
@@ -495,9 +500,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             // blocks of stages from the last block back, each evaluated in stage order and
             // then swept by the costate step while its derivatives are still in cache (a
             // separate pass over all stages cost 35-40% of the derivatives of the 4x1 LQR at
-            // T = 10^4); a block holds about 256 KB of derivatives
+            // T = 10^4)
             let per_stage = 8 * (2 * nx * nx + 2 * nx * nu + nu * nu + nx + nu);
-            let block = (256 * 1024 / per_stage).max(1);
+            let block = (DERIVATIVE_BLOCK_BYTES / per_stage).max(1);
             let mut hi = t_end;
             while hi > 0 {
                 let lo = hi.saturating_sub(block);
