@@ -397,7 +397,8 @@ impl Visitor for Scaling {
         }
         let riccati = timing(samples).median;
         let kkt = if self.kkt {
-            s.compute_derivatives()?;
+            // the derivatives of the last timed iteration are at the current iterate (a trial
+            // step does not move it): the KKT system is built from them
             let derivs: Vec<_> = (0..p.horizon())
                 .map(|t| s.stage_derivatives(t).clone())
                 .collect();
