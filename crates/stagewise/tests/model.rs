@@ -259,3 +259,109 @@ fn first_non_finite_names_the_block_for_nan_and_both_infinities() {
     d.cx[0] = f64::INFINITY;
     assert_eq!(d.first_non_finite(), Some("c_x"));
 }
+
+/// The padding of a column-major matrix: rows `nrows..col_stride` of every column.
+fn column_padding(m: faer::MatRef<'_, f64>) -> Vec<f64> {
+    let stride = m.col_stride() as usize;
+    let mut out = Vec::new();
+    for j in 0..m.ncols() {
+        for i in m.nrows()..stride {
+            // SAFETY: faer allocates `col_stride` rows for every column of an owned matrix, so
+            // the read stays inside the allocation; the matrices checked here had their padding
+            // written by `stagewise::model::zeros` (if it had not, this would read the
+            // allocator's leftovers, which is what the tests below are there to catch).
+            out.push(unsafe { *m.as_ptr().add(j * stride + i) });
+        }
+    }
+    out
+}
+
+/// Leaves freed blocks full of subnormals (the bit pattern of a small integer) for the next
+/// allocations of about this size to pick up.
+fn poison_heap(nrows: usize, ncols: usize) {
+    let bad = f64::from_bits(1);
+    let blocks: Vec<Mat<f64>> = (0..4)
+        .map(|k| Mat::from_fn(nrows + 16 * (k % 2), ncols, |_, _| bad))
+        .collect();
+    drop(blocks);
+}
+
+/// Reference: the definition (zero entries, zero padding); the heap is first filled with
+/// subnormals so that a constructor that leaves the padding alone shows them.
+#[test]
+fn zeros_and_from_fn_zero_the_column_padding() {
+    let mut padded = 0;
+    for (r, c) in [
+        (50, 25),
+        (25, 50),
+        (3, 1),
+        (1, 4),
+        (100, 50),
+        (7, 7),
+        (8, 3),
+        (0, 3),
+        (3, 0),
+    ] {
+        poison_heap(r, c);
+        let z = stagewise::model::zeros(r, c);
+        assert_eq!((z.nrows(), z.ncols()), (r, c));
+        assert!((0..c).all(|j| z.col_as_slice(j).iter().all(|&x| x == 0.0)));
+        let pad = column_padding(z.as_ref());
+        assert!(pad.iter().all(|&x| x.to_bits() == 0), "{r}x{c}: {pad:?}");
+        padded += pad.len();
+        poison_heap(r, c);
+        let f = stagewise::model::from_fn(r, c, |i, j| (i * 10 + j) as f64 + 0.5);
+        for j in 0..c {
+            for i in 0..r {
+                assert_eq!(f[(i, j)], (i * 10 + j) as f64 + 0.5);
+            }
+        }
+        assert!(column_padding(f.as_ref()).iter().all(|&x| x.to_bits() == 0));
+    }
+    // the shapes above do have padding to check (faer pads columns to the SIMD width)
+    assert!(padded > 0);
+}
+
+/// The solver's per-stage matrices (derivatives, value Hessians, gains) keep zero padding
+/// through an iteration: faer's products never write it, so zeroing it once at construction
+/// holds.
+#[test]
+fn solver_matrices_keep_zero_padding() {
+    for method in [stagewise::Method::Ilqr, stagewise::Method::Ddp] {
+        poison_heap(5, 5);
+        let p = Problem::new(
+            AutoDiff(Linear {
+                nx: 5,
+                nu: 3,
+                a: 1.1,
+            }),
+            vec![1.0; 5],
+            6,
+        )
+        .unwrap();
+        let mut s = stagewise::Solver::new(&p, method.options(), &[0.3; 18]).unwrap();
+        for _ in 0..2 {
+            s.compute_derivatives().unwrap();
+            s.backward_pass().unwrap();
+            s.try_step(1.0);
+            s.accept_step(1.0);
+        }
+        let mut checked = 0;
+        for t in 0..6 {
+            let d = s.stage_derivatives(t);
+            for m in [&d.fx, &d.fu, &d.cxx, &d.cux, &d.cuu] {
+                let pad = column_padding(m.as_ref());
+                assert!(pad.iter().all(|&x| x.to_bits() == 0), "stage {t}: {pad:?}");
+                checked += pad.len();
+            }
+            for m in [s.value_hessian(t), s.feedback(t)] {
+                assert!(
+                    column_padding(m).iter().all(|&x| x.to_bits() == 0),
+                    "stage {t}"
+                );
+                checked += column_padding(m).len();
+            }
+        }
+        assert!(checked > 0);
+    }
+}

@@ -7,6 +7,7 @@
 //! eigendecomposition (for the eigenvalue trace, the shift schemes and the unregularized
 //! indefinite case) is faer's, with its scratch allocated once.
 
+use crate::model::zeros;
 use dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::{self_adjoint_evd, self_adjoint_evd_scratch, ComputeEigenvectors};
 use faer::linalg::matmul::matmul;
@@ -162,11 +163,11 @@ impl QuuFactor {
         );
         Self {
             m,
-            chol: Mat::zeros(m, m),
-            evals: Mat::zeros(m, 1),
-            evecs: Mat::zeros(m, m),
-            tmp: Mat::zeros(m, max_rhs.max(1)),
-            tmp_t: Mat::zeros(max_rhs.max(1), m),
+            chol: zeros(m, m),
+            evals: zeros(m, 1),
+            evecs: zeros(m, m),
+            tmp: zeros(m, max_rhs.max(1)),
+            tmp_t: zeros(max_rhs.max(1), m),
             col: vec![0.0; m],
             mem: MemBuffer::new(req),
             inverse: Inverse::Cholesky,

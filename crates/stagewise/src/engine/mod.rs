@@ -39,7 +39,7 @@ mod parallel;
 pub mod trace;
 
 use crate::error::SolverError;
-use crate::model::{DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
+use crate::model::{zeros, DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
 use crate::observer::Observer;
 use crate::Differentiable;
 use faer::{Accum, Mat, MatMut, MatRef};
@@ -321,9 +321,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             gradient_norm: f64::NAN,
             derivatives_fresh: false,
             k: vec![0.0; horizon * nu],
-            gains: (0..horizon).map(|_| Mat::zeros(nu, nx)).collect(),
+            gains: (0..horizon).map(|_| zeros(nu, nx)).collect(),
             v: vec![0.0; (horizon + 1) * nx],
-            s: (0..=horizon).map(|_| Mat::zeros(nx, nx)).collect(),
+            s: (0..=horizon).map(|_| zeros(nx, nx)).collect(),
             d1: 0.0,
             d2: 0.0,
             dx: vec![0.0; nx],
@@ -333,16 +333,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             qp_du: vec![0.0; horizon * nu],
             qp_fresh: false,
             sweep: Sweep {
-                qx: Mat::zeros(nx, 1),
-                qu: Mat::zeros(nu, 1),
-                qux: Mat::zeros(nu, nx),
-                quu: Mat::zeros(nu, nu),
-                quu_r: Mat::zeros(nu, nu),
-                qux_r: Mat::zeros(nu, nx),
-                sfx: Mat::zeros(nx, nx),
-                sfu: Mat::zeros(nx, nu),
-                quu_k: Mat::zeros(nu, 1),
-                quu_kk: Mat::zeros(nu, nx),
+                qx: zeros(nx, 1),
+                qu: zeros(nu, 1),
+                qux: zeros(nu, nx),
+                quu: zeros(nu, nu),
+                quu_r: zeros(nu, nu),
+                qux_r: zeros(nu, nx),
+                sfx: zeros(nx, nx),
+                sfu: zeros(nx, nu),
+                quu_k: zeros(nu, 1),
+                quu_kk: zeros(nu, nx),
                 factor: QuuFactor::new(nu, nx),
             },
             fixed: if options.fixed_size_kernels {

@@ -174,7 +174,7 @@ impl QuadraticCost {
         xf: Vec<f64>,
     ) -> Result<Self, ModelError> {
         let nx = xf.len();
-        let diag = |n: usize, s: f64| Mat::from_fn(n, n, |i, j| if i == j { s } else { 0.0 });
+        let diag = |n: usize, s: f64| super::from_fn(n, n, |i, j| if i == j { s } else { 0.0 });
         Self::new(diag(nx, q), diag(nu, r), diag(nx, qf), xf)
     }
 

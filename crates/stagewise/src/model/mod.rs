@@ -60,13 +60,13 @@ impl StageDerivatives {
     /// Zeroed buffers for a stage with `nx` states and `nu` controls.
     pub fn zeros(nx: usize, nu: usize) -> Self {
         Self {
-            fx: Mat::zeros(nx, nx),
-            fu: Mat::zeros(nx, nu),
+            fx: zeros(nx, nx),
+            fu: zeros(nx, nu),
             cx: vec![0.0; nx],
             cu: vec![0.0; nu],
-            cxx: Mat::zeros(nx, nx),
-            cux: Mat::zeros(nu, nx),
-            cuu: Mat::zeros(nu, nu),
+            cxx: zeros(nx, nx),
+            cux: zeros(nu, nx),
+            cuu: zeros(nu, nu),
         }
     }
 
@@ -114,9 +114,9 @@ impl DynamicsHessian {
     /// Zeroed buffers.
     pub fn zeros(nx: usize, nu: usize) -> Self {
         Self {
-            xx: Mat::zeros(nx, nx),
-            ux: Mat::zeros(nu, nx),
-            uu: Mat::zeros(nu, nu),
+            xx: zeros(nx, nx),
+            ux: zeros(nu, nx),
+            uu: zeros(nu, nu),
         }
     }
 
@@ -151,7 +151,7 @@ impl TerminalDerivatives {
     pub fn zeros(nx: usize) -> Self {
         Self {
             x: vec![0.0; nx],
-            xx: Mat::zeros(nx, nx),
+            xx: zeros(nx, nx),
         }
     }
 
@@ -172,6 +172,44 @@ impl TerminalDerivatives {
 
 /// The exponent bits of an IEEE double: all ones exactly for ±inf and NaN.
 const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+
+/// An `nrows`×`ncols` zero matrix whose column padding is zero as well.
+///
+/// faer allocates each column with room up to a multiple of the SIMD width and leaves that
+/// padding uninitialized (`Mat::zeros` and `Clone` write the `nrows` entries only). Its
+/// matrix-product kernels load whole registers of a column, padding included, and discard
+/// the extra lanes; when the padding holds leftovers of earlier allocations that read as
+/// subnormal doubles (pointers and small integers do), every such lane costs a
+/// floating-point assist. Measured on the backward pass of the benchmark LQR 50x25 (one
+/// stage in cache): 28 us per stage with zero padding, 62-123 us after other solvers had
+/// used and freed the memory. Every matrix the solver and [`StageDerivatives`] allocate is
+/// made here; a model that multiplies its own matrices with faer should make them here too
+/// (or with [`from_fn`]).
+///
+/// Written here because faer has no constructor that initializes the padding: the matrix is
+/// allocated with the padded row count, zeroed whole, and truncated to `nrows` rows
+/// (truncation keeps the allocation and its contents).
+pub fn zeros(nrows: usize, ncols: usize) -> Mat<f64> {
+    let m = Mat::<f64>::zeros(nrows, ncols);
+    let stride = m.col_stride().unsigned_abs();
+    if ncols == 0 || stride <= nrows {
+        return m;
+    }
+    let mut padded = Mat::<f64>::zeros(stride, ncols);
+    padded.truncate(nrows, ncols);
+    padded
+}
+
+/// [`zeros`] with entry `(i, j)` set to `f(i, j)`: faer's `Mat::from_fn` with zero padding.
+pub fn from_fn(nrows: usize, ncols: usize, mut f: impl FnMut(usize, usize) -> f64) -> Mat<f64> {
+    let mut m = zeros(nrows, ncols);
+    for j in 0..ncols {
+        for (i, x) in m.col_as_slice_mut(j).iter_mut().enumerate() {
+            *x = f(i, j);
+        }
+    }
+    m
+}
 
 /// The sign bit of an IEEE double.
 const SIGN: u64 = 1 << 63;
