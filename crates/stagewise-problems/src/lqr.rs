@@ -7,6 +7,7 @@
 use crate::params::ParamSpec;
 use faer::Mat;
 use stagewise::derivatives::{AdModel, Scalar};
+use stagewise::model::col_slice_mut;
 use stagewise::{Differentiable, DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 
 /// Parameters and defaults.
@@ -113,13 +114,14 @@ impl Differentiable for Lqr {
     ) {
         // small blocks column by column: faer's `copy_from` costs more than the copy of a
         // 4x4 block (20 against 13 ns for A and B), but is the faster at nx = 100
+        let mut out = out.blocks_mut();
         for (dst, src) in [(&mut out.fx, &self.a), (&mut out.fu, &self.b)] {
             if src.nrows() > 16 {
                 dst.copy_from(src);
                 continue;
             }
             for j in 0..src.ncols() {
-                dst.col_as_slice_mut(j).copy_from_slice(src.col_as_slice(j));
+                col_slice_mut(dst, j).copy_from_slice(src.col_as_slice(j));
             }
         }
         for (i, xi) in x.iter().enumerate() {

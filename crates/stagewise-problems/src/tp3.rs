@@ -173,6 +173,7 @@ impl Differentiable for Tp3 {
         out: &mut StageDerivatives,
         ws: &mut Tp3Workspace,
     ) {
+        let mut out = out.blocks_mut();
         let (n, m) = (self.n, self.m);
         for i in 0..n {
             ws.cu[i] = (0..m).map(|j| self.c[(i, j)] * u[j]).sum();

@@ -132,6 +132,7 @@ impl Differentiable for Tp4 {
         out: &mut StageDerivatives,
         ws: &mut Tp4Workspace,
     ) {
+        let mut out = out.blocks_mut();
         let (n, m) = (self.n, self.m);
         let mf = m as f64;
         for j in 0..m {

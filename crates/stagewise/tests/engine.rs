@@ -584,7 +584,7 @@ impl stagewise::Differentiable for Poisoned {
     ) {
         self.inner.derivatives(t, x, u, out, ws);
         if self.bad_fu.contains(&t) {
-            out.fu[(0, 0)] = f64::NAN;
+            out.blocks_mut().fu[(0, 0)] = f64::NAN;
         }
     }
     fn dynamics_hessian(

@@ -226,37 +226,38 @@ fn first_non_finite_names_the_block_for_nan_and_both_infinities() {
     let names = ["f_x", "f_u", "c_x", "c_u", "c_xx", "c_ux", "c_uu"];
     let (nx, nu) = (11, 3);
     let mut d = StageDerivatives::zeros(nx, nu);
-    fn mat(m: &mut Mat<f64>) -> &mut f64 {
+    fn last<'a>(m: &'a mut faer::MatMut<'_, f64>) -> &'a mut f64 {
         let (r, c) = (m.nrows() - 1, m.ncols() - 1);
         &mut m[(r, c)]
     }
-    fn last(d: &mut StageDerivatives, b: usize) -> &mut f64 {
-        match b {
-            0 => mat(&mut d.fx),
-            1 => mat(&mut d.fu),
+    fn set_last(d: &mut StageDerivatives, b: usize, v: f64) {
+        let mut d = d.blocks_mut();
+        *match b {
+            0 => last(&mut d.fx),
+            1 => last(&mut d.fu),
             2 => d.cx.last_mut().unwrap(),
             3 => d.cu.last_mut().unwrap(),
-            4 => mat(&mut d.cxx),
-            5 => mat(&mut d.cux),
-            _ => mat(&mut d.cuu),
-        }
+            4 => last(&mut d.cxx),
+            5 => last(&mut d.cux),
+            _ => last(&mut d.cuu),
+        } = v;
     }
     for (b, name) in names.iter().enumerate() {
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
             d.clear();
-            *last(&mut d, b) = bad;
+            set_last(&mut d, b, bad);
             assert_eq!(d.first_non_finite(), Some(*name), "{bad} in {name}");
         }
         for fine in [f64::MAX, -f64::MAX, f64::from_bits(1), -0.0] {
             d.clear();
-            *last(&mut d, b) = fine;
+            set_last(&mut d, b, fine);
             assert_eq!(d.first_non_finite(), None, "{fine} in {name}");
         }
     }
     // two bad blocks: the first in the documented order
     d.clear();
-    d.cuu[(0, 0)] = f64::NAN;
-    d.cx[0] = f64::INFINITY;
+    d.blocks_mut().cuu[(0, 0)] = f64::NAN;
+    d.blocks_mut().cx[0] = f64::INFINITY;
     assert_eq!(d.first_non_finite(), Some("c_x"));
 }
 
@@ -349,8 +350,8 @@ fn solver_matrices_keep_zero_padding() {
         let mut checked = 0;
         for t in 0..6 {
             let d = s.stage_derivatives(t);
-            for m in [&d.fx, &d.fu, &d.cxx, &d.cux, &d.cuu] {
-                let pad = column_padding(m.as_ref());
+            for m in [d.fx(), d.fu(), d.cxx(), d.cux(), d.cuu()] {
+                let pad = column_padding(m);
                 assert!(pad.iter().all(|&x| x.to_bits() == 0), "stage {t}: {pad:?}");
                 checked += pad.len();
             }
@@ -363,5 +364,70 @@ fn solver_matrices_keep_zero_padding() {
             }
         }
         assert!(checked > 0);
+    }
+}
+
+/// The one-buffer layout of `StageDerivatives`: every entry of every block written through
+/// `blocks_mut` reads back through the accessors (reference: a distinct value per entry, so
+/// overlapping blocks or a wrong stride show), `clear` zeroes all of it, and clones compare
+/// equal. Blocks of 8 rows or more start their columns on 64-byte boundaries.
+#[test]
+fn stage_derivative_blocks_are_disjoint_and_aligned() {
+    use stagewise::StageDerivatives;
+    for (nx, nu) in [
+        (1, 1),
+        (4, 1),
+        (3, 2),
+        (7, 9),
+        (8, 8),
+        (12, 4),
+        (50, 25),
+        (17, 1),
+    ] {
+        let mut d = StageDerivatives::zeros(nx, nu);
+        let value = |b: usize, i: usize, j: usize| (1 + b * 1_000_000 + i * 1000 + j) as f64;
+        {
+            let mut w = d.blocks_mut();
+            for (b, m) in [&mut w.fx, &mut w.fu, &mut w.cxx, &mut w.cux, &mut w.cuu]
+                .into_iter()
+                .enumerate()
+            {
+                for j in 0..m.ncols() {
+                    for i in 0..m.nrows() {
+                        m[(i, j)] = value(b, i, j);
+                    }
+                }
+            }
+            for (i, x) in w.cx.iter_mut().enumerate() {
+                *x = value(5, i, 0);
+            }
+            for (i, x) in w.cu.iter_mut().enumerate() {
+                *x = value(6, i, 0);
+            }
+        }
+        let blocks = [d.fx(), d.fu(), d.cxx(), d.cux(), d.cuu()];
+        let shapes = [(nx, nx), (nx, nu), (nx, nx), (nu, nx), (nu, nu)];
+        for (b, (m, shape)) in blocks.into_iter().zip(shapes).enumerate() {
+            assert_eq!((m.nrows(), m.ncols()), shape, "{nx}x{nu} block {b}");
+            for j in 0..m.ncols() {
+                for i in 0..m.nrows() {
+                    assert_eq!(m[(i, j)], value(b, i, j), "{nx}x{nu} block {b} ({i}, {j})");
+                }
+            }
+            if m.nrows() >= 8 {
+                assert_eq!(m.as_ptr() as usize % 64, 0, "{nx}x{nu} block {b}");
+                assert_eq!(m.col_stride() % 8, 0, "{nx}x{nu} block {b}");
+            }
+        }
+        assert!((0..nx).all(|i| d.cx()[i] == value(5, i, 0)));
+        assert!((0..nu).all(|i| d.cu()[i] == value(6, i, 0)));
+        let copy = d.clone();
+        assert_eq!(copy, d);
+        assert_eq!(copy.fx()[(nx - 1, nx - 1)], value(0, nx - 1, nx - 1));
+        d.clear();
+        assert_ne!(copy, d);
+        assert_eq!(d, StageDerivatives::zeros(nx, nu));
+        assert!(d.cx().iter().chain(d.cu()).all(|&x| x == 0.0));
+        assert!((0..nx).all(|j| (0..nx).all(|i| d.fx()[(i, j)] == 0.0 && d.cxx()[(i, j)] == 0.0)));
     }
 }

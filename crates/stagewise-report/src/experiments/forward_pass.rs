@@ -51,8 +51,8 @@ fn curves<M: Differentiable>(
         }
         let next: Vec<f64> = (0..nx)
             .map(|i| {
-                (0..nx).map(|j| d.fx[(i, j)] * dxh[j]).sum::<f64>()
-                    + (0..nu).map(|j| d.fu[(i, j)] * du[j]).sum::<f64>()
+                (0..nx).map(|j| d.fx()[(i, j)] * dxh[j]).sum::<f64>()
+                    + (0..nu).map(|j| d.fu()[(i, j)] * du[j]).sum::<f64>()
             })
             .collect();
         dxh = next;
@@ -78,8 +78,8 @@ fn curves<M: Differentiable>(
         let du = &du_all[t * nu..(t + 1) * nu];
         d.clear();
         model.derivatives(t, x, u, &mut d, &mut ws);
-        let lin0: f64 = (0..nx).map(|j| d.fx[(0, j)] * dx[j]).sum::<f64>()
-            + (0..nu).map(|j| d.fu[(0, j)] * du[j]).sum::<f64>();
+        let lin0: f64 = (0..nx).map(|j| d.fx()[(0, j)] * dx[j]).sum::<f64>()
+            + (0..nu).map(|j| d.fu()[(0, j)] * du[j]).sum::<f64>();
         // second-order term of component 0: the Hessian of e_0' f
         h.clear();
         let mut e0 = vec![0.0; nx];

@@ -9,6 +9,7 @@
 
 use crate::model::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::Differentiable;
+use faer::reborrow::ReborrowMut;
 use num_dual::{DualNum, HyperDual64};
 
 /// The scalar a generic model is written over: `f64` for values, dual numbers for derivatives.
@@ -52,8 +53,8 @@ pub trait AdModel: Send + Sync {
 /// let mut ws = m.workspace();
 /// let mut d = StageDerivatives::zeros(1, 1);
 /// m.derivatives(0, &[2.0], &[0.5], &mut d, &mut ws);
-/// assert!((d.fu[(0, 0)] - 0.1 * 0.5f64.cos()).abs() < 1e-15);
-/// assert!((d.cx[0] - 4.0).abs() < 1e-15);
+/// assert!((d.fu()[(0, 0)] - 0.1 * 0.5f64.cos()).abs() < 1e-15);
+/// assert!((d.cx()[0] - 4.0).abs() < 1e-15);
 /// ```
 #[derive(Debug, Clone, Copy, Default)]
 pub struct AutoDiff<M>(pub M);
@@ -144,6 +145,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
     ) {
         let n = x.len();
         let p = n + u.len();
+        let mut out = out.blocks_mut();
         for i in 0..p {
             for j in i..p {
                 let c = self.eval_pair(t, x, u, i, j, ws);
@@ -164,7 +166,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
                     }
                 }
                 set_sym(
-                    (&mut out.cxx, &mut out.cux, &mut out.cuu),
+                    (out.cxx.rb_mut(), out.cux.rb_mut(), out.cuu.rb_mut()),
                     n,
                     i,
                     j,
@@ -189,7 +191,13 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
             for j in i..p {
                 self.eval_pair(t, x, u, i, j, ws);
                 let v: f64 = ws.next.iter().zip(w).map(|(f, wi)| f.eps1eps2 * wi).sum();
-                set_sym((&mut out.xx, &mut out.ux, &mut out.uu), n, i, j, v);
+                set_sym(
+                    (out.xx.as_mut(), out.ux.as_mut(), out.uu.as_mut()),
+                    n,
+                    i,
+                    j,
+                    v,
+                );
             }
         }
     }
@@ -210,14 +218,14 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
 }
 
 type Blocks<'a> = (
-    &'a mut faer::Mat<f64>,
-    &'a mut faer::Mat<f64>,
-    &'a mut faer::Mat<f64>,
+    faer::MatMut<'a, f64>,
+    faer::MatMut<'a, f64>,
+    faer::MatMut<'a, f64>,
 );
 
 /// Stores the symmetric entry `(i, j)`, `i <= j`, of a Hessian over `z = (x, u)` into its blocks.
 pub(crate) fn set_sym(blocks: Blocks<'_>, n: usize, i: usize, j: usize, v: f64) {
-    let (xx, ux, uu) = blocks;
+    let (mut xx, mut ux, mut uu) = blocks;
     match (i < n, j < n) {
         (true, true) => {
             xx[(i, j)] = v;

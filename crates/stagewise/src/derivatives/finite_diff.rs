@@ -11,6 +11,7 @@
 use crate::derivatives::autodiff::set_sym;
 use crate::model::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::Differentiable;
+use faer::reborrow::ReborrowMut;
 
 const H1: f64 = 6e-6;
 const H2: f64 = 1e-4;
@@ -133,6 +134,7 @@ impl<M: Model> Differentiable for FiniteDiff<M> {
         let n = x.len();
         let p = n + u.len();
         self.load(x, u, ws);
+        let mut out = out.blocks_mut();
         for i in 0..p {
             let h = H1 * ws.z[i].abs().max(1.0);
             let zi = ws.z[i];
@@ -158,7 +160,7 @@ impl<M: Model> Differentiable for FiniteDiff<M> {
         }
         let (cxx, cux, cuu) = (&mut out.cxx, &mut out.cux, &mut out.cuu);
         self.hessian(t, p, Scalarized::Cost, ws, |i, j, v| {
-            set_sym((&mut *cxx, &mut *cux, &mut *cuu), n, i, j, v)
+            set_sym((cxx.rb_mut(), cux.rb_mut(), cuu.rb_mut()), n, i, j, v)
         });
     }
 
@@ -176,7 +178,7 @@ impl<M: Model> Differentiable for FiniteDiff<M> {
         self.load(x, u, ws);
         let (xx, ux, uu) = (&mut out.xx, &mut out.ux, &mut out.uu);
         self.hessian(t, p, Scalarized::Weighted(w), ws, |i, j, v| {
-            set_sym((&mut *xx, &mut *ux, &mut *uu), n, i, j, v)
+            set_sym((xx.as_mut(), ux.as_mut(), uu.as_mut()), n, i, j, v)
         });
     }
 
@@ -295,8 +297,8 @@ fn rel_err(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64 {
     diff / scale
 }
 
-fn mat_iter(m: &faer::Mat<f64>) -> impl Iterator<Item = f64> + '_ {
-    (0..m.ncols()).flat_map(move |j| m.col_as_slice(j).iter().copied())
+fn mat_iter(m: faer::MatRef<'_, f64>) -> impl Iterator<Item = f64> + '_ {
+    (0..m.ncols()).flat_map(move |j| (0..m.nrows()).map(move |i| m[(i, j)]))
 }
 
 /// Compares every derivative block of `model` with those of `reference` at stage `t`, point
@@ -325,20 +327,20 @@ pub fn compare_derivatives<A: Differentiable, B: Differentiable>(
     model.terminal_derivatives(x, &mut ta, &mut wa);
     reference.terminal_derivatives(x, &mut tb, &mut wb);
     let v = |a: &[f64], b: &[f64]| rel_err(a.iter().copied(), b.iter().copied());
-    let mm = |a: &faer::Mat<f64>, b: &faer::Mat<f64>| rel_err(mat_iter(a), mat_iter(b));
+    let mm = |a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>| rel_err(mat_iter(a), mat_iter(b));
     DerivativeReport {
-        fx: mm(&da.fx, &db.fx),
-        fu: mm(&da.fu, &db.fu),
-        cx: v(&da.cx, &db.cx),
-        cu: v(&da.cu, &db.cu),
-        cxx: mm(&da.cxx, &db.cxx),
-        cux: mm(&da.cux, &db.cux),
-        cuu: mm(&da.cuu, &db.cuu),
-        wfxx: mm(&ha.xx, &hb.xx),
-        wfux: mm(&ha.ux, &hb.ux),
-        wfuu: mm(&ha.uu, &hb.uu),
+        fx: mm(da.fx(), db.fx()),
+        fu: mm(da.fu(), db.fu()),
+        cx: v(da.cx(), db.cx()),
+        cu: v(da.cu(), db.cu()),
+        cxx: mm(da.cxx(), db.cxx()),
+        cux: mm(da.cux(), db.cux()),
+        cuu: mm(da.cuu(), db.cuu()),
+        wfxx: mm(ha.xx.as_ref(), hb.xx.as_ref()),
+        wfux: mm(ha.ux.as_ref(), hb.ux.as_ref()),
+        wfuu: mm(ha.uu.as_ref(), hb.uu.as_ref()),
         terminal_x: v(&ta.x, &tb.x),
-        terminal_xx: mm(&ta.xx, &tb.xx),
+        terminal_xx: mm(ta.xx.as_ref(), tb.xx.as_ref()),
     }
 }
 

@@ -20,8 +20,9 @@
 //! it reports so and writes nothing, and the general stage (with its eigenvalue-based
 //! fallbacks) runs instead.
 
+use super::linalg::col_of;
 use crate::model::{DynamicsHessian, StageDerivatives};
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 /// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
 type Cols<const R: usize, const C: usize> = [[f64; R]; C];
@@ -100,11 +101,11 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
 // Unpadded columns are copied with the length known at compile time (inlined as a few vector
 // moves); a runtime length would be a call to memmove per column.
 #[inline(always)]
-fn load<const R: usize, const C: usize>(a: &Mat<f64>) -> Cols<R, C> {
+fn load<const R: usize, const C: usize>(a: MatRef<'_, f64>) -> Cols<R, C> {
     let mut out = [[0.0; R]; C];
     let r = a.nrows();
     for (j, o) in out.iter_mut().enumerate().take(a.ncols()) {
-        let col = a.col_as_slice(j);
+        let col = col_of(a, j);
         if r == R {
             o.copy_from_slice(&col[..R]);
         } else {
@@ -247,33 +248,33 @@ fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
 /// The stage in capacity `(N, M)`.
 fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
     let d = inp.d;
-    let nu = d.cu.len();
-    let fx: Cols<N, N> = load(&d.fx);
-    let fu: Cols<N, M> = load(&d.fu);
-    let s_next: Cols<N, N> = load(inp.s_next);
+    let nu = d.nu();
+    let fx: Cols<N, N> = load(d.fx());
+    let fu: Cols<N, M> = load(d.fu());
+    let s_next: Cols<N, N> = load(inp.s_next.as_ref());
     let v_next: [f64; N] = load_vec(inp.v_next);
     // Q_x = c_x + f_x' v, Q_u = c_u + f_u' v
-    let mut qx: [f64; N] = load_vec(&d.cx);
+    let mut qx: [f64; N] = load_vec(d.cx());
     for i in 0..N {
         qx[i] += dot(&fx[i], &v_next);
     }
-    let mut qu: [f64; M] = load_vec(&d.cu);
+    let mut qu: [f64; M] = load_vec(d.cu());
     for i in 0..M {
         qu[i] += dot(&fu[i], &v_next);
     }
     // Q_xx, Q_ux, Q_uu from S f_x and S f_u
     let sfx = mul(&s_next, &fx);
     let sfu = mul(&s_next, &fu);
-    let mut qxx: Cols<N, N> = load(&d.cxx);
+    let mut qxx: Cols<N, N> = load(d.cxx());
     add_tn(&mut qxx, &fx, &sfx, 1.0);
-    let mut qux: Cols<M, N> = load(&d.cux);
+    let mut qux: Cols<M, N> = load(d.cux());
     add_tn(&mut qux, &fu, &sfx, 1.0);
-    let mut quu: Cols<M, M> = load(&d.cuu);
+    let mut quu: Cols<M, M> = load(d.cuu());
     add_tn(&mut quu, &fu, &sfu, 1.0);
     if let Some(h) = inp.h {
-        add(&mut qxx, &load(&h.xx));
-        add(&mut qux, &load(&h.ux));
-        add(&mut quu, &load(&h.uu));
+        add(&mut qxx, &load(h.xx.as_ref()));
+        add(&mut qux, &load(h.ux.as_ref()));
+        add(&mut quu, &load(h.uu.as_ref()));
     }
     symmetrize(&mut qxx);
     symmetrize(&mut quu);

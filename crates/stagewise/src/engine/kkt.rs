@@ -95,9 +95,9 @@ impl KktSystem {
         let mut hux = Mat::<f64>::zeros(nu, nx);
         let mut hxx = Mat::<f64>::zeros(nx, nx);
         for (t, d) in derivs.iter().enumerate() {
-            huu.copy_from(&d.cuu);
-            hux.copy_from(&d.cux);
-            hxx.copy_from(&d.cxx);
+            huu.copy_from(d.cuu());
+            hux.copy_from(d.cux());
+            hxx.copy_from(d.cxx());
             if let Some(h) = hess {
                 huu += &h[t].uu;
                 hux += &h[t].ux;
@@ -106,18 +106,18 @@ impl KktSystem {
             let (ui, ci) = (self.u_idx(t), self.c_idx(t));
             self.push_block(ui, ui, huu.as_ref(), false);
             for i in 0..nu {
-                self.rhs[(ui + i, 0)] = -d.cu[i];
+                self.rhs[(ui + i, 0)] = -d.cu()[i];
             }
             if t >= 1 {
                 let xi = self.x_idx(t);
                 self.push_block(xi, xi, hxx.as_ref(), false);
                 self.push_block(ui, xi, hux.as_ref(), true);
-                self.push_block(ci, xi, d.fx.as_ref(), true);
+                self.push_block(ci, xi, d.fx(), true);
                 for i in 0..nx {
-                    self.rhs[(xi + i, 0)] = -d.cx[i];
+                    self.rhs[(xi + i, 0)] = -d.cx()[i];
                 }
             }
-            self.push_block(ci, ui, d.fu.as_ref(), true);
+            self.push_block(ci, ui, d.fu(), true);
             let xn = self.x_idx(t + 1);
             for i in 0..nx {
                 self.triplets.push(Triplet::new(ci + i, xn + i, -1.0));
@@ -159,13 +159,13 @@ impl KktSystem {
         // λ_0 = c_x,0 + H_xu,0 δu_0 + f_x,0' λ_1
         let d0 = &derivs[0];
         for i in 0..nx {
-            let mut v = d0.cx[i];
+            let mut v = d0.cx()[i];
             for j in 0..nu {
-                let h = d0.cux[(j, i)] + hess.map_or(0.0, |h| h[0].ux[(j, i)]);
+                let h = d0.cux()[(j, i)] + hess.map_or(0.0, |h| h[0].ux[(j, i)]);
                 v += h * self.du[j];
             }
             for r in 0..nx {
-                v += d0.fx[(r, i)] * self.lambda[nx + r];
+                v += d0.fx()[(r, i)] * self.lambda[nx + r];
             }
             self.lambda[i] = v;
         }

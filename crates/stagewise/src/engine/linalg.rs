@@ -17,8 +17,19 @@ use faer::linalg::triangular_solve::{
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
+/// Column `j` of a view with unit row stride (every matrix and block the engine holds) as a
+/// slice.
+#[inline]
+pub(crate) fn col_of(m: MatRef<'_, f64>, j: usize) -> &[f64] {
+    m.col(j)
+        .try_as_col_major()
+        .expect("a column-major view")
+        .as_slice()
+}
+
 /// `a · b` with eight partial sums, which the compiler keeps in one SIMD register: a single
 /// running sum is a chain of dependent additions (m = 50: `quad_form` 1.5 us against 0.3 us).
+#[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     const L: usize = 8;
     let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));

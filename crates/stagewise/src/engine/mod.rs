@@ -106,10 +106,10 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 /// [`mm`]'s copy-then-add (4x1 LQR derivatives 9.6 against 11.2 us); large `f` by faer's
 /// matrix-vector product, which runs several columns at once (n = 100: 2.6 against 4.6 us
 /// per stage for column dots).
-fn first_order(out: &mut [f64], c: &[f64], f: &Mat<f64>, w: &[f64]) {
+fn first_order(out: &mut [f64], c: &[f64], f: MatRef<'_, f64>, w: &[f64]) {
     if f.nrows() * f.ncols() <= linalg::SMALL {
         for (j, (o, c)) in out.iter_mut().zip(c).enumerate() {
-            *o = c + linalg::dot(f.col_as_slice(j), w);
+            *o = c + linalg::dot(linalg::col_of(f, j), w);
         }
     } else {
         out.copy_from_slice(c);
@@ -136,8 +136,8 @@ fn costate_pass(
         let (head, tail) = costate.split_at_mut((t + 1) * nx);
         let lam_next = &tail[..nx];
         let d = &derivs[t];
-        first_order(&mut head[t * nx..], &d.cx, &d.fx, lam_next);
-        first_order(du, &d.cu, &d.fu, lam_next);
+        first_order(&mut head[t * nx..], d.cx(), d.fx(), lam_next);
+        first_order(du, d.cu(), d.fu(), lam_next);
         gmax = du.iter().fold(gmax, |a, g| a.max(g.abs()));
     }
     gmax
@@ -145,21 +145,15 @@ fn costate_pass(
 
 /// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
 /// or `S_{t+1} f_u`).
-fn second_order(out: &mut Mat<f64>, c: &Mat<f64>, f: &Mat<f64>, sg: &Mat<f64>) {
-    copy(out, c);
+fn second_order(out: &mut Mat<f64>, c: MatRef<'_, f64>, f: MatRef<'_, f64>, sg: &Mat<f64>) {
+    out.copy_from(c);
     mm(out.as_mut(), Accum::Add, f.transpose(), sg.as_ref(), 1.0);
 }
 
 /// `δx ← f_x δx + f_u δu`, the linearized dynamics of stage `d` (`scratch`: nx).
 fn linear_step(d: &StageDerivatives, dx: &mut Vec<f64>, du: &[f64], scratch: &mut Vec<f64>) {
-    mm(
-        col_mut(scratch),
-        Accum::Replace,
-        d.fx.as_ref(),
-        col(dx),
-        1.0,
-    );
-    mm(col_mut(scratch), Accum::Add, d.fu.as_ref(), col(du), 1.0);
+    mm(col_mut(scratch), Accum::Replace, d.fx(), col(dx), 1.0);
+    mm(col_mut(scratch), Accum::Add, d.fu(), col(du), 1.0);
     std::mem::swap(dx, scratch);
 }
 
@@ -397,8 +391,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         for t in 0..self.horizon {
             first_order(
                 &mut out[t * nu..(t + 1) * nu],
-                &self.derivs[t].cu,
-                &self.derivs[t].fu,
+                self.derivs[t].cu(),
+                self.derivs[t].fu(),
                 &self.costate[(t + 1) * nx..(t + 2) * nx],
             );
         }
@@ -494,7 +488,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 d,
                 ws,
             );
-            d.first_non_finite()
         };
         if self.stages.is_serial() {
             // blocks of stages from the last block back, each evaluated in stage order and
@@ -507,7 +500,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             while hi > 0 {
                 let lo = hi.saturating_sub(block);
                 for t in lo..hi {
-                    self.non_finite[t] = eval(t, &mut self.derivs[t], &mut self.ws);
+                    eval(t, &mut self.derivs[t], &mut self.ws);
+                }
+                // checked after the whole block: read right after the model's stores, the
+                // check waited on them (4x1 LQR derivatives: 8.2 against 7.6 us at T = 100)
+                for t in lo..hi {
+                    self.non_finite[t] = self.derivs[t].first_non_finite();
                 }
                 gmax = costate_pass(
                     &mut self.costate,
@@ -521,7 +519,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
         } else {
             self.stages
-                .for_each(&mut self.derivs, &mut self.non_finite, eval);
+                .for_each(&mut self.derivs, &mut self.non_finite, |t, d, ws| {
+                    eval(t, d, ws);
+                    d.first_non_finite()
+                });
             gmax = costate_pass(
                 &mut self.costate,
                 &mut self.du,
@@ -676,28 +677,28 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
             }
             // Q_x, Q_u
-            first_order(sw.qx.col_as_slice_mut(0), &d.cx, &d.fx, v_next);
-            first_order(sw.qu.col_as_slice_mut(0), &d.cu, &d.fu, v_next);
+            first_order(sw.qx.col_as_slice_mut(0), d.cx(), d.fx(), v_next);
+            first_order(sw.qu.col_as_slice_mut(0), d.cu(), d.fu(), v_next);
             // S f_x, S f_u
             mm(
                 sw.sfx.as_mut(),
                 Accum::Replace,
                 s_next.as_ref(),
-                d.fx.as_ref(),
+                d.fx(),
                 1.0,
             );
             mm(
                 sw.sfu.as_mut(),
                 Accum::Replace,
                 s_next.as_ref(),
-                d.fu.as_ref(),
+                d.fu(),
                 1.0,
             );
             // Q_xx is formed in S_t's buffer, which the value update below completes
             let st = &mut s_lo[t];
-            second_order(st, &d.cxx, &d.fx, &sw.sfx);
-            second_order(&mut sw.qux, &d.cux, &d.fu, &sw.sfx);
-            second_order(&mut sw.quu, &d.cuu, &d.fu, &sw.sfu);
+            second_order(st, d.cxx(), d.fx(), &sw.sfx);
+            second_order(&mut sw.qux, d.cux(), d.fu(), &sw.sfx);
+            second_order(&mut sw.quu, d.cuu(), d.fu(), &sw.sfu);
             if curvature != Curvature::GaussNewton {
                 let h = &self.hess[t];
                 *st += &h.xx;
@@ -737,15 +738,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 mm(
                     sw.quu_r.as_mut(),
                     Accum::Add,
-                    d.fu.transpose(),
-                    d.fu.as_ref(),
+                    d.fu().transpose(),
+                    d.fu(),
                     self.mu,
                 );
                 mm(
                     sw.qux_r.as_mut(),
                     Accum::Add,
-                    d.fu.transpose(),
-                    d.fx.as_ref(),
+                    d.fu().transpose(),
+                    d.fx(),
                     self.mu,
                 );
                 for i in 0..nu {

@@ -732,17 +732,15 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         let (n, m) = (self.ode.nx(), self.ode.nu());
         self.forward_store(x, u, ws);
         self.backward(u, None, true, true, ws);
+        let mut out = out.blocks_mut();
         for c in 0..n {
-            out.fx
-                .col_as_slice_mut(c)
-                .copy_from_slice(&ws.m[c * n..(c + 1) * n]);
+            super::col_slice_mut(&mut out.fx, c).copy_from_slice(&ws.m[c * n..(c + 1) * n]);
         }
         for c in 0..m {
-            out.fu
-                .col_as_slice_mut(c)
+            super::col_slice_mut(&mut out.fu, c)
                 .copy_from_slice(&ws.m[(n + c) * n..(n + c + 1) * n]);
         }
-        split_hessian(&ws.p, n, m, &mut out.cxx, &mut out.cux, &mut out.cuu);
+        split_hessian(&ws.p, n, m, out.cxx, out.cux, out.cuu);
         out.cx.copy_from_slice(&ws.mu);
         out.cu.copy_from_slice(&ws.nu);
     }
@@ -759,7 +757,14 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         let (n, m) = (self.ode.nx(), self.ode.nu());
         self.forward_store(x, u, ws);
         self.backward(u, Some(w), false, false, ws);
-        split_hessian(&ws.p, n, m, &mut out.xx, &mut out.ux, &mut out.uu);
+        split_hessian(
+            &ws.p,
+            n,
+            m,
+            out.xx.as_mut(),
+            out.ux.as_mut(),
+            out.uu.as_mut(),
+        );
     }
 
     fn terminal_derivatives(
@@ -792,19 +797,18 @@ fn split_hessian(
     h: &[f64],
     n: usize,
     m: usize,
-    xx: &mut Mat<f64>,
-    ux: &mut Mat<f64>,
-    uu: &mut Mat<f64>,
+    mut xx: MatMut<'_, f64>,
+    mut ux: MatMut<'_, f64>,
+    mut uu: MatMut<'_, f64>,
 ) {
+    use super::col_slice_mut;
     let p = n + m;
     for c in 0..n {
-        xx.col_as_slice_mut(c).copy_from_slice(&h[c * p..c * p + n]);
-        ux.col_as_slice_mut(c)
-            .copy_from_slice(&h[c * p + n..(c + 1) * p]);
+        col_slice_mut(&mut xx, c).copy_from_slice(&h[c * p..c * p + n]);
+        col_slice_mut(&mut ux, c).copy_from_slice(&h[c * p + n..(c + 1) * p]);
     }
     for c in 0..m {
-        uu.col_as_slice_mut(c)
-            .copy_from_slice(&h[(n + c) * p + n..(n + c + 1) * p]);
+        col_slice_mut(&mut uu, c).copy_from_slice(&h[(n + c) * p + n..(n + c + 1) * p]);
     }
 }
 

@@ -31,67 +31,256 @@ pub(crate) mod small;
 pub use continuous::{ContinuousDynamics, CostRule, Discretized, QuadraticCost, Scheme};
 pub use problem::{Problem, Rollout};
 
-use faer::Mat;
+use faer::{Mat, MatMut, MatRef};
+
+/// The blocks of [`StageDerivatives`], in their order in the stage's buffer.
+const STAGE_BLOCKS: [&str; 7] = ["f_x", "f_u", "c_x", "c_u", "c_xx", "c_ux", "c_uu"];
+
+/// Column stride of a block with `nrows` rows: tight below 8 rows, else a multiple of 8
+/// (64 bytes, so that SIMD loads of a column do not split cache lines).
+fn block_stride(nrows: usize) -> usize {
+    if nrows < 8 {
+        nrows
+    } else {
+        nrows.next_multiple_of(8)
+    }
+}
 
 /// First-order dynamics and second-order cost derivatives of one stage at `(x_t, u_t)`.
 ///
-/// Layout: `fx` is nx×nx, `fu` nx×nu, `cxx` nx×nx, `cux` nu×nx, `cuu` nu×nu. Every buffer is
-/// zeroed before [`Differentiable::derivatives`] is called, so a model writes its nonzero
-/// entries only.
-#[derive(Debug, Clone, PartialEq)]
+/// Blocks: `f_x = ∂f/∂x` (nx×nx), `f_u = ∂f/∂u` (nx×nu), `c_x = ∂c/∂x` (nx), `c_u = ∂c/∂u`
+/// (nu), `c_xx = ∂²c/∂x²` (nx×nx), `c_ux = ∂²c/∂u∂x` (nu×nx), `c_uu = ∂²c/∂u²` (nu×nu). They
+/// are read with [`fx`](Self::fx) and the like and written through
+/// [`blocks_mut`](Self::blocks_mut). Every entry is zeroed before
+/// [`Differentiable::derivatives`] is called, so a model writes its nonzero entries only.
+///
+/// All seven blocks live in one buffer per stage, column-major, columns of fewer than 8 rows
+/// packed tightly (larger ones padded to 64 bytes and aligned, as faer does). Written by hand
+/// rather than as seven faer matrices because a faer matrix pads every column to 64 bytes and
+/// is its own allocation: at nx = 4, nu = 1 that was about 1.5 KB per stage for 46 numbers,
+/// clearing the blocks took 19 fills and checking them 19 column scans (about 60 ns of the
+/// 100 ns per stage of the benchmark LQR's derivatives); one buffer is cleared by one fill and
+/// checked by one pass, and its padding, never reachable through the views, stays zero.
+///
+/// ```
+/// use stagewise::model::StageDerivatives;
+/// let mut d = StageDerivatives::zeros(3, 2);
+/// let mut b = d.blocks_mut();
+/// b.fx[(0, 1)] = 2.0;
+/// b.cu[1] = -1.0;
+/// assert_eq!(d.fx()[(0, 1)], 2.0);
+/// assert_eq!(d.cu(), &[0.0, -1.0]);
+/// assert_eq!((d.fu().nrows(), d.fu().ncols()), (3, 2));
+/// assert_eq!(d.first_non_finite(), None);
+/// ```
 pub struct StageDerivatives {
-    /// `f_x = ∂f/∂x`
-    pub fx: Mat<f64>,
-    /// `f_u = ∂f/∂u`
-    pub fu: Mat<f64>,
-    /// `c_x = ∂c/∂x`
-    pub cx: Vec<f64>,
-    /// `c_u = ∂c/∂u`
-    pub cu: Vec<f64>,
-    /// `c_xx = ∂²c/∂x²`
-    pub cxx: Mat<f64>,
-    /// `c_ux = ∂²c/∂u∂x` (nu×nx)
-    pub cux: Mat<f64>,
-    /// `c_uu = ∂²c/∂u²`
-    pub cuu: Mat<f64>,
+    nx: usize,
+    nu: usize,
+    /// the blocks start at `buf[base]`, 64-byte aligned
+    buf: Vec<f64>,
+    base: usize,
+    /// offset of each block from `base`, in [`STAGE_BLOCKS`] order, and the end
+    off: [usize; 8],
+    /// `(rows, columns, column stride)` of each block
+    shape: [(usize, usize, usize); 7],
+}
+
+/// Mutable views of all blocks of a [`StageDerivatives`] at once.
+pub struct StageDerivativesMut<'a> {
+    /// `f_x` (nx×nx)
+    pub fx: MatMut<'a, f64>,
+    /// `f_u` (nx×nu)
+    pub fu: MatMut<'a, f64>,
+    /// `c_xx` (nx×nx)
+    pub cxx: MatMut<'a, f64>,
+    /// `c_ux` (nu×nx)
+    pub cux: MatMut<'a, f64>,
+    /// `c_uu` (nu×nu)
+    pub cuu: MatMut<'a, f64>,
+    /// `c_x` (nx)
+    pub cx: &'a mut [f64],
+    /// `c_u` (nu)
+    pub cu: &'a mut [f64],
 }
 
 impl StageDerivatives {
     /// Zeroed buffers for a stage with `nx` states and `nu` controls.
     pub fn zeros(nx: usize, nu: usize) -> Self {
+        let shapes = Self::shapes(nx, nu);
+        let mut off = [0; 8];
+        let mut end = 0usize;
+        for (i, &(r, c)) in shapes.iter().enumerate() {
+            let stride = block_stride(r);
+            if stride >= 8 {
+                end = end.next_multiple_of(8);
+            }
+            off[i] = end;
+            end += stride * c;
+        }
+        off[7] = end;
+        // 7 spare entries to start the blocks on a 64-byte boundary
+        let buf = vec![0.0; end + 7];
+        let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
         Self {
-            fx: zeros(nx, nx),
-            fu: zeros(nx, nu),
-            cx: vec![0.0; nx],
-            cu: vec![0.0; nu],
-            cxx: zeros(nx, nx),
-            cux: zeros(nu, nx),
-            cuu: zeros(nu, nu),
+            nx,
+            nu,
+            buf,
+            base,
+            off,
+            shape: shapes.map(|(r, c)| (r, c, block_stride(r))),
+        }
+    }
+
+    /// `(rows, columns)` of each block, in [`STAGE_BLOCKS`] order.
+    fn shapes(nx: usize, nu: usize) -> [(usize, usize); 7] {
+        [
+            (nx, nx),
+            (nx, nu),
+            (nx, 1),
+            (nu, 1),
+            (nx, nx),
+            (nu, nx),
+            (nu, nu),
+        ]
+    }
+
+    /// State dimension.
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// Control dimension.
+    pub fn nu(&self) -> usize {
+        self.nu
+    }
+
+    /// All blocks and their padding.
+    #[inline]
+    fn data(&self) -> &[f64] {
+        &self.buf[self.base..self.base + self.off[7]]
+    }
+
+    /// Block `i` (in [`STAGE_BLOCKS`] order) as a matrix view.
+    #[inline]
+    fn block(&self, i: usize) -> MatRef<'_, f64> {
+        let (r, c, stride) = self.shape[i];
+        let data = &self.buf[self.base + self.off[i]..self.base + self.off[i] + stride * c];
+        MatRef::from_column_major_slice_with_stride(data, r, c, stride)
+    }
+
+    /// `f_x` (nx×nx).
+    #[inline]
+    pub fn fx(&self) -> MatRef<'_, f64> {
+        self.block(0)
+    }
+    /// `f_u` (nx×nu).
+    #[inline]
+    pub fn fu(&self) -> MatRef<'_, f64> {
+        self.block(1)
+    }
+    /// `c_xx` (nx×nx).
+    #[inline]
+    pub fn cxx(&self) -> MatRef<'_, f64> {
+        self.block(4)
+    }
+    /// `c_ux` (nu×nx).
+    #[inline]
+    pub fn cux(&self) -> MatRef<'_, f64> {
+        self.block(5)
+    }
+    /// `c_uu` (nu×nu).
+    #[inline]
+    pub fn cuu(&self) -> MatRef<'_, f64> {
+        self.block(6)
+    }
+    /// `c_x` (nx).
+    #[inline]
+    pub fn cx(&self) -> &[f64] {
+        &self.data()[self.off[2]..self.off[2] + self.nx]
+    }
+    /// `c_u` (nu).
+    #[inline]
+    pub fn cu(&self) -> &[f64] {
+        &self.data()[self.off[3]..self.off[3] + self.nu]
+    }
+
+    /// Mutable views of every block at once.
+    #[inline]
+    pub fn blocks_mut(&mut self) -> StageDerivativesMut<'_> {
+        let shapes = self.shape.map(|(r, c, _)| (r, c));
+        let off = self.off;
+        // the blocks in buffer order, each with the alignment gap before the next one
+        let mut rest = &mut self.buf[self.base..self.base + off[7]];
+        let mut parts: [&mut [f64]; 7] = Default::default();
+        for (i, part) in parts.iter_mut().enumerate() {
+            let (block, tail) = core::mem::take(&mut rest).split_at_mut(off[i + 1] - off[i]);
+            let (r, c) = shapes[i];
+            *part = &mut block[..block_stride(r) * c];
+            rest = tail;
+        }
+        let [fx, fu, cx, cu, cxx, cux, cuu] = parts;
+        fn mat(block: &mut [f64], (r, c): (usize, usize)) -> MatMut<'_, f64> {
+            MatMut::from_column_major_slice_with_stride_mut(block, r, c, block_stride(r))
+        }
+        StageDerivativesMut {
+            fx: mat(fx, shapes[0]),
+            fu: mat(fu, shapes[1]),
+            cx,
+            cu,
+            cxx: mat(cxx, shapes[4]),
+            cux: mat(cux, shapes[5]),
+            cuu: mat(cuu, shapes[6]),
         }
     }
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        self.fx.as_mut().fill(0.0);
-        self.fu.as_mut().fill(0.0);
-        self.cx.fill(0.0);
-        self.cu.fill(0.0);
-        self.cxx.as_mut().fill(0.0);
-        self.cux.as_mut().fill(0.0);
-        self.cuu.as_mut().fill(0.0);
+        let end = self.base + self.off[7];
+        self.buf[self.base..end].fill(0.0);
     }
 
     /// The name of the first non-finite block, if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        first_flagged([
-            ("f_x", mat_bits(&self.fx)),
-            ("f_u", mat_bits(&self.fu)),
-            ("c_x", slice_bits(&self.cx)),
-            ("c_u", slice_bits(&self.cu)),
-            ("c_xx", mat_bits(&self.cxx)),
-            ("c_ux", mat_bits(&self.cux)),
-            ("c_uu", mat_bits(&self.cuu)),
-        ])
+        let d = self.data();
+        let bits = |i: usize| slice_bits(&d[self.off[i]..self.off[i + 1]]);
+        // one pass over the buffer (padding included: zero); the blocks searched on failure
+        if slice_bits(d) & SIGN == 0 {
+            return None;
+        }
+        first_flagged(core::array::from_fn::<_, 7, _>(|i| {
+            (STAGE_BLOCKS[i], bits(i))
+        }))
+    }
+}
+
+impl Clone for StageDerivatives {
+    fn clone(&self) -> Self {
+        // a new buffer has its own alignment offset
+        let mut out = Self::zeros(self.nx, self.nu);
+        let (base, end) = (out.base, out.base + out.off[7]);
+        out.buf[base..end].copy_from_slice(self.data());
+        out
+    }
+}
+
+impl PartialEq for StageDerivatives {
+    fn eq(&self, other: &Self) -> bool {
+        // same dimensions: same layout, and the padding is zero in both
+        (self.nx, self.nu) == (other.nx, other.nu) && self.data() == other.data()
+    }
+}
+
+impl core::fmt::Debug for StageDerivatives {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("StageDerivatives")
+            .field("fx", &self.fx())
+            .field("fu", &self.fu())
+            .field("cx", &self.cx())
+            .field("cu", &self.cu())
+            .field("cxx", &self.cxx())
+            .field("cux", &self.cux())
+            .field("cuu", &self.cuu())
+            .finish()
     }
 }
 
@@ -209,6 +398,21 @@ pub fn from_fn(nrows: usize, ncols: usize, mut f: impl FnMut(usize, usize) -> f6
         }
     }
     m
+}
+
+/// Column `j` of a mutable view with unit row stride (every matrix and block of this crate,
+/// e.g. those of [`StageDerivativesMut`]) as a slice, for models that write whole columns.
+///
+/// # Panics
+/// If the view's rows are not contiguous (a transposed view).
+#[inline]
+pub fn col_slice_mut<'a>(m: &'a mut MatMut<'_, f64>, j: usize) -> &'a mut [f64] {
+    use faer::reborrow::ReborrowMut;
+    m.rb_mut()
+        .col_mut(j)
+        .try_as_col_major_mut()
+        .expect("a column-major view")
+        .as_slice_mut()
 }
 
 /// The sign bit of an IEEE double.
