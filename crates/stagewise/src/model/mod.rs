@@ -219,6 +219,7 @@ impl StageDerivatives {
             rest = tail;
         }
         let [fx, fu, cx, cu, cxx, cux, cuu] = parts;
+        #[inline(always)]
         fn mat(block: &mut [f64], (r, c): (usize, usize)) -> MatMut<'_, f64> {
             MatMut::from_column_major_slice_with_stride_mut(block, r, c, block_stride(r))
         }
