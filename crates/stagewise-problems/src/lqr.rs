@@ -145,6 +145,7 @@ impl Differentiable for Lqr {
         // linear dynamics: w·f_zz = 0
     }
     fn terminal_derivatives(&self, x: &[f64], out: &mut TerminalDerivatives, _ws: &mut ()) {
+        let mut out = out.blocks_mut();
         for (i, xi) in x.iter().enumerate() {
             out.x[i] = *xi;
             out.xx[(i, i)] = 1.0;

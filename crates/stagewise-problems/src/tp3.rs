@@ -213,6 +213,7 @@ impl Differentiable for Tp3 {
         out: &mut DynamicsHessian,
         _ws: &mut Tp3Workspace,
     ) {
+        let mut out = out.blocks_mut();
         // w'f = ... + (w'γ) x'Cu : only the mixed block, (w'γ) C'
         let wg: f64 = w.iter().sum();
         for i in 0..self.n {
@@ -228,6 +229,7 @@ impl Differentiable for Tp3 {
         out: &mut TerminalDerivatives,
         _ws: &mut Tp3Workspace,
     ) {
+        let mut out = out.blocks_mut();
         for (i, xi) in x.iter().enumerate() {
             let y = xi + 0.25;
             out.x[i] = 4.0 * y * y * y;

@@ -176,6 +176,7 @@ impl Differentiable for Tp4 {
         out: &mut DynamicsHessian,
         ws: &mut Tp4Workspace,
     ) {
+        let mut out = out.blocks_mut();
         for i in 0..self.n {
             out.xx[(i, i)] = -w[i] * x[i].sin();
         }
@@ -191,6 +192,7 @@ impl Differentiable for Tp4 {
         out: &mut TerminalDerivatives,
         _ws: &mut Tp4Workspace,
     ) {
+        let mut out = out.blocks_mut();
         for (i, xi) in x.iter().enumerate() {
             out.x[i] = 2.0 * xi;
             out.xx[(i, i)] = 2.0;

@@ -598,7 +598,7 @@ impl stagewise::Differentiable for Poisoned {
     ) {
         self.inner.dynamics_hessian(t, x, u, w, out, ws);
         if self.bad_hess.contains(&t) {
-            out.xx[(0, 0)] = f64::INFINITY;
+            out.blocks_mut().xx[(0, 0)] = f64::INFINITY;
         }
     }
     fn terminal_derivatives(

@@ -429,5 +429,41 @@ fn stage_derivative_blocks_are_disjoint_and_aligned() {
         assert_eq!(d, StageDerivatives::zeros(nx, nu));
         assert!(d.cx().iter().chain(d.cu()).all(|&x| x == 0.0));
         assert!((0..nx).all(|j| (0..nx).all(|i| d.fx()[(i, j)] == 0.0 && d.cxx()[(i, j)] == 0.0)));
+
+        // the dynamics Hessian and the terminal derivatives share the storage
+        let mut h = stagewise::DynamicsHessian::zeros(nx, nu);
+        let mut term = stagewise::TerminalDerivatives::zeros(nx);
+        {
+            let mut w = h.blocks_mut();
+            for (b, m) in [&mut w.xx, &mut w.ux, &mut w.uu].into_iter().enumerate() {
+                for j in 0..m.ncols() {
+                    for i in 0..m.nrows() {
+                        m[(i, j)] = value(b, i, j);
+                    }
+                }
+            }
+            let mut w = term.blocks_mut();
+            for (i, x) in w.x.iter_mut().enumerate() {
+                *x = value(3, i, 0);
+            }
+            for j in 0..nx {
+                for i in 0..nx {
+                    w.xx[(i, j)] = value(4, i, j);
+                }
+            }
+        }
+        let blocks = [h.xx(), h.ux(), h.uu(), term.xx()];
+        let shapes = [(nx, nx), (nu, nx), (nu, nu), (nx, nx)];
+        for (b, (m, shape)) in blocks.into_iter().zip(shapes).enumerate() {
+            let b = if b == 3 { 4 } else { b };
+            assert_eq!((m.nrows(), m.ncols()), shape);
+            assert!((0..m.ncols()).all(|j| (0..m.nrows()).all(|i| m[(i, j)] == value(b, i, j))));
+        }
+        assert!((0..nx).all(|i| term.x()[i] == value(3, i, 0)));
+        assert_eq!(h.first_non_finite(), None);
+        h.blocks_mut().uu[(nu - 1, nu - 1)] = f64::NAN;
+        assert_eq!(h.first_non_finite(), Some("w·f_uu"));
+        h.clear();
+        assert_eq!(h, stagewise::DynamicsHessian::zeros(nx, nu));
     }
 }

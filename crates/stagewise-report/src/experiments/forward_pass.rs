@@ -88,15 +88,15 @@ fn curves<M: Differentiable>(
         let mut q = 0.0;
         for i in 0..nx {
             for j in 0..nx {
-                q += 0.5 * dx[i] * h.xx[(i, j)] * dx[j];
+                q += 0.5 * dx[i] * h.xx()[(i, j)] * dx[j];
             }
             for j in 0..nu {
-                q += du[j] * h.ux[(j, i)] * dx[i];
+                q += du[j] * h.ux()[(j, i)] * dx[i];
             }
         }
         for i in 0..nu {
             for j in 0..nu {
-                q += 0.5 * du[i] * h.uu[(i, j)] * du[j];
+                q += 0.5 * du[i] * h.uu()[(i, j)] * du[j];
             }
         }
         truth.push(roll.states[(t + 1) * nx] - xbar[(t + 1) * nx]);

@@ -185,6 +185,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
         out: &mut DynamicsHessian,
         ws: &mut AdWorkspace,
     ) {
+        let mut out = out.blocks_mut();
         let n = x.len();
         let p = n + u.len();
         for i in 0..p {
@@ -192,7 +193,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
                 self.eval_pair(t, x, u, i, j, ws);
                 let v: f64 = ws.next.iter().zip(w).map(|(f, wi)| f.eps1eps2 * wi).sum();
                 set_sym(
-                    (out.xx.as_mut(), out.ux.as_mut(), out.uu.as_mut()),
+                    (out.xx.rb_mut(), out.ux.rb_mut(), out.uu.rb_mut()),
                     n,
                     i,
                     j,
@@ -203,6 +204,7 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
     }
 
     fn terminal_derivatives(&self, x: &[f64], out: &mut TerminalDerivatives, ws: &mut AdWorkspace) {
+        let mut out = out.blocks_mut();
         let n = x.len();
         for i in 0..n {
             for j in i..n {

@@ -173,12 +173,13 @@ impl<M: Model> Differentiable for FiniteDiff<M> {
         out: &mut DynamicsHessian,
         ws: &mut Self::Workspace,
     ) {
+        let mut out = out.blocks_mut();
         let n = x.len();
         let p = n + u.len();
         self.load(x, u, ws);
         let (xx, ux, uu) = (&mut out.xx, &mut out.ux, &mut out.uu);
         self.hessian(t, p, Scalarized::Weighted(w), ws, |i, j, v| {
-            set_sym((xx.as_mut(), ux.as_mut(), uu.as_mut()), n, i, j, v)
+            set_sym((xx.rb_mut(), ux.rb_mut(), uu.rb_mut()), n, i, j, v)
         });
     }
 
@@ -188,6 +189,7 @@ impl<M: Model> Differentiable for FiniteDiff<M> {
         out: &mut TerminalDerivatives,
         ws: &mut Self::Workspace,
     ) {
+        let mut out = out.blocks_mut();
         let n = x.len();
         ws.z[..n].copy_from_slice(x);
         for i in 0..n {
@@ -336,11 +338,11 @@ pub fn compare_derivatives<A: Differentiable, B: Differentiable>(
         cxx: mm(da.cxx(), db.cxx()),
         cux: mm(da.cux(), db.cux()),
         cuu: mm(da.cuu(), db.cuu()),
-        wfxx: mm(ha.xx.as_ref(), hb.xx.as_ref()),
-        wfux: mm(ha.ux.as_ref(), hb.ux.as_ref()),
-        wfuu: mm(ha.uu.as_ref(), hb.uu.as_ref()),
-        terminal_x: v(&ta.x, &tb.x),
-        terminal_xx: mm(ta.xx.as_ref(), tb.xx.as_ref()),
+        wfxx: mm(ha.xx(), hb.xx()),
+        wfux: mm(ha.ux(), hb.ux()),
+        wfuu: mm(ha.uu(), hb.uu()),
+        terminal_x: v(ta.x(), tb.x()),
+        terminal_xx: mm(ta.xx(), tb.xx()),
     }
 }
 

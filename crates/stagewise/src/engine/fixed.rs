@@ -272,9 +272,9 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     let mut quu: Cols<M, M> = load(d.cuu());
     add_tn(&mut quu, &fu, &sfu, 1.0);
     if let Some(h) = inp.h {
-        add(&mut qxx, &load(h.xx.as_ref()));
-        add(&mut qux, &load(h.ux.as_ref()));
-        add(&mut quu, &load(h.uu.as_ref()));
+        add(&mut qxx, &load(h.xx()));
+        add(&mut qux, &load(h.ux()));
+        add(&mut quu, &load(h.uu()));
     }
     symmetrize(&mut qxx);
     symmetrize(&mut quu);

@@ -99,9 +99,9 @@ impl KktSystem {
             hux.copy_from(d.cux());
             hxx.copy_from(d.cxx());
             if let Some(h) = hess {
-                huu += &h[t].uu;
-                hux += &h[t].ux;
-                hxx += &h[t].xx;
+                huu += h[t].uu();
+                hux += h[t].ux();
+                hxx += h[t].xx();
             }
             let (ui, ci) = (self.u_idx(t), self.c_idx(t));
             self.push_block(ui, ui, huu.as_ref(), false);
@@ -125,9 +125,9 @@ impl KktSystem {
             }
         }
         let xt = self.x_idx(tn);
-        self.push_block(xt, xt, term.xx.as_ref(), false);
+        self.push_block(xt, xt, term.xx(), false);
         for i in 0..nx {
-            self.rhs[(xt + i, 0)] = -term.x[i];
+            self.rhs[(xt + i, 0)] = -term.x()[i];
         }
         let n = self.dim();
         let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &self.triplets)
@@ -161,7 +161,7 @@ impl KktSystem {
         for i in 0..nx {
             let mut v = d0.cx()[i];
             for j in 0..nu {
-                let h = d0.cux()[(j, i)] + hess.map_or(0.0, |h| h[0].ux[(j, i)]);
+                let h = d0.cux()[(j, i)] + hess.map_or(0.0, |h| h[0].ux()[(j, i)]);
                 v += h * self.du[j];
             }
             for r in 0..nx {

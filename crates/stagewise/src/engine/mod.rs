@@ -476,7 +476,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let t_end = self.horizon;
         self.term.clear();
         model.terminal_derivatives(&self.xs[t_end * nx..], &mut self.term, &mut self.ws);
-        self.costate[t_end * nx..].copy_from_slice(&self.term.x);
+        self.costate[t_end * nx..].copy_from_slice(self.term.x());
         let mut gmax = 0.0f64;
         let (xs, us) = (&self.xs, &self.us);
         let eval = |t: usize, d: &mut StageDerivatives, ws: &mut M::Workspace| {
@@ -619,8 +619,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let record_eigs =
             self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
         let it = self.iteration;
-        self.v[t_end * nx..].copy_from_slice(&self.term.x);
-        self.s[t_end].copy_from(&self.term.xx);
+        self.v[t_end * nx..].copy_from_slice(self.term.x());
+        self.s[t_end].copy_from(self.term.xx());
         self.d1 = 0.0;
         self.d2 = 0.0;
         self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
@@ -701,9 +701,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             second_order(&mut sw.quu, d.cuu(), d.fu(), &sw.sfu);
             if curvature != Curvature::GaussNewton {
                 let h = &self.hess[t];
-                *st += &h.xx;
-                sw.qux += &h.ux;
-                sw.quu += &h.uu;
+                *st += h.xx();
+                sw.qux += h.ux();
+                sw.quu += h.uu();
             }
             // Q_xx is not symmetrized: S_t is, and symmetrizing is linear
             symmetrize(sw.quu.as_mut());

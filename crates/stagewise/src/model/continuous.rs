@@ -754,6 +754,7 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         out: &mut DynamicsHessian,
         ws: &mut DiscretizedWorkspace,
     ) {
+        let mut out = out.blocks_mut();
         let (n, m) = (self.ode.nx(), self.ode.nu());
         self.forward_store(x, u, ws);
         self.backward(u, Some(w), false, false, ws);
@@ -773,12 +774,13 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         out: &mut TerminalDerivatives,
         ws: &mut DiscretizedWorkspace,
     ) {
+        let mut out = out.blocks_mut();
         let n = self.ode.nx();
         for (d, (xi, fi)) in ws.dx.iter_mut().zip(x.iter().zip(&self.cost.xf)) {
             *d = xi - fi;
         }
         gemv(
-            &mut out.x,
+            out.x,
             qf_slice(&self.cost.qf, &mut ws.tmp, n),
             &ws.dx,
             n,

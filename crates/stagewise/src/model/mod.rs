@@ -24,6 +24,7 @@
 //! hand-written (implement the trait), automatic ([`crate::derivatives::AutoDiff`]) and central
 //! finite differences ([`crate::derivatives::FiniteDiff`]).
 
+mod blocks;
 pub mod continuous;
 mod problem;
 pub(crate) mod small;
@@ -31,20 +32,8 @@ pub(crate) mod small;
 pub use continuous::{ContinuousDynamics, CostRule, Discretized, QuadraticCost, Scheme};
 pub use problem::{Problem, Rollout};
 
+use blocks::BlockBuffer;
 use faer::{Mat, MatMut, MatRef};
-
-/// The blocks of [`StageDerivatives`], in their order in the stage's buffer.
-const STAGE_BLOCKS: [&str; 7] = ["f_x", "f_u", "c_x", "c_u", "c_xx", "c_ux", "c_uu"];
-
-/// Column stride of a block with `nrows` rows: tight below 8 rows, else a multiple of 8
-/// (64 bytes, so that SIMD loads of a column do not split cache lines).
-fn block_stride(nrows: usize) -> usize {
-    if nrows < 8 {
-        nrows
-    } else {
-        nrows.next_multiple_of(8)
-    }
-}
 
 /// First-order dynamics and second-order cost derivatives of one stage at `(x_t, u_t)`.
 ///
@@ -54,13 +43,10 @@ fn block_stride(nrows: usize) -> usize {
 /// [`blocks_mut`](Self::blocks_mut). Every entry is zeroed before
 /// [`Differentiable::derivatives`] is called, so a model writes its nonzero entries only.
 ///
-/// All seven blocks live in one buffer per stage, column-major, columns of fewer than 8 rows
-/// packed tightly (larger ones padded to 64 bytes and aligned, as faer does). Written by hand
-/// rather than as seven faer matrices because a faer matrix pads every column to 64 bytes and
-/// is its own allocation: at nx = 4, nu = 1 that was about 1.5 KB per stage for 46 numbers,
-/// clearing the blocks took 19 fills and checking them 19 column scans (about 60 ns of the
-/// 100 ns per stage of the benchmark LQR's derivatives); one buffer is cleared by one fill and
-/// checked by one pass, and its padding, never reachable through the views, stays zero.
+/// All seven blocks live in one buffer per stage, column-major (columns of fewer than 8 rows
+/// packed tightly, larger ones padded to 64 bytes and aligned, as faer does): one allocation
+/// instead of seven faer matrices, cleared by one fill and checked by one pass (the benchmark
+/// LQR at 4x1: derivatives 100 -> 70 ns and 1.5 -> 0.44 KB per stage).
 ///
 /// ```
 /// use stagewise::model::StageDerivatives;
@@ -73,16 +59,12 @@ fn block_stride(nrows: usize) -> usize {
 /// assert_eq!((d.fu().nrows(), d.fu().ncols()), (3, 2));
 /// assert_eq!(d.first_non_finite(), None);
 /// ```
+#[derive(Clone, PartialEq)]
 pub struct StageDerivatives {
     nx: usize,
     nu: usize,
-    /// the blocks start at `buf[base]`, 64-byte aligned
-    buf: Vec<f64>,
-    base: usize,
-    /// offset of each block from `base`, in [`STAGE_BLOCKS`] order, and the end
-    off: [usize; 8],
-    /// `(rows, columns, column stride)` of each block
-    shape: [(usize, usize, usize); 7],
+    /// f_x, f_u, c_x, c_u, c_xx, c_ux, c_uu
+    blocks: BlockBuffer<7>,
 }
 
 /// Mutable views of all blocks of a [`StageDerivatives`] at once.
@@ -91,183 +73,105 @@ pub struct StageDerivativesMut<'a> {
     pub fx: MatMut<'a, f64>,
     /// `f_u` (nx×nu)
     pub fu: MatMut<'a, f64>,
+    /// `c_x` (nx)
+    pub cx: &'a mut [f64],
+    /// `c_u` (nu)
+    pub cu: &'a mut [f64],
     /// `c_xx` (nx×nx)
     pub cxx: MatMut<'a, f64>,
     /// `c_ux` (nu×nx)
     pub cux: MatMut<'a, f64>,
     /// `c_uu` (nu×nu)
     pub cuu: MatMut<'a, f64>,
-    /// `c_x` (nx)
-    pub cx: &'a mut [f64],
-    /// `c_u` (nu)
-    pub cu: &'a mut [f64],
 }
 
 impl StageDerivatives {
     /// Zeroed buffers for a stage with `nx` states and `nu` controls.
     pub fn zeros(nx: usize, nu: usize) -> Self {
-        let shapes = Self::shapes(nx, nu);
-        let mut off = [0; 8];
-        let mut end = 0usize;
-        for (i, &(r, c)) in shapes.iter().enumerate() {
-            let stride = block_stride(r);
-            if stride >= 8 {
-                end = end.next_multiple_of(8);
-            }
-            off[i] = end;
-            end += stride * c;
-        }
-        off[7] = end;
-        // 7 spare entries to start the blocks on a 64-byte boundary
-        let buf = vec![0.0; end + 7];
-        let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
         Self {
             nx,
             nu,
-            buf,
-            base,
-            off,
-            shape: shapes.map(|(r, c)| (r, c, block_stride(r))),
+            blocks: BlockBuffer::zeros([
+                (nx, nx),
+                (nx, nu),
+                (nx, 1),
+                (nu, 1),
+                (nx, nx),
+                (nu, nx),
+                (nu, nu),
+            ]),
         }
-    }
-
-    /// `(rows, columns)` of each block, in [`STAGE_BLOCKS`] order.
-    fn shapes(nx: usize, nu: usize) -> [(usize, usize); 7] {
-        [
-            (nx, nx),
-            (nx, nu),
-            (nx, 1),
-            (nu, 1),
-            (nx, nx),
-            (nu, nx),
-            (nu, nu),
-        ]
     }
 
     /// State dimension.
     pub fn nx(&self) -> usize {
         self.nx
     }
-
     /// Control dimension.
     pub fn nu(&self) -> usize {
         self.nu
     }
-
-    /// All blocks and their padding.
-    #[inline]
-    fn data(&self) -> &[f64] {
-        &self.buf[self.base..self.base + self.off[7]]
-    }
-
-    /// Block `i` (in [`STAGE_BLOCKS`] order) as a matrix view.
-    #[inline]
-    fn block(&self, i: usize) -> MatRef<'_, f64> {
-        let (r, c, stride) = self.shape[i];
-        let data = &self.buf[self.base + self.off[i]..self.base + self.off[i] + stride * c];
-        MatRef::from_column_major_slice_with_stride(data, r, c, stride)
-    }
-
     /// `f_x` (nx×nx).
     #[inline]
     pub fn fx(&self) -> MatRef<'_, f64> {
-        self.block(0)
+        self.blocks.mat(0)
     }
     /// `f_u` (nx×nu).
     #[inline]
     pub fn fu(&self) -> MatRef<'_, f64> {
-        self.block(1)
-    }
-    /// `c_xx` (nx×nx).
-    #[inline]
-    pub fn cxx(&self) -> MatRef<'_, f64> {
-        self.block(4)
-    }
-    /// `c_ux` (nu×nx).
-    #[inline]
-    pub fn cux(&self) -> MatRef<'_, f64> {
-        self.block(5)
-    }
-    /// `c_uu` (nu×nu).
-    #[inline]
-    pub fn cuu(&self) -> MatRef<'_, f64> {
-        self.block(6)
+        self.blocks.mat(1)
     }
     /// `c_x` (nx).
     #[inline]
     pub fn cx(&self) -> &[f64] {
-        &self.data()[self.off[2]..self.off[2] + self.nx]
+        self.blocks.vec(2)
     }
     /// `c_u` (nu).
     #[inline]
     pub fn cu(&self) -> &[f64] {
-        &self.data()[self.off[3]..self.off[3] + self.nu]
+        self.blocks.vec(3)
+    }
+    /// `c_xx` (nx×nx).
+    #[inline]
+    pub fn cxx(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(4)
+    }
+    /// `c_ux` (nu×nx).
+    #[inline]
+    pub fn cux(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(5)
+    }
+    /// `c_uu` (nu×nu).
+    #[inline]
+    pub fn cuu(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(6)
     }
 
     /// Mutable views of every block at once.
     #[inline]
     pub fn blocks_mut(&mut self) -> StageDerivativesMut<'_> {
-        let shapes = self.shape.map(|(r, c, _)| (r, c));
-        let off = self.off;
-        // the blocks in buffer order, each with the alignment gap before the next one
-        let mut rest = &mut self.buf[self.base..self.base + off[7]];
-        let mut parts: [&mut [f64]; 7] = Default::default();
-        for (i, part) in parts.iter_mut().enumerate() {
-            let (block, tail) = core::mem::take(&mut rest).split_at_mut(off[i + 1] - off[i]);
-            let (r, c) = shapes[i];
-            *part = &mut block[..block_stride(r) * c];
-            rest = tail;
-        }
-        let [fx, fu, cx, cu, cxx, cux, cuu] = parts;
-        #[inline(always)]
-        fn mat(block: &mut [f64], (r, c): (usize, usize)) -> MatMut<'_, f64> {
-            MatMut::from_column_major_slice_with_stride_mut(block, r, c, block_stride(r))
-        }
+        let [fx, fu, cx, cu, cxx, cux, cuu] = self.blocks.parts_mut();
         StageDerivativesMut {
-            fx: mat(fx, shapes[0]),
-            fu: mat(fu, shapes[1]),
-            cx,
-            cu,
-            cxx: mat(cxx, shapes[4]),
-            cux: mat(cux, shapes[5]),
-            cuu: mat(cuu, shapes[6]),
+            fx: fx.mat(),
+            fu: fu.mat(),
+            cx: cx.vec(),
+            cu: cu.vec(),
+            cxx: cxx.mat(),
+            cux: cux.mat(),
+            cuu: cuu.mat(),
         }
     }
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        let end = self.base + self.off[7];
-        self.buf[self.base..end].fill(0.0);
+        self.blocks.clear();
     }
 
-    /// The name of the first non-finite block, if any.
+    /// The name of the first non-finite block (in the order f_x, f_u, c_x, c_u, c_xx, c_ux,
+    /// c_uu), if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        let d = self.data();
-        let bits = |i: usize| slice_bits(&d[self.off[i]..self.off[i + 1]]);
-        // one pass over the buffer (padding included: zero); the blocks searched on failure
-        if slice_bits(d) & SIGN == 0 {
-            return None;
-        }
-        first_flagged(core::array::from_fn::<_, 7, _>(|i| {
-            (STAGE_BLOCKS[i], bits(i))
-        }))
-    }
-}
-
-impl Clone for StageDerivatives {
-    fn clone(&self) -> Self {
-        // a new buffer has its own alignment offset
-        let mut out = Self::zeros(self.nx, self.nu);
-        let (base, end) = (out.base, out.base + out.off[7]);
-        out.buf[base..end].copy_from_slice(self.data());
-        out
-    }
-}
-
-impl PartialEq for StageDerivatives {
-    fn eq(&self, other: &Self) -> bool {
-        // same dimensions: same layout, and the padding is zero in both
-        (self.nx, self.nu) == (other.nx, other.nu) && self.data() == other.data()
+        self.blocks
+            .first_non_finite(["f_x", "f_u", "c_x", "c_u", "c_xx", "c_ux", "c_uu"])
     }
 }
 
@@ -286,77 +190,143 @@ impl core::fmt::Debug for StageDerivatives {
 }
 
 /// The Hessian of `w' f_t(x, u)` for a weight vector `w`:
-/// `xx = sum_i w_i ∂²f_i/∂x²` (nx×nx), `ux = sum_i w_i ∂²f_i/∂u∂x` (nu×nx),
-/// `uu = sum_i w_i ∂²f_i/∂u²` (nu×nu).
+/// `w·f_xx = sum_i w_i ∂²f_i/∂x²` (nx×nx), `w·f_ux = sum_i w_i ∂²f_i/∂u∂x` (nu×nx),
+/// `w·f_uu = sum_i w_i ∂²f_i/∂u²` (nu×nu).
 ///
-/// Zeroed before [`Differentiable::dynamics_hessian`] is called.
-#[derive(Debug, Clone, PartialEq)]
+/// Read with [`xx`](Self::xx), [`ux`](Self::ux), [`uu`](Self::uu) and written through
+/// [`blocks_mut`](Self::blocks_mut); one buffer, as [`StageDerivatives`]. Zeroed before
+/// [`Differentiable::dynamics_hessian`] is called.
+#[derive(Clone, PartialEq)]
 pub struct DynamicsHessian {
-    /// `w·f_xx`
-    pub xx: Mat<f64>,
-    /// `w·f_ux`
-    pub ux: Mat<f64>,
-    /// `w·f_uu`
-    pub uu: Mat<f64>,
+    blocks: BlockBuffer<3>,
+}
+
+/// Mutable views of the blocks of a [`DynamicsHessian`].
+pub struct DynamicsHessianMut<'a> {
+    /// `w·f_xx` (nx×nx)
+    pub xx: MatMut<'a, f64>,
+    /// `w·f_ux` (nu×nx)
+    pub ux: MatMut<'a, f64>,
+    /// `w·f_uu` (nu×nu)
+    pub uu: MatMut<'a, f64>,
 }
 
 impl DynamicsHessian {
     /// Zeroed buffers.
     pub fn zeros(nx: usize, nu: usize) -> Self {
         Self {
-            xx: zeros(nx, nx),
-            ux: zeros(nu, nx),
-            uu: zeros(nu, nu),
+            blocks: BlockBuffer::zeros([(nx, nx), (nu, nx), (nu, nu)]),
+        }
+    }
+    /// `w·f_xx` (nx×nx).
+    #[inline]
+    pub fn xx(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(0)
+    }
+    /// `w·f_ux` (nu×nx).
+    #[inline]
+    pub fn ux(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(1)
+    }
+    /// `w·f_uu` (nu×nu).
+    #[inline]
+    pub fn uu(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(2)
+    }
+
+    /// Mutable views of every block at once.
+    #[inline]
+    pub fn blocks_mut(&mut self) -> DynamicsHessianMut<'_> {
+        let [xx, ux, uu] = self.blocks.parts_mut();
+        DynamicsHessianMut {
+            xx: xx.mat(),
+            ux: ux.mat(),
+            uu: uu.mat(),
         }
     }
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        self.xx.as_mut().fill(0.0);
-        self.ux.as_mut().fill(0.0);
-        self.uu.as_mut().fill(0.0);
+        self.blocks.clear();
     }
 
     /// The name of the first non-finite block, if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        first_flagged([
-            ("w·f_xx", mat_bits(&self.xx)),
-            ("w·f_ux", mat_bits(&self.ux)),
-            ("w·f_uu", mat_bits(&self.uu)),
-        ])
+        self.blocks.first_non_finite(["w·f_xx", "w·f_ux", "w·f_uu"])
     }
 }
 
-/// Gradient `C_T,x` and Hessian `C_T,xx` of the terminal cost. Zeroed before each call.
-#[derive(Debug, Clone, PartialEq)]
+impl core::fmt::Debug for DynamicsHessian {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("DynamicsHessian")
+            .field("xx", &self.xx())
+            .field("ux", &self.ux())
+            .field("uu", &self.uu())
+            .finish()
+    }
+}
+
+/// Gradient `C_T,x` and Hessian `C_T,xx` of the terminal cost, read with [`x`](Self::x) and
+/// [`xx`](Self::xx) and written through [`blocks_mut`](Self::blocks_mut). Zeroed before each
+/// call.
+#[derive(Clone, PartialEq)]
 pub struct TerminalDerivatives {
-    /// `C_T,x`
-    pub x: Vec<f64>,
-    /// `C_T,xx`
-    pub xx: Mat<f64>,
+    blocks: BlockBuffer<2>,
+}
+
+/// Mutable views of the blocks of a [`TerminalDerivatives`].
+pub struct TerminalDerivativesMut<'a> {
+    /// `C_T,x` (nx)
+    pub x: &'a mut [f64],
+    /// `C_T,xx` (nx×nx)
+    pub xx: MatMut<'a, f64>,
 }
 
 impl TerminalDerivatives {
     /// Zeroed buffers.
     pub fn zeros(nx: usize) -> Self {
         Self {
-            x: vec![0.0; nx],
-            xx: zeros(nx, nx),
+            blocks: BlockBuffer::zeros([(nx, 1), (nx, nx)]),
+        }
+    }
+    /// `C_T,x` (nx).
+    #[inline]
+    pub fn x(&self) -> &[f64] {
+        self.blocks.vec(0)
+    }
+    /// `C_T,xx` (nx×nx).
+    #[inline]
+    pub fn xx(&self) -> MatRef<'_, f64> {
+        self.blocks.mat(1)
+    }
+
+    /// Mutable views of both blocks.
+    #[inline]
+    pub fn blocks_mut(&mut self) -> TerminalDerivativesMut<'_> {
+        let [x, xx] = self.blocks.parts_mut();
+        TerminalDerivativesMut {
+            x: x.vec(),
+            xx: xx.mat(),
         }
     }
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        self.x.fill(0.0);
-        self.xx.as_mut().fill(0.0);
+        self.blocks.clear();
     }
 
     /// The name of the first non-finite block, if any.
     pub fn first_non_finite(&self) -> Option<&'static str> {
-        first_flagged([
-            ("C_T,x", slice_bits(&self.x)),
-            ("C_T,xx", mat_bits(&self.xx)),
-        ])
+        self.blocks.first_non_finite(["C_T,x", "C_T,xx"])
+    }
+}
+
+impl core::fmt::Debug for TerminalDerivatives {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("TerminalDerivatives")
+            .field("x", &self.x())
+            .field("xx", &self.xx())
+            .finish()
     }
 }
 
@@ -422,9 +392,9 @@ const SIGN: u64 = 1 << 63;
 /// An OR over the entries of `v` whose sign bit is set iff some entry is not finite: for each
 /// entry the exponent field plus one unit carries into the sign bit only when the field is
 /// all ones. Integer masks and additions only (no floating-point arithmetic, which subnormal
-/// entries would slow down), and no branch until all blocks are done. Measured per stage
-/// against a max over the exponent fields with a check after each block: 48 -> 29 ns at
-/// 4x1, 214 -> 145 ns at 12x4, 5.4 -> 4.6 us at 100x50 (a hand four-lane version was slower).
+/// entries would slow down) and no branch. Measured per stage against a max over the
+/// exponent fields with a check after each block: 48 -> 29 ns at 4x1, 214 -> 145 ns at 12x4,
+/// 5.4 -> 4.6 us at 100x50 (a hand four-lane version was slower).
 fn slice_bits(v: &[f64]) -> u64 {
     v.iter()
         .fold(0, |acc, x| acc | ((x.to_bits() & EXPONENT) + (1 << 52)))
@@ -443,15 +413,6 @@ pub(crate) fn all_finite_slice(v: &[f64]) -> bool {
 /// Whether every entry of `m` is finite.
 pub(crate) fn all_finite(m: &Mat<f64>) -> bool {
     mat_bits(m) & SIGN == 0
-}
-
-/// The first name whose [`slice_bits`] flag a non-finite entry. Every block's bits are
-/// computed before the one search (no branch per block: on small systems a check with a
-/// branch after each of the seven blocks cost as much as the model's derivatives).
-fn first_flagged<const N: usize>(blocks: [(&'static str, u64); N]) -> Option<&'static str> {
-    blocks
-        .into_iter()
-        .find_map(|(name, bits)| (bits & SIGN != 0).then_some(name))
 }
 
 /// Values of one stage and of the terminal cost: the zeroth-order part of the model contract.

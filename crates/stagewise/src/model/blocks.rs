@@ -1,0 +1,172 @@
+//! One buffer holding a fixed list of column-major blocks: the storage behind
+//! [`super::StageDerivatives`], [`super::DynamicsHessian`] and [`super::TerminalDerivatives`].
+//!
+//! Written by hand rather than as one faer matrix per block because a faer matrix pads every
+//! column to 64 bytes and is its own allocation: the seven derivative blocks of a 4x1 stage
+//! took about 1.5 KB for 46 numbers, and clearing and checking them took 19 fills and 19
+//! column scans (about 60 ns of the 100 ns per stage of the benchmark LQR's derivatives). In
+//! one buffer a clear is one fill and a finiteness check one pass. Columns of fewer than 8
+//! rows are packed tightly; larger ones are padded to a multiple of 8 entries and start on a
+//! 64-byte boundary, as faer's do, so that SIMD loads of a column do not split cache lines. The
+//! padding is zero and never reachable through the views, so it stays zero and a check of
+//! the whole buffer is a check of the blocks.
+
+use faer::{MatMut, MatRef};
+
+/// Column stride of a block with `nrows` rows: tight below 8 rows, else a multiple of 8.
+fn block_stride(nrows: usize) -> usize {
+    if nrows < 8 {
+        nrows
+    } else {
+        nrows.next_multiple_of(8)
+    }
+}
+
+/// `K` blocks of given shapes in one zero-initialized buffer.
+pub(crate) struct BlockBuffer<const K: usize> {
+    /// the blocks start at `buf[base]`, 64-byte aligned
+    buf: Vec<f64>,
+    base: usize,
+    /// offset of each block from `base`
+    off: [usize; K],
+    /// offset of the end of the last block from `base`
+    end: usize,
+    /// `(rows, columns, column stride)` of each block
+    shape: [(usize, usize, usize); K],
+}
+
+impl<const K: usize> BlockBuffer<K> {
+    /// Zeroed blocks of the given `(rows, columns)`.
+    pub(crate) fn zeros(shapes: [(usize, usize); K]) -> Self {
+        let shape = shapes.map(|(r, c)| (r, c, block_stride(r)));
+        let mut off = [0; K];
+        let mut end = 0usize;
+        for (o, &(_, c, stride)) in off.iter_mut().zip(&shape) {
+            if stride >= 8 {
+                end = end.next_multiple_of(8);
+            }
+            *o = end;
+            end += stride * c;
+        }
+        // 7 spare entries to start the blocks on a 64-byte boundary
+        let buf = vec![0.0; end + 7];
+        let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+        Self {
+            buf,
+            base,
+            off,
+            end,
+            shape,
+        }
+    }
+
+    /// All blocks and the padding between them.
+    #[inline]
+    pub(crate) fn data(&self) -> &[f64] {
+        &self.buf[self.base..self.base + self.end]
+    }
+
+    /// The storage of block `i` (`stride * columns` entries).
+    #[inline]
+    fn storage(&self, i: usize) -> &[f64] {
+        let (_, c, stride) = self.shape[i];
+        let start = self.base + self.off[i];
+        &self.buf[start..start + stride * c]
+    }
+
+    /// Block `i` as a matrix view.
+    #[inline]
+    pub(crate) fn mat(&self, i: usize) -> MatRef<'_, f64> {
+        let (r, c, stride) = self.shape[i];
+        MatRef::from_column_major_slice_with_stride(self.storage(i), r, c, stride)
+    }
+
+    /// Block `i`, a single column, as a slice.
+    #[inline]
+    pub(crate) fn vec(&self, i: usize) -> &[f64] {
+        &self.storage(i)[..self.shape[i].0]
+    }
+
+    /// Every block's storage, mutably and at once, in order.
+    #[inline]
+    pub(crate) fn parts_mut(&mut self) -> [Part<'_>; K] {
+        let (off, end, shape) = (self.off, self.end, self.shape);
+        let mut rest = &mut self.buf[self.base..self.base + end];
+        let mut at = 0;
+        core::array::from_fn(|i| {
+            let (_, tail) = core::mem::take(&mut rest).split_at_mut(off[i] - at);
+            let (r, c, stride) = shape[i];
+            let (block, tail) = tail.split_at_mut(stride * c);
+            rest = tail;
+            at = off[i] + stride * c;
+            Part {
+                data: block,
+                rows: r,
+                cols: c,
+                stride,
+            }
+        })
+    }
+
+    /// Sets every entry to zero.
+    #[inline]
+    pub(crate) fn clear(&mut self) {
+        let (a, b) = (self.base, self.base + self.end);
+        self.buf[a..b].fill(0.0);
+    }
+
+    /// The name of the first block (in order) with a non-finite entry: one pass over the
+    /// buffer, the blocks searched only when it fails.
+    pub(crate) fn first_non_finite(&self, names: [&'static str; K]) -> Option<&'static str> {
+        if super::slice_bits(self.data()) & super::SIGN == 0 {
+            return None;
+        }
+        (0..K).find_map(|i| {
+            (super::slice_bits(self.storage(i)) & super::SIGN != 0).then_some(names[i])
+        })
+    }
+}
+
+impl<const K: usize> Clone for BlockBuffer<K> {
+    fn clone(&self) -> Self {
+        // a new buffer has its own alignment offset
+        let mut out = Self::zeros(self.shape.map(|(r, c, _)| (r, c)));
+        let (a, b) = (out.base, out.base + out.end);
+        out.buf[a..b].copy_from_slice(self.data());
+        out
+    }
+}
+
+impl<const K: usize> PartialEq for BlockBuffer<K> {
+    fn eq(&self, other: &Self) -> bool {
+        // same shapes: same layout, and the padding is zero in both
+        self.shape == other.shape && self.data() == other.data()
+    }
+}
+
+/// One block's storage, mutable.
+pub(crate) struct Part<'a> {
+    data: &'a mut [f64],
+    rows: usize,
+    cols: usize,
+    stride: usize,
+}
+
+impl<'a> Part<'a> {
+    /// As a matrix view.
+    #[inline(always)]
+    pub(crate) fn mat(self) -> MatMut<'a, f64> {
+        MatMut::from_column_major_slice_with_stride_mut(
+            self.data,
+            self.rows,
+            self.cols,
+            self.stride,
+        )
+    }
+
+    /// As a slice (a single-column block).
+    #[inline(always)]
+    pub(crate) fn vec(self) -> &'a mut [f64] {
+        &mut self.data[..self.rows]
+    }
+}
