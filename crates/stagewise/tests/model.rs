@@ -329,14 +329,15 @@ fn zeros_and_from_fn_zero_the_column_padding() {
 #[test]
 fn solver_matrices_keep_zero_padding() {
     for method in [stagewise::Method::Ilqr, stagewise::Method::Ddp] {
-        poison_heap(5, 5);
+        // 9 states: the blocks with 9 rows have padding (7 entries per column)
+        poison_heap(9, 9);
         let p = Problem::new(
             AutoDiff(Linear {
-                nx: 5,
+                nx: 9,
                 nu: 3,
                 a: 1.1,
             }),
-            vec![1.0; 5],
+            vec![1.0; 9],
             6,
         )
         .unwrap();

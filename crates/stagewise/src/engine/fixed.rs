@@ -22,7 +22,8 @@
 
 use super::linalg::col_of;
 use crate::model::{DynamicsHessian, StageDerivatives};
-use faer::{Mat, MatRef};
+use faer::reborrow::ReborrowMut;
+use faer::{MatMut, MatRef};
 
 /// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
 type Cols<const R: usize, const C: usize> = [[f64; R]; C];
@@ -32,7 +33,7 @@ pub(crate) struct StageIn<'a> {
     pub d: &'a StageDerivatives,
     /// `w·f_zz`, added to the `Q` blocks when the curvature is not Gauss-Newton
     pub h: Option<&'a DynamicsHessian>,
-    pub s_next: &'a Mat<f64>,
+    pub s_next: MatRef<'a, f64>,
     pub v_next: &'a [f64],
     /// Levenberg-Marquardt μ (0: no shift)
     pub mu: f64,
@@ -41,9 +42,9 @@ pub(crate) struct StageIn<'a> {
 /// Where one stage's results go.
 pub(crate) struct StageOut<'a> {
     pub k: &'a mut [f64],
-    pub gain: &'a mut Mat<f64>,
+    pub gain: MatMut<'a, f64>,
     pub v: &'a mut [f64],
-    pub s: &'a mut Mat<f64>,
+    pub s: MatMut<'a, f64>,
 }
 
 /// What a kernel call did.
@@ -116,10 +117,10 @@ fn load<const R: usize, const C: usize>(a: MatRef<'_, f64>) -> Cols<R, C> {
 }
 
 #[inline(always)]
-fn store<const R: usize, const C: usize>(a: &Cols<R, C>, out: &mut Mat<f64>) {
+fn store<const R: usize, const C: usize>(a: &Cols<R, C>, mut out: MatMut<'_, f64>) {
     let r = out.nrows();
     for (j, aj) in a.iter().enumerate().take(out.ncols()) {
-        let col = out.col_as_slice_mut(j);
+        let col = crate::model::col_slice_mut(&mut out, j);
         if r == R {
             col[..R].copy_from_slice(aj);
         } else {
@@ -251,7 +252,7 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     let nu = d.nu();
     let fx: Cols<N, N> = load(d.fx());
     let fu: Cols<N, M> = load(d.fu());
-    let s_next: Cols<N, N> = load(inp.s_next.as_ref());
+    let s_next: Cols<N, N> = load(inp.s_next);
     let v_next: [f64; N] = load_vec(inp.v_next);
     // Q_x = c_x + f_x' v, Q_u = c_u + f_u' v
     let mut qx: [f64; N] = load_vec(d.cx());
@@ -347,8 +348,8 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     add_tn(s, &qux, &gain, 1.0);
     symmetrize(s);
     out.k.copy_from_slice(&k[..nu]);
-    store(&gain, out.gain);
+    store(&gain, out.gain.rb_mut());
     out.v.copy_from_slice(&v[..out.v.len()]);
-    store(s, out.s);
+    store(s, out.s.rb_mut());
     Outcome::Done { d1, d2, quu_not_pd }
 }

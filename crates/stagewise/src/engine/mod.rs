@@ -39,9 +39,11 @@ mod parallel;
 pub mod trace;
 
 use crate::error::SolverError;
+use crate::model::blocks::MatStack;
 use crate::model::{zeros, DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
 use crate::observer::Observer;
 use crate::Differentiable;
+use faer::reborrow::ReborrowMut;
 use faer::{Accum, Mat, MatMut, MatRef};
 use linalg::{mm, QuuFactor};
 use options::{AlphaStart, Curvature, Options, Propagation, Regularization, StepSolver};
@@ -145,9 +147,9 @@ fn costate_pass(
 
 /// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
 /// or `S_{t+1} f_u`).
-fn second_order(out: &mut Mat<f64>, c: MatRef<'_, f64>, f: MatRef<'_, f64>, sg: &Mat<f64>) {
+fn second_order(mut out: MatMut<'_, f64>, c: MatRef<'_, f64>, f: MatRef<'_, f64>, sg: &Mat<f64>) {
     out.copy_from(c);
-    mm(out.as_mut(), Accum::Add, f.transpose(), sg.as_ref(), 1.0);
+    mm(out, Accum::Add, f.transpose(), sg.as_ref(), 1.0);
 }
 
 /// `δx ← f_x δx + f_u δu`, the linearized dynamics of stage `d` (`scratch`: nx).
@@ -216,9 +218,9 @@ pub struct Solver<'p, M: Differentiable> {
     derivatives_fresh: bool,
     // the QP solution
     k: Vec<f64>,
-    gains: Vec<Mat<f64>>,
+    gains: MatStack,
     v: Vec<f64>,
-    s: Vec<Mat<f64>>,
+    s: MatStack,
     d1: f64,
     d2: f64,
     dx: Vec<f64>,
@@ -315,9 +317,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             gradient_norm: f64::NAN,
             derivatives_fresh: false,
             k: vec![0.0; horizon * nu],
-            gains: (0..horizon).map(|_| zeros(nu, nx)).collect(),
+            gains: MatStack::zeros(horizon, nu, nx),
             v: vec![0.0; (horizon + 1) * nx],
-            s: (0..=horizon).map(|_| zeros(nx, nx)).collect(),
+            s: MatStack::zeros(horizon + 1, nx, nx),
             d1: 0.0,
             d2: 0.0,
             dx: vec![0.0; nx],
@@ -403,7 +405,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
     /// Feedback `K_t` (nu×nx) of the last sweep.
     pub fn feedback(&self, t: usize) -> MatRef<'_, f64> {
-        self.gains[t].as_ref()
+        self.gains.get(t)
     }
     /// Value gradient `v_t` of the last sweep.
     pub fn value_gradient(&self, t: usize) -> &[f64] {
@@ -411,7 +413,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
     /// Value Hessian `S_t` of the last sweep.
     pub fn value_hessian(&self, t: usize) -> MatRef<'_, f64> {
-        self.s[t].as_ref()
+        self.s.get(t)
     }
     /// `(d1, d2)` of the last sweep: `dJ(a) = a d1 + a²/2 d2`.
     pub fn expected_change_terms(&self) -> (f64, f64) {
@@ -620,7 +622,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
         let it = self.iteration;
         self.v[t_end * nx..].copy_from_slice(self.term.x());
-        self.s[t_end].copy_from(self.term.xx());
+        self.s.get_mut(t_end).copy_from(self.term.xx());
         self.d1 = 0.0;
         self.d2 = 0.0;
         self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
@@ -634,8 +636,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let sw = &mut self.sweep;
             let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
             let v_next = &v_hi[..nx];
-            let (s_lo, s_hi) = self.s.split_at_mut(t + 1);
-            let s_next = &s_hi[0];
+            let (mut st, s_next) = self.s.split_next(t);
             // DDP: w = v_{t+1}, evaluated now
             if curvature == Curvature::ValueGradient {
                 let h = &mut self.hess[t];
@@ -660,9 +661,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 };
                 let mut out = fixed::StageOut {
                     k: &mut self.k[t * nu..(t + 1) * nu],
-                    gain: &mut self.gains[t],
+                    gain: self.gains.get_mut(t),
                     v: &mut v_lo[t * nx..],
-                    s: &mut s_lo[t],
+                    s: st.rb_mut(),
                 };
                 match kernel(&inp, &mut out) {
                     fixed::Outcome::Done { d1, d2, quu_not_pd } => {
@@ -680,28 +681,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             first_order(sw.qx.col_as_slice_mut(0), d.cx(), d.fx(), v_next);
             first_order(sw.qu.col_as_slice_mut(0), d.cu(), d.fu(), v_next);
             // S f_x, S f_u
-            mm(
-                sw.sfx.as_mut(),
-                Accum::Replace,
-                s_next.as_ref(),
-                d.fx(),
-                1.0,
-            );
-            mm(
-                sw.sfu.as_mut(),
-                Accum::Replace,
-                s_next.as_ref(),
-                d.fu(),
-                1.0,
-            );
+            mm(sw.sfx.as_mut(), Accum::Replace, s_next, d.fx(), 1.0);
+            mm(sw.sfu.as_mut(), Accum::Replace, s_next, d.fu(), 1.0);
             // Q_xx is formed in S_t's buffer, which the value update below completes
-            let st = &mut s_lo[t];
-            second_order(st, d.cxx(), d.fx(), &sw.sfx);
-            second_order(&mut sw.qux, d.cux(), d.fu(), &sw.sfx);
-            second_order(&mut sw.quu, d.cuu(), d.fu(), &sw.sfu);
+            second_order(st.rb_mut(), d.cxx(), d.fx(), &sw.sfx);
+            second_order(sw.qux.as_mut(), d.cux(), d.fu(), &sw.sfx);
+            second_order(sw.quu.as_mut(), d.cuu(), d.fu(), &sw.sfu);
             if curvature != Curvature::GaussNewton {
                 let h = &self.hess[t];
-                *st += h.xx();
+                st += h.xx();
                 sw.qux += h.ux();
                 sw.quu += h.uu();
             }
@@ -842,8 +830,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let qux_r = if unshifted { &sw.qux } else { &sw.qux_r };
             let kt = &mut self.k[t * nu..(t + 1) * nu];
             sw.factor.solve_neg(sw.qu.as_ref(), col_mut(kt));
-            sw.factor.solve_neg(qux_r.as_ref(), self.gains[t].as_mut());
-            let gk = &self.gains[t];
+            sw.factor.solve_neg(qux_r.as_ref(), self.gains.get_mut(t));
+            let gk = self.gains.get(t);
             let kt_ref: &[f64] = kt;
             self.d1 += kt_ref
                 .iter()
@@ -889,14 +877,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     1.0,
                 );
                 mm(
-                    st.as_mut(),
+                    st.rb_mut(),
                     Accum::Add,
                     gk.transpose(),
                     sw.quu_kk.as_ref(),
                     1.0,
                 );
                 mm(
-                    st.as_mut(),
+                    st.rb_mut(),
                     Accum::Add,
                     gk.transpose(),
                     sw.qux.as_ref(),
@@ -915,13 +903,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 1.0,
             );
             mm(
-                st.as_mut(),
+                st.rb_mut(),
                 Accum::Add,
                 sw.qux.transpose(),
                 gk.as_ref(),
                 1.0,
             );
-            symmetrize(st.as_mut());
+            symmetrize(st.rb_mut());
         }
         if self.opts.quu_profile_iteration == Some(self.iteration) && self.quu_profile.is_none() {
             // allocation outside the steady state: only at the requested iteration
@@ -943,13 +931,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         for t in 0..=self.horizon {
             let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
             lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
-            mm(
-                col_mut(lam),
-                Accum::Add,
-                self.s[t].as_ref(),
-                col(&self.dx),
-                1.0,
-            );
+            mm(col_mut(lam), Accum::Add, self.s.get(t), col(&self.dx), 1.0);
             if t == self.horizon {
                 break;
             }
@@ -958,7 +940,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             mm(
                 col_mut(&mut self.du),
                 Accum::Add,
-                self.gains[t].as_ref(),
+                self.gains.get(t),
                 col(&self.dx),
                 1.0,
             );
@@ -981,7 +963,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.d2 = d2;
         for t in 0..self.horizon {
             self.k[t * nu..(t + 1) * nu].copy_from_slice(kkt.du(t));
-            self.gains[t].as_mut().fill(0.0);
+            self.gains.get_mut(t).fill(0.0);
         }
         self.qp_du.copy_from_slice(&self.k);
         self.qp_fresh = true;
@@ -1015,7 +997,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             mm(
                 col_mut(&mut self.du),
                 Accum::Add,
-                self.gains[t].as_ref(),
+                self.gains.get(t),
                 col(&self.dx),
                 1.0,
             );
@@ -1215,9 +1197,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn result(&self) -> SolveResult {
         let (nx, nu) = (self.nx, self.nu);
         let mut feedback = Vec::with_capacity(self.horizon * nu * nx);
-        for g in &self.gains {
+        for t in 0..self.horizon {
             for j in 0..nx {
-                feedback.extend_from_slice(g.col_as_slice(j));
+                feedback.extend_from_slice(self.gains.col(t, j));
             }
         }
         SolveResult {

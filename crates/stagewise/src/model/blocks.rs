@@ -170,3 +170,86 @@ impl<'a> Part<'a> {
         &mut self.data[..self.rows]
     }
 }
+
+/// `count` matrices of one shape in one buffer, each laid out as a block of [`BlockBuffer`]:
+/// the engine's value Hessians `S_t` and gains `K_t`. One allocation instead of one faer
+/// matrix per stage (whose columns are padded to 64 bytes: a 1x4 gain took 256 bytes).
+pub(crate) struct MatStack {
+    buf: Vec<f64>,
+    base: usize,
+    rows: usize,
+    cols: usize,
+    stride: usize,
+    /// entries from one matrix to the next
+    step: usize,
+}
+
+impl MatStack {
+    /// `count` zero matrices of `rows`×`cols`.
+    pub(crate) fn zeros(count: usize, rows: usize, cols: usize) -> Self {
+        let stride = block_stride(rows);
+        let step = if stride >= 8 {
+            (stride * cols).next_multiple_of(8)
+        } else {
+            stride * cols
+        };
+        let buf = vec![0.0; count * step + 7];
+        let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+        Self {
+            buf,
+            base,
+            rows,
+            cols,
+            stride,
+            step,
+        }
+    }
+
+    #[inline]
+    fn range(&self, t: usize) -> core::ops::Range<usize> {
+        let start = self.base + t * self.step;
+        start..start + self.stride * self.cols
+    }
+
+    /// Matrix `t`.
+    #[inline]
+    pub(crate) fn get(&self, t: usize) -> MatRef<'_, f64> {
+        MatRef::from_column_major_slice_with_stride(
+            &self.buf[self.range(t)],
+            self.rows,
+            self.cols,
+            self.stride,
+        )
+    }
+
+    /// Matrix `t`, mutably.
+    #[inline]
+    pub(crate) fn get_mut(&mut self, t: usize) -> MatMut<'_, f64> {
+        let r = self.range(t);
+        MatMut::from_column_major_slice_with_stride_mut(
+            &mut self.buf[r],
+            self.rows,
+            self.cols,
+            self.stride,
+        )
+    }
+
+    /// Matrix `t` mutably and matrix `t + 1`.
+    #[inline]
+    pub(crate) fn split_next(&mut self, t: usize) -> (MatMut<'_, f64>, MatRef<'_, f64>) {
+        let (a, b) = (self.range(t), self.range(t + 1));
+        let (lo, hi) = self.buf.split_at_mut(b.start);
+        let (rows, cols, stride) = (self.rows, self.cols, self.stride);
+        (
+            MatMut::from_column_major_slice_with_stride_mut(&mut lo[a], rows, cols, stride),
+            MatRef::from_column_major_slice_with_stride(&hi[..b.len()], rows, cols, stride),
+        )
+    }
+
+    /// Column `j` of matrix `t`.
+    #[inline]
+    pub(crate) fn col(&self, t: usize, j: usize) -> &[f64] {
+        let start = self.base + t * self.step + j * self.stride;
+        &self.buf[start..start + self.rows]
+    }
+}

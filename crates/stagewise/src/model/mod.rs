@@ -24,7 +24,7 @@
 //! hand-written (implement the trait), automatic ([`crate::derivatives::AutoDiff`]) and central
 //! finite differences ([`crate::derivatives::FiniteDiff`]).
 
-mod blocks;
+pub(crate) mod blocks;
 pub mod continuous;
 mod problem;
 pub(crate) mod small;
