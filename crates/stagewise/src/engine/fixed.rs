@@ -20,10 +20,8 @@
 //! it reports so and writes nothing, and the general stage (with its eigenvalue-based
 //! fallbacks) runs instead.
 
-use super::linalg::col_of;
+use crate::model::blocks::{ColsMut, ColsRef};
 use crate::model::{DynamicsHessian, StageDerivatives};
-use faer::reborrow::ReborrowMut;
-use faer::{MatMut, MatRef};
 
 /// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
 type Cols<const R: usize, const C: usize> = [[f64; R]; C];
@@ -33,7 +31,7 @@ pub(crate) struct StageIn<'a> {
     pub d: &'a StageDerivatives,
     /// `w·f_zz`, added to the `Q` blocks when the curvature is not Gauss-Newton
     pub h: Option<&'a DynamicsHessian>,
-    pub s_next: MatRef<'a, f64>,
+    pub s_next: ColsRef<'a>,
     pub v_next: &'a [f64],
     /// Levenberg-Marquardt μ (0: no shift)
     pub mu: f64,
@@ -42,9 +40,9 @@ pub(crate) struct StageIn<'a> {
 /// Where one stage's results go.
 pub(crate) struct StageOut<'a> {
     pub k: &'a mut [f64],
-    pub gain: MatMut<'a, f64>,
+    pub gain: ColsMut<'a>,
     pub v: &'a mut [f64],
-    pub s: MatMut<'a, f64>,
+    pub s: ColsMut<'a>,
 }
 
 /// What a kernel call did.
@@ -102,11 +100,11 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
 // Unpadded columns are copied with the length known at compile time (inlined as a few vector
 // moves); a runtime length would be a call to memmove per column.
 #[inline(always)]
-fn load<const R: usize, const C: usize>(a: MatRef<'_, f64>) -> Cols<R, C> {
+fn load<const R: usize, const C: usize>(a: ColsRef<'_>) -> Cols<R, C> {
     let mut out = [[0.0; R]; C];
-    let r = a.nrows();
-    for (j, o) in out.iter_mut().enumerate().take(a.ncols()) {
-        let col = col_of(a, j);
+    let r = a.rows;
+    for (j, o) in out.iter_mut().enumerate().take(a.cols) {
+        let col = a.col(j);
         if r == R {
             o.copy_from_slice(&col[..R]);
         } else {
@@ -117,10 +115,10 @@ fn load<const R: usize, const C: usize>(a: MatRef<'_, f64>) -> Cols<R, C> {
 }
 
 #[inline(always)]
-fn store<const R: usize, const C: usize>(a: &Cols<R, C>, mut out: MatMut<'_, f64>) {
-    let r = out.nrows();
-    for (j, aj) in a.iter().enumerate().take(out.ncols()) {
-        let col = crate::model::col_slice_mut(&mut out, j);
+fn store<const R: usize, const C: usize>(a: &Cols<R, C>, mut out: ColsMut<'_>) {
+    let r = out.rows;
+    for (j, aj) in a.iter().enumerate().take(out.cols) {
+        let col = out.col_mut(j);
         if r == R {
             col[..R].copy_from_slice(aj);
         } else {
@@ -250,8 +248,8 @@ fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
 fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
     let d = inp.d;
     let nu = d.nu();
-    let fx: Cols<N, N> = load(d.fx());
-    let fu: Cols<N, M> = load(d.fu());
+    let fx: Cols<N, N> = load(d.cols(0));
+    let fu: Cols<N, M> = load(d.cols(1));
     let s_next: Cols<N, N> = load(inp.s_next);
     let v_next: [f64; N] = load_vec(inp.v_next);
     // Q_x = c_x + f_x' v, Q_u = c_u + f_u' v
@@ -266,16 +264,16 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     // Q_xx, Q_ux, Q_uu from S f_x and S f_u
     let sfx = mul(&s_next, &fx);
     let sfu = mul(&s_next, &fu);
-    let mut qxx: Cols<N, N> = load(d.cxx());
+    let mut qxx: Cols<N, N> = load(d.cols(4));
     add_tn(&mut qxx, &fx, &sfx, 1.0);
-    let mut qux: Cols<M, N> = load(d.cux());
+    let mut qux: Cols<M, N> = load(d.cols(5));
     add_tn(&mut qux, &fu, &sfx, 1.0);
-    let mut quu: Cols<M, M> = load(d.cuu());
+    let mut quu: Cols<M, M> = load(d.cols(6));
     add_tn(&mut quu, &fu, &sfu, 1.0);
     if let Some(h) = inp.h {
-        add(&mut qxx, &load(h.xx()));
-        add(&mut qux, &load(h.ux()));
-        add(&mut quu, &load(h.uu()));
+        add(&mut qxx, &load(h.cols(0)));
+        add(&mut qux, &load(h.cols(1)));
+        add(&mut quu, &load(h.cols(2)));
     }
     symmetrize(&mut qxx);
     symmetrize(&mut quu);
@@ -348,8 +346,8 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     add_tn(s, &qux, &gain, 1.0);
     symmetrize(s);
     out.k.copy_from_slice(&k[..nu]);
-    store(&gain, out.gain.rb_mut());
+    store(&gain, out.gain.rb());
     out.v.copy_from_slice(&v[..out.v.len()]);
-    store(s, out.s.rb_mut());
+    store(s, out.s.rb());
     Outcome::Done { d1, d2, quu_not_pd }
 }

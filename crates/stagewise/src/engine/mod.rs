@@ -636,7 +636,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let sw = &mut self.sweep;
             let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
             let v_next = &v_hi[..nx];
-            let (mut st, s_next) = self.s.split_next(t);
+            let (mut st, s_next) = self.s.split_next_cols(t);
             // DDP: w = v_{t+1}, evaluated now
             if curvature == Curvature::ValueGradient {
                 let h = &mut self.hess[t];
@@ -661,9 +661,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 };
                 let mut out = fixed::StageOut {
                     k: &mut self.k[t * nu..(t + 1) * nu],
-                    gain: self.gains.get_mut(t),
+                    gain: self.gains.get_cols_mut(t),
                     v: &mut v_lo[t * nx..],
-                    s: st.rb_mut(),
+                    s: st.rb(),
                 };
                 match kernel(&inp, &mut out) {
                     fixed::Outcome::Done { d1, d2, quu_not_pd } => {
@@ -677,6 +677,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     fixed::Outcome::NotPositiveDefinite => {}
                 }
             }
+            let (mut st, s_next) = (st.mat(), s_next.mat());
             // Q_x, Q_u
             first_order(sw.qx.col_as_slice_mut(0), d.cx(), d.fx(), v_next);
             first_order(sw.qu.col_as_slice_mut(0), d.cu(), d.fu(), v_next);

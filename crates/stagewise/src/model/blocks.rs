@@ -81,6 +81,18 @@ impl<const K: usize> BlockBuffer<K> {
         MatRef::from_column_major_slice_with_stride(self.storage(i), r, c, stride)
     }
 
+    /// Block `i` as its storage.
+    #[inline]
+    pub(crate) fn cols(&self, i: usize) -> ColsRef<'_> {
+        let (rows, cols, stride) = self.shape[i];
+        ColsRef {
+            data: self.storage(i),
+            rows,
+            cols,
+            stride,
+        }
+    }
+
     /// Block `i`, a single column, as a slice.
     #[inline]
     pub(crate) fn vec(&self, i: usize) -> &[f64] {
@@ -234,16 +246,38 @@ impl MatStack {
         )
     }
 
-    /// Matrix `t` mutably and matrix `t + 1`.
+    /// Matrix `t` mutably and matrix `t + 1`, as their storage.
     #[inline]
-    pub(crate) fn split_next(&mut self, t: usize) -> (MatMut<'_, f64>, MatRef<'_, f64>) {
+    pub(crate) fn split_next_cols(&mut self, t: usize) -> (ColsMut<'_>, ColsRef<'_>) {
         let (a, b) = (self.range(t), self.range(t + 1));
         let (lo, hi) = self.buf.split_at_mut(b.start);
         let (rows, cols, stride) = (self.rows, self.cols, self.stride);
         (
-            MatMut::from_column_major_slice_with_stride_mut(&mut lo[a], rows, cols, stride),
-            MatRef::from_column_major_slice_with_stride(&hi[..b.len()], rows, cols, stride),
+            ColsMut {
+                data: &mut lo[a],
+                rows,
+                cols,
+                stride,
+            },
+            ColsRef {
+                data: &hi[..b.len()],
+                rows,
+                cols,
+                stride,
+            },
         )
+    }
+
+    /// Matrix `t` mutably, as its storage.
+    #[inline]
+    pub(crate) fn get_cols_mut(&mut self, t: usize) -> ColsMut<'_> {
+        let r = self.range(t);
+        ColsMut {
+            data: &mut self.buf[r],
+            rows: self.rows,
+            cols: self.cols,
+            stride: self.stride,
+        }
     }
 
     /// Column `j` of matrix `t`.
@@ -251,5 +285,68 @@ impl MatStack {
     pub(crate) fn col(&self, t: usize, j: usize) -> &[f64] {
         let start = self.base + t * self.step + j * self.stride;
         &self.buf[start..start + self.rows]
+    }
+}
+
+/// A column-major block as its storage (column `j` at `data[j * stride..][..rows]`), for the
+/// fixed-size kernels, which take columns by plain slicing: taking them from a faer view
+/// checks its layout per column (4x1 sweep: 11.5 against 12.3 us).
+#[derive(Clone, Copy)]
+pub(crate) struct ColsRef<'a> {
+    data: &'a [f64],
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
+    stride: usize,
+}
+
+impl<'a> ColsRef<'a> {
+    /// Column `j`.
+    #[inline(always)]
+    pub(crate) fn col(&self, j: usize) -> &'a [f64] {
+        &self.data[j * self.stride..j * self.stride + self.rows]
+    }
+
+    /// As a matrix view.
+    #[inline]
+    pub(crate) fn mat(self) -> MatRef<'a, f64> {
+        MatRef::from_column_major_slice_with_stride(self.data, self.rows, self.cols, self.stride)
+    }
+}
+
+/// [`ColsRef`], mutable.
+pub(crate) struct ColsMut<'a> {
+    data: &'a mut [f64],
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
+    stride: usize,
+}
+
+impl<'a> ColsMut<'a> {
+    /// Column `j`.
+    #[inline(always)]
+    pub(crate) fn col_mut(&mut self, j: usize) -> &mut [f64] {
+        &mut self.data[j * self.stride..j * self.stride + self.rows]
+    }
+
+    /// A shorter borrow.
+    #[inline]
+    pub(crate) fn rb(&mut self) -> ColsMut<'_> {
+        ColsMut {
+            data: self.data,
+            rows: self.rows,
+            cols: self.cols,
+            stride: self.stride,
+        }
+    }
+
+    /// As a matrix view.
+    #[inline]
+    pub(crate) fn mat(self) -> MatMut<'a, f64> {
+        MatMut::from_column_major_slice_with_stride_mut(
+            self.data,
+            self.rows,
+            self.cols,
+            self.stride,
+        )
     }
 }

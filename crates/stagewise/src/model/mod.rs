@@ -147,6 +147,12 @@ impl StageDerivatives {
         self.blocks.mat(6)
     }
 
+    /// Block `i` (0: f_x, 1: f_u, 2: c_x, 3: c_u, 4: c_xx, 5: c_ux, 6: c_uu) as its storage.
+    #[inline]
+    pub(crate) fn cols(&self, i: usize) -> blocks::ColsRef<'_> {
+        self.blocks.cols(i)
+    }
+
     /// Mutable views of every block at once.
     #[inline]
     pub fn blocks_mut(&mut self) -> StageDerivativesMut<'_> {
@@ -232,6 +238,12 @@ impl DynamicsHessian {
     #[inline]
     pub fn uu(&self) -> MatRef<'_, f64> {
         self.blocks.mat(2)
+    }
+
+    /// Block `i` (0: w·f_xx, 1: w·f_ux, 2: w·f_uu) as its storage.
+    #[inline]
+    pub(crate) fn cols(&self, i: usize) -> blocks::ColsRef<'_> {
+        self.blocks.cols(i)
     }
 
     /// Mutable views of every block at once.
