@@ -1,5 +1,6 @@
 //! One buffer holding a fixed list of column-major blocks: the storage behind
-//! [`super::StageDerivatives`], [`super::DynamicsHessian`] and [`super::TerminalDerivatives`].
+//! [`super::StageDerivatives`], [`super::DynamicsHessian`] and [`super::TerminalDerivatives`],
+//! and ([`MatStack`]) behind the solver's value Hessians and gains.
 //!
 //! Written by hand rather than as one faer matrix per block because a faer matrix pads every
 //! column to 64 bytes and is its own allocation: the seven derivative blocks of a 4x1 stage

@@ -354,9 +354,10 @@ const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
 /// subnormal doubles (pointers and small integers do), every such lane costs a
 /// floating-point assist. Measured on the backward pass of the benchmark LQR 50x25 (one
 /// stage in cache): 28 us per stage with zero padding, 62-123 us after other solvers had
-/// used and freed the memory. Every matrix the solver and [`StageDerivatives`] allocate is
-/// made here; a model that multiplies its own matrices with faer should make them here too
-/// (or with [`from_fn`]).
+/// used and freed the memory. Every faer matrix the solver allocates is made here (the
+/// per-stage blocks live in zeroed buffers of their own, whose padding is never written); a
+/// model that multiplies its own matrices with faer should make them here too (or with
+/// [`from_fn`]).
 ///
 /// Written here because faer has no constructor that initializes the padding: the matrix is
 /// allocated with the padded row count, zeroed whole, and truncated to `nrows` rows
