@@ -349,12 +349,13 @@ const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
 ///
 /// faer allocates each column with room up to a multiple of the SIMD width and leaves that
 /// padding uninitialized (`Mat::zeros` and `Clone` write the `nrows` entries only). Its
-/// matrix-product kernels load whole registers of a column, padding included, and discard
-/// the extra lanes; when the padding holds leftovers of earlier allocations that read as
-/// subnormal doubles (pointers and small integers do), every such lane costs a
-/// floating-point assist. Measured on the backward pass of the benchmark LQR 50x25 (one
-/// stage in cache): 28 us per stage with zero padding, 62-123 us after other solvers had
-/// used and freed the memory. Every faer matrix the solver allocates is made here (the
+/// matrix-product kernels load whole registers of each column of the left operand, padding
+/// included, and discard the extra lanes; when the padding holds leftovers of earlier
+/// allocations that read as subnormal doubles (pointers and small integers do), every such
+/// lane costs a floating-point assist. Measured: a 50x50 product whose left operand has
+/// subnormals in its padding, 85 against 3.8 us (the right operand and the destination are
+/// not affected); the backward pass of the benchmark LQR 50x25 (one stage in cache), 28 us
+/// per stage with zero padding, 62-123 us after other solvers had used and freed the memory. Every faer matrix the solver allocates is made here (the
 /// per-stage blocks live in zeroed buffers of their own, whose padding is never written); a
 /// model that multiplies its own matrices with faer should make them here too (or with
 /// [`from_fn`]).
