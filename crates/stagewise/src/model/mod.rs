@@ -461,7 +461,8 @@ pub trait Model: Send + Sync {
 
 /// The derivatives of a [`Model`] that the Riccati engine needs.
 ///
-/// All output buffers arrive zeroed; a model writes its nonzero entries.
+/// All output buffers arrive zeroed; a model writes its nonzero entries through the
+/// output's `blocks_mut()` (e.g. `out.blocks_mut().fx[(i, j)] = a`).
 pub trait Differentiable: Model {
     /// `f_x, f_u, c_x, c_u, c_xx, c_ux, c_uu` at `(x, u)` of stage `t`.
     fn derivatives(
