@@ -661,7 +661,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 };
                 let mut out = fixed::StageOut {
                     k: &mut self.k[t * nu..(t + 1) * nu],
-                    gain: self.gains.get_cols_mut(t),
+                    gain: self.gains.cols_mut(t),
                     v: &mut v_lo[t * nx..],
                     s: st.rb(),
                 };

@@ -23,6 +23,24 @@ fn block_stride(nrows: usize) -> usize {
     }
 }
 
+/// Where a block with column stride `stride` starts at or after entry `offset`: on a 64-byte
+/// boundary (a multiple of 8 entries from an aligned base) when its columns are padded.
+fn block_start(offset: usize, stride: usize) -> usize {
+    if stride >= 8 {
+        offset.next_multiple_of(8)
+    } else {
+        offset
+    }
+}
+
+/// A zeroed buffer of `len` entries from a 64-byte aligned offset, and that offset (7 spare
+/// entries make room for it).
+fn aligned_zeros(len: usize) -> (Vec<f64>, usize) {
+    let buf = vec![0.0; len + 7];
+    let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+    (buf, base)
+}
+
 /// `K` blocks of given shapes in one zero-initialized buffer.
 pub(crate) struct BlockBuffer<const K: usize> {
     /// the blocks start at `buf[base]`, 64-byte aligned
@@ -43,15 +61,10 @@ impl<const K: usize> BlockBuffer<K> {
         let mut off = [0; K];
         let mut end = 0usize;
         for (o, &(_, c, stride)) in off.iter_mut().zip(&shape) {
-            if stride >= 8 {
-                end = end.next_multiple_of(8);
-            }
-            *o = end;
-            end += stride * c;
+            *o = block_start(end, stride);
+            end = *o + stride * c;
         }
-        // 7 spare entries to start the blocks on a 64-byte boundary
-        let buf = vec![0.0; end + 7];
-        let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+        let (buf, base) = aligned_zeros(end);
         Self {
             buf,
             base,
@@ -78,8 +91,7 @@ impl<const K: usize> BlockBuffer<K> {
     /// Block `i` as a matrix view.
     #[inline]
     pub(crate) fn mat(&self, i: usize) -> MatRef<'_, f64> {
-        let (r, c, stride) = self.shape[i];
-        MatRef::from_column_major_slice_with_stride(self.storage(i), r, c, stride)
+        self.cols(i).mat()
     }
 
     /// Block `i` as its storage.
@@ -97,12 +109,12 @@ impl<const K: usize> BlockBuffer<K> {
     /// Block `i`, a single column, as a slice.
     #[inline]
     pub(crate) fn vec(&self, i: usize) -> &[f64] {
-        &self.storage(i)[..self.shape[i].0]
+        self.cols(i).col(0)
     }
 
     /// Every block's storage, mutably and at once, in order.
     #[inline]
-    pub(crate) fn parts_mut(&mut self) -> [Part<'_>; K] {
+    pub(crate) fn parts_mut(&mut self) -> [ColsMut<'_>; K] {
         let (off, end, shape) = (self.off, self.end, self.shape);
         let mut rest = &mut self.buf[self.base..self.base + end];
         let mut at = 0;
@@ -112,7 +124,7 @@ impl<const K: usize> BlockBuffer<K> {
             let (block, tail) = tail.split_at_mut(stride * c);
             rest = tail;
             at = off[i] + stride * c;
-            Part {
+            ColsMut {
                 data: block,
                 rows: r,
                 cols: c,
@@ -157,33 +169,6 @@ impl<const K: usize> PartialEq for BlockBuffer<K> {
     }
 }
 
-/// One block's storage, mutable.
-pub(crate) struct Part<'a> {
-    data: &'a mut [f64],
-    rows: usize,
-    cols: usize,
-    stride: usize,
-}
-
-impl<'a> Part<'a> {
-    /// As a matrix view.
-    #[inline(always)]
-    pub(crate) fn mat(self) -> MatMut<'a, f64> {
-        MatMut::from_column_major_slice_with_stride_mut(
-            self.data,
-            self.rows,
-            self.cols,
-            self.stride,
-        )
-    }
-
-    /// As a slice (a single-column block).
-    #[inline(always)]
-    pub(crate) fn vec(self) -> &'a mut [f64] {
-        &mut self.data[..self.rows]
-    }
-}
-
 /// `count` matrices of one shape in one buffer, each laid out as a block of [`BlockBuffer`]:
 /// the engine's value Hessians `S_t` and gains `K_t`. One allocation instead of one faer
 /// matrix per stage (whose columns are padded to 64 bytes: a 1x4 gain took 256 bytes).
@@ -201,13 +186,8 @@ impl MatStack {
     /// `count` zero matrices of `rows`×`cols`.
     pub(crate) fn zeros(count: usize, rows: usize, cols: usize) -> Self {
         let stride = block_stride(rows);
-        let step = if stride >= 8 {
-            (stride * cols).next_multiple_of(8)
-        } else {
-            stride * cols
-        };
-        let buf = vec![0.0; count * step + 7];
-        let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+        let step = block_start(stride * cols, stride);
+        let (buf, base) = aligned_zeros(count * step);
         Self {
             buf,
             base,
@@ -227,24 +207,24 @@ impl MatStack {
     /// Matrix `t`.
     #[inline]
     pub(crate) fn get(&self, t: usize) -> MatRef<'_, f64> {
-        MatRef::from_column_major_slice_with_stride(
-            &self.buf[self.range(t)],
-            self.rows,
-            self.cols,
-            self.stride,
-        )
+        self.cols(t).mat()
     }
 
     /// Matrix `t`, mutably.
     #[inline]
     pub(crate) fn get_mut(&mut self, t: usize) -> MatMut<'_, f64> {
-        let r = self.range(t);
-        MatMut::from_column_major_slice_with_stride_mut(
-            &mut self.buf[r],
-            self.rows,
-            self.cols,
-            self.stride,
-        )
+        self.cols_mut(t).mat()
+    }
+
+    /// Matrix `t` as its storage.
+    #[inline]
+    fn cols(&self, t: usize) -> ColsRef<'_> {
+        ColsRef {
+            data: &self.buf[self.range(t)],
+            rows: self.rows,
+            cols: self.cols,
+            stride: self.stride,
+        }
     }
 
     /// Matrix `t` mutably and matrix `t + 1`, as their storage.
@@ -271,7 +251,7 @@ impl MatStack {
 
     /// Matrix `t` mutably, as its storage.
     #[inline]
-    pub(crate) fn get_cols_mut(&mut self, t: usize) -> ColsMut<'_> {
+    pub(crate) fn cols_mut(&mut self, t: usize) -> ColsMut<'_> {
         let r = self.range(t);
         ColsMut {
             data: &mut self.buf[r],
@@ -284,8 +264,7 @@ impl MatStack {
     /// Column `j` of matrix `t`.
     #[inline]
     pub(crate) fn col(&self, t: usize, j: usize) -> &[f64] {
-        let start = self.base + t * self.step + j * self.stride;
-        &self.buf[start..start + self.rows]
+        self.cols(t).col(j)
     }
 }
 
@@ -341,7 +320,7 @@ impl<'a> ColsMut<'a> {
     }
 
     /// As a matrix view.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn mat(self) -> MatMut<'a, f64> {
         MatMut::from_column_major_slice_with_stride_mut(
             self.data,
@@ -349,5 +328,11 @@ impl<'a> ColsMut<'a> {
             self.cols,
             self.stride,
         )
+    }
+
+    /// As a slice (a single-column block).
+    #[inline(always)]
+    pub(crate) fn vec(self) -> &'a mut [f64] {
+        &mut self.data[..self.rows]
     }
 }
