@@ -7,7 +7,7 @@
 //! eigendecomposition (for the eigenvalue trace, the shift schemes and the unregularized
 //! indefinite case) is faer's, with its scratch allocated once.
 
-use crate::model::zeros;
+use crate::model::{col_slice, col_slice_mut, zeros};
 use dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::{self_adjoint_evd, self_adjoint_evd_scratch, ComputeEigenvectors};
 use faer::linalg::matmul::matmul;
@@ -16,16 +16,6 @@ use faer::linalg::triangular_solve::{
 };
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
-
-/// Column `j` of a view with unit row stride (every matrix and block the engine holds) as a
-/// slice.
-#[inline]
-pub(crate) fn col_of(m: MatRef<'_, f64>, j: usize) -> &[f64] {
-    m.col(j)
-        .try_as_col_major()
-        .expect("a column-major view")
-        .as_slice()
-}
 
 /// `a · b` with eight partial sums, which the compiler keeps in one SIMD register: a single
 /// running sum is a chain of dependent additions (m = 50: `quad_form` 1.5 us against 0.3 us).
@@ -71,17 +61,12 @@ pub(crate) fn mm(
     if accum == Accum::Replace {
         dst.fill(0.0);
     }
-    // (the `unwrap`s below cannot fail: each view's unit row stride is checked first)
+    // (the column slices below cannot fail: each view's unit row stride is checked first)
     if a.row_stride() == 1 && dst.row_stride() == 1 {
         for j in 0..n {
-            let dj = dst
-                .as_mut()
-                .col_mut(j)
-                .try_as_col_major_mut()
-                .unwrap()
-                .as_slice_mut();
+            let dj = col_slice_mut(&mut dst, j);
             for p in 0..k {
-                let ap = a.col(p).try_as_col_major().unwrap().as_slice();
+                let ap = col_slice(a, p);
                 let w = alpha * b[(p, j)];
                 for (d, x) in dj.iter_mut().zip(ap) {
                     *d += w * x;
@@ -92,9 +77,9 @@ pub(crate) fn mm(
         // a = g' with g column-major: dst_ij += alpha g_i . b_j
         let g = a.transpose();
         for j in 0..n {
-            let bj = b.col(j).try_as_col_major().unwrap().as_slice();
+            let bj = col_slice(b, j);
             for i in 0..m {
-                let gi = g.col(i).try_as_col_major().unwrap().as_slice();
+                let gi = col_slice(g, i);
                 dst[(i, j)] += alpha * dot(gi, bj);
             }
         }

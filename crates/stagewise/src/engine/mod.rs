@@ -111,7 +111,7 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 fn first_order(out: &mut [f64], c: &[f64], f: MatRef<'_, f64>, w: &[f64]) {
     if f.nrows() * f.ncols() <= linalg::SMALL {
         for (j, (o, c)) in out.iter_mut().zip(c).enumerate() {
-            *o = c + linalg::dot(linalg::col_of(f, j), w);
+            *o = c + linalg::dot(crate::model::col_slice(f, j), w);
         }
     } else {
         out.copy_from_slice(c);

@@ -385,6 +385,16 @@ pub fn from_fn(nrows: usize, ncols: usize, mut f: impl FnMut(usize, usize) -> f6
     m
 }
 
+/// Column `j` of a view with unit row stride (every matrix and block of this crate) as a
+/// slice; the read-only twin of [`col_slice_mut`].
+#[inline]
+pub(crate) fn col_slice(m: MatRef<'_, f64>, j: usize) -> &[f64] {
+    m.col(j)
+        .try_as_col_major()
+        .expect("a column-major view")
+        .as_slice()
+}
+
 /// Column `j` of a mutable view with unit row stride (every matrix and block of this crate,
 /// e.g. those of [`StageDerivativesMut`]) as a slice, for models that write whole columns.
 ///
