@@ -22,6 +22,7 @@
 
 use crate::model::blocks::{ColsMut, ColsRef};
 use crate::model::{DynamicsHessian, StageDerivatives};
+use crate::model::{CUU, CUX, CXX, FU, FX, UU, UX, XX};
 
 /// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
 type Cols<const R: usize, const C: usize> = [[f64; R]; C];
@@ -248,8 +249,8 @@ fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
 fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
     let d = inp.d;
     let nu = d.nu();
-    let fx: Cols<N, N> = load(d.cols(0));
-    let fu: Cols<N, M> = load(d.cols(1));
+    let fx: Cols<N, N> = load(d.cols(FX));
+    let fu: Cols<N, M> = load(d.cols(FU));
     let s_next: Cols<N, N> = load(inp.s_next);
     let v_next: [f64; N] = load_vec(inp.v_next);
     // Q_x = c_x + f_x' v, Q_u = c_u + f_u' v
@@ -264,16 +265,16 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     // Q_xx, Q_ux, Q_uu from S f_x and S f_u
     let sfx = mul(&s_next, &fx);
     let sfu = mul(&s_next, &fu);
-    let mut qxx: Cols<N, N> = load(d.cols(4));
+    let mut qxx: Cols<N, N> = load(d.cols(CXX));
     add_tn(&mut qxx, &fx, &sfx, 1.0);
-    let mut qux: Cols<M, N> = load(d.cols(5));
+    let mut qux: Cols<M, N> = load(d.cols(CUX));
     add_tn(&mut qux, &fu, &sfx, 1.0);
-    let mut quu: Cols<M, M> = load(d.cols(6));
+    let mut quu: Cols<M, M> = load(d.cols(CUU));
     add_tn(&mut quu, &fu, &sfu, 1.0);
     if let Some(h) = inp.h {
-        add(&mut qxx, &load(h.cols(0)));
-        add(&mut qux, &load(h.cols(1)));
-        add(&mut quu, &load(h.cols(2)));
+        add(&mut qxx, &load(h.cols(XX)));
+        add(&mut qux, &load(h.cols(UX)));
+        add(&mut quu, &load(h.cols(UU)));
     }
     symmetrize(&mut qxx);
     symmetrize(&mut quu);

@@ -35,6 +35,20 @@ pub use problem::{Problem, Rollout};
 use blocks::BlockBuffer;
 use faer::{Mat, MatMut, MatRef};
 
+/// Positions of the blocks of a [`StageDerivatives`] in its buffer (the order of
+/// [`StageDerivatives::first_non_finite`]), for the accessors and the fixed-size kernels.
+pub(crate) const FX: usize = 0;
+pub(crate) const FU: usize = 1;
+pub(crate) const CX: usize = 2;
+pub(crate) const CU: usize = 3;
+pub(crate) const CXX: usize = 4;
+pub(crate) const CUX: usize = 5;
+pub(crate) const CUU: usize = 6;
+/// Positions of the blocks of a [`DynamicsHessian`] in its buffer.
+pub(crate) const XX: usize = 0;
+pub(crate) const UX: usize = 1;
+pub(crate) const UU: usize = 2;
+
 /// First-order dynamics and second-order cost derivatives of one stage at `(x_t, u_t)`.
 ///
 /// Blocks: `f_x = ∂f/∂x` (nx×nx), `f_u = ∂f/∂u` (nx×nu), `c_x = ∂c/∂x` (nx), `c_u = ∂c/∂u`
@@ -114,40 +128,40 @@ impl StageDerivatives {
     /// `f_x` (nx×nx).
     #[inline]
     pub fn fx(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(0)
+        self.blocks.mat(FX)
     }
     /// `f_u` (nx×nu).
     #[inline]
     pub fn fu(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(1)
+        self.blocks.mat(FU)
     }
     /// `c_x` (nx).
     #[inline]
     pub fn cx(&self) -> &[f64] {
-        self.blocks.vec(2)
+        self.blocks.vec(CX)
     }
     /// `c_u` (nu).
     #[inline]
     pub fn cu(&self) -> &[f64] {
-        self.blocks.vec(3)
+        self.blocks.vec(CU)
     }
     /// `c_xx` (nx×nx).
     #[inline]
     pub fn cxx(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(4)
+        self.blocks.mat(CXX)
     }
     /// `c_ux` (nu×nx).
     #[inline]
     pub fn cux(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(5)
+        self.blocks.mat(CUX)
     }
     /// `c_uu` (nu×nu).
     #[inline]
     pub fn cuu(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(6)
+        self.blocks.mat(CUU)
     }
 
-    /// Block `i` (0: f_x, 1: f_u, 2: c_x, 3: c_u, 4: c_xx, 5: c_ux, 6: c_uu) as its storage.
+    /// Block `i` ([`FX`], [`FU`], [`CX`], [`CU`], [`CXX`], [`CUX`], [`CUU`]) as its storage.
     #[inline]
     pub(crate) fn cols(&self, i: usize) -> blocks::ColsRef<'_> {
         self.blocks.cols(i)
@@ -227,20 +241,20 @@ impl DynamicsHessian {
     /// `w·f_xx` (nx×nx).
     #[inline]
     pub fn xx(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(0)
+        self.blocks.mat(XX)
     }
     /// `w·f_ux` (nu×nx).
     #[inline]
     pub fn ux(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(1)
+        self.blocks.mat(UX)
     }
     /// `w·f_uu` (nu×nu).
     #[inline]
     pub fn uu(&self) -> MatRef<'_, f64> {
-        self.blocks.mat(2)
+        self.blocks.mat(UU)
     }
 
-    /// Block `i` (0: w·f_xx, 1: w·f_ux, 2: w·f_uu) as its storage.
+    /// Block `i` ([`XX`], [`UX`], [`UU`]) as its storage.
     #[inline]
     pub(crate) fn cols(&self, i: usize) -> blocks::ColsRef<'_> {
         self.blocks.cols(i)
