@@ -146,7 +146,7 @@ fn iteration_and_time_limits_are_statuses() {
 fn results_are_bit_identical_for_1_and_n_threads() {
     // one thread evaluates the derivatives in blocks of about 256 KB of stages, from the last
     // block back, with the costate step fused (`compute_derivatives`); several threads in
-    // chunks, with the costate pass after. Test Problem 4 at n = 20, T = 30 (10.6 KB per
+    // chunks, with the costate pass after. Test Problem 4 at n = 20, T = 30 (13.8 KB per
     // stage) takes two blocks, one of them partial; the cart-pole one.
     for (name, set) in [
         ("cartpole", vec![]),

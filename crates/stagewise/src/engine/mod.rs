@@ -119,8 +119,8 @@ fn first_order(out: &mut [f64], c: &[f64], f: MatRef<'_, f64>, w: &[f64]) {
     }
 }
 
-/// Bytes of stage derivatives (unpadded) that one thread evaluates before running the costate
-/// step over them, from the last block of stages back: about an eighth of the 2 MiB L2.
+/// Bytes of stage-derivative buffers that one thread evaluates before running the costate step
+/// over them, from the last block of stages back: about an eighth of the 2 MiB L2.
 const DERIVATIVE_BLOCK_BYTES: usize = 256 * 1024;
 
 /// The costate recursion `λ_t = c_x + f_x' λ_{t+1}` and the gradient
@@ -496,8 +496,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             // then swept by the costate step while its derivatives are still in cache (a
             // separate pass over all stages cost 35-40% of the derivatives of the 4x1 LQR at
             // T = 10^4)
-            let per_stage = 8 * (2 * nx * nx + 2 * nx * nu + nu * nu + nx + nu);
-            let block = (DERIVATIVE_BLOCK_BYTES / per_stage).max(1);
+            let block = (DERIVATIVE_BLOCK_BYTES / self.derivs[0].bytes()).max(1);
             let mut hi = t_end;
             while hi > 0 {
                 let lo = hi.saturating_sub(block);

@@ -121,6 +121,10 @@ impl StageDerivatives {
     pub fn nx(&self) -> usize {
         self.nx
     }
+    /// Bytes of the stage's buffer (the blocks and their padding).
+    pub(crate) fn bytes(&self) -> usize {
+        8 * self.blocks.data().len()
+    }
     /// Control dimension.
     pub fn nu(&self) -> usize {
         self.nu
