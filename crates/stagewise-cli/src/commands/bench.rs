@@ -811,22 +811,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use stagewise::Model;
     use stagewise_problems::lqr::Lqr;
-
-    /// The states and the total cost of `p`'s rollout of `us`, by the model's own step.
-    fn rollout(p: &Problem<Lqr>, us: &[f64]) -> (Vec<Vec<f64>>, f64) {
-        let (m, nu) = (p.model(), p.nu());
-        let mut xs = vec![p.x0().to_vec()];
-        let mut cost = 0.0;
-        for t in 0..p.horizon() {
-            let mut next = vec![0.0; p.nx()];
-            cost += m.step(t, &xs[t], &us[t * nu..(t + 1) * nu], &mut next, &mut ());
-            xs.push(next);
-        }
-        let terminal = m.terminal_cost(&xs[p.horizon()], &mut ());
-        (xs, cost + terminal)
-    }
 
     // Reference: the model's rollout. At T = 10^5 the cost of the benchmark LQR's rollout of
     // u = 0 overflows (|eig(A)| > 1), the feedback start's states decay: it stabilizes the
@@ -834,19 +819,23 @@ mod tests {
     #[test]
     fn feedback_start_stabilizes_the_lqr_where_u_zero_overflows() {
         let p = Problem::new(Lqr::new(4, 1), vec![1.0; 4], 100_000).unwrap();
-        let (_, free) = rollout(&p, &vec![0.0; p.horizon()]);
-        assert!(!free.is_finite());
+        // the rollout stops at the first stage whose cost or state is not finite
+        assert!(matches!(
+            p.rollout(&vec![0.0; p.horizon()]),
+            Err(ModelError::NonFinite { .. })
+        ));
         assert!(from_zero(&p, serial(Method::Ilqr)).is_err());
         let us = feedback_start(&p).unwrap().expect("a stabilizing start");
-        let (xs, cost) = rollout(&p, &us);
-        assert!(cost.is_finite());
+        let run = p.rollout(&us).expect("a finite rollout");
+        assert!(run.cost.is_finite());
         let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let xs: Vec<&[f64]> = run.states.chunks(p.nx()).collect();
         assert!(xs.iter().all(|x| x.iter().all(|v| v.is_finite())));
         // |x_t| at t = 0, 10^3, 10^4, 10^5: 2, 0.041, 0.031, 0.0024 (one mode is weakly
         // controlled, so the decay is slow, but it decays)
         let at: Vec<f64> = [0, 1000, 10_000, 100_000]
             .iter()
-            .map(|&t| norm(&xs[t]))
+            .map(|&t| norm(xs[t]))
             .collect();
         assert!(at.windows(2).all(|w| w[1] < w[0]), "{at:?}");
         assert!(at[3] < 0.01 * at[0], "{at:?}");
