@@ -66,10 +66,12 @@ pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> Outcome;
 pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
     let n = [2, 4, 8, 12, 16].into_iter().find(|&c| nx <= c)?;
     let m = [1, 2, 4, 8].into_iter().find(|&c| nu <= c)?;
+    let exact = (n, m) == (nx, nu);
     macro_rules! table {
         ($(($a:literal, $b:literal)),*) => {
-            match (n, m) {
-                $(($a, $b) => Some(stage::<$a, $b> as Kernel),)*
+            match (n, m, exact) {
+                $(($a, $b, false) => Some(stage::<$a, $b, false> as Kernel),)*
+                $(($a, $b, true) => Some(stage::<$a, $b, true> as Kernel),)*
                 _ => None,
             }
         };
@@ -98,10 +100,18 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
     )
 }
 
-// Unpadded columns are copied with the length known at compile time (inlined as a few vector
-// moves); a runtime length would be a call to memmove per column.
+// `E` (exact): the block has the capacity's size, and each column is moved as one fixed-size
+// array. The compiler then keeps the blocks in registers. Otherwise unpadded columns are copied
+// with the length known at compile time (inlined as a few vector moves) and padded ones with a
+// runtime length (a call to memmove per column); that call makes every block live in memory,
+// and the copies of it that follow stall on store forwarding (4x1 sweep: 11.8 us against
+// 6.0 us for the exact kernel).
 #[inline(always)]
-fn load<const R: usize, const C: usize>(a: ColsRef<'_>) -> Cols<R, C> {
+fn load<const R: usize, const C: usize, const E: bool>(a: ColsRef<'_>) -> Cols<R, C> {
+    if E {
+        debug_assert!(a.rows == R && a.cols == C);
+        return core::array::from_fn(|j| a.col(j).try_into().expect("an exact block has R rows"));
+    }
     let mut out = [[0.0; R]; C];
     let r = a.rows;
     for (j, o) in out.iter_mut().enumerate().take(a.cols) {
@@ -116,7 +126,14 @@ fn load<const R: usize, const C: usize>(a: ColsRef<'_>) -> Cols<R, C> {
 }
 
 #[inline(always)]
-fn store<const R: usize, const C: usize>(a: &Cols<R, C>, mut out: ColsMut<'_>) {
+fn store<const R: usize, const C: usize, const E: bool>(a: &Cols<R, C>, mut out: ColsMut<'_>) {
+    if E {
+        debug_assert!(out.rows == R && out.cols == C);
+        for (j, aj) in a.iter().enumerate() {
+            out.col_mut(j).copy_from_slice(aj);
+        }
+        return;
+    }
     let r = out.rows;
     for (j, aj) in a.iter().enumerate().take(out.cols) {
         let col = out.col_mut(j);
@@ -129,7 +146,10 @@ fn store<const R: usize, const C: usize>(a: &Cols<R, C>, mut out: ColsMut<'_>) {
 }
 
 #[inline(always)]
-fn load_vec<const R: usize>(a: &[f64]) -> [f64; R] {
+fn load_vec<const R: usize, const E: bool>(a: &[f64]) -> [f64; R] {
+    if E {
+        return a.try_into().expect("an exact vector has R entries");
+    }
     let mut out = [0.0; R];
     if a.len() == R {
         out.copy_from_slice(&a[..R]);
@@ -245,36 +265,39 @@ fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
     y
 }
 
-/// The stage in capacity `(N, M)`.
-fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
+/// The stage in capacity `(N, M)`; `E`: the stage is of exactly that size (no padding).
+fn stage<const N: usize, const M: usize, const E: bool>(
+    inp: &StageIn<'_>,
+    out: &mut StageOut<'_>,
+) -> Outcome {
     let d = inp.d;
     let nu = d.nu();
-    let fx: Cols<N, N> = load(d.cols(FX));
-    let fu: Cols<N, M> = load(d.cols(FU));
-    let s_next: Cols<N, N> = load(inp.s_next);
-    let v_next: [f64; N] = load_vec(inp.v_next);
+    let fx: Cols<N, N> = load::<_, _, E>(d.cols(FX));
+    let fu: Cols<N, M> = load::<_, _, E>(d.cols(FU));
+    let s_next: Cols<N, N> = load::<_, _, E>(inp.s_next);
+    let v_next: [f64; N] = load_vec::<_, E>(inp.v_next);
     // Q_x = c_x + f_x' v, Q_u = c_u + f_u' v
-    let mut qx: [f64; N] = load_vec(d.cx());
+    let mut qx: [f64; N] = load_vec::<_, E>(d.cx());
     for i in 0..N {
         qx[i] += dot(&fx[i], &v_next);
     }
-    let mut qu: [f64; M] = load_vec(d.cu());
+    let mut qu: [f64; M] = load_vec::<_, E>(d.cu());
     for i in 0..M {
         qu[i] += dot(&fu[i], &v_next);
     }
     // Q_xx, Q_ux, Q_uu from S f_x and S f_u
     let sfx = mul(&s_next, &fx);
     let sfu = mul(&s_next, &fu);
-    let mut qxx: Cols<N, N> = load(d.cols(CXX));
+    let mut qxx: Cols<N, N> = load::<_, _, E>(d.cols(CXX));
     add_tn(&mut qxx, &fx, &sfx, 1.0);
-    let mut qux: Cols<M, N> = load(d.cols(CUX));
+    let mut qux: Cols<M, N> = load::<_, _, E>(d.cols(CUX));
     add_tn(&mut qux, &fu, &sfx, 1.0);
-    let mut quu: Cols<M, M> = load(d.cols(CUU));
+    let mut quu: Cols<M, M> = load::<_, _, E>(d.cols(CUU));
     add_tn(&mut quu, &fu, &sfu, 1.0);
     if let Some(h) = inp.h {
-        add(&mut qxx, &load(h.cols(XX)));
-        add(&mut qux, &load(h.cols(UX)));
-        add(&mut quu, &load(h.cols(UU)));
+        add(&mut qxx, &load::<_, _, E>(h.cols(XX)));
+        add(&mut qux, &load::<_, _, E>(h.cols(UX)));
+        add(&mut quu, &load::<_, _, E>(h.cols(UU)));
     }
     symmetrize(&mut qxx);
     symmetrize(&mut quu);
@@ -347,8 +370,8 @@ fn stage<const N: usize, const M: usize>(inp: &StageIn<'_>, out: &mut StageOut<'
     add_tn(s, &qux, &gain, 1.0);
     symmetrize(s);
     out.k.copy_from_slice(&k[..nu]);
-    store(&gain, out.gain.rb());
+    store::<_, _, E>(&gain, out.gain.rb());
     out.v.copy_from_slice(&v[..out.v.len()]);
-    store(s, out.s.rb());
+    store::<_, _, E>(s, out.s.rb());
     Outcome::Done { d1, d2, quu_not_pd }
 }
