@@ -105,14 +105,18 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
 // with the length known at compile time (inlined as a few vector moves) and padded ones with a
 // runtime length (a call to memmove per column); that call makes every block live in memory,
 // and the copies of it that follow stall on store forwarding (4x1 sweep: 11.8 us against
-// 6.0 us for the exact kernel).
+// 5.8 us for the exact kernel). The exact columns are filled in place: built by
+// `array::from_fn` they were an out-of-line call and one more copy (12x4: 88 against 81 us).
 #[inline(always)]
 fn load<const R: usize, const C: usize, const E: bool>(a: ColsRef<'_>) -> Cols<R, C> {
+    let mut out = [[0.0; R]; C];
     if E {
         debug_assert!(a.rows == R && a.cols == C);
-        return core::array::from_fn(|j| a.col(j).try_into().expect("an exact block has R rows"));
+        for (j, o) in out.iter_mut().enumerate() {
+            o.copy_from_slice(a.col(j));
+        }
+        return out;
     }
-    let mut out = [[0.0; R]; C];
     let r = a.rows;
     for (j, o) in out.iter_mut().enumerate().take(a.cols) {
         let col = a.col(j);
