@@ -3,10 +3,53 @@
 //! Written by hand on purpose: a discretized continuous-time model propagates (nx+nu)-square
 //! matrices through every substep (100 to 1000 per control interval), and at those sizes
 //! (typically 2 to 10) faer's per-call dispatch (~50 ns) costs more than the arithmetic.
+//!
+//! Each product dispatches its common sizes (the square `(n+m)`-products, and the length of
+//! the innermost loop up to 8) to a copy of the same loops with those sizes as constants, which
+//! the compiler unrolls and vectorizes; with runtime lengths of 2 to 8 the loops ran in the
+//! vectorizer's scalar remainder. The copies run the same operations in the same order, so the
+//! results are the same to the bit. Pendulum derivatives (50 stages of 100 substeps): 1170
+//! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us.
 
 /// `c (m×n) = beta*c + alpha * a (m×k) * b (k×n)`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm(
+    c: &mut [f64],
+    a: &[f64],
+    b: &[f64],
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    beta: f64,
+) {
+    if m == k && k == n {
+        // the square products of substep propagation (P = D'PD, (n+m)-square)
+        match m {
+            2 => return gemm_body(c, a, b, 2, 2, 2, alpha, beta),
+            3 => return gemm_body(c, a, b, 3, 3, 3, alpha, beta),
+            4 => return gemm_body(c, a, b, 4, 4, 4, alpha, beta),
+            5 => return gemm_body(c, a, b, 5, 5, 5, alpha, beta),
+            6 => return gemm_body(c, a, b, 6, 6, 6, alpha, beta),
+            _ => {}
+        }
+    }
+    match m {
+        1 => gemm_body(c, a, b, 1, k, n, alpha, beta),
+        2 => gemm_body(c, a, b, 2, k, n, alpha, beta),
+        3 => gemm_body(c, a, b, 3, k, n, alpha, beta),
+        4 => gemm_body(c, a, b, 4, k, n, alpha, beta),
+        5 => gemm_body(c, a, b, 5, k, n, alpha, beta),
+        6 => gemm_body(c, a, b, 6, k, n, alpha, beta),
+        7 => gemm_body(c, a, b, 7, k, n, alpha, beta),
+        8 => gemm_body(c, a, b, 8, k, n, alpha, beta),
+        _ => gemm_body(c, a, b, m, k, n, alpha, beta),
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_body(
     c: &mut [f64],
     a: &[f64],
     b: &[f64],
@@ -38,6 +81,41 @@ pub(crate) fn gemm(
 /// `c (m×n) = beta*c + alpha * a' * b` with `a` k×m and `b` k×n.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm_tn(
+    c: &mut [f64],
+    a: &[f64],
+    b: &[f64],
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    beta: f64,
+) {
+    if m == k && k == n {
+        match m {
+            2 => return gemm_tn_body(c, a, b, 2, 2, 2, alpha, beta),
+            3 => return gemm_tn_body(c, a, b, 3, 3, 3, alpha, beta),
+            4 => return gemm_tn_body(c, a, b, 4, 4, 4, alpha, beta),
+            5 => return gemm_tn_body(c, a, b, 5, 5, 5, alpha, beta),
+            6 => return gemm_tn_body(c, a, b, 6, 6, 6, alpha, beta),
+            _ => {}
+        }
+    }
+    match k {
+        1 => gemm_tn_body(c, a, b, m, 1, n, alpha, beta),
+        2 => gemm_tn_body(c, a, b, m, 2, n, alpha, beta),
+        3 => gemm_tn_body(c, a, b, m, 3, n, alpha, beta),
+        4 => gemm_tn_body(c, a, b, m, 4, n, alpha, beta),
+        5 => gemm_tn_body(c, a, b, m, 5, n, alpha, beta),
+        6 => gemm_tn_body(c, a, b, m, 6, n, alpha, beta),
+        7 => gemm_tn_body(c, a, b, m, 7, n, alpha, beta),
+        8 => gemm_tn_body(c, a, b, m, 8, n, alpha, beta),
+        _ => gemm_tn_body(c, a, b, m, k, n, alpha, beta),
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_tn_body(
     c: &mut [f64],
     a: &[f64],
     b: &[f64],
@@ -97,5 +175,62 @@ mod tests {
         let at = [1.0, 3.0, 5.0, 2.0, 4.0, 6.0];
         gemm_tn(&mut d, &at, &at, 2, 3, 2, 1.0, 0.0);
         assert_eq!(d, [35.0, 44.0, 44.0, 56.0]);
+    }
+
+    // Every size class of the dispatch (square 2..6, inner length 1..8, and beyond), against
+    // the plain triple loop (reference, to rounding) and against the same loops with the sizes
+    // hidden from the compiler (the unspecialized code, to the bit).
+    #[test]
+    fn dispatched_products_match_the_triple_loop_and_the_generic_code_bitwise() {
+        use std::hint::black_box as bb;
+        let val = |i: usize, s: usize| {
+            let v = ((i * 7 + s * 13) % 17) as f64 / 7.0 - 1.1;
+            // exact zeros in b exercise the skipped terms
+            if (i + s).is_multiple_of(5) {
+                0.0
+            } else {
+                v
+            }
+        };
+        let mut checked = 0;
+        for m in 1..=9 {
+            for k in 1..=9 {
+                for n in [1, 2, 3, k, m, 9] {
+                    for (alpha, beta) in [(1.0, 0.0), (-0.7, 1.0), (1.3, 0.5)] {
+                        let a: Vec<f64> = (0..m * k).map(|i| val(i, 1)).collect();
+                        let at: Vec<f64> = (0..k * m).map(|i| val(i, 2)).collect();
+                        let b: Vec<f64> = (0..k * n).map(|i| val(i, 3)).collect();
+                        let c0: Vec<f64> = (0..m * n).map(|i| val(i, 4)).collect();
+                        let (mut c, mut g) = (c0.clone(), c0.clone());
+                        gemm(&mut c, &a, &b, m, k, n, alpha, beta);
+                        gemm_body(&mut g, &a, &b, bb(m), bb(k), bb(n), bb(alpha), bb(beta));
+                        assert!(c.iter().zip(&g).all(|(x, y)| x.to_bits() == y.to_bits()));
+                        let (mut ct, mut gt) = (c0.clone(), c0.clone());
+                        gemm_tn(&mut ct, &at, &b, m, k, n, alpha, beta);
+                        gemm_tn_body(&mut gt, &at, &b, bb(m), bb(k), bb(n), bb(alpha), bb(beta));
+                        assert!(ct.iter().zip(&gt).all(|(x, y)| x.to_bits() == y.to_bits()));
+                        for j in 0..n {
+                            for i in 0..m {
+                                let (mut ab, mut atb) = (0.0, 0.0);
+                                for p in 0..k {
+                                    ab += a[p * m + i] * b[j * k + p];
+                                    atb += at[i * k + p] * b[j * k + p];
+                                }
+                                let old = c0[j * m + i];
+                                let want = [beta * old + alpha * ab, beta * old + alpha * atb];
+                                for (got, want) in [c[j * m + i], ct[j * m + i]].iter().zip(want) {
+                                    assert!(
+                                        (got - want).abs() <= 1e-14 * (1.0 + want.abs()),
+                                        "{m}x{k}x{n}: {got} vs {want}"
+                                    );
+                                }
+                                checked += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 5000);
     }
 }
