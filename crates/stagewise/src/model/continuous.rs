@@ -588,14 +588,21 @@ fn identity_top(a: &mut [f64], n: usize, p: usize) {
 
 fn add_cost_hessian(pmat: &mut [f64], cost: &QuadraticCost, scale: f64, n: usize, m: usize) {
     let p = n + m;
+    // by column slices: faer's indexing checks both indices of every entry, and this runs in
+    // every substep
     for c in 0..n {
-        for r in 0..n {
-            pmat[c * p + r] += scale * cost.q[(r, c)];
+        let (dst, q) = (&mut pmat[c * p..c * p + n], cost.q.col_as_slice(c));
+        for (d, q) in dst.iter_mut().zip(q) {
+            *d += scale * q;
         }
     }
     for c in 0..m {
-        for r in 0..m {
-            pmat[(n + c) * p + n + r] += scale * cost.r[(r, c)];
+        let (dst, r) = (
+            &mut pmat[(n + c) * p + n..(n + c) * p + p],
+            cost.r.col_as_slice(c),
+        );
+        for (d, r) in dst.iter_mut().zip(r) {
+            *d += scale * r;
         }
     }
 }
@@ -612,15 +619,14 @@ fn add_cost_gradient(
     for (d, (xi, fi)) in dx.iter_mut().zip(x.iter().zip(&cost.xf)) {
         *d = xi - fi;
     }
-    let n = x.len();
-    for c in 0..n {
-        for r in 0..n {
-            mu[r] += scale * cost.q[(r, c)] * dx[c];
+    for (c, dxc) in dx.iter().enumerate() {
+        for (m, q) in mu.iter_mut().zip(cost.q.col_as_slice(c)) {
+            *m += scale * q * dxc;
         }
     }
-    for c in 0..u.len() {
-        for r in 0..u.len() {
-            nu[r] += scale * cost.r[(r, c)] * u[c];
+    for (c, uc) in u.iter().enumerate() {
+        for (v, r) in nu.iter_mut().zip(cost.r.col_as_slice(c)) {
+            *v += scale * r * uc;
         }
     }
 }
