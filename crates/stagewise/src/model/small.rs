@@ -11,6 +11,32 @@
 //! results are the same to the bit. Pendulum derivatives (50 stages of 100 substeps): 1170
 //! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us.
 
+/// Evaluates `$call` with its sizes `$m, $k, $n` rebound to constants where they are common:
+/// all three for the square products of 2 to 6 (`P = D'PD`, `(n+m)`-square), else the length
+/// of the innermost loop, `$inner`, from 1 to 8. `$call` inlines a loop body, which the
+/// compiler then specializes to those constants.
+#[rustfmt::skip]
+macro_rules! with_constant_sizes {
+    ($call:expr, $m:ident, $k:ident, $n:ident, inner $inner:ident) => {
+        match ($m == $k && $k == $n, $m, $inner) {
+            (true, 2, _) => { let ($m, $k, $n) = (2, 2, 2); $call }
+            (true, 3, _) => { let ($m, $k, $n) = (3, 3, 3); $call }
+            (true, 4, _) => { let ($m, $k, $n) = (4, 4, 4); $call }
+            (true, 5, _) => { let ($m, $k, $n) = (5, 5, 5); $call }
+            (true, 6, _) => { let ($m, $k, $n) = (6, 6, 6); $call }
+            (_, _, 1) => { let $inner = 1; $call }
+            (_, _, 2) => { let $inner = 2; $call }
+            (_, _, 3) => { let $inner = 3; $call }
+            (_, _, 4) => { let $inner = 4; $call }
+            (_, _, 5) => { let $inner = 5; $call }
+            (_, _, 6) => { let $inner = 6; $call }
+            (_, _, 7) => { let $inner = 7; $call }
+            (_, _, 8) => { let $inner = 8; $call }
+            _ => $call,
+        }
+    };
+}
+
 /// `c (m×n) = beta*c + alpha * a (m×k) * b (k×n)`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm(
@@ -23,28 +49,7 @@ pub(crate) fn gemm(
     alpha: f64,
     beta: f64,
 ) {
-    if m == k && k == n {
-        // the square products of substep propagation (P = D'PD, (n+m)-square)
-        match m {
-            2 => return gemm_body(c, a, b, 2, 2, 2, alpha, beta),
-            3 => return gemm_body(c, a, b, 3, 3, 3, alpha, beta),
-            4 => return gemm_body(c, a, b, 4, 4, 4, alpha, beta),
-            5 => return gemm_body(c, a, b, 5, 5, 5, alpha, beta),
-            6 => return gemm_body(c, a, b, 6, 6, 6, alpha, beta),
-            _ => {}
-        }
-    }
-    match m {
-        1 => gemm_body(c, a, b, 1, k, n, alpha, beta),
-        2 => gemm_body(c, a, b, 2, k, n, alpha, beta),
-        3 => gemm_body(c, a, b, 3, k, n, alpha, beta),
-        4 => gemm_body(c, a, b, 4, k, n, alpha, beta),
-        5 => gemm_body(c, a, b, 5, k, n, alpha, beta),
-        6 => gemm_body(c, a, b, 6, k, n, alpha, beta),
-        7 => gemm_body(c, a, b, 7, k, n, alpha, beta),
-        8 => gemm_body(c, a, b, 8, k, n, alpha, beta),
-        _ => gemm_body(c, a, b, m, k, n, alpha, beta),
-    }
+    with_constant_sizes!(gemm_body(c, a, b, m, k, n, alpha, beta), m, k, n, inner m)
 }
 
 #[inline(always)]
@@ -90,27 +95,7 @@ pub(crate) fn gemm_tn(
     alpha: f64,
     beta: f64,
 ) {
-    if m == k && k == n {
-        match m {
-            2 => return gemm_tn_body(c, a, b, 2, 2, 2, alpha, beta),
-            3 => return gemm_tn_body(c, a, b, 3, 3, 3, alpha, beta),
-            4 => return gemm_tn_body(c, a, b, 4, 4, 4, alpha, beta),
-            5 => return gemm_tn_body(c, a, b, 5, 5, 5, alpha, beta),
-            6 => return gemm_tn_body(c, a, b, 6, 6, 6, alpha, beta),
-            _ => {}
-        }
-    }
-    match k {
-        1 => gemm_tn_body(c, a, b, m, 1, n, alpha, beta),
-        2 => gemm_tn_body(c, a, b, m, 2, n, alpha, beta),
-        3 => gemm_tn_body(c, a, b, m, 3, n, alpha, beta),
-        4 => gemm_tn_body(c, a, b, m, 4, n, alpha, beta),
-        5 => gemm_tn_body(c, a, b, m, 5, n, alpha, beta),
-        6 => gemm_tn_body(c, a, b, m, 6, n, alpha, beta),
-        7 => gemm_tn_body(c, a, b, m, 7, n, alpha, beta),
-        8 => gemm_tn_body(c, a, b, m, 8, n, alpha, beta),
-        _ => gemm_tn_body(c, a, b, m, k, n, alpha, beta),
-    }
+    with_constant_sizes!(gemm_tn_body(c, a, b, m, k, n, alpha, beta), m, k, n, inner k)
 }
 
 #[inline(always)]
