@@ -359,8 +359,14 @@ impl<C: ContinuousDynamics> Discretized<C> {
     }
 
     /// Stage quantities of one substep at `x` (RK stage states, Jacobians, `F_z`, `D`).
-    fn substep_linearize(&self, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) {
-        let (n, m) = (self.ode.nx(), self.ode.nu());
+    #[inline(always)]
+    fn substep_linearize(
+        &self,
+        (n, m): (usize, usize),
+        x: &[f64],
+        u: &[f64],
+        ws: &mut DiscretizedWorkspace,
+    ) {
         let p = n + m;
         let h = self.substep_dt();
         let tab = self.scheme.tableau();
@@ -419,13 +425,14 @@ impl<C: ContinuousDynamics> Discretized<C> {
 
     /// Adds the substep's weighted Hessian `Hess_z(λ' F)` into `ws.pn` (p×p), for the substep
     /// linearized last by [`substep_linearize`](Self::substep_linearize).
+    #[inline(always)]
     fn substep_weighted_hessian_add(
         &self,
+        (n, m): (usize, usize),
         u: &[f64],
         lambda: &[f64],
         ws: &mut DiscretizedWorkspace,
     ) {
-        let (n, m) = (self.ode.nx(), self.ode.nu());
         let p = n + m;
         let h = self.substep_dt();
         let tab = self.scheme.tableau();
@@ -517,7 +524,28 @@ impl<C: ContinuousDynamics> Discretized<C> {
         jacobian: bool,
         ws: &mut DiscretizedWorkspace,
     ) {
-        let (n, m) = (self.ode.nx(), self.ode.nu());
+        // The smallest systems get a copy of the recursion with their sizes as constants (the
+        // same operations): derivatives of Test Problem 1 (1x1) 264 -> 217 ms per evaluation,
+        // of the pendulum (2x1) 757 -> 698 us. At 4x1 (cart-pole) the copy was 2-4% slower, so
+        // larger systems run the general code.
+        let dims = (self.ode.nx(), self.ode.nu());
+        match dims {
+            (1, 1) => self.backward_in((1, 1), u, w, with_cost, jacobian, ws),
+            (2, 1) => self.backward_in((2, 1), u, w, with_cost, jacobian, ws),
+            _ => self.backward_in(dims, u, w, with_cost, jacobian, ws),
+        }
+    }
+
+    #[inline(always)]
+    fn backward_in(
+        &self,
+        (n, m): (usize, usize),
+        u: &[f64],
+        w: Option<&[f64]>,
+        with_cost: bool,
+        jacobian: bool,
+        ws: &mut DiscretizedWorkspace,
+    ) {
         let p = n + m;
         let h = self.substep_dt();
         let substep_cost = with_cost && self.rule == CostRule::Substeps;
@@ -533,13 +561,13 @@ impl<C: ContinuousDynamics> Discretized<C> {
         for k in (0..self.substeps).rev() {
             ws.xk.copy_from_slice(&ws.xs[k * n..(k + 1) * n]);
             let xk = std::mem::take(&mut ws.xk);
-            self.substep_linearize(&xk, u, ws);
+            self.substep_linearize((n, m), &xk, u, ws);
             // P_k = D' P D + Hess(μ' F) + h ℓ_zz
             gemm(&mut ws.tmp, &ws.p, &ws.d, p, p, p, 1.0, 0.0);
             gemm_tn(&mut ws.pn, &ws.d, &ws.tmp, p, p, p, 1.0, 0.0);
             if ws.mu.iter().any(|v| *v != 0.0) {
                 let mu = std::mem::take(&mut ws.mu);
-                self.substep_weighted_hessian_add(u, &mu, ws);
+                self.substep_weighted_hessian_add((n, m), u, &mu, ws);
                 ws.mu = mu;
             }
             if substep_cost {
@@ -579,6 +607,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
     }
 }
 
+#[inline(always)]
 fn identity_top(a: &mut [f64], n: usize, p: usize) {
     a[..n * p].fill(0.0);
     for r in 0..n {
@@ -586,6 +615,7 @@ fn identity_top(a: &mut [f64], n: usize, p: usize) {
     }
 }
 
+#[inline(always)]
 fn add_cost_hessian(pmat: &mut [f64], cost: &QuadraticCost, scale: f64, n: usize, m: usize) {
     let p = n + m;
     // by column slices: faer's indexing checks both indices of every entry, and this runs in
@@ -607,6 +637,7 @@ fn add_cost_hessian(pmat: &mut [f64], cost: &QuadraticCost, scale: f64, n: usize
     }
 }
 
+#[inline(always)]
 fn add_cost_gradient(
     mu: &mut [f64],
     nu: &mut [f64],
