@@ -359,7 +359,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
     }
 
     /// Stage quantities of one substep at `x` (RK stage states, Jacobians, `F_z`, `D`).
-    #[inline(always)]
+    #[inline]
     fn substep_linearize(
         &self,
         (n, m): (usize, usize),
@@ -425,7 +425,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
 
     /// Adds the substep's weighted Hessian `Hess_z(λ' F)` into `ws.pn` (p×p), for the substep
     /// linearized last by [`substep_linearize`](Self::substep_linearize).
-    #[inline(always)]
+    #[inline]
     fn substep_weighted_hessian_add(
         &self,
         (n, m): (usize, usize),
@@ -525,9 +525,10 @@ impl<C: ContinuousDynamics> Discretized<C> {
         ws: &mut DiscretizedWorkspace,
     ) {
         // The smallest systems get a copy of the recursion with their sizes as constants (the
-        // same operations): derivatives of Test Problem 1 (1x1) 264 -> 217 ms per evaluation,
-        // of the pendulum (2x1) 757 -> 698 us. At 4x1 (cart-pole) the copy was 2-4% slower, so
-        // larger systems run the general code.
+        // same operations): derivatives of Test Problem 1 (1x1) 265 -> 235 ms per evaluation,
+        // of the pendulum (2x1) 759-769 -> 727-735 us (best of 5, two rounds). A 4x1 copy
+        // (cart-pole) measured the same as the general code (1077 vs 1077-1085 us), so larger
+        // systems run the general code.
         let dims = (self.ode.nx(), self.ode.nu());
         match dims {
             (1, 1) => self.backward_in((1, 1), u, w, with_cost, jacobian, ws),
