@@ -315,8 +315,9 @@ fn sweep_outputs(p: &Problem<AutoDiff<Test>>, u0: &[f64], o: Options) -> (Vec<f6
 // The fixed-size kernels against the general stage (the reference: the path checked against
 // the dense and sparse KKT solves above when the kernels are off): every output of the sweep,
 // for every kernel capacity, padded and not, Gauss-Newton, value-gradient and costate
-// curvature, with and without a Levenberg-Marquardt shift μ. The exact sizes (2x1, 2x2, 4x1,
-// 4x4, 8x8, 12x4, 16x8) run the kernels' unpadded path, the others the padded one.
+// curvature, with and without a Levenberg-Marquardt shift μ. The exact sizes (2x1, 2x2, 3x1,
+// 3x2, 4x1, 4x4, 6x2, 8x8, 12x4, 16x8) run the kernels' unpadded path, the others the padded
+// one (1x1 in 2x1, 5x3 in 6x4, 7x2 in 8x2, 10x6 in 12x8).
 #[test]
 fn fixed_size_kernels_match_the_general_stage() {
     let sizes = [
@@ -324,8 +325,10 @@ fn fixed_size_kernels_match_the_general_stage() {
         (2, 1),
         (2, 2),
         (3, 1),
+        (3, 2),
         (4, 1),
         (4, 4),
+        (6, 2),
         (5, 3),
         (7, 2),
         (8, 8),

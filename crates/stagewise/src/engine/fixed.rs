@@ -7,10 +7,14 @@
 //! `N` and `M` constants the compiler unrolls and vectorizes every product of the stage.
 //!
 //! A stage of size `(nx, nu)` runs in the kernel of capacity `(N, M)`, the smallest
-//! `N ∈ {2, 4, 8, 12, 16}` and `M ∈ {1, 2, 4, 8}` that hold it. The padding is exact: padded
-//! states have zero derivatives and padded controls zero gradients, a unit diagonal in `Q̃_uu`
-//! and no coupling, so their gains are zero and the real entries are computed by the same
-//! operations plus exact zeros.
+//! `N ∈ {2, 3, 4, 6, 8, 12, 16}` and `M ∈ {1, 2, 4, 8}` that hold it, in its exact-size variant
+//! when `(nx, nu) = (N, M)`. The padding is exact: padded states have zero derivatives and
+//! padded controls zero gradients, a unit diagonal in `Q̃_uu` and no coupling, so their gains
+//! are zero and the real entries are computed by the same operations plus exact zeros. Padding
+//! costs more than its share of arithmetic (see [`load`]), hence the capacities 3 and 6 beside
+//! the powers of two (backward pass, 100 stages: 3x1 12.1 -> 4.3 us, 3x2 15.9 -> 8.4 us,
+//! 6x2 41.3 -> 27.9 us, 6x1 35-36 -> 18.8 us, 5x2 40.8 -> 28.7 us; one more capacity
+//! costs about 1.2 s of build time).
 //!
 //! The kernel computes what the general stage of [`super::Solver`] computes (the equations in
 //! the [module documentation](super)): `Q`, the Levenberg-Marquardt blocks
@@ -64,7 +68,7 @@ pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> Outcome;
 
 /// The kernel for a stage of `nx` states and `nu` controls, if one covers it.
 pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
-    let n = [2, 4, 8, 12, 16].into_iter().find(|&c| nx <= c)?;
+    let n = [2, 3, 4, 6, 8, 12, 16].into_iter().find(|&c| nx <= c)?;
     let m = [1, 2, 4, 8].into_iter().find(|&c| nu <= c)?;
     let exact = (n, m) == (nx, nu);
     macro_rules! table {
@@ -79,9 +83,20 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
     table!(
         (2, 1),
         (2, 2),
+        (2, 4),
+        (2, 8),
+        (3, 1),
+        (3, 2),
+        (3, 4),
+        (3, 8),
         (4, 1),
         (4, 2),
         (4, 4),
+        (4, 8),
+        (6, 1),
+        (6, 2),
+        (6, 4),
+        (6, 8),
         (8, 1),
         (8, 2),
         (8, 4),
@@ -93,10 +108,7 @@ pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
         (16, 1),
         (16, 2),
         (16, 4),
-        (16, 8),
-        (2, 4),
-        (2, 8),
-        (4, 8)
+        (16, 8)
     )
 }
 
