@@ -102,7 +102,8 @@ pub struct SolveArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Threads for the per-stage derivatives (default: all cores; results are identical).
+    /// Threads for the per-stage derivatives (default: all cores if the first evaluation, timed
+    /// on one thread, shows they pay off, else one; results are identical).
     #[arg(long)]
     pub threads: Option<usize>,
 }

@@ -188,3 +188,48 @@ fn results_are_bit_identical_for_1_and_n_threads() {
         }
     }
 }
+
+// `Options::threads = None`: the first evaluation runs serially and is timed, and the stages
+// go to all cores only if it took at least 500 us and 1 us per KB of derivatives
+// (`engine/parallel.rs`). Test Problem 1 at T = 100 (1000 substeps per stage, 16 bytes of
+// derivatives) takes about 10 ms, the 4x1 LQR about 6 us: margins of 20x and 80x on either
+// side of the time limit. The solve is bit-identical to the one-thread solve across the switch.
+#[test]
+fn default_threads_go_parallel_only_for_models_expensive_per_byte() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let tp1 = Builtin::build("tp1", &[("T".to_string(), "100".to_string())]).unwrap();
+    let Instance::Tp1(p) = tp1.instance() else {
+        unreachable!()
+    };
+    let u0 = vec![0.0; p.horizon()];
+    let o = Method::Ilqr.options();
+    assert_eq!(o.threads, None);
+    let mut s = Solver::new(p, o, &u0).unwrap();
+    assert!(
+        !s.parallel_derivatives(),
+        "serial until the first evaluation"
+    );
+    s.compute_derivatives().unwrap();
+    assert_eq!(s.parallel_derivatives(), cores > 1, "tp1, {cores} cores");
+    let mut o = Method::Ilqr.options();
+    o.stopping.max_iterations = 6;
+    let auto = solve(p, o, &u0, &mut NoObserver).unwrap();
+    o.threads = Some(1);
+    let one = solve(p, o, &u0, &mut NoObserver).unwrap();
+    assert_eq!(auto.controls, one.controls);
+    let costs = |r: &stagewise::SolveResult| r.trace.iter().map(|t| t.cost).collect::<Vec<_>>();
+    assert_eq!(costs(&auto), costs(&one));
+    assert!(auto.iterations >= 2);
+
+    let lqr = Builtin::build(
+        "lqr",
+        &[("nx", "4"), ("nu", "1"), ("T", "100")].map(|(k, v)| (k.to_string(), v.to_string())),
+    )
+    .unwrap();
+    let Instance::Lqr(p) = lqr.instance() else {
+        unreachable!()
+    };
+    let mut s = Solver::new(p, Method::Ilqr.options(), &vec![0.0; 100]).unwrap();
+    s.compute_derivatives().unwrap();
+    assert!(!s.parallel_derivatives(), "lqr 4x1");
+}

@@ -383,6 +383,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn costate(&self) -> &[f64] {
         &self.costate
     }
+    /// Whether [`compute_derivatives`](Self::compute_derivatives) evaluates the stages on
+    /// several threads: as [`Options::threads`] asks, or, when it is `None`, as chosen from the
+    /// first evaluation (serial until then; see [`Options::threads`]).
+    pub fn parallel_derivatives(&self) -> bool {
+        !self.stages.is_serial()
+    }
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` of the last [`compute_derivatives`](Self::compute_derivatives).
     pub fn gradient_norm(&self) -> f64 {
         self.gradient_norm
@@ -491,6 +497,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 ws,
             );
         };
+        // with the thread count left to the solver, the first evaluation runs serially and
+        // is timed to choose between one thread and all cores
+        let timed = self.stages.undecided().then(Instant::now);
         if self.stages.is_serial() {
             // blocks of stages from the last block back, each evaluated in stage order and
             // then swept by the costate step while its derivatives are still in cache (a
@@ -532,6 +541,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 (0, t_end),
                 gmax,
             );
+        }
+        if let Some(start) = timed {
+            let bytes = self.derivs[0].bytes();
+            self.stages
+                .decide(start.elapsed().as_secs_f64(), t_end, bytes);
         }
         // the stages' errors first (in stage order, whatever the evaluation order), then the
         // terminal one

@@ -212,9 +212,16 @@ pub struct Options {
     /// the engine (default true). Same equations, same results to rounding; `false` forces the
     /// general dynamic-size stage, e.g. to measure the kernels against it.
     pub fixed_size_kernels: bool,
-    /// threads for the per-stage derivatives: `None` = all available cores, `Some(1)` = serial
-    /// (the only setting that never allocates: rayon's scheduler may). Results are
-    /// bit-identical for any number of threads.
+    /// threads for the per-stage derivatives: `Some(n)` = n (`Some(1)` = serial); `None`
+    /// (default) = all available cores when that pays for the whole iteration, else one. The
+    /// choice is made once, from the first evaluation, which runs serially and is timed: all
+    /// cores if it took at least 500 us and at least 1 us per KB of derivatives it wrote
+    /// (`Solver::parallel_derivatives` tells). Models cheap per byte of output (LQRs, Test
+    /// Problems 3 and 4) ran slower on two threads, derivatives evaluated on another core being
+    /// read from that core's cache by the sweep; models integrated over many substeps (the
+    /// pendulum, the cart-pole, Test Problem 1) ran 1.3-2x faster. Rayon's scheduler may
+    /// allocate, the serial path never does. Results are bit-identical for any number of
+    /// threads, so the choice changes only the time.
     pub threads: Option<usize>,
 }
 
