@@ -231,6 +231,22 @@ fn bench_quick_suite_runs_end_to_end() {
             assert!(finite_pos(t), "{key}: {c}");
         }
     }
+    // the parallel cases time the whole iteration too and say what the default chose: the
+    // 4x1 LQR's derivatives (about 1 us at T = 20) stay on one thread
+    for c in v["threads"].as_array().unwrap() {
+        assert!(
+            finite_pos(&c["iteration_1_thread"]) && finite_pos(&c["iteration_n_threads"]),
+            "{c}"
+        );
+        assert!(c["default_parallel"].is_boolean(), "{c}");
+    }
+    let lqr = v["threads"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["case"] == "lqr")
+        .unwrap();
+    assert_eq!(lqr["default_parallel"], false, "{lqr}");
     let (code, _, err) = stagewise(&["bench", "--suite", "huge"]);
     assert_eq!(code, 2);
     assert!(err.contains("unknown suite `huge`"), "{err}");

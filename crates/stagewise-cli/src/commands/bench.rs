@@ -156,6 +156,12 @@ struct ThreadsCase {
     derivatives_1_thread: f64,
     derivatives_n_threads: f64,
     speedup: f64,
+    /// one iLQR iteration (derivatives, backward and forward pass) on 1 and on `threads`
+    iteration_1_thread: f64,
+    iteration_n_threads: f64,
+    iteration_speedup: f64,
+    /// what the solver chose with `Options::threads = None` (after its first evaluation)
+    default_parallel: bool,
 }
 
 #[derive(Serialize)]
@@ -418,31 +424,45 @@ impl Visitor for Scaling {
     }
 }
 
-struct DerivTime {
+/// The derivatives alone and one whole iLQR iteration from `start`, median times, on
+/// `threads` threads (`None`: the solver's own choice), and whether the derivatives ran on
+/// several threads.
+struct ThreadTime {
+    name: &'static str,
+    start: Vec<f64>,
     threads: Option<usize>,
 }
-impl Visitor for DerivTime {
-    type Output = Result<(f64, usize), CliError>;
+impl Visitor for ThreadTime {
+    type Output = Result<(f64, f64, bool), CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let mut o = serial(Method::Ilqr);
         o.threads = self.threads;
-        let u0 = vec![0.1; p.horizon() * p.nu()];
-        let mut s = Solver::new(p, o, &u0)?;
-        // one untimed evaluation (thread start-up, first touch of the buffers), then repeats
-        // until about 0.1 s or 3 runs, at most 41
+        let mut s = Solver::new(p, o, &self.start)?;
+        // one untimed evaluation (thread start-up, first touch of the buffers, the solver's
+        // choice of threads), then repeats until about 0.1 s or 3 runs, at most 41
         let t = Instant::now();
         s.compute_derivatives()?;
         let reps = ((0.1 / t.elapsed().as_secs_f64()) as usize).clamp(3, 41);
-        let mut samples = Vec::new();
+        let (mut d, mut it) = (Vec::new(), Vec::new());
         for _ in 0..reps {
             let t = Instant::now();
             s.compute_derivatives()?;
-            samples.push(t.elapsed().as_secs_f64());
+            d.push(t.elapsed().as_secs_f64());
+            // an iteration whose sweep stopped early would be timed short
+            if let Some(status) = s.backward_pass()? {
+                return Err(CliError::CheckFailed(format!(
+                    "bench case {}: the backward pass at the start ended with {status:?}",
+                    self.name
+                )));
+            }
+            s.try_step(1.0);
+            it.push(t.elapsed().as_secs_f64());
         }
-        let n = self
-            .threads
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        Ok((timing(samples).median, n))
+        Ok((
+            timing(d).median,
+            timing(it).median,
+            s.parallel_derivatives(),
+        ))
     }
 }
 
@@ -614,26 +634,43 @@ pub fn run(
         }
     }
     let mut par = Vec::new();
+    let lqr4 =
+        |t: &str| -> Overrides { vec![("nx", "4".into()), ("nu", "1".into()), ("T", t.into())] };
     let par_cases: Vec<(&str, Overrides)> = if quick {
-        vec![("pendulum", vec![("T", "20".into())])]
+        vec![("pendulum", vec![("T", "20".into())]), ("lqr", lqr4("20"))]
     } else {
         vec![
             ("pendulum", vec![]),
             ("cartpole", vec![]),
-            ("tp3", vec![]),
             ("tp1", vec![]),
+            ("tp3", vec![]),
+            ("tp4", vec![]),
+            ("lqr", lqr4("100")),
         ]
     };
+    let n = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     for (name, set) in par_cases {
         let b = build(name, &set)?;
-        let (one, _) = b.visit(DerivTime { threads: Some(1) })?;
-        let (many, n) = b.visit(DerivTime { threads })?;
+        let time = |threads| {
+            b.visit(ThreadTime {
+                name,
+                start: b.start(1)?,
+                threads,
+            })
+        };
+        let (one, it_one, _) = time(Some(1))?;
+        let (many, it_many, _) = time(Some(n))?;
+        let (_, _, default_parallel) = time(None)?;
         par.push(ThreadsCase {
             case: name.into(),
             threads: n,
             derivatives_1_thread: one,
             derivatives_n_threads: many,
             speedup: one / many,
+            iteration_1_thread: it_one,
+            iteration_n_threads: it_many,
+            iteration_speedup: it_one / it_many,
+            default_parallel,
         });
     }
     let report = Report {
@@ -793,16 +830,23 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
             us(st)
         )?;
     }
-    writeln!(out, "\nParallel derivatives:")?;
+    writeln!(
+        out,
+        "\nParallel derivatives (derivatives alone, then one whole iLQR iteration; default: what the solver chooses with Options::threads = None):"
+    )?;
     for t in &r.threads {
         writeln!(
             out,
-            "  {:<10} 1 thread {:>10}  {} threads {:>10}  speed-up {:.2}x",
+            "  {:<10} 1 thread {:>10}  {} threads {:>10}  speed-up {:.2}x   iteration {:>10} vs {:>10}  speed-up {:.2}x   default: {}",
             t.case,
             us(t.derivatives_1_thread),
             t.threads,
             us(t.derivatives_n_threads),
-            t.speedup
+            t.speedup,
+            us(t.iteration_1_thread),
+            us(t.iteration_n_threads),
+            t.iteration_speedup,
+            if t.default_parallel { format!("{} threads", t.threads) } else { "1 thread".into() }
         )?;
     }
     Ok(())
