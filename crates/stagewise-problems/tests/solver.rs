@@ -191,7 +191,7 @@ fn results_are_bit_identical_for_1_and_n_threads() {
 
 // `Options::threads = None`: the first evaluation runs serially and is timed, and the stages
 // go to all cores only if it took at least 500 us and 1 us per KB of derivatives
-// (`engine/parallel.rs`). Test Problem 1 at T = 100 (1000 substeps per stage, 16 bytes of
+// (`engine/parallel.rs`). Test Problem 1 at T = 100 (1000 substeps per stage, 56 bytes of
 // derivatives) takes about 10 ms, the 4x1 LQR about 6 us: margins of 20x and 80x on either
 // side of the time limit. The solve is bit-identical to the one-thread solve across the switch.
 #[test]

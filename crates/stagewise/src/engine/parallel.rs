@@ -148,9 +148,9 @@ mod tests {
     // bytes of one stage's derivative storage as `StageDerivatives::bytes` gives them).
     #[test]
     fn parallel_evaluation_pays_off_for_models_expensive_per_byte_only() {
-        // pendulum: 748 us for 50 stages of 128 bytes; Test Problem 1: 235 ms, 2500 x 16 bytes
+        // pendulum: 748 us for 50 stages of 128 bytes; Test Problem 1: 235 ms, 2500 x 56 bytes
         assert!(pays_off(748e-6, 50, 128));
-        assert!(pays_off(0.235, 2500, 16));
+        assert!(pays_off(0.235, 2500, 56));
         // Test Problem 3: 2.67 ms for 100 stages of 260 KB; 100x50 LQR 1.84 ms, 275 KB
         assert!(!pays_off(2.67e-3, 100, 260 * 1024));
         assert!(!pays_off(1.84e-3, 100, 275 * 1024));
