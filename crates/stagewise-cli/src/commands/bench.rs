@@ -846,7 +846,7 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), CliError> {
             us(t.iteration_1_thread),
             us(t.iteration_n_threads),
             t.iteration_speedup,
-            if t.default_parallel { format!("{} threads", t.threads) } else { "1 thread".into() }
+            if t.default_parallel { "all cores" } else { "1 thread" }
         )?;
     }
     Ok(())
