@@ -216,10 +216,11 @@ pub struct Options {
     /// (default) = all available cores when that pays for the whole iteration, else one. The
     /// choice is made once, from the first evaluation, which runs serially and is timed: all
     /// cores if it took at least 500 us and at least 1 us per KB of derivatives it wrote
-    /// (`Solver::parallel_derivatives` tells). Models cheap per byte of output (LQRs, Test
-    /// Problems 3 and 4) ran slower on two threads, derivatives evaluated on another core being
-    /// read from that core's cache by the sweep; models integrated over many substeps (the
-    /// pendulum, the cart-pole, Test Problem 1) ran 1.3-2x faster. Rayon's scheduler may
+    /// ([`Solver::parallel_derivatives`](crate::Solver::parallel_derivatives) tells). Models
+    /// cheap per byte of output (LQRs, Test Problems 3 and 4) ran slower on two threads,
+    /// derivatives evaluated on another core being read from that core's cache by the sweep;
+    /// models integrated over many substeps (the pendulum, the cart-pole, Test Problem 1) ran
+    /// 1.3-2x faster. Rayon's scheduler may
     /// allocate, the serial path never does. Results are bit-identical for any number of
     /// threads, so the choice changes only the time.
     pub threads: Option<usize>,
