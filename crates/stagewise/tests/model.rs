@@ -357,11 +357,9 @@ fn solver_matrices_keep_zero_padding() {
                 checked += pad.len();
             }
             for m in [s.value_hessian(t), s.feedback(t)] {
-                assert!(
-                    column_padding(m).iter().all(|&x| x.to_bits() == 0),
-                    "stage {t}"
-                );
-                checked += column_padding(m).len();
+                let pad = column_padding(m);
+                assert!(pad.iter().all(|&x| x.to_bits() == 0), "stage {t}: {pad:?}");
+                checked += pad.len();
             }
         }
         assert!(checked > 0);
