@@ -500,12 +500,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         // with the thread count left to the solver, the first evaluation runs serially and
         // is timed to choose between one thread and all cores
         let timed = self.stages.undecided().then(Instant::now);
+        let stage_bytes = self.derivs[0].bytes();
         if self.stages.is_serial() {
             // blocks of stages from the last block back, each evaluated in stage order and
             // then swept by the costate step while its derivatives are still in cache (a
             // separate pass over all stages cost 35-40% of the derivatives of the 4x1 LQR at
             // T = 10^4)
-            let block = (DERIVATIVE_BLOCK_BYTES / self.derivs[0].bytes()).max(1);
+            let block = (DERIVATIVE_BLOCK_BYTES / stage_bytes).max(1);
             let mut hi = t_end;
             while hi > 0 {
                 let lo = hi.saturating_sub(block);
@@ -543,9 +544,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             );
         }
         if let Some(start) = timed {
-            let bytes = self.derivs[0].bytes();
-            self.stages
-                .decide(start.elapsed().as_secs_f64(), t_end, bytes);
+            let seconds = start.elapsed().as_secs_f64();
+            self.stages.decide(seconds, t_end, stage_bytes);
         }
         // the stages' errors first (in stage order, whatever the evaluation order), then the
         // terminal one
