@@ -792,18 +792,11 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         out: &mut DynamicsHessian,
         ws: &mut DiscretizedWorkspace,
     ) {
-        let mut out = out.blocks_mut();
+        let out = out.blocks_mut();
         let (n, m) = (self.ode.nx(), self.ode.nu());
         self.forward_store(x, u, ws);
         self.backward(u, Some(w), false, false, ws);
-        split_hessian(
-            &ws.p,
-            n,
-            m,
-            out.xx.as_mut(),
-            out.ux.as_mut(),
-            out.uu.as_mut(),
-        );
+        split_hessian(&ws.p, n, m, out.xx, out.ux, out.uu);
     }
 
     fn terminal_derivatives(

@@ -121,13 +121,13 @@ impl StageDerivatives {
     pub fn nx(&self) -> usize {
         self.nx
     }
-    /// Bytes of the stage's buffer (the blocks and their padding).
-    pub(crate) fn bytes(&self) -> usize {
-        8 * self.blocks.data().len()
-    }
     /// Control dimension.
     pub fn nu(&self) -> usize {
         self.nu
+    }
+    /// Bytes of the stage's buffer (the blocks and their padding).
+    pub(crate) fn bytes(&self) -> usize {
+        8 * self.blocks.data().len()
     }
     /// `f_x` (nx×nx).
     #[inline]
@@ -369,18 +369,18 @@ const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
 /// padding uninitialized (`Mat::zeros` and `Clone` write the `nrows` entries only). Its
 /// matrix-product kernels load whole registers of each column of the left operand, padding
 /// included, and discard the extra lanes; when the padding holds leftovers of earlier
-/// allocations that read as subnormal doubles (pointers and small integers do), every such
-/// lane costs a floating-point assist. Measured: a 50x50 product whose left operand has
-/// subnormals in its padding, 85 against 3.8 us (the right operand and the destination are
-/// not affected); the backward pass of the benchmark LQR 50x25 (one stage in cache), 28 us
-/// per stage with zero padding, 62-123 us after other solvers had used and freed the memory. Every faer matrix the solver allocates is made here (the
-/// per-stage blocks live in zeroed buffers of their own, whose padding is never written); a
-/// model that multiplies its own matrices with faer should make them here too (or with
-/// [`from_fn`]).
+/// allocations that read as subnormal doubles (pointers and small integers do), every such lane
+/// costs a floating-point assist. Measured: a 50x50 product whose left operand has subnormals
+/// in its padding, 85 against 3.8 us (the right operand and the destination are not affected);
+/// the backward pass of the benchmark LQR 50x25 (one stage in cache), 28 us per stage with zero
+/// padding, 62-123 us after other solvers had used and freed the memory. Every faer matrix the
+/// solver allocates is made here (the per-stage blocks live in zeroed buffers of their own,
+/// whose padding is never written); a model that multiplies its own matrices with faer should
+/// make them here too (or with [`from_fn`]).
 ///
 /// Written here because faer has no constructor that initializes the padding: the matrix is
-/// allocated with the padded row count, zeroed whole, and truncated to `nrows` rows
-/// (truncation keeps the allocation and its contents).
+/// allocated with the padded row count, zeroed whole, and truncated to `nrows` rows (truncation
+/// keeps the allocation and its contents).
 pub fn zeros(nrows: usize, ncols: usize) -> Mat<f64> {
     let m = Mat::<f64>::zeros(nrows, ncols);
     let stride = m.col_stride().unsigned_abs();
