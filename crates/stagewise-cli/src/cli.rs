@@ -84,6 +84,15 @@ pub struct SolveArgs {
     /// Iteration limit.
     #[arg(long)]
     pub max_iter: Option<usize>,
+    /// Converged when the largest |entry| of the gradient dJ/du is at most this.
+    #[arg(long)]
+    pub grad_tol: Option<f64>,
+    /// Stalled when the predicted or the actual relative cost change is at most this.
+    #[arg(long)]
+    pub tol: Option<f64>,
+    /// Wall-clock limit in seconds.
+    #[arg(long)]
+    pub time_limit: Option<f64>,
     /// none, shift (shift-if-indefinite), eigen-shift or lm (Levenberg-Marquardt, the default).
     #[arg(long)]
     pub regularization: Option<String>,

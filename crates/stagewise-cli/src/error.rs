@@ -14,6 +14,9 @@ pub enum CliError {
     /// The solver rejected its options or start, or a model's derivatives (exit code 2).
     #[error(transparent)]
     Solver(#[from] stagewise::SolverError),
+    /// A benchmark case failed (exit code 1) or its arguments are wrong (2).
+    #[error(transparent)]
+    Bench(#[from] stagewise_bench::BenchError),
     /// Writing the output failed.
     #[error("cannot write output: {0}")]
     Io(#[from] std::io::Error),
@@ -30,6 +33,7 @@ impl CliError {
     pub fn exit_code(&self) -> u8 {
         match self {
             CliError::CheckFailed(_) => 1,
+            CliError::Bench(stagewise_bench::BenchError::Case(_)) => 1,
             _ => 2,
         }
     }

@@ -124,6 +124,14 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     if let Some(n) = a.max_iter {
         options.stopping.max_iterations = n;
     }
+    if let Some(g) = a.grad_tol {
+        options.stopping.gradient_tol = g;
+    }
+    if let Some(t) = a.tol {
+        options.stopping.predicted_tol = t;
+        options.stopping.cost_change_tol = t;
+    }
+    options.stopping.time_limit = a.time_limit;
     options.step = match a.step.as_str() {
         "riccati" => StepSolver::Riccati,
         "kkt" => StepSolver::Kkt,

@@ -1,0 +1,474 @@
+//! Phase 2: the QP step. The backward Riccati sweep (general stage, the fixed-size kernels of
+//! `fixed.rs`, the regularizations and their Levenberg-Marquardt retries), the QP multipliers
+//! `λ_t = v_t + S_t δx_t`, and the sparse KKT alternative of `kkt.rs`.
+
+use super::linalg::{mm, QuuFactor};
+use super::options::{Curvature, Regularization, StepSolver};
+use super::trace::Status;
+use super::{
+    col, col_mut, copy, finite, first_order, fixed, forward::linear_step, symmetrize, Solver,
+};
+use crate::error::SolverError;
+use crate::model::zeros;
+use crate::Differentiable;
+use faer::reborrow::ReborrowMut;
+use faer::{Accum, Mat, MatMut, MatRef};
+
+/// `out = c + f' (S g)`: `Q_xx`, `Q_ux`, `Q_uu` without the curvature term (`sg = S_{t+1} f_x`
+/// or `S_{t+1} f_u`).
+fn second_order(mut out: MatMut<'_, f64>, c: MatRef<'_, f64>, f: MatRef<'_, f64>, sg: &Mat<f64>) {
+    out.copy_from(c);
+    mm(out, Accum::Add, f.transpose(), sg.as_ref(), 1.0);
+}
+
+/// Scratch of one stage of the backward sweep.
+pub(super) struct Sweep {
+    qx: Mat<f64>,
+    qu: Mat<f64>,
+    qux: Mat<f64>,
+    quu: Mat<f64>,
+    quu_r: Mat<f64>,
+    qux_r: Mat<f64>,
+    sfx: Mat<f64>,
+    sfu: Mat<f64>,
+    quu_k: Mat<f64>,
+    quu_kk: Mat<f64>,
+    factor: QuuFactor,
+}
+
+impl Sweep {
+    pub(super) fn new(nx: usize, nu: usize) -> Self {
+        Self {
+            qx: zeros(nx, 1),
+            qu: zeros(nu, 1),
+            qux: zeros(nu, nx),
+            quu: zeros(nu, nu),
+            quu_r: zeros(nu, nu),
+            qux_r: zeros(nu, nx),
+            sfx: zeros(nx, nx),
+            sfu: zeros(nx, nu),
+            quu_k: zeros(nu, 1),
+            quu_kk: zeros(nu, nx),
+            factor: QuuFactor::new(nu, nx),
+        }
+    }
+}
+
+/// Why a backward sweep did not produce a step.
+pub(super) enum SweepOutcome {
+    Done,
+    /// Levenberg-Marquardt: `Q̃_uu` not positive definite at this stage
+    NotPositiveDefinite,
+    /// `Q_uu` has a non-finite entry: the iterates diverged
+    NonFinite,
+}
+
+impl<'p, M: Differentiable> Solver<'p, M> {
+    /// Computes the QP step: the backward Riccati sweep (with the Levenberg-Marquardt retries
+    /// it needs) or, for [`StepSolver::Kkt`], the sparse KKT solve. `Ok(None)` when a step was
+    /// computed, `Ok(Some(status))` when it could not be (μ limit, divergence).
+    pub fn backward_pass(&mut self) -> Result<Option<Status>, SolverError> {
+        self.sweeps = 0;
+        if self.opts.step == StepSolver::Kkt {
+            self.sweeps = 1;
+            return self.kkt_step().map(|_| None);
+        }
+        loop {
+            self.sweeps += 1;
+            match self.sweep()? {
+                SweepOutcome::Done => return Ok(None),
+                SweepOutcome::NonFinite => return Ok(Some(Status::Diverged)),
+                SweepOutcome::NotPositiveDefinite => {
+                    if !self.increase_mu() {
+                        return Ok(Some(Status::RegularizationLimit));
+                    }
+                }
+            }
+        }
+    }
+
+    pub(super) fn increase_mu(&mut self) -> bool {
+        if let Regularization::LevenbergMarquardt {
+            min, max, factor, ..
+        } = self.opts.regularization
+        {
+            self.mu_delta = (self.mu_delta * factor).max(factor);
+            self.mu = (self.mu * self.mu_delta).max(min);
+            self.mu <= max
+        } else {
+            false
+        }
+    }
+
+    pub(super) fn decrease_mu(&mut self) {
+        if let Regularization::LevenbergMarquardt { min, factor, .. } = self.opts.regularization {
+            self.mu_delta = (self.mu_delta / factor).min(1.0 / factor);
+            self.mu *= self.mu_delta;
+            if self.mu < min {
+                self.mu = 0.0;
+            }
+        }
+    }
+
+    fn sweep(&mut self) -> Result<SweepOutcome, SolverError> {
+        let (nx, nu, t_end) = (self.nx, self.nu, self.horizon);
+        let curvature = self.curvature_now();
+        let record_eigs =
+            self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
+        let it = self.iteration;
+        self.v[t_end * nx..].copy_from_slice(self.term.x());
+        self.s.get_mut(t_end).copy_from(self.term.xx());
+        self.d1 = 0.0;
+        self.d2 = 0.0;
+        self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
+        self.not_pd = 0;
+        self.reg_used = match self.opts.regularization {
+            Regularization::LevenbergMarquardt { .. } => self.mu,
+            _ => 0.0,
+        };
+        for t in (0..t_end).rev() {
+            let d = &self.derivs[t];
+            let sw = &mut self.sweep;
+            let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
+            let v_next = &v_hi[..nx];
+            let (mut st, s_next) = self.s.split_next_cols(t);
+            // DDP: w = v_{t+1}, evaluated now
+            if curvature == Curvature::ValueGradient {
+                let h = &mut self.hess[t];
+                h.clear();
+                self.problem.model().dynamics_hessian(
+                    t,
+                    &self.xs[t * nx..(t + 1) * nx],
+                    &self.us[t * nu..(t + 1) * nu],
+                    v_next,
+                    h,
+                    &mut self.ws,
+                );
+                finite(h.first_non_finite(), t, it)?;
+            }
+            if let (Some(kernel), false) = (self.fixed, record_eigs) {
+                let inp = fixed::StageIn {
+                    d,
+                    h: (curvature != Curvature::GaussNewton).then(|| &self.hess[t]),
+                    s_next,
+                    v_next,
+                    mu: self.mu,
+                };
+                let mut out = fixed::StageOut {
+                    k: &mut self.k[t * nu..(t + 1) * nu],
+                    gain: self.gains.cols_mut(t),
+                    v: &mut v_lo[t * nx..],
+                    s: st.rb(),
+                };
+                match kernel(&inp, &mut out) {
+                    fixed::Outcome::Done { d1, d2, quu_not_pd } => {
+                        self.d1 += d1;
+                        self.d2 += d2;
+                        self.not_pd += usize::from(quu_not_pd);
+                        continue;
+                    }
+                    fixed::Outcome::NonFinite => return Ok(SweepOutcome::NonFinite),
+                    // the general stage below handles it (fallbacks, diagnostics)
+                    fixed::Outcome::NotPositiveDefinite => {}
+                }
+            }
+            let (mut st, s_next) = (st.mat(), s_next.mat());
+            // Q_x, Q_u
+            first_order(sw.qx.col_as_slice_mut(0), d.cx(), d.fx(), v_next);
+            first_order(sw.qu.col_as_slice_mut(0), d.cu(), d.fu(), v_next);
+            // S f_x, S f_u
+            mm(sw.sfx.as_mut(), Accum::Replace, s_next, d.fx(), 1.0);
+            mm(sw.sfu.as_mut(), Accum::Replace, s_next, d.fu(), 1.0);
+            // Q_xx is formed in S_t's buffer, which the value update below completes
+            second_order(st.rb_mut(), d.cxx(), d.fx(), &sw.sfx);
+            second_order(sw.qux.as_mut(), d.cux(), d.fu(), &sw.sfx);
+            second_order(sw.quu.as_mut(), d.cuu(), d.fu(), &sw.sfu);
+            if curvature != Curvature::GaussNewton {
+                let h = &self.hess[t];
+                st += h.xx();
+                sw.qux += h.ux();
+                sw.quu += h.uu();
+            }
+            // Q_xx is not symmetrized: S_t is, and symmetrizing is linear
+            symmetrize(sw.quu.as_mut());
+            if !crate::model::all_finite(&sw.quu) {
+                return Ok(SweepOutcome::NonFinite);
+            }
+            // diagnostics on the unregularized Q_uu
+            // μ > 0 only under Levenberg-Marquardt: then Q̃_uu differs from Q_uu
+            let unshifted = self.mu == 0.0;
+            let lmin = if record_eigs {
+                let l = sw.factor.eigen(sw.quu.as_ref(), false);
+                for i in 0..nu {
+                    self.quu_eigs[t * nu + i] = sw.factor.evals[(i, 0)];
+                }
+                self.min_eig = self.min_eig.min(l);
+                if !(l > 0.0) {
+                    self.not_pd += 1;
+                }
+                l
+            } else {
+                // counted below from the factorization when Q̃_uu = Q_uu (no shift in force)
+                if !unshifted && !sw.factor.cholesky(&sw.quu) {
+                    self.not_pd += 1;
+                }
+                f64::NAN
+            };
+            let count_from_factor = !record_eigs && unshifted;
+            // regularized blocks and the factorization
+            if !unshifted {
+                copy(&mut sw.quu_r, &sw.quu);
+                copy(&mut sw.qux_r, &sw.qux);
+                mm(
+                    sw.quu_r.as_mut(),
+                    Accum::Add,
+                    d.fu().transpose(),
+                    d.fu(),
+                    self.mu,
+                );
+                mm(
+                    sw.qux_r.as_mut(),
+                    Accum::Add,
+                    d.fu().transpose(),
+                    d.fx(),
+                    self.mu,
+                );
+                for i in 0..nu {
+                    sw.quu_r[(i, i)] += self.mu;
+                }
+            }
+            let chol_ok = sw
+                .factor
+                .cholesky(if unshifted { &sw.quu } else { &sw.quu_r });
+            if !chol_ok && unshifted {
+                // the fallbacks below work on Q̃_uu
+                copy(&mut sw.quu_r, &sw.quu);
+            }
+            if count_from_factor && !chol_ok {
+                self.not_pd += 1;
+            }
+            match self.opts.regularization {
+                Regularization::LevenbergMarquardt { .. } => {
+                    if !chol_ok {
+                        return Ok(SweepOutcome::NotPositiveDefinite);
+                    }
+                }
+                Regularization::None => {
+                    if !chol_ok {
+                        if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
+                            return Ok(SweepOutcome::NonFinite);
+                        }
+                        let (amin, amax) = sw.factor.abs_eigenvalue_range();
+                        if !(amin > 1e-13 * amax.max(1.0)) {
+                            return Err(SolverError::SingularQuu {
+                                stage: t,
+                                iteration: it,
+                                min_abs_eigenvalue: amin,
+                                max_abs_eigenvalue: amax,
+                            });
+                        }
+                        sw.factor.use_eigen();
+                    }
+                }
+                Regularization::ShiftIfIndefinite { margin } => {
+                    if !chol_ok {
+                        let l = if lmin.is_nan() {
+                            sw.factor.eigen(sw.quu.as_ref(), false)
+                        } else {
+                            lmin
+                        };
+                        if !l.is_finite() {
+                            return Ok(SweepOutcome::NonFinite);
+                        }
+                        // the shifted Q_uu's smallest eigenvalue: the margin, but at least
+                        // 1e-3 of the largest |eigenvalue|, so that Q̃_uu^{-1} stays bounded
+                        let lmax = sw.factor.abs_eigenvalue_range().1;
+                        let floor = margin.max(1e-3 * lmax);
+                        let beta = (-l).max(0.0) + floor;
+                        for i in 0..nu {
+                            sw.quu_r[(i, i)] += beta;
+                        }
+                        self.reg_used = self.reg_used.max(beta);
+                        if !sw.factor.cholesky(&sw.quu_r) {
+                            // rounding: shift by the margin once more
+                            for i in 0..nu {
+                                sw.quu_r[(i, i)] += margin.max(1e-12 * beta);
+                            }
+                            if !sw.factor.cholesky(&sw.quu_r) {
+                                return Err(SolverError::SingularQuu {
+                                    stage: t,
+                                    iteration: it,
+                                    min_abs_eigenvalue: l.abs(),
+                                    max_abs_eigenvalue: beta,
+                                });
+                            }
+                        }
+                    }
+                }
+                Regularization::EigenShift { delta } => {
+                    if !chol_ok {
+                        if !sw.factor.eigen(sw.quu_r.as_ref(), true).is_finite() {
+                            return Ok(SweepOutcome::NonFinite);
+                        }
+                        let lmax = sw.factor.abs_eigenvalue_range().1;
+                        let floor = delta.max(1e-3 * lmax);
+                        for i in 0..nu {
+                            let l = sw.factor.evals[(i, 0)];
+                            let lm = l.abs().max(floor);
+                            self.reg_used = self.reg_used.max(lm - l);
+                            sw.factor.evals[(i, 0)] = lm;
+                        }
+                        sw.factor.use_eigen();
+                    }
+                }
+            }
+            // gains (Q̃_ux = Q_ux without a μ shift)
+            let qux_r = if unshifted { &sw.qux } else { &sw.qux_r };
+            let kt = &mut self.k[t * nu..(t + 1) * nu];
+            sw.factor.solve_neg(sw.qu.as_ref(), col_mut(kt));
+            sw.factor.solve_neg(qux_r.as_ref(), self.gains.get_mut(t));
+            let gk = self.gains.get(t);
+            let kt_ref: &[f64] = kt;
+            self.d1 += kt_ref
+                .iter()
+                .zip(sw.qu.col_as_slice(0))
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
+            // d2 = k' Q̃_uu k with the matrix the step minimizes (Q_uu itself when unregularized),
+            // so that a regularized step's prediction is consistent with the step
+            self.d2 += sw.factor.quad_form(kt_ref);
+            let vt = &mut v_lo[t * nx..];
+            vt.copy_from_slice(sw.qx.col_as_slice(0));
+            if !unshifted {
+                // Levenberg-Marquardt (Tassa et al.): the value function of the step with the
+                // unregularized blocks, v = Q_x + K'(Q_uu k + Q_u) + Q_ux' k and
+                // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
+                mm(
+                    sw.quu_k.as_mut(),
+                    Accum::Replace,
+                    sw.quu.as_ref(),
+                    col(kt_ref),
+                    1.0,
+                );
+                for (q, a) in sw
+                    .quu_k
+                    .col_as_slice_mut(0)
+                    .iter_mut()
+                    .zip(sw.qu.col_as_slice(0))
+                {
+                    *q += a;
+                }
+                mm(
+                    col_mut(vt),
+                    Accum::Add,
+                    gk.transpose(),
+                    sw.quu_k.as_ref(),
+                    1.0,
+                );
+                mm(
+                    sw.quu_kk.as_mut(),
+                    Accum::Replace,
+                    sw.quu.as_ref(),
+                    gk.as_ref(),
+                    1.0,
+                );
+                mm(
+                    st.rb_mut(),
+                    Accum::Add,
+                    gk.transpose(),
+                    sw.quu_kk.as_ref(),
+                    1.0,
+                );
+                mm(
+                    st.rb_mut(),
+                    Accum::Add,
+                    gk.transpose(),
+                    sw.qux.as_ref(),
+                    1.0,
+                );
+            }
+            // Without a μ shift the gains solve with the matrix of the value function (Q_uu,
+            // or the shifted Q̃_uu of the shift schemes, whose step is the solution of the QP
+            // with Q̃_uu), K = -Q̃_uu^{-1} Q_ux, so K'(Q̃_uu k + Q_u) = 0 and
+            // K' Q̃_uu K + K' Q_ux = 0: v = Q_x + Q_ux' k, S = Q_xx + Q_ux' K.
+            mm(
+                col_mut(vt),
+                Accum::Add,
+                sw.qux.transpose(),
+                col(kt_ref),
+                1.0,
+            );
+            mm(
+                st.rb_mut(),
+                Accum::Add,
+                sw.qux.transpose(),
+                gk.as_ref(),
+                1.0,
+            );
+            symmetrize(st.rb_mut());
+        }
+        if self.opts.quu_profile_iteration == Some(self.iteration) && self.quu_profile.is_none() {
+            // allocation outside the steady state: only at the requested iteration
+            self.quu_profile = Some(self.quu_eigs.clone());
+        }
+        // the QP multipliers are needed every iteration only by Newton-SQP; otherwise on demand
+        self.qp_fresh = false;
+        if self.opts.curvature == Curvature::Multipliers {
+            self.compute_qp_multipliers();
+        }
+        Ok(SweepOutcome::Done)
+    }
+
+    /// `λ_t = v_t + S_t δx_t` along the linear propagation of the full step.
+    pub(super) fn compute_qp_multipliers(&mut self) {
+        self.qp_fresh = true;
+        let (nx, nu) = (self.nx, self.nu);
+        self.dx.fill(0.0);
+        for t in 0..=self.horizon {
+            let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
+            lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
+            mm(col_mut(lam), Accum::Add, self.s.get(t), col(&self.dx), 1.0);
+            if t == self.horizon {
+                break;
+            }
+            // δu = k + K δx ; δx' = f_x δx + f_u δu
+            self.du.copy_from_slice(&self.k[t * nu..(t + 1) * nu]);
+            mm(
+                col_mut(&mut self.du),
+                Accum::Add,
+                self.gains.get(t),
+                col(&self.dx),
+                1.0,
+            );
+            self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
+            linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
+        }
+    }
+
+    fn kkt_step(&mut self) -> Result<(), SolverError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let kkt = self.kkt.as_mut().expect("allocated for StepSolver::Kkt");
+        let use_hess = self.opts.curvature != Curvature::GaussNewton && !self.gauss_newton_now;
+        let hess = if use_hess { Some(&self.hess[..]) } else { None };
+        let (d1, d2) =
+            kkt.solve(&self.derivs, hess, &self.term)
+                .map_err(|_| SolverError::SingularKkt {
+                    iteration: self.iteration,
+                })?;
+        self.d1 = d1;
+        self.d2 = d2;
+        for t in 0..self.horizon {
+            self.k[t * nu..(t + 1) * nu].copy_from_slice(kkt.du(t));
+            self.gains.get_mut(t).fill(0.0);
+        }
+        self.qp_du.copy_from_slice(&self.k);
+        self.qp_fresh = true;
+        for t in 0..=self.horizon {
+            self.qp_multipliers[t * nx..(t + 1) * nx].copy_from_slice(kkt.lambda(t));
+        }
+        self.min_eig = f64::NAN;
+        self.not_pd = 0;
+        self.reg_used = 0.0;
+        Ok(())
+    }
+}

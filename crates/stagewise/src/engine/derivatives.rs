@@ -1,0 +1,146 @@
+//! Phase 1 of an iteration: every stage's derivatives at the nominal trajectory, the costate
+//! `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}` and the exact gradient `dJ/du_t = c_u + f_u' λ_{t+1}`;
+//! for the costate and multiplier curvatures also the contractions `w·f_zz`.
+
+use super::{finite, first_bad_stage, first_order, Solver};
+use crate::engine::options::Curvature;
+use crate::error::SolverError;
+use crate::model::StageDerivatives;
+use crate::Differentiable;
+use std::time::Instant;
+
+/// Bytes of stage-derivative buffers that one thread evaluates before running the costate step
+/// over them, from the last block of stages back: about an eighth of the 2 MiB L2.
+const DERIVATIVE_BLOCK_BYTES: usize = 256 * 1024;
+
+/// The costate recursion `λ_t = c_x + f_x' λ_{t+1}` and the gradient
+/// `∂J/∂u_t = c_u + f_u' λ_{t+1}` (in `du`, one stage at a time) for `t` from `hi - 1` down
+/// to `lo`; returns `gmax` updated with the gradient's largest |entry|. `λ_hi` must be there.
+fn costate_pass(
+    costate: &mut [f64],
+    du: &mut [f64],
+    derivs: &[StageDerivatives],
+    nx: usize,
+    (lo, hi): (usize, usize),
+    mut gmax: f64,
+) -> f64 {
+    for t in (lo..hi).rev() {
+        let (head, tail) = costate.split_at_mut((t + 1) * nx);
+        let lam_next = &tail[..nx];
+        let d = &derivs[t];
+        first_order(&mut head[t * nx..], d.cx(), d.fx(), lam_next);
+        first_order(du, d.cu(), d.fu(), lam_next);
+        gmax = du.iter().fold(gmax, |a, g| a.max(g.abs()));
+    }
+    gmax
+}
+
+impl<'p, M: Differentiable> Solver<'p, M> {
+    /// Evaluates every stage's derivatives at the current iterate, the terminal derivatives,
+    /// the costate and the gradient; and, for the costate and multiplier curvatures, the
+    /// contractions `w·f_zz`.
+    pub fn compute_derivatives(&mut self) -> Result<(), SolverError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let model = self.problem.model();
+        let it = self.iteration;
+        let t_end = self.horizon;
+        self.term.clear();
+        model.terminal_derivatives(&self.xs[t_end * nx..], &mut self.term, &mut self.ws);
+        self.costate[t_end * nx..].copy_from_slice(self.term.x());
+        let mut gmax = 0.0f64;
+        let (xs, us) = (&self.xs, &self.us);
+        let eval = |t: usize, d: &mut StageDerivatives, ws: &mut M::Workspace| {
+            d.clear();
+            model.derivatives(
+                t,
+                &xs[t * nx..(t + 1) * nx],
+                &us[t * nu..(t + 1) * nu],
+                d,
+                ws,
+            );
+        };
+        // with the thread count left to the solver, the first evaluation runs serially and
+        // is timed to choose between one thread and all cores
+        let timed = self.stages.undecided().then(Instant::now);
+        let stage_bytes = self.derivs[0].bytes();
+        if self.stages.is_serial() {
+            // blocks of stages from the last block back, each evaluated in stage order and
+            // then swept by the costate step while its derivatives are still in cache (a
+            // separate pass over all stages cost 35-40% of the derivatives of the 4x1 LQR at
+            // T = 10^4)
+            let block = (DERIVATIVE_BLOCK_BYTES / stage_bytes).max(1);
+            let mut hi = t_end;
+            while hi > 0 {
+                let lo = hi.saturating_sub(block);
+                for t in lo..hi {
+                    eval(t, &mut self.derivs[t], &mut self.ws);
+                }
+                // checked after the whole block: read right after the model's stores, the
+                // check waited on them (4x1 LQR derivatives: 8.2 against 7.6 us at T = 100)
+                for t in lo..hi {
+                    self.non_finite[t] = self.derivs[t].first_non_finite();
+                }
+                gmax = costate_pass(
+                    &mut self.costate,
+                    &mut self.du,
+                    &self.derivs,
+                    nx,
+                    (lo, hi),
+                    gmax,
+                );
+                hi = lo;
+            }
+        } else {
+            self.stages
+                .for_each(&mut self.derivs, &mut self.non_finite, |t, d, ws| {
+                    eval(t, d, ws);
+                    d.first_non_finite()
+                });
+            gmax = costate_pass(
+                &mut self.costate,
+                &mut self.du,
+                &self.derivs,
+                nx,
+                (0, t_end),
+                gmax,
+            );
+        }
+        if let Some(start) = timed {
+            let seconds = start.elapsed().as_secs_f64();
+            self.stages.decide(seconds, t_end, stage_bytes);
+        }
+        // the stages' errors first (in stage order, whatever the evaluation order), then the
+        // terminal one
+        first_bad_stage(&self.non_finite, it)?;
+        finite(self.term.first_non_finite(), t_end, it)?;
+        self.gradient_norm = gmax;
+        // contractions known before the sweep
+        if matches!(
+            self.curvature_now(),
+            Curvature::Costate | Curvature::Multipliers
+        ) {
+            let src = if self.curvature_now() == Curvature::Multipliers && self.have_multipliers {
+                &self.multipliers
+            } else {
+                &self.costate
+            };
+            let (xs, us) = (&self.xs, &self.us);
+            self.stages
+                .for_each(&mut self.hess, &mut self.non_finite, |t, h, ws| {
+                    h.clear();
+                    model.dynamics_hessian(
+                        t,
+                        &xs[t * nx..(t + 1) * nx],
+                        &us[t * nu..(t + 1) * nu],
+                        &src[(t + 1) * nx..(t + 2) * nx],
+                        h,
+                        ws,
+                    );
+                    h.first_non_finite()
+                });
+            first_bad_stage(&self.non_finite, it)?;
+        }
+        self.derivatives_fresh = true;
+        Ok(())
+    }
+}

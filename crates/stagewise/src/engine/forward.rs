@@ -1,0 +1,103 @@
+//! Phase 3: the forward pass of [`Propagation`] for a step size `a`, and accepting a step.
+
+use super::linalg::mm;
+use super::options::{Curvature, Propagation};
+use super::{col, col_mut, Solver};
+use crate::model::StageDerivatives;
+use crate::Differentiable;
+use faer::Accum;
+
+/// `δx ← f_x δx + f_u δu`, the linearized dynamics of stage `d` (`scratch`: nx).
+pub(super) fn linear_step(
+    d: &StageDerivatives,
+    dx: &mut Vec<f64>,
+    du: &[f64],
+    scratch: &mut Vec<f64>,
+) {
+    mm(col_mut(scratch), Accum::Replace, d.fx(), col(dx), 1.0);
+    mm(col_mut(scratch), Accum::Add, d.fu(), col(du), 1.0);
+    std::mem::swap(dx, scratch);
+}
+
+impl<'p, M: Differentiable> Solver<'p, M> {
+    /// The forward pass for step size `a` into the candidate; returns its cost (`+inf` if the
+    /// rollout left the finite numbers).
+    pub fn try_step(&mut self, alpha: f64) -> f64 {
+        let (nx, nu) = (self.nx, self.nu);
+        let model = self.problem.model();
+        self.xs_new[..nx].copy_from_slice(self.problem.x0());
+        self.dx.fill(0.0);
+        let mut total = 0.0;
+        for t in 0..self.horizon {
+            if self.opts.propagation == Propagation::Nonlinear {
+                for i in 0..nx {
+                    self.dx[i] = self.xs_new[t * nx + i] - self.xs[t * nx + i];
+                }
+            }
+            // δu = a k + K δx
+            for i in 0..nu {
+                self.du[i] = alpha * self.k[t * nu + i];
+            }
+            mm(
+                col_mut(&mut self.du),
+                Accum::Add,
+                self.gains.get(t),
+                col(&self.dx),
+                1.0,
+            );
+            for i in 0..nu {
+                self.us_new[t * nu + i] = self.us[t * nu + i] + self.du[i];
+            }
+            if self.opts.propagation == Propagation::Linear {
+                linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
+            }
+            let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
+            let c = model.step(
+                t,
+                &head[t * nx..],
+                &self.us_new[t * nu..(t + 1) * nu],
+                &mut tail[..nx],
+                &mut self.ws,
+            );
+            self.stage_costs_new[t] = c;
+            total += c;
+            if !total.is_finite() || tail[..nx].iter().any(|v| !v.is_finite()) {
+                self.cost_new = f64::INFINITY;
+                return self.cost_new;
+            }
+        }
+        let ct = model.terminal_cost(&self.xs_new[self.horizon * nx..], &mut self.ws);
+        self.stage_costs_new[self.horizon] = ct;
+        total += ct;
+        self.cost_new = if total.is_finite() {
+            total
+        } else {
+            f64::INFINITY
+        };
+        self.cost_new
+    }
+
+    /// Makes the candidate of the last [`try_step`](Self::try_step) (taken with step `alpha`)
+    /// the iterate; carries the QP multipliers for Newton-SQP (`λ ← λ + a (λ^QP - λ)`).
+    pub fn accept_step(&mut self, alpha: f64) {
+        if self.opts.curvature == Curvature::Multipliers {
+            if !self.have_multipliers {
+                self.multipliers.copy_from_slice(&self.costate);
+                self.have_multipliers = true;
+            }
+            for (m, q) in self.multipliers.iter_mut().zip(&self.qp_multipliers) {
+                *m += alpha * (q - *m);
+            }
+        }
+        std::mem::swap(&mut self.xs, &mut self.xs_new);
+        std::mem::swap(&mut self.us, &mut self.us_new);
+        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
+        self.cost = self.cost_new;
+        if self.cost < self.cost_best {
+            self.cost_best = self.cost;
+            self.xs_best.copy_from_slice(&self.xs);
+            self.us_best.copy_from_slice(&self.us);
+        }
+        self.derivatives_fresh = false;
+    }
+}
