@@ -3,8 +3,11 @@
 use clap::{Args, Parser, Subcommand};
 
 /// Trajectory optimization: iLQR, DDP, Stagewise Newton and Newton-SQP as one Riccati engine.
+///
+/// Exit codes: 0 success (for `solve`: converged); 1 a solve that ended without converging
+/// (its result is printed all the same) or a failed check; 2 bad input or any other error.
 #[derive(Debug, Parser)]
-#[command(name = "stagewise", version, about)]
+#[command(name = "stagewise", version, about, long_about)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]
@@ -84,10 +87,10 @@ pub struct SolveArgs {
     /// Iteration limit.
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Converged when the largest |entry| of the gradient dJ/du is at most this.
+    /// Converged when the largest |entry| of the gradient dJ/du is at most this times max(1, |J|) (default 1e-7).
     #[arg(long)]
     pub grad_tol: Option<f64>,
-    /// Stalled when the predicted or the actual relative cost change is at most this.
+    /// The cost's relative rounding level and the smallest measurable relative cost change (default 1e-12).
     #[arg(long)]
     pub tol: Option<f64>,
     /// Wall-clock limit in seconds.

@@ -20,6 +20,9 @@ pub enum CliError {
     /// Writing the output failed.
     #[error("cannot write output: {0}")]
     Io(#[from] std::io::Error),
+    /// A solve ended without converging (exit code 1); its result was printed.
+    #[error("the solve ended without converging: {0}")]
+    NotConverged(String),
     /// A check ran and failed (exit code 1).
     #[error("{0}")]
     CheckFailed(String),
@@ -29,10 +32,11 @@ pub enum CliError {
 }
 
 impl CliError {
-    /// 1 for a failed check, 2 for bad input.
+    /// 1 for a solve that did not converge or a failed check, 2 for bad input or any other
+    /// error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::CheckFailed(_) => 1,
+            CliError::CheckFailed(_) | CliError::NotConverged(_) => 1,
             CliError::Bench(stagewise_bench::BenchError::Case(_)) => 1,
             _ => 2,
         }

@@ -5,6 +5,7 @@ mod commands;
 mod error;
 
 use clap::Parser;
+use std::io::Write;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
@@ -14,7 +15,12 @@ fn main() -> ExitCode {
     match commands::run(args, &mut out) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            // a full or closed stderr must not turn the exit code into a panic's
+            let prefix = match e {
+                error::CliError::NotConverged(_) => "note",
+                _ => "error",
+            };
+            let _ = writeln!(std::io::stderr(), "{prefix}: {e}");
             ExitCode::from(e.exit_code())
         }
     }

@@ -104,12 +104,14 @@ fn solve_table_and_errors() {
         "--max-iter",
         "3",
     ]);
-    assert_eq!(code, 0, "{err}");
+    // not converged: the result is printed all the same, exit code 1, the status on stderr
+    assert_eq!(code, 1, "{err}");
     assert!(
         out.starts_with("pendulum with ddp: max iterations"),
         "{out}"
     );
     assert!(out.contains("iterations: 3"));
+    assert!(err.contains("without converging: max iterations"), "{err}");
     let (code, _, err) = stagewise(&["solve", "pendulum", "--method", "newton"]);
     assert_eq!(code, 2);
     assert!(err.contains("unknown method `newton`"), "{err}");

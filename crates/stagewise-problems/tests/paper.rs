@@ -37,11 +37,7 @@ fn every_method_reaches_the_same_test_problem_3_optimum_with_its_default_regular
     };
     for m in Method::ALL {
         let r = solve(p, m.options(), &b.start(1).unwrap(), &mut NoObserver).unwrap();
-        assert!(
-            matches!(r.status, Status::Converged(_)),
-            "{m:?}: {:?}",
-            r.status
-        );
+        assert!(r.status == Status::Converged, "{m:?}: {:?}", r.status);
         assert!((r.cost - 58.32138114).abs() < 1e-7, "{m:?}: {}", r.cost);
     }
 }

@@ -97,15 +97,19 @@ fn observers_see_every_record_and_can_stop_the_solve() {
     assert_eq!(s.solve(&mut stop_at_3).unwrap(), Status::StoppedByObserver);
     assert_eq!(seen, vec![0, 1, 2, 3]);
     let r = s.result();
-    assert_eq!(r.trace.len(), 4);
+    // one more record, not shown to the observer that stopped: the returned iterate's
+    // derivatives and sweep, so that its gradient and gains describe it
+    assert_eq!(r.trace.len(), 5);
     assert_eq!(r.cost, r.trace[3].new_cost);
-    // the verbose printer writes a header and one row per iteration
+    assert_eq!((r.trace[4].cost, r.trace[4].alpha), (r.cost, 0.0));
+    assert_eq!(r.gradient_norm, r.trace[4].gradient_norm);
+    // the verbose printer writes a header, one row per iteration and the returned iterate's
     let mut o = Method::Ilqr.options();
     o.stopping.max_iterations = 5;
     let mut printer = VerbosePrinter::new(Vec::new());
     solve(p, o, &u0, &mut printer).unwrap();
     let text = String::from_utf8(printer.into_inner()).unwrap();
-    assert_eq!(text.lines().count(), 6, "{text}");
+    assert_eq!(text.lines().count(), 7, "{text}");
     assert!(text.starts_with(" iter"));
 }
 

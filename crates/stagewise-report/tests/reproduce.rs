@@ -73,7 +73,7 @@ fn quick_run_writes_every_item_and_is_deterministic() {
     let cols: Vec<&str> = ilqr.split(',').collect();
     let j: f64 = cols[2].parse().unwrap();
     assert!((j - 58.32139).abs() < 1e-5, "J* = {j}");
-    assert_eq!(cols[1], "6 / 9", "iterations to 7 digits / solver");
+    assert_eq!(cols[1], "6 / 10", "iterations to 7 digits / solver");
     assert_eq!(cols[3], "no", "no regularization needed");
     // same seeds, same bytes
     run_quick(&b);

@@ -54,7 +54,7 @@ pub mod observer;
 pub use engine::options::{
     AlphaStart, Curvature, LineSearch, Options, Propagation, Regularization, StepSolver, Stopping,
 };
-pub use engine::trace::{ConvergedBy, IterationRecord, SolveResult, Status, Timings};
+pub use engine::trace::{IterationRecord, SolveResult, Status, Timings};
 pub use engine::{solve, Solver};
 pub use error::{ModelError, SolverError};
 pub use methods::Method;

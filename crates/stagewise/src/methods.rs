@@ -81,6 +81,7 @@ impl Method {
             stopping: Stopping::default(),
             switch_to_gauss_newton_below: (self == Method::Hybrid).then_some(0.1),
             step: StepSolver::Riccati,
+            gauss_newton_fallback: true,
             quu_eigenvalues: false,
             quu_profile_iteration: None,
             fixed_size_kernels: true,

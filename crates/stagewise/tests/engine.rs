@@ -206,11 +206,7 @@ fn lq_every_method_converges_in_one_iteration_to_the_dense_kkt_solution() {
             let mut o = method.options();
             o.regularization = reg;
             let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
-            assert_eq!(
-                r.status,
-                Status::Converged(stagewise::ConvergedBy::Gradient),
-                "{method:?}"
-            );
+            assert_eq!(r.status, Status::Converged, "{method:?}");
             assert_eq!(r.iterations, 1, "{method:?} {reg:?}");
             assert_eq!(r.trace[0].alpha, 1.0);
             let err = max_diff(&r.controls, &reference);
@@ -432,6 +428,8 @@ fn exact_gradient_matches_finite_differences_of_the_cost() {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
     #[test]
+    // beyond the cost's rounding level (`Stopping::predicted_tol`), where steps below it are
+    // accepted for the gradient's sake
     fn accepted_ilqr_steps_never_increase_the_cost(seed in 0u64..10_000, eps in 0.0f64..1.0, scale in 0.1f64..3.0) {
         let (nx, nu, horizon) = (3, 2, 8);
         let p = problem(nx, nu, horizon, seed, eps);
@@ -440,7 +438,8 @@ proptest! {
         o.stopping.max_iterations = 30;
         let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
         for rec in &r.trace {
-            prop_assert!(rec.new_cost <= rec.cost, "iteration {}: {} -> {}", rec.iteration, rec.cost, rec.new_cost);
+            let rounding = o.stopping.predicted_tol * rec.cost.abs().max(1.0);
+            prop_assert!(rec.new_cost <= rec.cost + rounding, "iteration {}: {} -> {}", rec.iteration, rec.cost, rec.new_cost);
         }
         prop_assert!(r.cost <= p.rollout(&u0).unwrap().cost);
     }
@@ -482,8 +481,6 @@ fn convergence_rates_quadratic_for_ddp_and_sn_linear_for_ilqr() {
     let p = problem(nx, nu, horizon, 77, 0.6);
     let mut tight = Method::Ddp.options();
     tight.stopping.gradient_tol = 1e-11;
-    tight.stopping.predicted_tol = 1e-18;
-    tight.stopping.cost_change_tol = 0.0;
     let star = solve(&p, tight, &vec![0.0; horizon * nu], &mut NoObserver).unwrap();
     assert!(
         star.status.converged(),

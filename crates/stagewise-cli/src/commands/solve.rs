@@ -26,6 +26,8 @@ struct Record {
     min_quu_eigenvalue: f64,
     quu_not_pd: usize,
     gradient_norm: f64,
+    gauss_newton: bool,
+    gauss_newton_fallback: bool,
     time_derivatives: f64,
     time_backward: f64,
     time_forward: f64,
@@ -46,6 +48,8 @@ impl From<&IterationRecord> for Record {
             min_quu_eigenvalue: r.min_quu_eigenvalue,
             quu_not_pd: r.quu_not_pd,
             gradient_norm: r.gradient_norm,
+            gauss_newton: r.gauss_newton,
+            gauss_newton_fallback: r.gauss_newton_fallback,
             time_derivatives: r.timings.derivatives,
             time_backward: r.timings.backward,
             time_forward: r.timings.forward,
@@ -61,6 +65,8 @@ struct Output<'a> {
     converged: bool,
     iterations: usize,
     cost: f64,
+    gradient_norm: f64,
+    quu_not_pd: usize,
     nx: usize,
     nu: usize,
     horizon: usize,
@@ -158,6 +164,8 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
             converged: r.status.converged(),
             iterations: r.iterations,
             cost: r.cost,
+            gradient_norm: r.gradient_norm,
+            quu_not_pd: r.quu_not_pd,
             nx: b.nx(),
             nu: b.nu(),
             horizon: b.horizon(),
@@ -167,7 +175,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         };
         serde_json::to_writer(&mut *out, &o).map_err(std::io::Error::from)?;
         writeln!(out)?;
-        return Ok(());
+        return finished(&r);
     }
     writeln!(
         out,
@@ -185,6 +193,29 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     for line in text.lines().filter(|l| !l.starts_with(" iter")) {
         writeln!(out, "{line}")?;
     }
-    writeln!(out, "iterations: {}, cost J = {:.10}", r.iterations, r.cost)?;
-    Ok(())
+    writeln!(
+        out,
+        "iterations: {}, cost J = {:.10}, gradient norm {:.3e}{}",
+        r.iterations,
+        r.cost,
+        r.gradient_norm,
+        if r.quu_not_pd > 0 {
+            format!(", Q_uu not positive definite at {} stages", r.quu_not_pd)
+        } else {
+            String::new()
+        }
+    )?;
+    finished(&r)
+}
+
+/// `Ok` when converged, else the status as [`CliError::NotConverged`] (exit code 1).
+fn finished(r: &SolveResult) -> Result<(), CliError> {
+    if r.status.converged() {
+        Ok(())
+    } else {
+        Err(CliError::NotConverged(match r.status.stage() {
+            Some(t) => format!("{} at stage {t}", r.status.name()),
+            None => r.status.name().to_string(),
+        }))
+    }
 }

@@ -28,8 +28,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.xs_new[..nx].copy_from_slice(self.problem.x0());
         self.dx.fill(0.0);
         let mut total = 0.0;
+        // the Gauss-Newton fallback step is iLQR's: nonlinear propagation
+        let propagation = if self.fallback_now {
+            Propagation::Nonlinear
+        } else {
+            self.opts.propagation
+        };
         for t in 0..self.horizon {
-            if self.opts.propagation == Propagation::Nonlinear {
+            if propagation == Propagation::Nonlinear {
                 for i in 0..nx {
                     self.dx[i] = self.xs_new[t * nx + i] - self.xs[t * nx + i];
                 }
@@ -48,7 +54,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             for i in 0..nu {
                 self.us_new[t * nu + i] = self.us[t * nu + i] + self.du[i];
             }
-            if self.opts.propagation == Propagation::Linear {
+            if propagation == Propagation::Linear {
                 linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
             }
             let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
@@ -80,7 +86,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// Makes the candidate of the last [`try_step`](Self::try_step) (taken with step `alpha`)
     /// the iterate; carries the QP multipliers for Newton-SQP (`λ ← λ + a (λ^QP - λ)`).
     pub fn accept_step(&mut self, alpha: f64) {
-        if self.opts.curvature == Curvature::Multipliers {
+        if self.opts.curvature == Curvature::Multipliers && self.fallback_now {
+            // a Gauss-Newton step carries no QP multipliers: back to the costate
+            self.have_multipliers = false;
+        } else if self.opts.curvature == Curvature::Multipliers {
             if !self.have_multipliers {
                 self.multipliers.copy_from_slice(&self.costate);
                 self.have_multipliers = true;
@@ -93,11 +102,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         std::mem::swap(&mut self.us, &mut self.us_new);
         std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
         self.cost = self.cost_new;
-        if self.cost < self.cost_best {
+        // a later iterate within the cost's rounding of the best is preferred (it has the
+        // smaller gradient when the steps are below what the cost resolves)
+        let rounding = self.opts.stopping.predicted_tol * self.cost_best.abs().max(1.0);
+        if self.cost <= self.cost_best + rounding {
             self.cost_best = self.cost;
             self.xs_best.copy_from_slice(&self.xs);
             self.us_best.copy_from_slice(&self.us);
         }
         self.derivatives_fresh = false;
+        self.linearized_here = false;
     }
 }

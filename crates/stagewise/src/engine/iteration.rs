@@ -1,7 +1,7 @@
 //! Phase 4: the iteration loop, the line search and the stopping rules, and the result.
 
 use super::options::{AlphaStart, Curvature, Options, Regularization, StepSolver};
-use super::trace::{ConvergedBy, IterationRecord, SolveResult, Status};
+use super::trace::{IterationRecord, SolveResult, Status};
 use super::Solver;
 use crate::error::SolverError;
 use crate::model::Problem;
@@ -10,109 +10,241 @@ use crate::Differentiable;
 use std::time::Instant;
 
 impl<'p, M: Differentiable> Solver<'p, M> {
-    fn finish(
-        &mut self,
-        status: Status,
-        record: IterationRecord,
-        observer: &mut dyn Observer,
-    ) -> Status {
-        self.trace.push(record);
-        let _ = observer.on_iteration(&record);
-        self.status = Some(status);
-        status
+    /// Records the iteration and tells the observer; `Some(status)` if the observer stops.
+    fn record(&mut self, rec: IterationRecord, observer: &mut dyn Observer) -> Option<Status> {
+        self.trace.push(rec);
+        observer
+            .on_iteration(&rec)
+            .is_break()
+            .then_some(Status::StoppedByObserver)
     }
 
-    /// Runs iterations until a stopping rule fires. Errors only for model failures and, with
-    /// [`Regularization::None`], a singular `Q_uu`; every numerical outcome is the status.
+    /// The cost's rounding level at `j`: `predicted_tol · max(1, |J|)`.
+    fn rounding(&self, j: f64) -> f64 {
+        self.opts.stopping.predicted_tol * j.abs().max(1.0)
+    }
+
+    /// The line search along the step of the last sweep: `Some((a, J(a) - J, dJ(a)))` for the
+    /// accepted step, `None` if no trial was accepted. A candidate beyond the divergence
+    /// bounds ends it with `Err(())`.
+    fn line_search(&mut self, rec: &mut IterationRecord) -> Result<Option<(f64, f64, f64)>, ()> {
+        let ls = self.opts.line_search;
+        let stop = self.opts.stopping;
+        let mut alpha = match ls.start {
+            AlphaStart::One => 1.0,
+            AlphaStart::Last => self.alpha_last,
+        };
+        let rounding = self.rounding(self.cost);
+        let mut trials = 0;
+        while alpha >= ls.min_alpha && trials < ls.max_trials {
+            trials += 1;
+            rec.line_search_trials += 1;
+            let j = self.try_step(alpha);
+            if j.is_finite()
+                && (j < stop.min_cost || self.candidate_magnitude() > stop.max_magnitude)
+            {
+                return Err(());
+            }
+            let actual = j - self.cost;
+            let pred = self.expected_change(alpha);
+            let ok = if pred.abs() <= rounding {
+                // the cost cannot judge a step this small: anything within its rounding
+                j.is_finite() && actual <= rounding
+            } else {
+                j.is_finite()
+                    && actual / pred >= ls.accept_ratio
+                    && (!ls.require_decrease || actual < 0.0)
+            };
+            if ok {
+                return Ok(Some((alpha, actual, pred)));
+            }
+            alpha *= ls.factor;
+        }
+        Ok(None)
+    }
+
+    /// With [`Options::gauss_newton_fallback`] and an exact curvature: the Gauss-Newton step at
+    /// the same iterate, and whichever of the two candidates has the lower cost. Leaves that
+    /// candidate as the one [`accept_step`](Self::accept_step) takes, with `fallback_now` set
+    /// if it is the Gauss-Newton one.
+    fn try_fallback(
+        &mut self,
+        exact: Option<(f64, f64, f64)>,
+        rec: &mut IterationRecord,
+    ) -> Option<(f64, f64, f64)> {
+        if !self.opts.gauss_newton_fallback
+            || self.curvature_now() == Curvature::GaussNewton
+            || self.opts.step != StepSolver::Riccati
+        {
+            return exact;
+        }
+        if exact.is_some() {
+            self.xs_alt.copy_from_slice(&self.xs_new);
+            self.us_alt.copy_from_slice(&self.us_new);
+            self.stage_costs_alt.copy_from_slice(&self.stage_costs_new);
+            self.qp_multipliers_alt
+                .copy_from_slice(&self.qp_multipliers);
+        }
+        let exact_cost = self.cost_new;
+        let sweeps = self.sweeps;
+        self.fallback_now = true;
+        // the Gauss-Newton step keeps its own Levenberg-Marquardt state: the shift an
+        // indefinite exact curvature needs would otherwise damp it too
+        std::mem::swap(&mut self.mu, &mut self.mu_fallback.0);
+        std::mem::swap(&mut self.mu_delta, &mut self.mu_fallback.1);
+        let gn = match self.backward_pass() {
+            Ok(None) => self.line_search(rec).unwrap_or(None),
+            _ => None,
+        };
+        if gn.is_some() {
+            self.decrease_mu();
+        } else {
+            self.increase_mu();
+        }
+        std::mem::swap(&mut self.mu, &mut self.mu_fallback.0);
+        std::mem::swap(&mut self.mu_delta, &mut self.mu_fallback.1);
+        rec.backward_sweeps += sweeps;
+        match (exact, gn) {
+            (_, Some(g)) if exact.is_none() || self.cost_new < exact_cost => {
+                rec.gauss_newton_fallback = true;
+                Some(g)
+            }
+            _ => {
+                self.fallback_now = false;
+                if exact.is_some() {
+                    std::mem::swap(&mut self.xs_alt, &mut self.xs_new);
+                    std::mem::swap(&mut self.us_alt, &mut self.us_new);
+                    std::mem::swap(&mut self.stage_costs_alt, &mut self.stage_costs_new);
+                    std::mem::swap(&mut self.qp_multipliers_alt, &mut self.qp_multipliers);
+                    self.cost_new = exact_cost;
+                }
+                exact
+            }
+        }
+    }
+
+    /// The largest |entry| of the candidate's states and controls.
+    fn candidate_magnitude(&self) -> f64 {
+        self.xs_new
+            .iter()
+            .chain(&self.us_new)
+            .fold(0.0f64, |m, v| m.max(v.abs()))
+    }
+
+    /// Derivatives and sweep at the current iterate, as a status on failure.
+    fn linearize(&mut self, rec: &mut IterationRecord) -> Option<Status> {
+        self.linearized_here = true;
+        let t0 = Instant::now();
+        if !self.derivatives_fresh {
+            if let Err(e) = self.compute_derivatives() {
+                self.gradient_norm = f64::NAN;
+                return Some(match e {
+                    SolverError::NonFiniteDerivative { stage, .. } => {
+                        Status::NonFiniteDerivatives { stage }
+                    }
+                    _ => Status::Diverged,
+                });
+            }
+        }
+        rec.gradient_norm = self.gradient_norm;
+        let t1 = Instant::now();
+        rec.timings.derivatives = (t1 - t0).as_secs_f64();
+        let swept = self.backward_pass();
+        rec.timings.backward = t1.elapsed().as_secs_f64();
+        rec.backward_sweeps = self.sweeps;
+        rec.regularization = self.reg_used;
+        rec.min_quu_eigenvalue = self.min_eig;
+        rec.quu_not_pd = self.not_pd;
+        match swept {
+            Ok(None) => {
+                rec.predicted_reduction = self.expected_change(1.0);
+                None
+            }
+            Ok(Some(status)) => {
+                rec.regularization = self.mu;
+                Some(status)
+            }
+            Err(SolverError::SingularQuu { stage, .. }) => Some(Status::SingularQuu { stage }),
+            Err(SolverError::NonFiniteDerivative { stage, .. }) => {
+                Some(Status::NonFiniteDerivatives { stage })
+            }
+            Err(_) => Some(Status::SingularKkt),
+        }
+    }
+
+    /// Runs iterations until a stopping rule fires and leaves the returned iterate (the last
+    /// one if converged, else the best accepted) as the solver's iterate, with its
+    /// derivatives, gradient and sweep. Every numerical outcome is a [`Status`]; the error is
+    /// kept for the API's callers and never returned by the loop itself.
     pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
         let start = Instant::now();
         let stop = self.opts.stopping;
-        let ls = self.opts.line_search;
-        loop {
+        // progress: the smallest gradient seen and whether the last step changed the cost
+        let mut best_gradient = f64::INFINITY;
+        let mut measurable = true;
+        let mut stalled = 0usize;
+        let status = loop {
             if self.iteration >= stop.max_iterations {
-                self.status = Some(Status::MaxIterations);
-                return Ok(Status::MaxIterations);
+                break Status::MaxIterations;
             }
             if let Some(limit) = stop.time_limit {
                 if start.elapsed().as_secs_f64() >= limit {
-                    self.status = Some(Status::TimeLimit);
-                    return Ok(Status::TimeLimit);
+                    break Status::TimeLimit;
                 }
             }
             let mut rec = IterationRecord::new(self.iteration, self.cost);
             rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
-            let t0 = Instant::now();
-            if !self.derivatives_fresh {
-                self.compute_derivatives()?;
-            }
-            rec.gradient_norm = self.gradient_norm;
-            let t1 = Instant::now();
-            rec.timings.derivatives = (t1 - t0).as_secs_f64();
-            let failed = self.backward_pass()?;
-            rec.timings.backward = t1.elapsed().as_secs_f64();
-            rec.backward_sweeps = self.sweeps;
-            if let Some(status) = failed {
-                rec.regularization = self.mu;
-                return Ok(self.finish(status, rec, observer));
-            }
-            rec.regularization = self.reg_used;
-            rec.min_quu_eigenvalue = self.min_eig;
-            rec.quu_not_pd = self.not_pd;
-            rec.predicted_reduction = self.expected_change(1.0);
-            let scale = self.cost.abs().max(1.0);
-            if self.gradient_norm <= stop.gradient_tol {
-                return Ok(self.finish(Status::Converged(ConvergedBy::Gradient), rec, observer));
-            }
-            if rec.predicted_reduction.abs() <= stop.predicted_tol * scale {
-                return Ok(self.finish(
-                    Status::Converged(ConvergedBy::PredictedReduction),
-                    rec,
-                    observer,
-                ));
-            }
-            // line search
-            let t2 = Instant::now();
-            let mut alpha = match ls.start {
-                AlphaStart::One => 1.0,
-                AlphaStart::Last => self.alpha_last,
-            };
-            let mut accepted = None;
-            while alpha >= ls.min_alpha {
-                rec.line_search_trials += 1;
-                let j = self.try_step(alpha);
-                let actual = j - self.cost;
-                let pred = self.expected_change(alpha);
-                let ratio = actual / pred;
-                let ok = j.is_finite()
-                    && ratio >= ls.accept_ratio
-                    && (!ls.require_decrease || actual < 0.0);
-                if ok {
-                    accepted = Some((alpha, actual, pred));
-                    break;
+            if let Some(status) = self.linearize(&mut rec) {
+                if let Some(s) = self.record(rec, observer) {
+                    break s;
                 }
-                alpha *= ls.factor;
+                break status;
             }
+            if self.gradient_norm <= stop.gradient_tol * self.cost.abs().max(1.0) {
+                let _ = self.record(rec, observer);
+                break Status::Converged;
+            }
+            if measurable || self.gradient_norm < best_gradient {
+                stalled = 0;
+            } else {
+                stalled += 1;
+            }
+            best_gradient = best_gradient.min(self.gradient_norm);
+            if stalled >= stop.stall_iterations {
+                let _ = self.record(rec, observer);
+                break Status::Stalled;
+            }
+            let t2 = Instant::now();
+            let searched = self.line_search(&mut rec);
             rec.timings.forward = t2.elapsed().as_secs_f64();
+            let accepted = match searched {
+                Ok(a) => a,
+                Err(()) => {
+                    let _ = self.record(rec, observer);
+                    break Status::Diverged;
+                }
+            };
+            let accepted = self.try_fallback(accepted, &mut rec);
             let Some((alpha, actual, pred)) = accepted else {
                 // Levenberg-Marquardt: more regularization and another sweep at this iterate
                 // (the KKT step has no regularization to increase)
-                if matches!(
+                let lm = matches!(
                     self.opts.regularization,
                     Regularization::LevenbergMarquardt { .. }
-                ) && self.opts.step == StepSolver::Riccati
-                {
-                    if self.increase_mu() {
-                        self.trace.push(rec);
-                        self.iteration += 1;
-                        if observer.on_iteration(&rec).is_break() {
-                            self.status = Some(Status::StoppedByObserver);
-                            return Ok(Status::StoppedByObserver);
-                        }
-                        continue;
+                ) && self.opts.step == StepSolver::Riccati;
+                if lm && self.increase_mu() {
+                    self.iteration += 1;
+                    if let Some(s) = self.record(rec, observer) {
+                        break s;
                     }
-                    return Ok(self.finish(Status::RegularizationLimit, rec, observer));
+                    continue;
                 }
-                return Ok(self.finish(Status::LineSearchFailed, rec, observer));
+                let _ = self.record(rec, observer);
+                break if lm {
+                    Status::RegularizationLimit
+                } else {
+                    Status::LineSearchFailed
+                };
             };
             let old = self.cost;
             self.accept_step(alpha);
@@ -122,22 +254,53 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             rec.actual_reduction = actual;
             rec.predicted_reduction_accepted = pred;
             rec.new_cost = self.cost;
+            measurable = (old - self.cost).abs() > stop.cost_change_tol * old.abs().max(1.0);
             if let Some(threshold) = self.opts.switch_to_gauss_newton_below {
                 if alpha < threshold {
                     self.gauss_newton_now = true;
                 }
             }
-            self.trace.push(rec);
+            self.fallback_now = false;
             self.iteration += 1;
-            if observer.on_iteration(&rec).is_break() {
-                self.status = Some(Status::StoppedByObserver);
-                return Ok(Status::StoppedByObserver);
+            if let Some(s) = self.record(rec, observer) {
+                break s;
             }
-            if (old - self.cost).abs() <= stop.cost_change_tol * old.abs().max(1.0) {
-                self.status = Some(Status::Converged(ConvergedBy::CostChange));
-                return Ok(Status::Converged(ConvergedBy::CostChange));
-            }
+        };
+        if !status.converged() {
+            // an observer that asked to stop is not called again
+            let mut quiet = crate::observer::NoObserver;
+            let tell: &mut dyn Observer = if status == Status::StoppedByObserver {
+                &mut quiet
+            } else {
+                observer
+            };
+            self.return_best(tell);
         }
+        self.status = Some(status);
+        Ok(status)
+    }
+
+    /// Makes the best accepted iterate the current one, if it is not, and evaluates its
+    /// derivatives and sweep (recorded as one more trace row without a step) so that the
+    /// gradient, the gains and the trace's last record describe it.
+    fn return_best(&mut self, observer: &mut dyn Observer) {
+        if self.cost_best < self.cost {
+            std::mem::swap(&mut self.xs, &mut self.xs_best);
+            std::mem::swap(&mut self.us, &mut self.us_best);
+            self.xs_best.copy_from_slice(&self.xs);
+            self.us_best.copy_from_slice(&self.us);
+            self.cost = self.cost_best;
+            self.derivatives_fresh = false;
+            self.linearized_here = false;
+            self.have_multipliers = false;
+        }
+        if self.linearized_here {
+            return;
+        }
+        let mut rec = IterationRecord::new(self.iteration, self.cost);
+        rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
+        let _ = self.linearize(&mut rec);
+        let _ = self.record(rec, observer);
     }
 
     /// The trace so far.
@@ -145,8 +308,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         &self.trace
     }
 
-    /// The result: the best iterate (lowest cost seen on the accepted trajectory), the gains
-    /// of the last backward sweep and the trace. Allocates.
+    /// The result: the returned iterate (after [`solve`](Self::solve): the last iterate if
+    /// converged, else the best accepted one), its gradient and the gains of the sweep at it,
+    /// and the trace. Allocates.
     pub fn result(&self) -> SolveResult {
         let (nx, nu) = (self.nx, self.nu);
         let mut feedback = Vec::with_capacity(self.horizon * nu * nx);
@@ -158,9 +322,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         SolveResult {
             status: self.status.unwrap_or(Status::MaxIterations),
             iterations: self.iteration,
-            cost: self.cost_best,
-            states: self.xs_best.clone(),
-            controls: self.us_best.clone(),
+            cost: self.cost,
+            gradient_norm: self.gradient_norm,
+            quu_not_pd: self.not_pd,
+            states: self.xs.clone(),
+            controls: self.us.clone(),
             feedback,
             feedforward: self.k.clone(),
             trace: self.trace.clone(),

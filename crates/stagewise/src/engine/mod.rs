@@ -142,6 +142,15 @@ pub struct Solver<'p, M: Differentiable> {
     us_new: Vec<f64>,
     stage_costs_new: Vec<f64>,
     cost_new: f64,
+    // the exact-curvature candidate while the Gauss-Newton fallback step is tried
+    xs_alt: Vec<f64>,
+    us_alt: Vec<f64>,
+    stage_costs_alt: Vec<f64>,
+    qp_multipliers_alt: Vec<f64>,
+    /// the sweep and forward pass in progress are the Gauss-Newton fallback's
+    fallback_now: bool,
+    /// (μ, Δ) of the Gauss-Newton fallback's Levenberg-Marquardt schedule
+    mu_fallback: (f64, f64),
     // the best iterate
     xs_best: Vec<f64>,
     us_best: Vec<f64>,
@@ -157,6 +166,8 @@ pub struct Solver<'p, M: Differentiable> {
     have_multipliers: bool,
     gradient_norm: f64,
     derivatives_fresh: bool,
+    /// derivatives and a sweep were attempted at the current iterate (by the solve loop)
+    linearized_here: bool,
     // the QP solution
     k: Vec<f64>,
     gains: MatStack,
@@ -219,6 +230,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
         let max_iter = options.stopping.max_iterations;
         let gauss_newton_only = options.curvature == Curvature::GaussNewton;
+        let alt = |n: usize| {
+            if gauss_newton_only || !options.gauss_newton_fallback {
+                Vec::new()
+            } else {
+                vec![0.0; n]
+            }
+        };
         Ok(Self {
             problem,
             opts: options,
@@ -227,6 +245,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             horizon,
             ws,
             stages,
+            xs_alt: alt(xs.len()),
+            us_alt: alt(initial_controls.len()),
+            stage_costs_alt: alt(horizon + 1),
+            qp_multipliers_alt: alt((horizon + 1) * nx),
+            fallback_now: false,
+            mu_fallback: (mu, 1.0),
             xs_new: xs.clone(),
             xs_best: xs.clone(),
             xs,
@@ -257,6 +281,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             have_multipliers: false,
             gradient_norm: f64::NAN,
             derivatives_fresh: false,
+            linearized_here: false,
             k: vec![0.0; horizon * nu],
             gains: MatStack::zeros(horizon, nu, nx),
             v: vec![0.0; (horizon + 1) * nx],
@@ -287,7 +312,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             alpha_last: 1.0,
             gauss_newton_now: options.curvature == Curvature::GaussNewton,
             iteration: 0,
-            trace: Vec::with_capacity(max_iter + 1),
+            trace: Vec::with_capacity(max_iter.saturating_add(2).min(1024)),
             status: None,
         })
     }
@@ -396,7 +421,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
 
     fn curvature_now(&self) -> Curvature {
-        if self.gauss_newton_now {
+        if self.gauss_newton_now || self.fallback_now {
             Curvature::GaussNewton
         } else {
             self.opts.curvature

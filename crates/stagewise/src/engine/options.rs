@@ -104,9 +104,15 @@ pub enum AlphaStart {
     Last,
 }
 
-/// Backtracking on the step size `a`: `a = a0, a0 ρ, a0 ρ², ...` while `a >= min_alpha`,
-/// accepting the first `a` with `(J(a) - J) / dJ(a) >= accept_ratio` where
-/// `dJ(a) = a d1 + a²/2 d2` is the predicted change, and, if `require_decrease`, `J(a) < J`.
+/// Backtracking on the step size `a`: `a = a0, a0 ρ, a0 ρ², ...` while `a >= min_alpha`, at
+/// most `max_trials` forward passes, accepting the first `a` with
+/// `(J(a) - J) / dJ(a) >= accept_ratio` where `dJ(a) = a d1 + a²/2 d2` is the predicted change,
+/// and, if `require_decrease`, `J(a) < J`.
+///
+/// Where the predicted change is within rounding of the cost, `|dJ(a)| <=
+/// predicted_tol · max(1, |J|)` ([`Stopping::predicted_tol`]), the cost cannot judge the step:
+/// it is accepted if `J(a) - J` is within the same bound (the gradient then decides whether it
+/// was progress, see [`Stopping::stall_iterations`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LineSearch {
     /// ρ in (0, 1), default 1/2
@@ -119,6 +125,8 @@ pub struct LineSearch {
     pub require_decrease: bool,
     /// start each iteration at 1 (default) or at the last accepted `a`
     pub start: AlphaStart,
+    /// forward passes per line search at most (default 40; 1 to 1000)
+    pub max_trials: usize,
 }
 
 impl Default for LineSearch {
@@ -129,6 +137,7 @@ impl Default for LineSearch {
             accept_ratio: 1e-4,
             require_decrease: true,
             start: AlphaStart::One,
+            max_trials: 40,
         }
     }
 }
@@ -144,18 +153,31 @@ impl LineSearch {
     }
 }
 
-/// Stopping rules; every one is checked each iteration and the one that fired is reported.
+/// Stopping rules; every one is checked each iteration and the status says which fired.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stopping {
-    /// iteration limit (default 500)
+    /// iteration limit (default 1000: iLQR needs 471 iterations on the cart-pole, the Gauss-Newton
+    /// fallback of SN and SQP 501 and 540); the trace grows as the iterations run
     pub max_iterations: usize,
-    /// converged when `max_t ||c_u + f_u' λ_{t+1}||_∞ <= gradient_tol` (default 1e-8)
+    /// converged (the only way to [`Status::Converged`](crate::Status::Converged)) when
+    /// `max_t ||c_u + f_u' λ_{t+1}||_∞ <= gradient_tol · max(1, |J|)` at the iterate (default
+    /// 1e-7): first-order optimality relative to the cost's scale
     pub gradient_tol: f64,
-    /// converged when `|dJ(1)| <= predicted_tol · max(1, |J|)` (default 1e-12)
+    /// the rounding level of the cost: a predicted change `|dJ(a)| <= predicted_tol · max(1, |J|)`
+    /// is below what the cost can resolve (default 1e-12; see [`LineSearch`])
     pub predicted_tol: f64,
-    /// converged when an accepted step changes J by at most `cost_change_tol · max(1, |J|)`
-    /// (default 1e-12)
+    /// an accepted step that changes J by at most `cost_change_tol · max(1, |J|)` made no
+    /// measurable progress in the cost (default 1e-12)
     pub cost_change_tol: f64,
+    /// [`Status::Stalled`](crate::Status::Stalled) after this many iterations in a row without
+    /// progress: no measurable cost change and no gradient below the smallest seen (default 10)
+    pub stall_iterations: usize,
+    /// [`Status::Diverged`](crate::Status::Diverged) when a candidate's cost falls below this
+    /// (default -1e30)
+    pub min_cost: f64,
+    /// [`Status::Diverged`](crate::Status::Diverged) when a candidate's state or control has an
+    /// entry larger than this in absolute value (default 1e15)
+    pub max_magnitude: f64,
     /// optional wall-clock limit in seconds
     pub time_limit: Option<f64>,
 }
@@ -163,10 +185,13 @@ pub struct Stopping {
 impl Default for Stopping {
     fn default() -> Self {
         Self {
-            max_iterations: 500,
-            gradient_tol: 1e-8,
+            max_iterations: 1000,
+            gradient_tol: 1e-7,
             predicted_tol: 1e-12,
             cost_change_tol: 1e-12,
+            stall_iterations: 10,
+            min_cost: -1e30,
+            max_magnitude: 1e15,
             time_limit: None,
         }
     }
@@ -201,6 +226,14 @@ pub struct Options {
     pub switch_to_gauss_newton_below: Option<f64>,
     /// Riccati sweep or sparse KKT solve
     pub step: StepSolver,
+    /// With an exact curvature (DDP, SN, Mixed, SQP): after the exact step's line search, also
+    /// compute the Gauss-Newton step (iLQR's sweep and nonlinear forward pass) at the same
+    /// iterate and take whichever gives the lower cost (default true; the trace counts the
+    /// iterations that took it, [`IterationRecord::gauss_newton_fallback`](crate::IterationRecord::gauss_newton_fallback)).
+    /// Far from the optimum the exact curvature can be indefinite or make the model too stiff
+    /// for its step to get anywhere; near it the exact step wins and converges quadratically.
+    /// Only with the Riccati step.
+    pub gauss_newton_fallback: bool,
     /// record the minimum eigenvalue of `Q_uu` over stages every iteration (a diagnostic: it
     /// costs an eigenvalue decomposition of each `Q_uu` and takes the stages off the
     /// fixed-size kernels; default false, when the trace records NaN; `stagewise solve`
@@ -250,8 +283,17 @@ impl Options {
                 format!("must be in (0, 1], got {}", ls.min_alpha),
             );
         }
-        if !ls.accept_ratio.is_finite() {
-            return bad("line_search.accept_ratio", "must be finite".into());
+        if !(ls.accept_ratio >= 0.0 && ls.accept_ratio < 1.0) {
+            return bad(
+                "line_search.accept_ratio",
+                format!("must be in [0, 1), got {}", ls.accept_ratio),
+            );
+        }
+        if !(1..=1000).contains(&ls.max_trials) {
+            return bad(
+                "line_search.max_trials",
+                format!("must be in 1..=1000, got {}", ls.max_trials),
+            );
         }
         let st = &self.stopping;
         for (field, v) in [
@@ -262,6 +304,21 @@ impl Options {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(field, format!("must be finite and >= 0, got {v}"));
             }
+        }
+        if st.stall_iterations == 0 {
+            return bad("stopping.stall_iterations", "must be at least 1".into());
+        }
+        if !(st.min_cost < 0.0) {
+            return bad(
+                "stopping.min_cost",
+                format!("must be negative (-inf allowed), got {}", st.min_cost),
+            );
+        }
+        if !(st.max_magnitude > 0.0) {
+            return bad(
+                "stopping.max_magnitude",
+                format!("must be positive (inf allowed), got {}", st.max_magnitude),
+            );
         }
         if let Some(t) = st.time_limit {
             if !(t > 0.0) {

@@ -1,21 +1,17 @@
 //! What a solve reports: a status, the result and one record per iteration.
 
-/// Which stopping rule declared convergence.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ConvergedBy {
-    /// `||c_u + f_u' λ_{t+1}||_∞ <= gradient_tol`
-    Gradient,
-    /// `|dJ(1)| <= predicted_tol · max(1, |J|)`
-    PredictedReduction,
-    /// an accepted step changed J by at most `cost_change_tol · max(1, |J|)`
-    CostChange,
-}
-
-/// How a solve ended. Every outcome still leaves the best iterate in the result.
+/// How a solve ended. Every outcome leaves the returned iterate (the best one accepted) in the
+/// result, and the result's gradient, gains and last trace record describe that iterate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
-    /// converged by a stopping rule
-    Converged(ConvergedBy),
+    /// First-order optimality at the returned iterate: `max_t ||c_u + f_u' λ_{t+1}||_∞ <=
+    /// gradient_tol · max(1, |J|)` ([`Stopping::gradient_tol`](crate::Stopping::gradient_tol)).
+    Converged,
+    /// No progress: [`Stopping::stall_iterations`](crate::Stopping::stall_iterations)
+    /// iterations in a row changed the cost by at most `cost_change_tol · max(1, |J|)` without
+    /// a new smallest gradient, which is still above its tolerance (see the result's
+    /// `gradient_norm`).
+    Stalled,
     /// the iteration limit was reached
     MaxIterations,
     /// no step size on the schedule was accepted
@@ -24,8 +20,25 @@ pub enum Status {
     RegularizationLimit,
     /// the wall-clock limit was reached
     TimeLimit,
-    /// `Q_uu` became non-finite: the iterates diverged (possible without regularization)
+    /// the iterates diverged: a candidate's cost fell below
+    /// [`Stopping::min_cost`](crate::Stopping::min_cost), a state or control exceeded
+    /// [`Stopping::max_magnitude`](crate::Stopping::max_magnitude) in absolute value, or
+    /// `Q_uu` became non-finite; the last iterate within the bounds is returned
     Diverged,
+    /// unregularized ([`Regularization::None`](crate::Regularization::None)): `Q_uu` is
+    /// singular to rounding at this stage, no step exists
+    SingularQuu {
+        /// stage t
+        stage: usize,
+    },
+    /// the model returned a non-finite derivative at the iterate, at this stage (T for the
+    /// terminal cost); the iterate itself had a finite cost
+    NonFiniteDerivatives {
+        /// stage t
+        stage: usize,
+    },
+    /// the sparse KKT system ([`StepSolver::Kkt`](crate::StepSolver::Kkt)) is singular
+    SingularKkt,
     /// an observer asked to stop
     StoppedByObserver,
 }
@@ -33,21 +46,32 @@ pub enum Status {
 impl Status {
     /// `true` for [`Status::Converged`].
     pub fn converged(self) -> bool {
-        matches!(self, Status::Converged(_))
+        matches!(self, Status::Converged)
     }
 
-    /// A short name: `converged (gradient)`, `max iterations`, ...
+    /// A short name: `converged`, `stalled`, `max iterations`, ...
     pub fn name(self) -> &'static str {
         match self {
-            Status::Converged(ConvergedBy::Gradient) => "converged (gradient)",
-            Status::Converged(ConvergedBy::PredictedReduction) => "converged (predicted reduction)",
-            Status::Converged(ConvergedBy::CostChange) => "converged (cost change)",
+            Status::Converged => "converged",
+            Status::Stalled => "stalled",
             Status::MaxIterations => "max iterations",
             Status::LineSearchFailed => "line search failed",
             Status::RegularizationLimit => "regularization limit",
             Status::TimeLimit => "time limit",
             Status::Diverged => "diverged",
+            Status::SingularQuu { .. } => "singular Q_uu",
+            Status::NonFiniteDerivatives { .. } => "non-finite derivatives",
+            Status::SingularKkt => "singular KKT system",
             Status::StoppedByObserver => "stopped by observer",
+        }
+    }
+
+    /// The stage a numerical failure happened at ([`Status::SingularQuu`],
+    /// [`Status::NonFiniteDerivatives`]).
+    pub fn stage(self) -> Option<usize> {
+        match self {
+            Status::SingularQuu { stage } | Status::NonFiniteDerivatives { stage } => Some(stage),
+            _ => None,
         }
     }
 }
@@ -95,6 +119,8 @@ pub struct IterationRecord {
     pub gradient_norm: f64,
     /// the curvature in force (Hybrid switches)
     pub gauss_newton: bool,
+    /// the step taken was the Gauss-Newton fallback's ([`Options::gauss_newton_fallback`](crate::Options::gauss_newton_fallback))
+    pub gauss_newton_fallback: bool,
     /// timings
     pub timings: Timings,
 }
@@ -116,12 +142,14 @@ impl IterationRecord {
             quu_not_pd: 0,
             gradient_norm: f64::NAN,
             gauss_newton: true,
+            gauss_newton_fallback: false,
             timings: Timings::default(),
         }
     }
 }
 
-/// The outcome of a solve: the best iterate found, its gains and the trace.
+/// The outcome of a solve: the returned iterate (the last one if converged, else the best
+/// accepted), its gradient and gains, and the trace.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolveResult {
     /// how it ended
@@ -130,13 +158,21 @@ pub struct SolveResult {
     pub iterations: usize,
     /// `J` of the returned iterate
     pub cost: f64,
+    /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at the returned iterate (NaN if its derivatives could
+    /// not be evaluated)
+    pub gradient_norm: f64,
+    /// stages where `Q_uu` of the last backward sweep at the returned iterate (before
+    /// regularization) is not positive definite: with the exact curvatures at a stationary
+    /// point, more than zero means a saddle, not a minimum
+    pub quu_not_pd: usize,
     /// `(T+1)*nx` states, stage-major
     pub states: Vec<f64>,
     /// `T*nu` controls, stage-major
     pub controls: Vec<f64>,
-    /// feedback gains `K_t` (nu×nx, column-major), `T*nu*nx`, from the last backward sweep
+    /// feedback gains `K_t` (nu×nx, column-major), `T*nu*nx`, of the backward sweep at the
+    /// returned iterate
     pub feedback: Vec<f64>,
-    /// feedforward terms `k_t`, `T*nu`, from the last backward sweep
+    /// feedforward terms `k_t`, `T*nu`, of the backward sweep at the returned iterate
     pub feedforward: Vec<f64>,
     /// one record per iteration
     pub trace: Vec<IterationRecord>,
