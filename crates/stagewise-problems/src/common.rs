@@ -31,8 +31,9 @@ pub(crate) fn discretize<C: ContinuousDynamics>(
         source,
     };
     let substeps = p.substeps("Dt", "dt")?;
-    let cost = QuadraticCost::scaled_identity(ode.nu(), p.real("Q"), p.real("R"), p.real("Qf"), xf)
-        .map_err(model_err)?;
+    // the documented domains: Q, Q_f positive semidefinite, R positive definite
+    let (q, r, qf) = (p.nonnegative("Q")?, p.positive("R")?, p.nonnegative("Qf")?);
+    let cost = QuadraticCost::scaled_identity(ode.nu(), q, r, qf, xf).map_err(model_err)?;
     let scheme = match p.choice("scheme") {
         "rk4" => Scheme::Rk4,
         _ => Scheme::Euler,

@@ -174,6 +174,56 @@ pub fn info(name: &str) -> Result<&'static ProblemInfo, ParamError> {
         })
 }
 
+/// Checks, before anything is allocated, that the model's matrices and the solver's buffers
+/// ([`stagewise::engine::memory_estimate`]) fit in the available memory.
+fn check_size(name: &'static str, p: &Params) -> Result<(), ParamError> {
+    let int = |k: &str| {
+        p.specs()
+            .iter()
+            .any(|s| s.key == k)
+            .then(|| p.int_at_least(k, 0))
+    };
+    let horizon = int("T").transpose()?.unwrap_or(1);
+    let (nx, nu, model) = match name {
+        "pendulum" => (2, 1, 0),
+        "cartpole" => (4, 1, 0),
+        "tp1" | "tp2" => (1, 1, 0),
+        _ => {
+            let (a, b) = if name == "lqr" {
+                ("nx", "nu")
+            } else {
+                ("n", "m")
+            };
+            let (n, m) = (
+                int(a).transpose()?.unwrap_or(1),
+                int(b).transpose()?.unwrap_or(1),
+            );
+            // A (or its stand-in) n x n, B and C n x m
+            (
+                n,
+                m,
+                8 * (n as u128 * n as u128 + 2 * n as u128 * m as u128),
+            )
+        }
+    };
+    let bytes = model + stagewise::engine::memory_estimate(nx, nu, horizon);
+    match stagewise::engine::available_memory() {
+        Some(available) if bytes > available => Err(ParamError::TooLarge {
+            problem: name.into(),
+            sizes: p
+                .specs()
+                .iter()
+                .filter(|s| s.key == "T" || (model > 0 && matches!(s.key, "n" | "m" | "nx" | "nu")))
+                .map(|s| format!("{} = {}", s.key, p.int_at_least(s.key, 0).unwrap_or(0)))
+                .collect::<Vec<_>>()
+                .join(", "),
+            bytes,
+            available,
+        }),
+        _ => Ok(()),
+    }
+}
+
 impl Builtin {
     /// Builds problem `name` with `overrides` (`(key, value)`) of its default parameters.
     pub fn build(name: &str, overrides: &[(String, String)]) -> Result<Self, ParamError> {
@@ -183,6 +233,7 @@ impl Builtin {
             problem: info.name.into(),
             source,
         };
+        check_size(info.name, &p)?;
         let instance = match info.name {
             "pendulum" => {
                 let ode = pendulum::Pendulum {

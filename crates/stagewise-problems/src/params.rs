@@ -87,6 +87,26 @@ pub enum ParamError {
         /// what was expected
         reason: String,
     },
+    /// The same parameter set twice.
+    #[error("parameter `{key}` of `{problem}` is set twice")]
+    Repeated {
+        /// problem name
+        problem: String,
+        /// the key
+        key: String,
+    },
+    /// The problem's model and solver would not fit in the available memory.
+    #[error("problem `{problem}` with {sizes} needs about {bytes} bytes, more than the {available} bytes available")]
+    TooLarge {
+        /// problem name
+        problem: String,
+        /// the size parameters and their values, e.g. `T = 1000000000, nx = 2`
+        sizes: String,
+        /// bytes needed (model and solver)
+        bytes: u128,
+        /// bytes available
+        available: u128,
+    },
     /// A start number the problem does not have.
     #[error("problem `{problem}` has starts 1..={count}, not {start}")]
     UnknownStart {
@@ -135,7 +155,13 @@ impl Params {
             .iter()
             .map(|s| (s.key, s.default.to_string()))
             .collect();
-        for (k, v) in overrides {
+        for (i, (k, v)) in overrides.iter().enumerate() {
+            if overrides[..i].iter().any(|(k2, _)| k2 == k) {
+                return Err(ParamError::Repeated {
+                    problem: problem.into(),
+                    key: k.clone(),
+                });
+            }
             let spec = specs
                 .iter()
                 .find(|s| s.key == k)
@@ -202,6 +228,16 @@ impl Params {
         }
     }
 
+    /// A real parameter that must be >= 0.
+    pub fn nonnegative(&self, key: &str) -> Result<f64, ParamError> {
+        let v = self.real(key);
+        if v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.bad(key, "must be >= 0"))
+        }
+    }
+
     /// An integer parameter that must be >= `min`.
     pub fn int_at_least(&self, key: &str, min: usize) -> Result<usize, ParamError> {
         let v: usize = self.values[key]
@@ -242,9 +278,19 @@ impl Params {
                 format!("{control_dt}/{dt} = {ratio} must be a whole number of substeps"),
             ));
         }
+        if n > MAX_SUBSTEPS as f64 {
+            return Err(self.bad(
+                dt,
+                format!("{control_dt}/{dt} = {ratio} substeps per control interval, at most {MAX_SUBSTEPS}"),
+            ));
+        }
         Ok(n as usize)
     }
 }
+
+/// Substeps per control interval at most (Test Problem 1 uses 1000): each costs a state and
+/// its Jacobians in the model's workspace and a pass of the recursion per evaluation.
+pub const MAX_SUBSTEPS: usize = 1_000_000;
 
 /// Parses `key=value` arguments.
 pub fn parse_overrides(args: &[String]) -> Result<Vec<(String, String)>, ParamError> {

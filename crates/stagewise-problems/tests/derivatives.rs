@@ -47,7 +47,7 @@ impl Visitor for RunChecks {
         for (t, x, u) in &points {
             let w: Vec<f64> = (0..nx).map(|_| rng.random_range(-2.0..2.0)).collect();
             ad = ad.worst(&compare_derivatives(p.model(), &ad_model, *t, x, u, &w));
-            fd = fd.worst(&check_derivatives(p.model(), *t, x, u, &w));
+            fd = fd.worst(&check_derivatives(p.model(), *t, x, u, &w).unwrap());
         }
         Check {
             ad,

@@ -59,7 +59,7 @@ pub fn main() -> Result<(), Box<dyn std::error::Error>> {
         &[0.3, -0.2, 0.7],
         &[1.2, -0.4],
         &[1.0, -2.0, 0.5],
-    );
+    )?;
     println!("worst relative error per block (AD vs finite differences):");
     for (block, err) in report.blocks() {
         println!("  {block:7} {err:.1e}");

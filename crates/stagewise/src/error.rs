@@ -118,6 +118,20 @@ pub enum SolverError {
         /// largest absolute eigenvalue
         max_abs_eigenvalue: f64,
     },
+    /// The solver's buffers would not fit in the available memory.
+    #[error("the solver needs about {bytes} bytes for nx = {nx}, nu = {nu}, T = {horizon}, more than the {available} bytes available")]
+    TooLarge {
+        /// states
+        nx: usize,
+        /// controls
+        nu: usize,
+        /// stages
+        horizon: usize,
+        /// bytes needed ([`crate::engine::memory_estimate`])
+        bytes: u128,
+        /// bytes available ([`crate::engine::available_memory`])
+        available: u128,
+    },
     /// The sparse KKT factorization failed.
     #[error("the KKT system is singular at iteration {iteration}")]
     SingularKkt {

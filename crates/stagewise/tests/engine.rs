@@ -222,6 +222,10 @@ fn lq_every_method_converges_in_one_iteration_to_the_dense_kkt_solution() {
     // the sparse KKT step of sqp lands on the same point
     let mut o = Method::Sqp.options();
     o.step = StepSolver::Kkt;
+    // the KKT step takes no regularization: rejected, not ignored
+    let e = solve(&p, o, &u0, &mut NoObserver).err().unwrap();
+    assert!(e.to_string().contains("unregularized"), "{e}");
+    o.regularization = Regularization::None;
     let r = solve(&p, o, &u0, &mut NoObserver).unwrap();
     let err = max_diff(&r.controls, &reference);
     assert!(err < 1e-9, "kkt: {err:e}");

@@ -49,7 +49,7 @@ impl Visitor for Checker {
         for (t, x, u) in &points {
             let w: Vec<f64> = (0..nx).map(|_| rng.random_range(-1.0..1.0)).collect();
             ad = ad.worst(&compare_derivatives(p.model(), &ad_model, *t, x, u, &w));
-            fd = fd.worst(&check_derivatives(p.model(), *t, x, u, &w));
+            fd = fd.worst(&check_derivatives(p.model(), *t, x, u, &w)?);
         }
         Ok((points.len(), ad, fd))
     }

@@ -140,6 +140,11 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     options.stopping.time_limit = a.time_limit;
     options.step = match a.step.as_str() {
         "riccati" => StepSolver::Riccati,
+        // unregularized unless a regularization is asked for (then the solver rejects it)
+        "kkt" if a.regularization.is_none() => {
+            options.regularization = Regularization::None;
+            StepSolver::Kkt
+        }
         "kkt" => StepSolver::Kkt,
         s => {
             return Err(CliError::Usage(format!(

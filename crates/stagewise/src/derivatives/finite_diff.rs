@@ -347,13 +347,30 @@ pub fn compare_derivatives<A: Differentiable, B: Differentiable>(
 }
 
 /// The public derivative checker: `model`'s derivatives against central finite differences
-/// of its own values, at stage `t`, point `(x, u)` and weight `w`.
+/// of its own values, at stage `t`, point `(x, u)` and weight `w` (the `w` of `w·f_zz`).
+/// `x` and `w` must have `nx` entries and `u` `nu`, all finite; the error names the argument.
 pub fn check_derivatives<M: Differentiable>(
     model: &M,
     t: usize,
     x: &[f64],
     u: &[f64],
     w: &[f64],
-) -> DerivativeReport {
-    compare_derivatives(model, &FiniteDiff(model), t, x, u, w)
+) -> Result<DerivativeReport, crate::ModelError> {
+    let (n, m) = (model.nx(), model.nu());
+    for (what, v, len) in [("x", x, n), ("u", u, m), ("w", w, n)] {
+        if v.len() != len {
+            return Err(crate::ModelError::Shape {
+                what,
+                expected: format!("{len} entries"),
+                got: format!("{} entries", v.len()),
+            });
+        }
+        if let Some(i) = v.iter().position(|a| !a.is_finite()) {
+            return Err(crate::ModelError::InvalidParameter {
+                name: format!("{what}[{i}]"),
+                reason: format!("{} is not finite", v[i]),
+            });
+        }
+    }
+    Ok(compare_derivatives(model, &FiniteDiff(model), t, x, u, w))
 }

@@ -102,6 +102,25 @@ fn symmetrize(mut a: MatMut<'_, f64>) {
     }
 }
 
+/// Bytes a [`Solver`] allocates for `nx` states, `nu` controls and `horizon` stages (an upper
+/// estimate: every per-stage buffer of the iterate, the candidates, the derivatives, the
+/// dynamics Hessians, the value functions and the gains, with 25% for padding), computed
+/// without overflow.
+pub fn memory_estimate(nx: usize, nu: usize, horizon: usize) -> u128 {
+    let (n, m, t) = (nx as u128, nu as u128, horizon as u128 + 1);
+    let per_stage = 4 * n * n + 4 * n * m + 2 * m * m + 16 * n + 10 * m + 8;
+    8 * t * per_stage * 5 / 4
+}
+
+/// The machine's available memory in bytes (`MemAvailable` of `/proc/meminfo`), where the
+/// system tells it.
+pub fn available_memory() -> Option<u128> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 /// Whether a fixed-size stage kernel covers systems of `nx` states and `nu` controls (then
 /// [`Options::fixed_size_kernels`] selects it): `nx <= 16` and `nu <= 8`.
 pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
@@ -213,6 +232,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         options.validate()?;
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+        let bytes = memory_estimate(nx, nu, horizon);
+        if let Some(available) = available_memory().filter(|&a| bytes > a) {
+            return Err(SolverError::TooLarge {
+                nx,
+                nu,
+                horizon,
+                bytes,
+                available,
+            });
+        }
         let mut ws = problem.model().workspace();
         let stages =
             parallel::Stages::new(options.threads, horizon, || problem.model().workspace())

@@ -203,7 +203,8 @@ pub enum StepSolver {
     /// The backward Riccati sweep, O(T).
     Riccati,
     /// The direct sparse KKT solve of the same QP, the (m+2n)T system (only with
-    /// [`Propagation::Linear`]).
+    /// [`Propagation::Linear`] and [`Regularization::None`]: it has no counterpart of the
+    /// regularizations, which act on the Riccati sweep's `Q_uu`).
     Kkt,
 }
 
@@ -363,6 +364,12 @@ impl Options {
             return bad(
                 "step",
                 "the KKT step needs the linear forward propagation".into(),
+            );
+        }
+        if self.step == StepSolver::Kkt && self.regularization != Regularization::None {
+            return bad(
+                "step",
+                "the KKT step is unregularized (it solves the QP as it is): set regularization = None".into(),
             );
         }
         if self.threads == Some(0) {
