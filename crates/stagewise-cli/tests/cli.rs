@@ -253,3 +253,56 @@ fn bench_quick_suite_runs_end_to_end() {
     assert_eq!(code, 2);
     assert!(err.contains("unknown suite `huge`"), "{err}");
 }
+
+// Issue 13: a solve that does not converge still prints its result (here JSON) and exits 1;
+// numerical trouble is a status, not an error (exit 2 with no JSON before); a full stderr
+// (`2>/dev/full`) gives the exit code, not a panic (101).
+#[test]
+fn solve_prints_every_outcome_and_exits_by_status() {
+    let (code, out, err) = stagewise(&[
+        "solve",
+        "pendulum",
+        "--set",
+        "T=20",
+        "--max-iter",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["status"], "max iterations");
+    assert_eq!(v["converged"], false);
+    assert!(v["gradient_norm"].as_f64().unwrap() > 0.0);
+    // unregularized Test Problem 4 from start 2 (an indefinite Q_uu): a status and a result
+    let (code, out, err) = stagewise(&[
+        "solve",
+        "tp4",
+        "--method",
+        "ddp",
+        "--start",
+        "2",
+        "--regularization",
+        "none",
+        "--max-iter",
+        "30",
+        "--json",
+    ]);
+    assert!(code == 0 || code == 1, "{code}: {err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["converged"], code == 0);
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full");
+    if let Ok(full) = full {
+        for args in [
+            &["solve", "pendulum", "--set", "T=5", "--max-iter", "1"][..],
+            &["solve", "pendulum", "--method", "nope"][..],
+        ] {
+            let status = Command::new(env!("CARGO_BIN_EXE_stagewise"))
+                .args(args)
+                .stdout(std::process::Stdio::null())
+                .stderr(full.try_clone().unwrap())
+                .status()
+                .unwrap();
+            assert!(matches!(status.code(), Some(1 | 2)), "{args:?}: {status:?}");
+        }
+    }
+}

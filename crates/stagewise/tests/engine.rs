@@ -552,6 +552,10 @@ struct Poisoned {
     inner: AutoDiff<Test>,
     bad_fu: &'static [usize],
     bad_hess: &'static [usize],
+    /// `c_u` at half its value at every stage (a wrong hand-written derivative)
+    half_cu: bool,
+    /// a term `hidden · u_0[0]` in the cost of stage 0 that the derivatives leave out
+    hidden: f64,
 }
 
 impl stagewise::Model for Poisoned {
@@ -573,7 +577,12 @@ impl stagewise::Model for Poisoned {
         next: &mut [f64],
         ws: &mut Self::Workspace,
     ) -> f64 {
-        self.inner.step(t, x, u, next, ws)
+        let c = self.inner.step(t, x, u, next, ws);
+        if t == 0 {
+            c + self.hidden * u[0]
+        } else {
+            c
+        }
     }
     fn terminal_cost(&self, x: &[f64], ws: &mut Self::Workspace) -> f64 {
         self.inner.terminal_cost(x, ws)
@@ -590,6 +599,11 @@ impl stagewise::Differentiable for Poisoned {
         ws: &mut Self::Workspace,
     ) {
         self.inner.derivatives(t, x, u, out, ws);
+        if self.half_cu {
+            for c in out.blocks_mut().cu.iter_mut() {
+                *c *= 0.5;
+            }
+        }
         if self.bad_fu.contains(&t) {
             out.blocks_mut().fu[(0, 0)] = f64::NAN;
         }
@@ -634,6 +648,8 @@ fn non_finite_derivatives_name_the_first_bad_stage_and_block() {
                 inner: AutoDiff(Test::new(nx, nu, 5, 0.3)),
                 bad_fu,
                 bad_hess,
+                half_cu: false,
+                hidden: 0.0,
             };
             let p = Problem::new(model, x0.clone(), horizon).unwrap();
             let mut o = method.options();
@@ -647,6 +663,130 @@ fn non_finite_derivatives_name_the_first_bad_stage_and_block() {
                 }) => assert_eq!((w, t), (what, stage), "{method:?}, {threads} threads"),
                 other => panic!("{method:?}, {threads} threads: {other:?}"),
             }
+        }
+    }
+}
+
+/// Central finite differences of the true cost at `u` (step 1e-6), independent of the solver.
+fn fd_gradient<M: stagewise::Model>(p: &Problem<M>, u: &[f64]) -> Vec<f64> {
+    (0..u.len())
+        .map(|i| {
+            let (mut a, mut b) = (u.to_vec(), u.to_vec());
+            a[i] += 1e-6;
+            b[i] -= 1e-6;
+            (p.rollout(&a).unwrap().cost - p.rollout(&b).unwrap().cost) / 2e-6
+        })
+        .collect()
+}
+
+// Issue 13: a hand-written c_u at half its value once gave "converged" 1.5% above the optimum
+// (the cost-change rule). Now no method converges (independent check: central differences of
+// the true cost at the returned controls show its gradient far from 0).
+#[test]
+fn a_wrong_gradient_never_ends_converged() {
+    let (nx, nu, horizon) = (3, 2, 12);
+    let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
+    let model = Poisoned {
+        inner: AutoDiff(Test::new(nx, nu, 5, 0.0)),
+        bad_fu: &[],
+        bad_hess: &[],
+        half_cu: true,
+        hidden: 0.0,
+    };
+    let p = Problem::new(model, x0, horizon).unwrap();
+    for method in Method::ALL {
+        let r = solve(
+            &p,
+            method.options(),
+            &vec![0.1; horizon * nu],
+            &mut NoObserver,
+        )
+        .unwrap();
+        let g = fd_gradient(&p, &r.controls);
+        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(
+            gmax > 1e-3,
+            "{method:?}: the true gradient {gmax:e} should be far from 0"
+        );
+        assert!(
+            !r.status.converged(),
+            "{method:?}: {:?}, true gradient {gmax:e}",
+            r.status
+        );
+        // the cost-change rule ended it as converged before; the statuses now: regularization
+        // limit (the line search finds no descent along the wrong direction) or stalled
+        assert!(
+            matches!(r.status, Status::RegularizationLimit | Status::Stalled),
+            "{method:?}: {:?}",
+            r.status
+        );
+    }
+}
+
+// Issue 13: a derivative that turns NaN at an iterate ended the solve with an error and lost
+// the iterate. Now it is a status naming the stage, and the result holds the best iterate.
+#[test]
+fn non_finite_derivatives_are_a_status_with_the_best_iterate() {
+    let (nx, nu, horizon) = (3, 2, 12);
+    let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
+    let model = Poisoned {
+        inner: AutoDiff(Test::new(nx, nu, 5, 0.3)),
+        bad_fu: &[7],
+        bad_hess: &[],
+        half_cu: false,
+        hidden: 0.0,
+    };
+    let p = Problem::new(model, x0, horizon).unwrap();
+    let u0 = vec![0.1; horizon * nu];
+    for method in Method::ALL {
+        let r = solve(&p, method.options(), &u0, &mut NoObserver).unwrap();
+        assert_eq!(
+            r.status,
+            Status::NonFiniteDerivatives { stage: 7 },
+            "{method:?}"
+        );
+        assert_eq!(r.controls, u0);
+        assert_eq!(r.cost, p.rollout(&u0).unwrap().cost);
+        assert!(r.gradient_norm.is_nan());
+    }
+}
+
+// A cost term the derivatives leave out, too small for the line search to notice near the
+// model's stationary point: the model's gradient meets the tolerance, the finite-difference
+// check at convergence does not (Stopping::check_gradient), and without the check the solve
+// would claim convergence where the true gradient is 1e-3 (independent check: central
+// differences of the true cost).
+#[test]
+fn the_finite_difference_check_catches_a_gradient_the_model_gets_wrong() {
+    // T*nu = 24 (every component checked) and 300 (directional checks)
+    for (nx, nu, horizon) in [(3, 2, 12), (3, 2, 150)] {
+        let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
+        let model = Poisoned {
+            inner: AutoDiff(Test::new(nx, nu, 5, 0.0)),
+            bad_fu: &[],
+            bad_hess: &[],
+            half_cu: false,
+            hidden: 1e-3,
+        };
+        let p = Problem::new(model, x0, horizon).unwrap();
+        let u0 = vec![0.1; horizon * nu];
+        for method in Method::ALL {
+            let r = solve(&p, method.options(), &u0, &mut NoObserver).unwrap();
+            assert_eq!(
+                r.status,
+                Status::DerivativeMismatch,
+                "{method:?}, T = {horizon}"
+            );
+            let mut o = method.options();
+            o.stopping.check_gradient = false;
+            let unchecked = solve(&p, o, &u0, &mut NoObserver).unwrap();
+            assert_eq!(
+                unchecked.status,
+                Status::Converged,
+                "{method:?}, T = {horizon}"
+            );
+            let g = fd_gradient(&p, &unchecked.controls);
+            assert!((g[0] - 1e-3).abs() < 1e-6, "{method:?}: {:e}", g[0]);
         }
     }
 }

@@ -35,6 +35,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             AlphaStart::Last => self.alpha_last,
         };
         let rounding = self.rounding(self.cost);
+        // only a full step whose predicted change is below the cost's rounding is judged by
+        // the rounding (a short step of a resolvable one is judged by the cost as usual)
+        let unresolvable = self.expected_change(1.0).abs() <= rounding;
         let mut trials = 0;
         while alpha >= ls.min_alpha && trials < ls.max_trials {
             trials += 1;
@@ -47,7 +50,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             let actual = j - self.cost;
             let pred = self.expected_change(alpha);
-            let ok = if pred.abs() <= rounding {
+            let ok = if unresolvable {
                 // the cost cannot judge a step this small: anything within its rounding
                 j.is_finite() && actual <= rounding
             } else {
@@ -121,6 +124,110 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 exact
             }
         }
+    }
+
+    /// The cost at `u + s d` (`d` = `fd_direction`), through the candidate's buffers; `None` if
+    /// the rollout is not finite.
+    fn cost_along(&mut self, s: f64) -> Option<f64> {
+        for ((n, u), d) in self.us_new.iter_mut().zip(&self.us).zip(&self.fd_direction) {
+            *n = u + s * d;
+        }
+        self.problem
+            .rollout_into(
+                &self.us_new,
+                &mut self.xs_new,
+                &mut self.stage_costs_new,
+                &mut self.ws,
+            )
+            .ok()
+    }
+
+    /// [`Stopping::check_gradient`](super::options::Stopping::check_gradient) at the current
+    /// iterate (its derivatives fresh). Leaves the candidate buffers overwritten.
+    fn gradient_agrees_with_finite_differences(&mut self) -> bool {
+        const FULL_CHECK_MAX: usize = 256;
+        // the bound of the component check in units of the gradient tolerance (the directional
+        // check, whose projections are smaller, keeps the tolerance): at the cart-pole's optimum reached by
+        // SN and Mixed (model gradient 1.3e-5 and 1.7e-6) the extrapolated differences read
+        // 2e-4 and 2.7e-4 in one control, 8-10x the tolerance, where the AD-checked model
+        // gradient is exact: the cost's rounding in that unstable rollout is more than the
+        // estimate sees
+        const FD_BOUND: f64 = 20.0;
+        let tol = self.opts.stopping.gradient_tol * self.cost.abs().max(1.0);
+        let mut g = std::mem::take(&mut self.fd_gradient);
+        self.gradient(&mut g);
+        let n = g.len();
+        // Central differences at h = 1e-4, 1e-5, 1e-6 (times `scale`) and their Richardson
+        // extrapolations (the h² term cancels): a mismatch is declared only where every
+        // difference exceeds the bound and so does the extrapolation by more than its own
+        // spread and its rounding, the latter estimated from how far the second differences
+        // at consecutive steps disagree. The swing-ups' costs are so curved along single
+        // controls (the cart-pole's second derivative is 4.7e9 at its optimum, and its
+        // unstable rollout amplifies rounding) that plain differences at any one step are all
+        // truncation error or all rounding.
+        let mismatch = |solver: &mut Self, scale: f64, model: f64, bound: f64| -> bool {
+            let (mut d, mut s, mut hs) = ([f64::NAN; 3], [f64::NAN; 3], [0.0; 3]);
+            for (k, h) in [1e-4, 1e-5, 1e-6].into_iter().enumerate() {
+                let h = h * scale;
+                hs[k] = h;
+                if let (Some(p), Some(m)) = (solver.cost_along(h), solver.cost_along(-h)) {
+                    d[k] = (p - m) / (2.0 * h) - model;
+                    s[k] = p + m - 2.0 * solver.cost;
+                }
+            }
+            if d.iter().chain(&s).any(|v| !v.is_finite()) || d.iter().any(|v| v.abs() <= bound) {
+                return false;
+            }
+            let r12 = (100.0 * d[1] - d[0]) / 99.0;
+            let r23 = (100.0 * d[2] - d[1]) / 99.0;
+            // s_k/h_k² estimate J'' at each step; their disagreement, times h², bounds the
+            // cost's rounding at that step
+            let noise = |k: usize| (s[k] - s[k - 1] / 100.0).abs() / (2.0 * hs[k]);
+            let spread = (r23 - r12).abs() + (100.0 * noise(2) + noise(1)) / 99.0;
+            r23.abs() > bound + spread
+        };
+        let mut ok = true;
+        if n <= FULL_CHECK_MAX {
+            for i in 0..n {
+                self.fd_direction.fill(0.0);
+                self.fd_direction[i] = 1.0;
+                // |D_i J| itself, whatever the model's g_i (at most the tolerance)
+                if mismatch(self, self.us[i].abs().max(1.0), 0.0, FD_BOUND * tol) {
+                    ok = false;
+                    break;
+                }
+            }
+        } else {
+            let gn = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let scale = self.us.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            let mut state = 0x9e37_79b9_7f4a_7c15u64;
+            for k in 0..3 {
+                if k == 0 {
+                    if !(gn > 0.0) {
+                        continue;
+                    }
+                    for (d, v) in self.fd_direction.iter_mut().zip(&g) {
+                        *d = v / gn;
+                    }
+                } else {
+                    // seeded ±1/sqrt(n) (xorshift)
+                    let a = 1.0 / (n as f64).sqrt();
+                    for d in self.fd_direction.iter_mut() {
+                        state ^= state << 13;
+                        state ^= state >> 7;
+                        state ^= state << 17;
+                        *d = if state & 1 == 0 { a } else { -a };
+                    }
+                }
+                let model: f64 = g.iter().zip(&self.fd_direction).map(|(a, b)| a * b).sum();
+                if mismatch(self, scale, model, tol) {
+                    ok = false;
+                    break;
+                }
+            }
+        }
+        self.fd_gradient = g;
+        ok
     }
 
     /// The largest |entry| of the candidate's states and controls.
@@ -202,9 +309,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             if self.gradient_norm <= stop.gradient_tol * self.cost.abs().max(1.0) {
                 let _ = self.record(rec, observer);
+                if stop.check_gradient && !self.gradient_agrees_with_finite_differences() {
+                    break Status::DerivativeMismatch;
+                }
                 break Status::Converged;
             }
-            if measurable || self.gradient_norm < best_gradient {
+            if measurable || self.gradient_norm < 0.999 * best_gradient {
                 stalled = 0;
             } else {
                 stalled += 1;

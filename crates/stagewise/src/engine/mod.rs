@@ -168,6 +168,9 @@ pub struct Solver<'p, M: Differentiable> {
     qp_multipliers_alt: Vec<f64>,
     /// the sweep and forward pass in progress are the Gauss-Newton fallback's
     fallback_now: bool,
+    /// the gradient and a direction of the finite-difference check at convergence (`T*nu`)
+    fd_gradient: Vec<f64>,
+    fd_direction: Vec<f64>,
     /// (μ, Δ) of the Gauss-Newton fallback's Levenberg-Marquardt schedule
     mu_fallback: (f64, f64),
     // the best iterate
@@ -280,6 +283,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             qp_multipliers_alt: alt((horizon + 1) * nx),
             fallback_now: false,
             mu_fallback: (mu, 1.0),
+            fd_gradient: vec![0.0; horizon * nu],
+            fd_direction: vec![0.0; horizon * nu],
             xs_new: xs.clone(),
             xs_best: xs.clone(),
             xs,

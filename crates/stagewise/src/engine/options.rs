@@ -109,7 +109,7 @@ pub enum AlphaStart {
 /// `(J(a) - J) / dJ(a) >= accept_ratio` where `dJ(a) = a d1 + a²/2 d2` is the predicted change,
 /// and, if `require_decrease`, `J(a) < J`.
 ///
-/// Where the predicted change is within rounding of the cost, `|dJ(a)| <=
+/// Where the full step's predicted change is within rounding of the cost, `|dJ(1)| <=
 /// predicted_tol · max(1, |J|)` ([`Stopping::predicted_tol`]), the cost cannot judge the step:
 /// it is accepted if `J(a) - J` is within the same bound (the gradient then decides whether it
 /// was progress, see [`Stopping::stall_iterations`]).
@@ -170,7 +170,8 @@ pub struct Stopping {
     /// measurable progress in the cost (default 1e-12)
     pub cost_change_tol: f64,
     /// [`Status::Stalled`](crate::Status::Stalled) after this many iterations in a row without
-    /// progress: no measurable cost change and no gradient below the smallest seen (default 10)
+    /// progress: no measurable cost change and no gradient below 0.999 times the smallest seen
+    /// (default 10)
     pub stall_iterations: usize,
     /// [`Status::Diverged`](crate::Status::Diverged) when a candidate's cost falls below this
     /// (default -1e30)
@@ -180,6 +181,18 @@ pub struct Stopping {
     pub max_magnitude: f64,
     /// optional wall-clock limit in seconds
     pub time_limit: Option<f64>,
+    /// before declaring convergence, check the gradient against central finite differences
+    /// of the cost (the model's own values; steps `h = 1e-4, 1e-5, 1e-6` times `max(1, |u_i|)`
+    /// and the Richardson extrapolations of the three): every component when `T*nu <= 256`
+    /// (bound `|D_i J| <= 20 gradient_tol max(1, |J|)`), else the directional derivatives along
+    /// the gradient and two seeded random directions (bound `|D_d J - g'd| <= gradient_tol
+    /// max(1, |J|)`, `|d| = 1`; the factor 20 of the component check because finite
+    /// differences of the cart-pole's cost, amplified by its unstable rollout, read up to 10x
+    /// the tolerance at its optimum). A mismatch is declared only where all three differences
+    /// exceed the bound and so does the extrapolation by more than its own spread (the
+    /// differences' error): [`Status::DerivativeMismatch`](crate::Status::DerivativeMismatch).
+    /// Default true; it costs `6 T nu` rollouts (at most 1536) or 18, once per solve.
+    pub check_gradient: bool,
 }
 
 impl Default for Stopping {
@@ -193,6 +206,7 @@ impl Default for Stopping {
             min_cost: -1e30,
             max_magnitude: 1e15,
             time_limit: None,
+            check_gradient: true,
         }
     }
 }

@@ -9,7 +9,7 @@ pub enum Status {
     Converged,
     /// No progress: [`Stopping::stall_iterations`](crate::Stopping::stall_iterations)
     /// iterations in a row changed the cost by at most `cost_change_tol · max(1, |J|)` without
-    /// a new smallest gradient, which is still above its tolerance (see the result's
+    /// a gradient below 0.999 times the smallest so far, which is still above its tolerance (see the result's
     /// `gradient_norm`).
     Stalled,
     /// the iteration limit was reached
@@ -39,6 +39,10 @@ pub enum Status {
     },
     /// the sparse KKT system ([`StepSolver::Kkt`](crate::StepSolver::Kkt)) is singular
     SingularKkt,
+    /// the model's gradient met the tolerance but central finite differences of its own cost
+    /// disagree ([`Stopping::check_gradient`](crate::Stopping::check_gradient)): its
+    /// derivatives are wrong, the iterate is not stationary
+    DerivativeMismatch,
     /// an observer asked to stop
     StoppedByObserver,
 }
@@ -62,6 +66,7 @@ impl Status {
             Status::SingularQuu { .. } => "singular Q_uu",
             Status::NonFiniteDerivatives { .. } => "non-finite derivatives",
             Status::SingularKkt => "singular KKT system",
+            Status::DerivativeMismatch => "derivatives disagree with finite differences",
             Status::StoppedByObserver => "stopped by observer",
         }
     }
