@@ -1,20 +1,110 @@
-//! Writing the report: every file is written whole or not at all (a temporary file renamed
-//! into place).
+//! Writing the report: every file is written whole or not at all. Each goes to a temporary
+//! file in the same folder (tempfile's `NamedTempFile`, removed when dropped on any error)
+//! that is then persisted (renamed) into place. The temporaries in flight are registered so
+//! that a signal handler can remove them ([`remove_temporaries`]), and temporaries a killed
+//! run left behind are swept at the start of the next ([`sweep_stale`]).
 
 use crate::item::{html_escape, Item};
 use crate::plot::{self, Figure};
 use crate::ReportError;
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
-/// Writes `bytes` to `path` through a temporary file in the same folder.
+/// The prefix of every temporary file of a report.
+pub const TEMP_PREFIX: &str = ".stagewise-tmp-";
+
+/// The temporaries being written now.
+static IN_FLIGHT: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn register(p: &Path) {
+    if let Ok(mut v) = IN_FLIGHT.lock() {
+        v.push(p.to_path_buf());
+    }
+}
+
+fn unregister(p: &Path) {
+    if let Ok(mut v) = IN_FLIGHT.lock() {
+        v.retain(|q| q != p);
+    }
+}
+
+/// Removes the temporary files being written now (for a SIGINT/SIGTERM handler, which then
+/// exits without running destructors).
+pub fn remove_temporaries() {
+    if let Ok(v) = IN_FLIGHT.lock() {
+        for p in v.iter() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Removes temporaries a killed run left in `dir`; returns how many.
+pub fn sweep_stale(dir: &Path) -> Result<usize, ReportError> {
+    let mut n = 0;
+    let entries = std::fs::read_dir(dir).map_err(|e| ReportError::Io(dir.to_path_buf(), e))?;
+    for e in entries.flatten() {
+        if e.file_name().to_string_lossy().starts_with(TEMP_PREFIX) {
+            std::fs::remove_file(e.path()).map_err(|err| ReportError::Io(e.path(), err))?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// A registered temporary file in `path`'s folder, with `path`'s extension.
+fn temporary(path: &Path) -> Result<tempfile::NamedTempFile, ReportError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let suffix = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let tmp = tempfile::Builder::new()
+        .prefix(TEMP_PREFIX)
+        .suffix(&suffix)
+        .tempfile_in(dir)
+        .map_err(|e| ReportError::Io(path.to_path_buf(), e))?;
+    register(tmp.path());
+    Ok(tmp)
+}
+
+/// Moves a finished temporary into `path`.
+fn persist(tmp: tempfile::NamedTempFile, path: &Path) -> Result<(), ReportError> {
+    let t = tmp.path().to_path_buf();
+    let r = tmp
+        .persist(path)
+        .map(|_| ())
+        .map_err(|e| ReportError::Io(path.to_path_buf(), e.error));
+    unregister(&t);
+    r
+}
+
+/// Writes `bytes` to `path` whole or not at all.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    std::fs::write(&tmp, bytes).map_err(|e| ReportError::Io(tmp.clone(), e))?;
-    std::fs::rename(&tmp, path).map_err(|e| ReportError::Io(path.to_path_buf(), e))
+    let mut tmp = temporary(path)?;
+    let written = tmp
+        .write_all(bytes)
+        .and_then(|_| tmp.as_file().sync_all())
+        .map_err(|e| ReportError::Io(path.to_path_buf(), e));
+    if let Err(e) = written {
+        unregister(tmp.path());
+        return Err(e);
+    }
+    persist(tmp, path)
+}
+
+/// Draws `fig` as a PNG into `path` whole or not at all; an error names the file.
+fn write_png(fig: &Figure, path: &Path) -> Result<(), ReportError> {
+    let tmp = temporary(path)?;
+    if let Err(e) = plot::to_png(fig, tmp.path()) {
+        unregister(tmp.path());
+        return Err(ReportError::Io(
+            path.to_path_buf(),
+            std::io::Error::other(e.to_string()),
+        ));
+    }
+    persist(tmp, path)
 }
 
 fn figure_stem(item: &Item, fig: &Figure) -> String {
@@ -66,10 +156,7 @@ pub fn write_item(dir: &Path, item: &Item) -> Result<Vec<String>, ReportError> {
             &dir.join(format!("{stem}.svg")),
             plot::to_svg(fig)?.as_bytes(),
         )?;
-        let tmp: PathBuf = dir.join(format!("{stem}.tmp.png"));
-        plot::to_png(fig, &tmp)?;
-        std::fs::rename(&tmp, dir.join(format!("{stem}.png")))
-            .map_err(|e| ReportError::Io(dir.join(format!("{stem}.png")), e))?;
+        write_png(fig, &dir.join(format!("{stem}.png")))?;
         stems.push(stem);
     }
     Ok(stems)
@@ -133,4 +220,44 @@ pub fn write_report(dir: &Path, items: &[Item], header: &[String]) -> Result<(),
     html.push_str("</body></html>\n");
     write_atomic(&dir.join("report.md"), md.as_bytes())?;
     write_atomic(&dir.join("report.html"), html.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temporaries(dir: &Path) -> usize {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(TEMP_PREFIX))
+            .count()
+    }
+
+    // Issue 13: reproduce left `.tmp` files after a failed write and after SIGKILL. Now a
+    // failed write leaves nothing and names its file, and a killed run's leftovers are swept.
+    #[test]
+    fn writes_are_whole_or_nothing_and_leave_no_temporaries() {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = dir.path().join("a.csv");
+        write_atomic(&ok, b"x,y\n").unwrap();
+        assert_eq!(std::fs::read(&ok).unwrap(), b"x,y\n");
+        assert_eq!(temporaries(dir.path()), 0);
+        // the target is a folder: the rename fails, the error names the file
+        let bad = dir.path().join("sub");
+        std::fs::create_dir(&bad).unwrap();
+        std::fs::write(bad.join("keep"), b"").unwrap();
+        let e = write_atomic(&bad, b"data").unwrap_err();
+        assert!(e.to_string().contains("sub"), "{e}");
+        assert_eq!(temporaries(dir.path()), 0);
+        // a folder that does not exist
+        let e = write_atomic(&dir.path().join("missing/b.csv"), b"").unwrap_err();
+        assert!(e.to_string().contains("b.csv"), "{e}");
+        // leftovers of a killed run
+        std::fs::write(dir.path().join(format!("{TEMP_PREFIX}x.png")), b"").unwrap();
+        assert_eq!(sweep_stale(dir.path()).unwrap(), 1);
+        assert_eq!(temporaries(dir.path()), 0);
+        assert!(ok.is_file());
+        assert!(IN_FLIGHT.lock().unwrap().is_empty());
+    }
 }

@@ -17,6 +17,20 @@ pub fn run(
         quick,
     };
     let started = std::time::Instant::now();
+    // SIGINT/SIGTERM: remove the temporary files in flight, then exit (130, as a shell does)
+    let _ = ctrlc::set_handler(|| {
+        stagewise_report::write::remove_temporaries();
+        std::process::exit(130);
+    });
+    let wanted: Vec<&'static str> = match &opts.only {
+        None => stagewise_report::ITEMS.to_vec(),
+        Some(ids) => stagewise_report::ITEMS
+            .iter()
+            .filter(|i| ids.iter().any(|id| id == *i))
+            .copied()
+            .collect(),
+    };
+    let left = stagewise_report::earlier_items(&out_dir, &wanted);
     let items = reproduce(&opts, &Bar::new()).map_err(|e| CliError::Usage(e.to_string()))?;
     for item in &items {
         writeln!(out, "{:<32} {}", item.id, item.agreement)?;
@@ -28,5 +42,13 @@ pub fn run(
         out_dir.display(),
         started.elapsed().as_secs_f64()
     )?;
+    if !left.is_empty() {
+        writeln!(
+            out,
+            "left the files of earlier runs for {} items not in this report: {}",
+            left.len(),
+            left.join(", ")
+        )?;
+    }
     Ok(())
 }

@@ -131,6 +131,9 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             "max |true - SN|",
         ],
     );
+    // per step size: the closest model, and the SN propagation's error
+    let mut closest = Vec::new();
+    let mut sn_err = Vec::new();
     for alpha in [1.0, 0.1, 0.05, 0.01] {
         let c = curves(p, &u0, alpha)?;
         let pts = |v: &[f64]| {
@@ -145,12 +148,23 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max)
         };
+        let errs = [
+            ("local linear", maxdiff(&c.linear)),
+            ("local quadratic", maxdiff(&c.quadratic)),
+            ("SN", maxdiff(&c.sn)),
+        ];
+        let best = errs
+            .iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or("none", |e| e.0);
+        closest.push(format!("{best} at a = {alpha}"));
+        sn_err.push((alpha, errs[2].1));
         t.row(vec![
             num(alpha),
             num(c.truth.iter().fold(0.0f64, |a, v| a.max(v.abs()))),
-            num(maxdiff(&c.linear)),
-            num(maxdiff(&c.quadratic)),
-            num(maxdiff(&c.sn)),
+            num(errs[0].1),
+            num(errs[1].1),
+            num(errs[2].1),
         ]);
         panels.push(
             Panel::new(format!("a = {alpha}"), "stage t", "delta theta", false)
@@ -170,6 +184,19 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         tables: vec![t],
         figures: vec![Figure { suffix: String::new(), panels, cols: 2 }],
         paper: "the linear propagation of SN departs from the true perturbation as a grows, which slows SN relative to DDP's full nonlinear forward pass (Liao & Shoemaker's Mixed method).".into(),
-        agreement: "the table gives the largest deviation of each model from the true perturbation per step size: the quadratic model is the closest, and the SN propagation's error grows with a.".into(),
+        agreement: {
+            // sn_err is in decreasing a
+            let grows = sn_err.windows(2).all(|w| w[0].1 >= w[1].1);
+            format!(
+                "the table gives the largest deviation of each model from the true perturbation per step size; the closest: {}; the SN propagation's error {} with a ({}).",
+                closest.join(", "),
+                if grows { "grows" } else { "does not grow monotonically" },
+                sn_err
+                    .iter()
+                    .map(|(a, e)| format!("{} at a = {a}", num(*e)))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        },
     }])
 }

@@ -1,5 +1,6 @@
 //! The experiments, grouped by the computations they share.
 
+mod convergence;
 mod cooling;
 pub(crate) mod feedback;
 mod forward_pass;
@@ -28,13 +29,14 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
     );
     // contiguous ranges of ITEMS (the paper's order), so that every id is written once
     let ids = &crate::ITEMS;
-    let groups: [Group; 6] = [
+    let groups: [Group; 7] = [
         (&ids[0..3], tables::run, 3),
         (&ids[3..4], quu::run, 1),
         (&ids[4..11], cooling::run, 4),
         (&ids[11..12], near_optimum::run, 1),
         (&ids[12..13], forward_pass::run, 1),
         (&ids[13..16], feedback::run, 2),
+        (&ids[16..17], convergence::run, 2),
     ];
     let needed: Vec<&Group> = groups
         .iter()
@@ -85,10 +87,16 @@ pub(crate) fn describe(o: &Options) -> String {
         Regularization::LevenbergMarquardt { .. } => "Levenberg-Marquardt (adaptive)".to_string(),
     };
     let ls = &o.line_search;
+    let st = &o.stopping;
     format!(
-        "curvature {:?}, forward {:?}, regularization {reg}, line search: a halved down to {:e}, accept actual/predicted >= {}{}, start at {}; stop: gradient <= {:e}, |dJ(1)| <= {:e} max(1,|J|), cost change <= {:e}, max {} iterations",
+        "curvature {:?}, forward {:?}{}, regularization {reg}, line search: a halved down to {:e}, accept actual/predicted >= {}{}, start at {}; converged at gradient <= {:e} max(1,|J|), stalled after {} iterations without progress, max {} iterations",
         o.curvature,
         o.propagation,
+        if o.gauss_newton_fallback && o.curvature != stagewise::Curvature::GaussNewton {
+            " (with the Gauss-Newton fallback step)"
+        } else {
+            ""
+        },
         ls.min_alpha,
         ls.accept_ratio,
         if ls.require_decrease { " with a decrease" } else { "" },
@@ -96,10 +104,9 @@ pub(crate) fn describe(o: &Options) -> String {
             AlphaStart::One => "1",
             AlphaStart::Last => "the last accepted a",
         },
-        o.stopping.gradient_tol,
-        o.stopping.predicted_tol,
-        o.stopping.cost_change_tol,
-        o.stopping.max_iterations
+        st.gradient_tol,
+        st.stall_iterations,
+        st.max_iterations
     )
 }
 

@@ -87,12 +87,14 @@ fn tp3_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
     Ok(Item {
         id: "tab:iterations",
         title: "Test Problem 3 (n=100, m=50, T=100, mu=1/200): iterations to the optimum from the five starts of tab:starting_points_3".into(),
-        settings: vec![
-            format!("iLQR: {}", describe(&methods[0].1)),
-            format!("DDP, SN, Mixed, SQP: {}", describe(&methods[1].1)),
+        settings: methods
+            .iter()
+            .map(|(name, o)| format!("{name}: {}", describe(o)))
+            .chain([
             "cells: iterations to 7 digits / iterations under the solver's stopping rule".into(),
             "control offset 1/2 (the paper prints 1/4, a typo: see tab:test_problem_3_results_alt)".into(),
-        ],
+        ])
+            .collect(),
         tables: vec![t],
         figures: vec![],
         paper: "iLQR 8, 11, 5, 9, 9 (average 8.4); DDP 8, 9, 5, 9, 8 and Newton 8, 10, 6, 9, 9, both quoted from Liao & Shoemaker (1992).".into(),
@@ -208,13 +210,13 @@ fn tp4_iterations(ctx: &Context<'_>) -> Result<Item, ReportError> {
         paper: "iLQR 4, 4, 5, 4, 5; DDP 8, 9, 10, 10, 10 and Newton 132, 127, 128, 134, 134 (from Liao & Shoemaker).".into(),
         agreement: if best < jmin {
             format!(
-                "from the paper's small starts iLQR reaches J* = {} (the paper's optimum, about 8.5918); that optimum is only local: the multistart finds J = {} from larger random controls.",
+                "from the paper's small starts iLQR reaches J* = {} (the paper prints no optimum for this problem); that optimum is only local: the multistart finds J = {} from larger random controls.",
                 num(jmin),
                 num(best)
             )
         } else {
             format!(
-                "from the paper's small starts iLQR reaches J* = {} (the paper's optimum, about 8.5918); this multistart found no lower cost (best {}), see its table.",
+                "from the paper's small starts iLQR reaches J* = {} (the paper prints no optimum for this problem); this multistart found no lower cost (best {}), see its table.",
                 num(jmin),
                 num(best)
             )
