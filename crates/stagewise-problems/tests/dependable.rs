@@ -54,7 +54,11 @@ impl Visitor for FdGradient {
 /// counts of ilqr, ddp, sn, mixed, sqp, hybrid measured with the default options from start
 /// 1, asserted as upper bounds with 10% margin). Test Problem 1 runs with dt = 1e-4 (100
 /// substeps instead of 1000) to keep the suite fast; its full-size counts are in the README.
-type Row = (&'static str, &'static [(&'static str, &'static str)], [usize; 6]);
+type Row = (
+    &'static str,
+    &'static [(&'static str, &'static str)],
+    [usize; 6],
+);
 const TABLE: &[Row] = &[
     ("pendulum", &[], [275, 37, 223, 50, 227, 37]),
     (

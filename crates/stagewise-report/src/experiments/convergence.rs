@@ -12,7 +12,8 @@ use stagewise_problems::{with_problem, Builtin};
 const CROCODDYL_GN: [(&str, usize); 2] = [("pendulum", 261), ("cartpole", 385)];
 
 pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
-    ctx.progress.step("tab:convergence (every method on every problem)");
+    ctx.progress
+        .step("tab:convergence (every method on every problem)");
     // Test Problem 1 at its full size takes about 2 minutes for the six methods, the
     // cart-poles 12 s: the quick run keeps the fast half of the table
     let all: [(&str, &[(&str, &str)]); 10] = [

@@ -146,13 +146,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// iterate (its derivatives fresh). Leaves the candidate buffers overwritten.
     fn gradient_agrees_with_finite_differences(&mut self) -> bool {
         const FULL_CHECK_MAX: usize = 256;
-        // the bound of the component check in units of the gradient tolerance (the directional
-        // check, whose projections are smaller, keeps the tolerance): at the cart-pole's optimum reached by
-        // SN and Mixed (model gradient 1.3e-5 and 1.7e-6) the extrapolated differences read
-        // 2e-4 and 2.7e-4 in one control, 8-10x the tolerance, where the AD-checked model
-        // gradient is exact: the cost's rounding in that unstable rollout is more than the
-        // estimate sees
-        const FD_BOUND: f64 = 20.0;
+        // the bound of the component check in units of the gradient tolerance: the model's
+        // gradient is within the tolerance, finite differences within twice that
+        const FD_BOUND: f64 = 2.0;
         let tol = self.opts.stopping.gradient_tol * self.cost.abs().max(1.0);
         let mut g = std::mem::take(&mut self.fd_gradient);
         self.gradient(&mut g);
@@ -183,7 +179,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             // s_k/h_k² estimate J'' at each step; their disagreement, times h², bounds the
             // cost's rounding at that step
             let noise = |k: usize| (s[k] - s[k - 1] / 100.0).abs() / (2.0 * hs[k]);
-            let spread = (r23 - r12).abs() + (100.0 * noise(2) + noise(1)) / 99.0;
+            // three times the estimated error: conservative, so that a mismatch is certain
+            let spread = 3.0 * ((r23 - r12).abs() + (100.0 * noise(2) + noise(1)) / 99.0);
             r23.abs() > bound + spread
         };
         let mut ok = true;

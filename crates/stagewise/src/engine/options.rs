@@ -184,13 +184,14 @@ pub struct Stopping {
     /// before declaring convergence, check the gradient against central finite differences
     /// of the cost (the model's own values; steps `h = 1e-4, 1e-5, 1e-6` times `max(1, |u_i|)`
     /// and the Richardson extrapolations of the three): every component when `T*nu <= 256`
-    /// (bound `|D_i J| <= 20 gradient_tol max(1, |J|)`), else the directional derivatives along
+    /// (bound `|D_i J| <= 2 gradient_tol max(1, |J|)`), else the directional derivatives along
     /// the gradient and two seeded random directions (bound `|D_d J - g'd| <= gradient_tol
-    /// max(1, |J|)`, `|d| = 1`; the factor 20 of the component check because finite
-    /// differences of the cart-pole's cost, amplified by its unstable rollout, read up to 10x
-    /// the tolerance at its optimum). A mismatch is declared only where all three differences
-    /// exceed the bound and so does the extrapolation by more than its own spread (the
-    /// differences' error): [`Status::DerivativeMismatch`](crate::Status::DerivativeMismatch).
+    /// max(1, |J|)`, `|d| = 1`). A mismatch is declared only where all three differences
+    /// exceed the bound and so does the extrapolation by more than three times its estimated
+    /// error (the spread of the two extrapolations and the rounding seen in the second
+    /// differences): [`Status::DerivativeMismatch`](crate::Status::DerivativeMismatch). On
+    /// an ill-conditioned cost (the cart-pole's second derivative along one control is 4.7e9
+    /// at its optimum) that error is large and the check can only see large mismatches.
     /// Default true; it costs `6 T nu` rollouts (at most 1536) or 18, once per solve.
     pub check_gradient: bool,
 }
