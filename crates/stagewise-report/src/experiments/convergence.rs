@@ -2,7 +2,7 @@
 //! with the default options: status, iterations, the Gauss-Newton fallback steps, and the
 //! final cost against DDP's.
 
-use super::{describe, robust, solve, Context};
+use super::{defaults, describe, solve, Context};
 use crate::item::num;
 use crate::{Item, ReportError, Table};
 use stagewise::{Method, Status};
@@ -58,7 +58,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         let mut results = Vec::new();
         for m in Method::ALL {
             let what = format!("tab:convergence {label} {}", m.name());
-            results.push(with_problem!(b, p => solve(&what, p, robust(m), &u0))?);
+            results.push(with_problem!(b, p => solve(&what, p, defaults(m), &u0))?);
         }
         let jstar = results[1].cost;
         let mut row = vec![label.clone(), num(jstar)];
@@ -87,7 +87,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         id: "tab:convergence",
         title: "Beyond the paper: every method on every built-in problem, default options, start 1".into(),
         settings: vec![
-            format!("every method: {}", describe(&robust(Method::Ddp))),
+            format!("every method: {}", describe(&defaults(Method::Ddp))),
             "cells: iterations to convergence, in parentheses the iterations that took the Gauss-Newton fallback step (the better of the exact-curvature and the iLQR candidate); J* is DDP's cost".into(),
             format!("Crocoddyl's Gauss-Newton solver with these constants (quoted in issue 13): {}", crocoddyl.join(", ")),
         ],

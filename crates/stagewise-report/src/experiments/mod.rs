@@ -62,6 +62,8 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
 /// each line search starting at the last accepted `a`.
 pub(crate) fn paper(method: Method, max_iterations: usize) -> Options {
     let mut o = method.options();
+    // the paper's algorithms have no Gauss-Newton fallback step
+    o.gauss_newton_fallback = false;
     o.regularization = Regularization::None;
     o.line_search = LineSearch::paper();
     o.line_search.start = AlphaStart::Last;
@@ -69,8 +71,17 @@ pub(crate) fn paper(method: Method, max_iterations: usize) -> Options {
     o
 }
 
-/// The robust defaults of a method, without the per-iteration eigenvalue trace.
+/// The robust defaults of a method, without the per-iteration eigenvalue trace and without
+/// the Gauss-Newton fallback step, which the paper's algorithms do not have (the items that
+/// reproduce the paper compare the methods as the paper defines them).
 pub(crate) fn robust(method: Method) -> Options {
+    let mut o = defaults(method);
+    o.gauss_newton_fallback = false;
+    o
+}
+
+/// A method's default options as the library ships them, without the eigenvalue trace.
+pub(crate) fn defaults(method: Method) -> Options {
     let mut o = method.options();
     o.quu_eigenvalues = false;
     o
