@@ -87,7 +87,7 @@ pub struct SolveArgs {
     /// Iteration limit.
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Converged when the largest |entry| of the gradient dJ/du is at most this times max(1, |J|) (default 1e-7).
+    /// Converged when the largest |entry| of the gradient dJ/du is at most this times max(1, min(|J|, |J_0|)), J_0 the starting cost (default 1e-7).
     #[arg(long)]
     pub grad_tol: Option<f64>,
     /// The cost's relative rounding level and the smallest measurable relative cost change (default 1e-12).

@@ -790,3 +790,48 @@ fn the_finite_difference_check_catches_a_gradient_the_model_gets_wrong() {
         }
     }
 }
+
+/// `x' = x + u`, `c = x² - u²`: unbounded below in `u`.
+struct Unbounded;
+impl AdModel for Unbounded {
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        next[0] = x[0] + u[0];
+        x[0] * x[0] - u[0] * u[0]
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        x[0] * x[0]
+    }
+}
+
+// Issue 13: a cost unbounded below once ended "converged (cost change)" at J = -1e307 with
+// |u| = 1e153. Now the iterates are stopped at the divergence bounds (a candidate's cost below
+// -1e30 or an entry beyond 1e15) with status Diverged and the last iterate within them.
+#[test]
+fn a_cost_unbounded_below_ends_diverged_within_the_bounds() {
+    let p = Problem::new(AutoDiff(Unbounded), vec![0.5], 5).unwrap();
+    for method in Method::ALL {
+        for reg in [
+            Regularization::levenberg_marquardt(),
+            Regularization::ShiftIfIndefinite { margin: 1e-6 },
+            Regularization::EigenShift { delta: 1e-6 },
+        ] {
+            let mut o = method.options();
+            o.regularization = reg;
+            let r = solve(&p, o, &[0.1; 5], &mut NoObserver).unwrap();
+            assert_eq!(r.status, Status::Diverged, "{method:?} {reg:?}");
+            assert!(r.cost >= -1e30, "{method:?} {reg:?}: {}", r.cost);
+            let big = r
+                .controls
+                .iter()
+                .chain(&r.states)
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(big <= 1e15, "{method:?} {reg:?}: {big:e}");
+        }
+    }
+}

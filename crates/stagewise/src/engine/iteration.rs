@@ -19,6 +19,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             .then_some(Status::StoppedByObserver)
     }
 
+    /// The convergence bound on the gradient's largest |entry|: `gradient_tol · max(1,
+    /// min(|J|, |J_0|))`, relative to the cost's scale, which is taken as at most the
+    /// scale of the solve's starting cost `J_0` (a cost running off to -1e14 would otherwise
+    /// loosen the bound with it).
+    pub fn gradient_tolerance(&self) -> f64 {
+        self.opts.stopping.gradient_tol * self.cost.abs().min(self.start_cost.abs()).max(1.0)
+    }
+
     /// The cost's rounding level at `j`: `predicted_tol · max(1, |J|)`.
     fn rounding(&self, j: f64) -> f64 {
         self.opts.stopping.predicted_tol * j.abs().max(1.0)
@@ -149,7 +157,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         // the bound of the component check in units of the gradient tolerance: the model's
         // gradient is within the tolerance, finite differences within twice that
         const FD_BOUND: f64 = 2.0;
-        let tol = self.opts.stopping.gradient_tol * self.cost.abs().max(1.0);
+        let tol = self.gradient_tolerance();
         let mut g = std::mem::take(&mut self.fd_gradient);
         self.gradient(&mut g);
         let n = g.len();
@@ -283,6 +291,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
         let start = Instant::now();
         let stop = self.opts.stopping;
+        self.start_cost = self.cost;
         // progress: the smallest gradient seen and whether the last step changed the cost
         let mut best_gradient = f64::INFINITY;
         let mut measurable = true;
@@ -304,7 +313,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 }
                 break status;
             }
-            if self.gradient_norm <= stop.gradient_tol * self.cost.abs().max(1.0) {
+            if self.gradient_norm <= self.gradient_tolerance() {
                 let _ = self.record(rec, observer);
                 if stop.check_gradient && !self.gradient_agrees_with_finite_differences() {
                     break Status::DerivativeMismatch;

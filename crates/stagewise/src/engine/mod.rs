@@ -188,6 +188,8 @@ pub struct Solver<'p, M: Differentiable> {
     have_multipliers: bool,
     gradient_norm: f64,
     derivatives_fresh: bool,
+    /// `J` when [`Solver::solve`] started (the scale of the gradient tolerance)
+    start_cost: f64,
     /// derivatives and a sweep were attempted at the current iterate (by the solve loop)
     linearized_here: bool,
     // the QP solution
@@ -316,6 +318,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             gradient_norm: f64::NAN,
             derivatives_fresh: false,
             linearized_here: false,
+            start_cost: cost,
             k: vec![0.0; horizon * nu],
             gains: MatStack::zeros(horizon, nu, nx),
             v: vec![0.0; (horizon + 1) * nx],

@@ -160,8 +160,9 @@ pub struct Stopping {
     /// fallback of SN and SQP 501 and 540); the trace grows as the iterations run
     pub max_iterations: usize,
     /// converged (the only way to [`Status::Converged`](crate::Status::Converged)) when
-    /// `max_t ||c_u + f_u' λ_{t+1}||_∞ <= gradient_tol · max(1, |J|)` at the iterate (default
-    /// 1e-7): first-order optimality relative to the cost's scale
+    /// `max_t ||c_u + f_u' λ_{t+1}||_∞ <= gradient_tol · max(1, min(|J|, |J_0|))` at the
+    /// iterate, `J_0` the cost the solve started from (default 1e-7): first-order optimality
+    /// relative to the cost's scale, which a cost running off to minus infinity cannot loosen
     pub gradient_tol: f64,
     /// the rounding level of the cost: a predicted change `|dJ(a)| <= predicted_tol · max(1, |J|)`
     /// is below what the cost can resolve (default 1e-12; see [`LineSearch`])

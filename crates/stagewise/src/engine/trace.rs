@@ -5,7 +5,7 @@
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
     /// First-order optimality at the returned iterate: `max_t ||c_u + f_u' λ_{t+1}||_∞ <=
-    /// gradient_tol · max(1, |J|)` ([`Stopping::gradient_tol`](crate::Stopping::gradient_tol)).
+    /// gradient_tol · max(1, min(|J|, |J_0|))` ([`Stopping::gradient_tol`](crate::Stopping::gradient_tol)).
     Converged,
     /// No progress: [`Stopping::stall_iterations`](crate::Stopping::stall_iterations)
     /// iterations in a row changed the cost by at most `cost_change_tol · max(1, |J|)` without
