@@ -199,14 +199,15 @@ fn check_size(name: &'static str, p: &Params) -> Result<(), ParamError> {
                 int(b).transpose()?.unwrap_or(1),
             );
             // A (or its stand-in) n x n, B and C n x m
-            (
-                n,
-                m,
-                8 * (n as u128 * n as u128 + 2 * n as u128 * m as u128),
-            )
+            // saturating: sizes near usize::MAX give a huge estimate, not an overflow
+            let (n2, m2) = (n as u128, m as u128);
+            let entries = n2
+                .saturating_mul(n2)
+                .saturating_add(n2.saturating_mul(m2).saturating_mul(2));
+            (n, m, entries.saturating_mul(8))
         }
     };
-    let bytes = model + stagewise::engine::memory_estimate(nx, nu, horizon);
+    let bytes = model.saturating_add(stagewise::engine::memory_estimate(nx, nu, horizon));
     match stagewise::engine::available_memory() {
         Some(available) if bytes > available => Err(ParamError::TooLarge {
             problem: name.into(),

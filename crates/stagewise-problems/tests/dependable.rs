@@ -203,6 +203,15 @@ fn out_of_domain_and_too_large_parameters_are_typed_errors() {
         ("pendulum", &[("T", "1000000000")][..]),
         ("lqr", &[("nx", "100000")][..]),
         ("tp3", &[("n", "1000000")][..]),
+        // the estimate saturates instead of overflowing (found by the fuzz suite)
+        (
+            "lqr",
+            &[
+                ("nx", "18446744073709551615"),
+                ("nu", "18446744073709551615"),
+            ][..],
+        ),
+        ("pendulum", &[("T", "18446744073709551615")][..]),
     ] {
         match Builtin::build(name, &set(kv)) {
             Err(e @ ParamError::TooLarge { .. }) => {

@@ -7,7 +7,8 @@
 //!
 //! Cases per run: 3000 random problems (one method and regularization each), 1000 `--set`
 //! strings, 1000 option sets (about 3 s). Run once with 30000 problems and 5000 of each of the
-//! others before it was committed.
+//! others in the release profile, and with 20000 / 10000 / 10000 in the test profile (overflow
+//! checks on: that run found the memory estimate overflowing for sizes near usize::MAX).
 
 use proptest::prelude::*;
 use stagewise::derivatives::{AdModel, AutoDiff, Scalar};

@@ -104,12 +104,23 @@ fn symmetrize(mut a: MatMut<'_, f64>) {
 
 /// Bytes a [`Solver`] allocates for `nx` states, `nu` controls and `horizon` stages (an upper
 /// estimate: every per-stage buffer of the iterate, the candidates, the derivatives, the
-/// dynamics Hessians, the value functions and the gains, with 25% for padding), computed
-/// without overflow.
+/// dynamics Hessians, the value functions and the gains, 8 bytes each, with 25% for padding),
+/// saturating instead of overflowing.
 pub fn memory_estimate(nx: usize, nu: usize, horizon: usize) -> u128 {
     let (n, m, t) = (nx as u128, nu as u128, horizon as u128 + 1);
-    let per_stage = 4 * n * n + 4 * n * m + 2 * m * m + 16 * n + 10 * m + 8;
-    8 * t * per_stage * 5 / 4
+    // saturating: sizes near usize::MAX must give a huge estimate, not an overflow
+    let sq = |a: u128, b: u128| a.saturating_mul(b);
+    let per_stage = [
+        sq(4, sq(n, n)),
+        sq(4, sq(n, m)),
+        sq(2, sq(m, m)),
+        sq(16, n),
+        sq(10, m),
+        8,
+    ]
+    .into_iter()
+    .fold(0u128, u128::saturating_add);
+    sq(sq(10, t), per_stage)
 }
 
 /// The machine's available memory in bytes (`MemAvailable` of `/proc/meminfo`), where the
