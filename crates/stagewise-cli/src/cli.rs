@@ -111,9 +111,14 @@ pub struct SolveArgs {
     /// Print one line per iteration.
     #[arg(long)]
     pub verbose: bool,
-    /// Print one JSON object instead of a table.
+    /// Print one JSON object instead of a table (with the feedforward, the feedback gains and
+    /// the costate at the returned iterate).
     #[arg(long)]
     pub json: bool,
+    /// Leave the timings out of `--json`, so that its bytes are the same across runs and
+    /// thread counts.
+    #[arg(long)]
+    pub no_timings: bool,
     /// Threads for the per-stage derivatives (default: all cores if the first evaluation, timed
     /// on one thread, shows they pay off, else one; results are identical).
     #[arg(long)]

@@ -306,3 +306,48 @@ fn solve_prints_every_outcome_and_exits_by_status() {
         }
     }
 }
+
+// `--json --no-timings` is byte-identical across runs and thread counts, and carries the
+// feedback policy: feedforward, gains and costate at the returned iterate. The terminal
+// costate is checked against its definition λ_T = C_T,x = Q_f (x_T - x_f) from the printed
+// final state (pendulum: Q_f = 30 I, x_f = (π, 0)).
+#[test]
+fn solve_json_without_timings_is_deterministic_and_has_the_policy() {
+    let run = |threads: &str| {
+        let (code, out, err) = stagewise(&[
+            "solve",
+            "pendulum",
+            "--method",
+            "ddp",
+            "--json",
+            "--no-timings",
+            "--threads",
+            threads,
+        ]);
+        assert_eq!(code, 0, "{err}");
+        out
+    };
+    let (a, b, c) = (run("1"), run("1"), run("2"));
+    assert_eq!(a, b);
+    assert_eq!(a, c);
+    let v: serde_json::Value = serde_json::from_str(&a).unwrap();
+    assert!(v["trace"][0].get("time_forward").is_none());
+    let f = |k: &str| -> Vec<f64> {
+        v[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (states, costate) = (f("states"), f("costate"));
+    assert_eq!(f("feedforward").len(), 50);
+    assert_eq!(f("feedback").len(), 50 * 2);
+    assert_eq!(costate.len(), 51 * 2);
+    let xt = &states[100..102];
+    let lt = &costate[100..102];
+    assert!(
+        (lt[0] - 30.0 * (xt[0] - std::f64::consts::PI)).abs() < 1e-12,
+        "{lt:?}"
+    );
+    assert!((lt[1] - 30.0 * xt[1]).abs() < 1e-12, "{lt:?}");
+}

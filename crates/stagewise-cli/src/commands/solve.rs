@@ -28,13 +28,17 @@ struct Record {
     gradient_norm: f64,
     gauss_newton: bool,
     gauss_newton_fallback: bool,
-    time_derivatives: f64,
-    time_backward: f64,
-    time_forward: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    time_derivatives: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    time_backward: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    time_forward: Option<f64>,
 }
 
-impl From<&IterationRecord> for Record {
-    fn from(r: &IterationRecord) -> Self {
+impl Record {
+    /// The record, with its timings unless `timings` is false.
+    fn new(r: &IterationRecord, timings: bool) -> Self {
         Self {
             iteration: r.iteration,
             cost: r.cost,
@@ -50,9 +54,9 @@ impl From<&IterationRecord> for Record {
             gradient_norm: r.gradient_norm,
             gauss_newton: r.gauss_newton,
             gauss_newton_fallback: r.gauss_newton_fallback,
-            time_derivatives: r.timings.derivatives,
-            time_backward: r.timings.backward,
-            time_forward: r.timings.forward,
+            time_derivatives: timings.then_some(r.timings.derivatives),
+            time_backward: timings.then_some(r.timings.backward),
+            time_forward: timings.then_some(r.timings.forward),
         }
     }
 }
@@ -73,6 +77,12 @@ struct Output<'a> {
     trace: Vec<Record>,
     controls: &'a [f64],
     states: &'a [f64],
+    /// `k_t`, `T*nu`, of the sweep at the returned iterate
+    feedforward: &'a [f64],
+    /// `K_t` (nu x nx, column-major), `T*nu*nx`, of the same sweep
+    feedback: &'a [f64],
+    /// `λ_0..λ_T`, `(T+1)*nx`, at the returned iterate
+    costate: &'a [f64],
 }
 
 /// Prints through a `VerbosePrinter` to stderr when asked.
@@ -93,12 +103,12 @@ struct Run {
 }
 
 impl Visitor for Run {
-    type Output = Result<SolveResult, CliError>;
+    type Output = Result<(SolveResult, Vec<f64>), CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let mut solver = Solver::new(p, self.options, &self.controls)?;
         let mut printer = Printer(self.verbose.then(|| VerbosePrinter::new(std::io::stderr())));
         solver.solve(&mut printer)?;
-        Ok(solver.result())
+        Ok((solver.result(), solver.costate().to_vec()))
     }
 }
 
@@ -156,7 +166,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         (_, Some(seed)) => b.random_start(seed),
         (k, None) => b.start(k.unwrap_or(1))?,
     };
-    let r = b.visit(Run {
+    let (r, costate) = b.visit(Run {
         options,
         controls,
         verbose: a.verbose,
@@ -174,9 +184,16 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
             nx: b.nx(),
             nu: b.nu(),
             horizon: b.horizon(),
-            trace: r.trace.iter().map(Record::from).collect(),
+            trace: r
+                .trace
+                .iter()
+                .map(|t| Record::new(t, !a.no_timings))
+                .collect(),
             controls: &r.controls,
             states: &r.states,
+            feedforward: &r.feedforward,
+            feedback: &r.feedback,
+            costate: &costate,
         };
         serde_json::to_writer(&mut *out, &o).map_err(std::io::Error::from)?;
         writeln!(out)?;
