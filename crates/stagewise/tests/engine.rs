@@ -558,6 +558,19 @@ struct Poisoned {
     hidden: f64,
 }
 
+impl Poisoned {
+    /// The 3-state, 2-control test model (seed 5) with nothing poisoned.
+    fn clean(eps: f64) -> Self {
+        Self {
+            inner: AutoDiff(Test::new(3, 2, 5, eps)),
+            bad_fu: &[],
+            bad_hess: &[],
+            half_cu: false,
+            hidden: 0.0,
+        }
+    }
+}
+
 impl stagewise::Model for Poisoned {
     type Workspace = <AutoDiff<Test> as stagewise::Model>::Workspace;
     fn nx(&self) -> usize {
@@ -645,11 +658,9 @@ fn non_finite_derivatives_name_the_first_bad_stage_and_block() {
             (Method::StagewiseNewton, &[][..], &[11, 6][..], 6, "w·f_xx"),
         ] {
             let model = Poisoned {
-                inner: AutoDiff(Test::new(nx, nu, 5, 0.3)),
                 bad_fu,
                 bad_hess,
-                half_cu: false,
-                hidden: 0.0,
+                ..Poisoned::clean(0.3)
             };
             let p = Problem::new(model, x0.clone(), horizon).unwrap();
             let mut o = method.options();
@@ -687,11 +698,8 @@ fn a_wrong_gradient_never_ends_converged() {
     let (nx, nu, horizon) = (3, 2, 12);
     let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
     let model = Poisoned {
-        inner: AutoDiff(Test::new(nx, nu, 5, 0.0)),
-        bad_fu: &[],
-        bad_hess: &[],
         half_cu: true,
-        hidden: 0.0,
+        ..Poisoned::clean(0.0)
     };
     let p = Problem::new(model, x0, horizon).unwrap();
     for method in Method::ALL {
@@ -730,11 +738,8 @@ fn non_finite_derivatives_are_a_status_with_the_best_iterate() {
     let (nx, nu, horizon) = (3, 2, 12);
     let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
     let model = Poisoned {
-        inner: AutoDiff(Test::new(nx, nu, 5, 0.3)),
         bad_fu: &[7],
-        bad_hess: &[],
-        half_cu: false,
-        hidden: 0.0,
+        ..Poisoned::clean(0.3)
     };
     let p = Problem::new(model, x0, horizon).unwrap();
     let u0 = vec![0.1; horizon * nu];
@@ -762,11 +767,8 @@ fn the_finite_difference_check_catches_a_gradient_the_model_gets_wrong() {
     for (nx, nu, horizon) in [(3, 2, 12), (3, 2, 150)] {
         let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
         let model = Poisoned {
-            inner: AutoDiff(Test::new(nx, nu, 5, 0.0)),
-            bad_fu: &[],
-            bad_hess: &[],
-            half_cu: false,
             hidden: 1e-3,
+            ..Poisoned::clean(0.0)
         };
         let p = Problem::new(model, x0, horizon).unwrap();
         let u0 = vec![0.1; horizon * nu];

@@ -104,8 +104,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.cost = self.cost_new;
         // a later iterate within the cost's rounding of the best is preferred (it has the
         // smaller gradient when the steps are below what the cost resolves)
-        let rounding = self.opts.stopping.predicted_tol * self.cost_best.abs().max(1.0);
-        if self.cost <= self.cost_best + rounding {
+        if self.cost <= self.cost_best + self.rounding(self.cost_best) {
             self.cost_best = self.cost;
             self.xs_best.copy_from_slice(&self.xs);
             self.us_best.copy_from_slice(&self.us);

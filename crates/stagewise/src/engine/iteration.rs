@@ -9,6 +9,18 @@ use crate::observer::Observer;
 use crate::Differentiable;
 use std::time::Instant;
 
+/// The status of a numerical failure that the step-level API reports as an error (the
+/// derivatives and the backward pass): the solve loop ends with it instead.
+fn numerical_status(e: SolverError) -> Status {
+    match e {
+        SolverError::SingularQuu { stage, .. } => Status::SingularQuu { stage },
+        SolverError::NonFiniteDerivative { stage, .. } => Status::NonFiniteDerivatives { stage },
+        SolverError::SingularKkt { .. } => Status::SingularKkt,
+        // not produced by the derivatives or the sweep
+        _ => Status::Diverged,
+    }
+}
+
 impl<'p, M: Differentiable> Solver<'p, M> {
     /// Records the iteration and tells the observer; `Some(status)` if the observer stops.
     fn record(&mut self, rec: IterationRecord, observer: &mut dyn Observer) -> Option<Status> {
@@ -28,7 +40,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
 
     /// The cost's rounding level at `j`: `predicted_tol · max(1, |J|)`.
-    fn rounding(&self, j: f64) -> f64 {
+    pub(super) fn rounding(&self, j: f64) -> f64 {
         self.opts.stopping.predicted_tol * j.abs().max(1.0)
     }
 
@@ -250,12 +262,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         if !self.derivatives_fresh {
             if let Err(e) = self.compute_derivatives() {
                 self.gradient_norm = f64::NAN;
-                return Some(match e {
-                    SolverError::NonFiniteDerivative { stage, .. } => {
-                        Status::NonFiniteDerivatives { stage }
-                    }
-                    _ => Status::Diverged,
-                });
+                return Some(numerical_status(e));
             }
         }
         rec.gradient_norm = self.gradient_norm;
@@ -276,11 +283,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 rec.regularization = self.mu;
                 Some(status)
             }
-            Err(SolverError::SingularQuu { stage, .. }) => Some(Status::SingularQuu { stage }),
-            Err(SolverError::NonFiniteDerivative { stage, .. }) => {
-                Some(Status::NonFiniteDerivatives { stage })
-            }
-            Err(_) => Some(Status::SingularKkt),
+            Err(e) => Some(numerical_status(e)),
         }
     }
 
