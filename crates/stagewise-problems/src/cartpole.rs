@@ -32,6 +32,10 @@ pub const PARAMS: &[ParamSpec] = &[
     ParamSpec::real("Qf", "1e4", "terminal weight (Q_f = qf I)"),
     crate::common::SCHEME,
     crate::common::COST_RULE,
+    ParamSpec::limit(
+        "u_max",
+        "control limit |u| <= u_max on the force (none: unlimited)",
+    ),
 ];
 
 /// The cart-pole constants.

@@ -44,3 +44,17 @@ pub(crate) fn discretize<C: ContinuousDynamics>(
     };
     Discretized::new(ode, cost, p.positive("Dt")?, substeps, scheme, rule).map_err(model_err)
 }
+
+/// `|u| <= u_max` (key `u_max`) on every control of every stage, if the parameter is set.
+pub(crate) fn limit_controls<M: stagewise::Model>(
+    problem: stagewise::Problem<M>,
+    p: &Params,
+) -> Result<stagewise::Problem<M>, stagewise::ModelError> {
+    match p.limit("u_max") {
+        Some(v) => {
+            let nu = problem.nu();
+            problem.with_control_bounds(&vec![-v; nu], &vec![v; nu])
+        }
+        None => Ok(problem),
+    }
+}

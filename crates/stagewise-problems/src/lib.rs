@@ -244,10 +244,9 @@ impl Builtin {
                 };
                 let model =
                     common::discretize(info.name, ode, &p, vec![std::f64::consts::PI, 0.0])?;
-                Instance::Pendulum(
-                    Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?)
-                        .map_err(model_err)?,
-                )
+                let problem = Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?)
+                    .map_err(model_err)?;
+                Instance::Pendulum(common::limit_controls(problem, &p).map_err(model_err)?)
             }
             "cartpole" => {
                 let ode = cartpole::CartPole {
@@ -258,9 +257,9 @@ impl Builtin {
                 };
                 let model = common::discretize(info.name, ode, &p, vec![0.0; 4])?;
                 let x0 = vec![0.0, 0.0, std::f64::consts::PI, 0.0];
-                Instance::CartPole(
-                    Problem::new(model, x0, p.int_at_least("T", 1)?).map_err(model_err)?,
-                )
+                let problem =
+                    Problem::new(model, x0, p.int_at_least("T", 1)?).map_err(model_err)?;
+                Instance::CartPole(common::limit_controls(problem, &p).map_err(model_err)?)
             }
             "tp1" => {
                 let model =

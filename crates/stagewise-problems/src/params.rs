@@ -12,6 +12,8 @@ pub enum ParamKind {
     Int,
     /// One of a fixed set of words.
     Choice(&'static [&'static str]),
+    /// A limit: `none`, or a real number > 0.
+    Limit,
 }
 
 /// One documented parameter of a problem.
@@ -34,6 +36,15 @@ impl ParamSpec {
             key,
             default,
             kind: ParamKind::Real,
+            doc,
+        }
+    }
+    /// A limit parameter: `none` or a real > 0 ([`Params::limit`]).
+    pub const fn limit(key: &'static str, doc: &'static str) -> Self {
+        Self {
+            key,
+            default: "none",
+            kind: ParamKind::Limit,
             doc,
         }
     }
@@ -203,6 +214,11 @@ impl Params {
                 .parse::<usize>()
                 .map(|_| ())
                 .map_err(|_| self.bad(s.key, "expected a non-negative integer")),
+            ParamKind::Limit => match parse_real(v) {
+                _ if v.trim() == "none" => Ok(()),
+                Some(x) if x > 0.0 => Ok(()),
+                _ => Err(self.bad(s.key, "expected `none` or a real number > 0")),
+            },
             ParamKind::Choice(c) => {
                 if c.contains(&v.as_str()) {
                     Ok(())
@@ -216,6 +232,12 @@ impl Params {
     /// A real parameter.
     pub fn real(&self, key: &str) -> f64 {
         parse_real(&self.values[key]).expect("checked in Params::new")
+    }
+
+    /// A limit parameter: `None` for `none`.
+    pub fn limit(&self, key: &str) -> Option<f64> {
+        let v = &self.values[key];
+        (v.trim() != "none").then(|| parse_real(v).expect("checked in Params::new"))
     }
 
     /// A real parameter that must be > 0.

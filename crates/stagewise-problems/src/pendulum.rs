@@ -22,6 +22,10 @@ pub const PARAMS: &[ParamSpec] = &[
     ParamSpec::real("Qf", "30", "terminal weight (Q_f = qf I)"),
     crate::common::SCHEME,
     crate::common::COST_RULE,
+    ParamSpec::limit(
+        "u_max",
+        "control limit |u| <= u_max on the torque (none: unlimited)",
+    ),
 ];
 
 /// `θ̈ = (u - m g l sin θ) / (m l²)`.

@@ -68,6 +68,54 @@ pub enum ModelError {
         /// what is wrong with it
         reason: String,
     },
+    /// Control limits of the wrong length.
+    #[error("{which} control bounds have {got} entries, expected nu = {nu} (every stage) or T*nu = {horizon}*{nu}")]
+    BoundsLength {
+        /// `"lower"` or `"upper"`
+        which: &'static str,
+        /// controls per stage
+        nu: usize,
+        /// stages
+        horizon: usize,
+        /// the length given
+        got: usize,
+    },
+    /// A control limit is NaN, or the box is empty.
+    #[error("control bound of u_{stage}[{index}]: {reason} (lo = {lo}, hi = {hi})")]
+    InvalidBound {
+        /// stage t
+        stage: usize,
+        /// component
+        index: usize,
+        /// the lower limit
+        lo: f64,
+        /// the upper limit
+        hi: f64,
+        /// what is wrong
+        reason: &'static str,
+    },
+    /// More equality constraints at a stage than can be independent.
+    #[error(
+        "{count} equality constraints at {at}, more than the {limit} variables they constrain"
+    )]
+    TooManyEqualities {
+        /// the stage (`"stage 3"`, `"the terminal stage"`)
+        at: String,
+        /// equalities declared
+        count: usize,
+        /// `nx` at the terminal stage, `nx + nu` at a running stage
+        limit: usize,
+    },
+    /// A constraint function returned a NaN or an infinite value.
+    #[error("constraint {name} returned a non-finite {what} at {at}")]
+    NonFiniteConstraint {
+        /// the constraint's name ([`crate::model::Constraints::name`])
+        name: String,
+        /// `"value"` or the Jacobian block (`"h_x"`, `"g_u"`, ...)
+        what: &'static str,
+        /// the stage
+        at: String,
+    },
     /// A matrix or vector given to a model constructor has the wrong shape.
     #[error("{what} has shape {got}, expected {expected}")]
     Shape {

@@ -44,6 +44,7 @@
 #![warn(missing_docs)]
 
 pub mod closed_loop;
+pub mod constrained;
 pub mod derivatives;
 pub mod engine;
 pub mod error;

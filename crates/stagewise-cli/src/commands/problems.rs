@@ -16,6 +16,7 @@ pub fn run(out: &mut dyn Write) -> Result<(), CliError> {
             let kind = match s.kind {
                 ParamKind::Real => "real".to_string(),
                 ParamKind::Int => "int".to_string(),
+                ParamKind::Limit => "none|real>0".to_string(),
                 ParamKind::Choice(c) => c.join("|"),
             };
             writeln!(

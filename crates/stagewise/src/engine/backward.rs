@@ -2,7 +2,8 @@
 //! `fixed.rs`, the regularizations and their Levenberg-Marquardt retries), the QP multipliers
 //! `λ_t = v_t + S_t δx_t`, and the sparse KKT alternative of `kkt.rs`.
 
-use super::linalg::{mm, QuuFactor};
+use super::box_qp::{BoxQp, BoxQpOutcome};
+use super::linalg::{mm, Inverse, QuuFactor};
 use super::options::{Curvature, Regularization, StepSolver};
 use super::trace::Status;
 use super::{
@@ -34,10 +35,23 @@ pub(super) struct Sweep {
     quu_k: Mat<f64>,
     quu_kk: Mat<f64>,
     factor: QuuFactor,
+    /// control limits: the box QP, its bounds on `k` (`u_lo - ū`, `u_hi - ū`) and its matrix
+    /// when it has to be formed from an eigendecomposition
+    boxqp: Option<BoxQp>,
+    k_lo: Vec<f64>,
+    k_hi: Vec<f64>,
+    hbox: Mat<f64>,
+}
+
+/// Whether `k` lies in the box `[lo, hi]`.
+fn inside(k: &[f64], lo: &[f64], hi: &[f64]) -> bool {
+    k.iter()
+        .zip(lo.iter().zip(hi))
+        .all(|(k, (l, h))| *l <= *k && *k <= *h)
 }
 
 impl Sweep {
-    pub(super) fn new(nx: usize, nu: usize) -> Self {
+    pub(super) fn new(nx: usize, nu: usize, bounded: bool) -> Self {
         Self {
             qx: zeros(nx, 1),
             qu: zeros(nu, 1),
@@ -50,6 +64,10 @@ impl Sweep {
             quu_k: zeros(nu, 1),
             quu_kk: zeros(nu, nx),
             factor: QuuFactor::new(nu, nx),
+            boxqp: bounded.then(|| BoxQp::new(nu)),
+            k_lo: vec![0.0; if bounded { nu } else { 0 }],
+            k_hi: vec![0.0; if bounded { nu } else { 0 }],
+            hbox: zeros(if bounded { nu } else { 0 }, if bounded { nu } else { 0 }),
         }
     }
 }
@@ -122,6 +140,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.d2 = 0.0;
         self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
         self.not_pd = 0;
+        self.clamped = 0;
+        let bounds = self.problem.bounds();
         self.reg_used = match self.opts.regularization {
             Regularization::LevenbergMarquardt { .. } => self.mu,
             _ => 0.0,
@@ -132,6 +152,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
             let v_next = &v_hi[..nx];
             let (mut st, s_next) = self.s.split_next_cols(t);
+            if let (Some(b), Some(qp)) = (bounds, sw.boxqp.as_mut()) {
+                // the box of the step k (u_lo - ū, u_hi - ū) and the warm start: this
+                // stage's k of the previous sweep
+                let u = &self.us[t * nu..(t + 1) * nu];
+                for i in 0..nu {
+                    sw.k_lo[i] = b.lo(t)[i] - u[i];
+                    sw.k_hi[i] = b.hi(t)[i] - u[i];
+                }
+                qp.start.copy_from_slice(&self.k[t * nu..(t + 1) * nu]);
+            }
             // DDP: w = v_{t+1}, evaluated now
             if curvature == Curvature::ValueGradient {
                 let h = &mut self.hess[t];
@@ -161,6 +191,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     s: st.rb(),
                 };
                 match kernel(&inp, &mut out) {
+                    // a step outside the control limits: the general stage solves the box QP
+                    fixed::Outcome::Done { .. }
+                        if bounds.is_some() && !inside(out.k, &sw.k_lo, &sw.k_hi) => {}
                     fixed::Outcome::Done { d1, d2, quu_not_pd } => {
                         self.d1 += d1;
                         self.d2 += d2;
@@ -326,7 +359,58 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let qux_r = if unshifted { &sw.qux } else { &sw.qux_r };
             let kt = &mut self.k[t * nu..(t + 1) * nu];
             sw.factor.solve_neg(sw.qu.as_ref(), col_mut(kt));
-            sw.factor.solve_neg(qux_r.as_ref(), self.gains.get_mut(t));
+            // control limits: when the unconstrained step leaves the box, the box QP with the
+            // matrix the step minimizes; clamped rows of K are zero, K_F = -H_FF^{-1} Q̃_ux,F
+            let clamp = bounds.is_some() && !inside(kt, &sw.k_lo, &sw.k_hi);
+            let h_step = if !clamp {
+                None
+            } else if sw.factor.inverse == Inverse::Eigen {
+                // H = V |Λ̃| V' (the eigenvalues as modified by the regularization; with none,
+                // their absolute values: a box QP needs a convex stage)
+                let f = &sw.factor;
+                for j in 0..nu {
+                    for i in 0..nu {
+                        sw.hbox[(i, j)] = (0..nu)
+                            .map(|p| f.evals[(p, 0)].abs() * f.evecs[(i, p)] * f.evecs[(j, p)])
+                            .sum();
+                    }
+                }
+                Some(sw.hbox.as_ref())
+            } else if unshifted && chol_ok {
+                Some(sw.quu.as_ref())
+            } else {
+                Some(sw.quu_r.as_ref())
+            };
+            let gk_out = self.gains.get_mut(t);
+            let quad = if let Some(h) = h_step {
+                let qp = sw.boxqp.as_mut().expect("allocated with the bounds");
+                match qp.solve(h, sw.qu.col_as_slice(0), &sw.k_lo, &sw.k_hi, kt) {
+                    BoxQpOutcome::Solved { .. } => {}
+                    BoxQpOutcome::NotPositiveDefinite => {
+                        if matches!(
+                            self.opts.regularization,
+                            Regularization::LevenbergMarquardt { .. }
+                        ) {
+                            return Ok(SweepOutcome::NotPositiveDefinite);
+                        }
+                        return Err(SolverError::SingularQuu {
+                            stage: t,
+                            iteration: it,
+                            min_abs_eigenvalue: f64::NAN,
+                            max_abs_eigenvalue: f64::NAN,
+                        });
+                    }
+                }
+                self.clamped += nu - qp.free().len();
+                qp.solve_free_neg(qux_r.as_ref(), gk_out);
+                let kt_ref: &[f64] = kt;
+                (0..nu)
+                    .map(|j| kt_ref[j] * (0..nu).map(|i| h[(i, j)] * kt_ref[i]).sum::<f64>())
+                    .sum::<f64>()
+            } else {
+                sw.factor.solve_neg(qux_r.as_ref(), gk_out);
+                sw.factor.quad_form(kt)
+            };
             let gk = self.gains.get(t);
             let kt_ref: &[f64] = kt;
             self.d1 += kt_ref
@@ -336,20 +420,20 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 .sum::<f64>();
             // d2 = k' Q̃_uu k with the matrix the step minimizes (Q_uu itself when unregularized),
             // so that a regularized step's prediction is consistent with the step
-            self.d2 += sw.factor.quad_form(kt_ref);
+            self.d2 += quad;
             let vt = &mut v_lo[t * nx..];
             vt.copy_from_slice(sw.qx.col_as_slice(0));
-            if !unshifted {
+            if !unshifted || clamp {
                 // Levenberg-Marquardt (Tassa et al.): the value function of the step with the
                 // unregularized blocks, v = Q_x + K'(Q_uu k + Q_u) + Q_ux' k and
-                // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
-                mm(
-                    sw.quu_k.as_mut(),
-                    Accum::Replace,
-                    sw.quu.as_ref(),
-                    col(kt_ref),
-                    1.0,
-                );
+                // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K; with clamped controls the same
+                // long forms (the short ones below assume the unconstrained k, K), with the
+                // box QP's matrix when no μ shift is in force
+                let hv = match h_step {
+                    Some(h) if unshifted => h,
+                    _ => sw.quu.as_ref(),
+                };
+                mm(sw.quu_k.as_mut(), Accum::Replace, hv, col(kt_ref), 1.0);
                 for (q, a) in sw
                     .quu_k
                     .col_as_slice_mut(0)
@@ -365,13 +449,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     sw.quu_k.as_ref(),
                     1.0,
                 );
-                mm(
-                    sw.quu_kk.as_mut(),
-                    Accum::Replace,
-                    sw.quu.as_ref(),
-                    gk.as_ref(),
-                    1.0,
-                );
+                mm(sw.quu_kk.as_mut(), Accum::Replace, hv, gk.as_ref(), 1.0);
                 mm(
                     st.rb_mut(),
                     Accum::Add,

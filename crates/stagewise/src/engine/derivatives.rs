@@ -5,7 +5,7 @@
 use super::{finite, first_bad_stage, first_order, Solver};
 use crate::engine::options::Curvature;
 use crate::error::SolverError;
-use crate::model::StageDerivatives;
+use crate::model::{ControlBounds, StageDerivatives};
 use crate::Differentiable;
 use std::time::Instant;
 
@@ -16,20 +16,33 @@ const DERIVATIVE_BLOCK_BYTES: usize = 256 * 1024;
 /// The costate recursion `λ_t = c_x + f_x' λ_{t+1}` and the gradient
 /// `∂J/∂u_t = c_u + f_u' λ_{t+1}` (in `du`, one stage at a time) for `t` from `hi - 1` down
 /// to `lo`; returns `gmax` updated with the gradient's largest |entry|. `λ_hi` must be there.
+///
+/// With control limits the gradient is the projected one: a component at its lower limit
+/// with `g > 0`, or at its upper limit with `g < 0`, counts as zero (the first-order
+/// condition of the box-constrained problem).
 fn costate_pass(
     costate: &mut [f64],
     du: &mut [f64],
     derivs: &[StageDerivatives],
-    nx: usize,
+    (nx, bounds, us): (usize, Option<&ControlBounds>, &[f64]),
     (lo, hi): (usize, usize),
     mut gmax: f64,
 ) -> f64 {
+    let nu = du.len();
     for t in (lo..hi).rev() {
         let (head, tail) = costate.split_at_mut((t + 1) * nx);
         let lam_next = &tail[..nx];
         let d = &derivs[t];
         first_order(&mut head[t * nx..], d.cx(), d.fx(), lam_next);
         first_order(du, d.cu(), d.fu(), lam_next);
+        if let Some(b) = bounds {
+            let u = &us[t * nu..(t + 1) * nu];
+            for (i, g) in du.iter_mut().enumerate() {
+                if (u[i] <= b.lo(t)[i] && *g > 0.0) || (u[i] >= b.hi(t)[i] && *g < 0.0) {
+                    *g = 0.0;
+                }
+            }
+        }
         gmax = du.iter().fold(gmax, |a, g| a.max(g.abs()));
     }
     gmax
@@ -84,7 +97,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     &mut self.costate,
                     &mut self.du,
                     &self.derivs,
-                    nx,
+                    (nx, self.problem.bounds(), &self.us),
                     (lo, hi),
                     gmax,
                 );
@@ -100,7 +113,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 &mut self.costate,
                 &mut self.du,
                 &self.derivs,
-                nx,
+                (nx, self.problem.bounds(), &self.us),
                 (0, t_end),
                 gmax,
             );

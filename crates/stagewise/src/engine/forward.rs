@@ -54,6 +54,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             for i in 0..nu {
                 self.us_new[t * nu + i] = self.us[t * nu + i] + self.du[i];
             }
+            if let Some(b) = self.problem.bounds() {
+                // control limits: the candidate is clamped into the box, and the linear
+                // propagation follows the clamped step
+                b.clamp(t, &mut self.us_new[t * nu..(t + 1) * nu]);
+                for i in 0..nu {
+                    self.du[i] = self.us_new[t * nu + i] - self.us[t * nu + i];
+                }
+            }
             if propagation == Propagation::Linear {
                 linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
             }

@@ -208,8 +208,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             for i in 0..n {
                 self.fd_direction.fill(0.0);
                 self.fd_direction[i] = 1.0;
-                // |D_i J| itself, whatever the model's g_i (at most the tolerance)
-                if mismatch(self, self.us[i].abs().max(1.0), 0.0, FD_BOUND * tol) {
+                // |D_i J| itself, whatever the model's g_i (at most the tolerance); at a
+                // control limit, where the projected gradient is zero but g_i is not, the
+                // difference D_i J - g_i
+                let nu = self.nu;
+                let at_limit = self.problem.bounds().is_some_and(|b| {
+                    let (t, j) = (i / nu, i % nu);
+                    self.us[i] <= b.lo(t)[j] || self.us[i] >= b.hi(t)[j]
+                });
+                let model = if at_limit { g[i] } else { 0.0 };
+                if mismatch(self, self.us[i].abs().max(1.0), model, FD_BOUND * tol) {
                     ok = false;
                     break;
                 }
@@ -274,6 +282,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         rec.regularization = self.reg_used;
         rec.min_quu_eigenvalue = self.min_eig;
         rec.quu_not_pd = self.not_pd;
+        rec.clamped_controls = self.clamped;
         match swept {
             Ok(None) => {
                 rec.predicted_reduction = self.expected_change(1.0);
@@ -438,11 +447,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 feedback.extend_from_slice(self.gains.col(t, j));
             }
         }
+        let mut gradient = vec![0.0; self.horizon * nu];
+        if self.derivatives_fresh {
+            self.gradient(&mut gradient);
+        } else {
+            gradient.fill(f64::NAN);
+        }
         SolveResult {
             status: self.status.unwrap_or(Status::MaxIterations),
             iterations: self.iteration,
             cost: self.cost,
             gradient_norm: self.gradient_norm,
+            gradient,
             quu_not_pd: self.not_pd,
             states: self.xs.clone(),
             controls: self.us.clone(),

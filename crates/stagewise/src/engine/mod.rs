@@ -33,6 +33,7 @@
 //! allocated in [`Solver::new`]; an iteration allocates nothing.
 
 mod backward;
+pub(crate) mod box_qp;
 mod derivatives;
 mod fixed;
 mod forward;
@@ -223,6 +224,8 @@ pub struct Solver<'p, M: Differentiable> {
     // diagnostics of the last sweep
     min_eig: f64,
     not_pd: usize,
+    /// controls clamped by the box QP in the last sweep
+    clamped: usize,
     reg_used: f64,
     sweeps: usize,
     quu_eigs: Vec<f64>,
@@ -248,6 +251,22 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         options.validate()?;
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+        if problem.bounds().is_some() && options.step == StepSolver::Kkt {
+            return Err(SolverError::InvalidOption {
+                field: "step",
+                reason: "the sparse KKT step has no control limits; use the Riccati sweep \
+                         or the augmented Lagrangian (constrained::solve)"
+                    .into(),
+            });
+        }
+        // with control limits every iterate is feasible, the first one too
+        let mut initial = initial_controls.to_vec();
+        if let Some(b) = problem.bounds() {
+            for t in 0..horizon {
+                b.clamp(t, &mut initial[t * nu..(t + 1) * nu]);
+            }
+        }
+        let initial_controls = &initial[..];
         let bytes = memory_estimate(nx, nu, horizon);
         if let Some(available) = available_memory().filter(|&a| bytes > a) {
             return Err(SolverError::TooLarge {
@@ -342,7 +361,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             qp_multipliers: vec![0.0; (horizon + 1) * nx],
             qp_du: vec![0.0; horizon * nu],
             qp_fresh: false,
-            sweep: Sweep::new(nx, nu),
+            sweep: Sweep::new(nx, nu, problem.bounds().is_some()),
             fixed: if options.fixed_size_kernels {
                 fixed::kernel(nx, nu)
             } else {
@@ -351,6 +370,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             kkt,
             min_eig: f64::NAN,
             not_pd: 0,
+            clamped: 0,
             reg_used: 0.0,
             sweeps: 0,
             quu_eigs: vec![0.0; horizon * nu],

@@ -120,7 +120,9 @@ pub struct IterationRecord {
     pub min_quu_eigenvalue: f64,
     /// stages where the unregularized `Q_uu` is not positive definite
     pub quu_not_pd: usize,
-    /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at iterate k
+    /// controls the box QP clamped to a limit in the accepted sweep (0 without control limits)
+    pub clamped_controls: usize,
+    /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at iterate k (projected onto the control limits, if any)
     pub gradient_norm: f64,
     /// the curvature in force (Hybrid switches)
     pub gauss_newton: bool,
@@ -145,6 +147,7 @@ impl IterationRecord {
             backward_sweeps: 0,
             min_quu_eigenvalue: f64::NAN,
             quu_not_pd: 0,
+            clamped_controls: 0,
             gradient_norm: f64::NAN,
             gauss_newton: true,
             gauss_newton_fallback: false,
@@ -166,6 +169,9 @@ pub struct SolveResult {
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at the returned iterate (NaN if its derivatives could
     /// not be evaluated)
     pub gradient_norm: f64,
+    /// `dJ/du_t = c_u + f_u' λ_{t+1}` at the returned iterate (`T*nu`, not projected onto
+    /// control limits; NaN if its derivatives could not be evaluated)
+    pub gradient: Vec<f64>,
     /// stages where `Q_uu` of the last backward sweep at the returned iterate (before
     /// regularization) is not positive definite: with the exact curvatures at a stationary
     /// point, more than zero means a saddle, not a minimum

@@ -25,10 +25,15 @@
 //! finite differences ([`crate::derivatives::FiniteDiff`]).
 
 pub(crate) mod blocks;
+pub mod constraints;
 pub mod continuous;
 mod problem;
 pub(crate) mod small;
 
+pub use constraints::{
+    AdConstraints, At, ConstraintDims, ConstraintJacobians, ConstraintJacobiansMut, ConstraintSet,
+    Constraints, ControlBounds,
+};
 pub use continuous::{ContinuousDynamics, CostRule, Discretized, QuadraticCost, Scheme};
 pub use problem::{Problem, Rollout};
 

@@ -1,10 +1,13 @@
 //! A validated problem: a model, the initial state `x_0` and the horizon `T`.
 
+use super::constraints::{ConstraintSet, Constraints, ControlBounds};
 use super::Model;
 use crate::error::ModelError;
 
 /// A finite-horizon problem `min sum_{t<T} c_t(x_t,u_t) + C_T(x_T)`, `x_{t+1} = f_t(x_t,u_t)`,
-/// with `x_0` given.
+/// with `x_0` given, and optionally control limits `u_lo <= u_t <= u_hi`
+/// ([`with_control_bounds`](Self::with_control_bounds)) and general constraints
+/// `h = 0`, `g <= 0` ([`with_constraints`](Self::with_constraints)).
 ///
 /// Controls and states are stored flat and stage-major: `u_t = controls[t*nu..(t+1)*nu]`,
 /// `x_t = states[t*nx..(t+1)*nx]` for `t = 0..=T`.
@@ -13,6 +16,8 @@ pub struct Problem<M> {
     model: M,
     x0: Vec<f64>,
     horizon: usize,
+    bounds: Option<ControlBounds>,
+    constraints: Option<ConstraintSet>,
 }
 
 /// The result of simulating a control sequence: `x_0..x_T`, the stage costs and the total.
@@ -47,7 +52,63 @@ impl<M: Model> Problem<M> {
         if let Some((index, &value)) = x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(ModelError::NonFiniteX0 { index, value });
         }
-        Ok(Self { model, x0, horizon })
+        Ok(Self {
+            model,
+            x0,
+            horizon,
+            bounds: None,
+            constraints: None,
+        })
+    }
+
+    /// Adds box limits `lo <= u_t <= hi` on the controls: `nu` entries each (the same at every
+    /// stage) or `T*nu` (stage-major); `±inf` for no limit. Validated: lengths, no NaN,
+    /// `lo <= hi` ([`ModelError::BoundsLength`], [`ModelError::InvalidBound`]).
+    ///
+    /// ```
+    /// # use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+    /// # struct M;
+    /// # impl AdModel for M {
+    /// #     fn nx(&self) -> usize { 1 }
+    /// #     fn nu(&self) -> usize { 1 }
+    /// #     fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], n: &mut [D]) -> D { n[0] = x[0] + u[0]; u[0] * u[0] }
+    /// #     fn terminal<D: Scalar>(&self, x: &[D]) -> D { (x[0] - 1.0) * (x[0] - 1.0) }
+    /// # }
+    /// use stagewise::Problem;
+    /// let p = Problem::new(AutoDiff(M), vec![0.0], 10).unwrap();
+    /// assert!(p.clone().with_control_bounds(&[-1.0], &[1.0]).is_ok());
+    /// assert!(p.clone().with_control_bounds(&[1.0], &[-1.0]).is_err());
+    /// assert!(p.with_control_bounds(&[f64::NAN], &[1.0]).is_err());
+    /// ```
+    pub fn with_control_bounds(mut self, lo: &[f64], hi: &[f64]) -> Result<Self, ModelError> {
+        self.bounds = Some(ControlBounds::new(self.nu(), self.horizon, lo, hi)?);
+        Ok(self)
+    }
+
+    /// Adds general constraints `h_t = 0`, `g_t <= 0` (see [`Constraints`]); their dimensions
+    /// are read and validated now ([`ModelError::TooManyEqualities`]).
+    pub fn with_constraints(mut self, c: impl Constraints + 'static) -> Result<Self, ModelError> {
+        self.constraints = Some(ConstraintSet::new(c, self.nx(), self.nu(), self.horizon)?);
+        Ok(self)
+    }
+
+    /// The control limits, if any.
+    pub fn bounds(&self) -> Option<&ControlBounds> {
+        self.bounds.as_ref()
+    }
+    /// The general constraints, if any.
+    pub fn constraints(&self) -> Option<&ConstraintSet> {
+        self.constraints.as_ref()
+    }
+    /// This problem without its control limits (for treating them another way).
+    pub fn without_control_bounds(&self) -> Self
+    where
+        M: Clone,
+    {
+        Self {
+            bounds: None,
+            ..self.clone()
+        }
     }
 
     /// The model.

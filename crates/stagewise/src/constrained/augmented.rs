@@ -1,0 +1,298 @@
+//! The augmented model: the problem's model with the augmented-Lagrangian terms of its
+//! constraints added to the stage and terminal costs (Powell-Hestenes-Rockafellar form),
+//!
+//! ```text
+//!     c̃_t = c_t + sum_i (λ_i h_i + ρ/2 h_i²) + sum_j ψ(g_j, μ_j),
+//!     ψ(g, μ) = (max(0, μ + ρ g)² - μ²) / (2ρ),
+//! ```
+//!
+//! and the same at the terminal state; control limits treated this way enter as the
+//! inequalities `u_lo - u <= 0`, `u - u_hi <= 0`. Derivatives: `∂ψ/∂z = max(0, μ + ρ g) g_z`,
+//! and Gauss-Newton second derivatives `ρ g_z' g_z` where `μ + ρ g > 0` (`ρ h_z' h_z` for the
+//! equalities); the constraints' own second derivatives are left out, as in ALTRO.
+
+use super::Multipliers;
+use crate::model::{
+    At, ConstraintJacobians, ConstraintSet, ControlBounds, DynamicsHessian, Model,
+    StageDerivatives, TerminalDerivatives,
+};
+use crate::Differentiable;
+use faer::MatRef;
+
+/// The model `M` with augmented-Lagrangian terms for the multipliers and penalty of one outer
+/// iteration.
+pub struct Augmented<'a, M> {
+    pub(super) inner: &'a M,
+    pub(super) set: Option<&'a ConstraintSet>,
+    /// control limits handled by the augmented Lagrangian (not in the stage QP)
+    pub(super) bounds: Option<&'a ControlBounds>,
+    pub(super) mult: &'a Multipliers,
+    pub(super) rho: f64,
+    pub(super) horizon: usize,
+}
+
+/// Scratch of [`Augmented`]: the inner model's, the constraint values and Jacobians.
+pub struct AugmentedWorkspace<W> {
+    inner: W,
+    eq: Vec<f64>,
+    ineq: Vec<f64>,
+    jac: ConstraintJacobians,
+}
+
+/// `max(0, μ + ρ g)`: the multiplier estimate of an inequality (the PHR gradient weight).
+#[inline]
+pub(super) fn weight(g: f64, mu: f64, rho: f64) -> f64 {
+    (mu + rho * g).max(0.0)
+}
+
+/// `ψ(g, μ) = (max(0, μ + ρ g)² - μ²) / (2ρ)`.
+#[inline]
+fn psi(g: f64, mu: f64, rho: f64) -> f64 {
+    let w = weight(g, mu, rho);
+    (w * w - mu * mu) / (2.0 * rho)
+}
+
+/// `out += s a' b` for rows of `a` (r×p) and `b` (r×q) as a dense p×q update.
+fn add_gram(
+    mut out: faer::MatMut<'_, f64>,
+    a: MatRef<'_, f64>,
+    row: usize,
+    b: MatRef<'_, f64>,
+    s: f64,
+) {
+    for j in 0..b.ncols() {
+        let bj = b[(row, j)] * s;
+        if bj != 0.0 {
+            for i in 0..a.ncols() {
+                out[(i, j)] += a[(row, i)] * bj;
+            }
+        }
+    }
+}
+
+impl<M: Model> Augmented<'_, M> {
+    fn at(&self, t: usize) -> At {
+        if t == self.horizon {
+            At::Terminal
+        } else {
+            At::Stage(t)
+        }
+    }
+
+    /// The augmented-Lagrangian terms of stage `t` (T: terminal) at `(x, u)`, with the
+    /// constraint values left in the workspace.
+    fn penalty(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        ws: &mut AugmentedWorkspace<M::Workspace>,
+    ) -> f64 {
+        let mut total = 0.0;
+        let rho = self.rho;
+        if let Some(set) = self.set {
+            let d = set.dims(t);
+            let (eq, ineq) = (&mut ws.eq[..d.eq], &mut ws.ineq[..d.ineq]);
+            set.constraints().evaluate(self.at(t), x, u, eq, ineq);
+            for (h, l) in eq.iter().zip(self.mult.eq(t)) {
+                total += l * h + 0.5 * rho * h * h;
+            }
+            for (g, m) in ineq.iter().zip(self.mult.ineq(t)) {
+                total += psi(*g, *m, rho);
+            }
+        }
+        if let (Some(b), true) = (self.bounds, t < self.horizon) {
+            let mb = self.mult.bounds(t);
+            for i in 0..u.len() {
+                if b.lo(t)[i].is_finite() {
+                    total += psi(b.lo(t)[i] - u[i], mb[2 * i], rho);
+                }
+                if b.hi(t)[i].is_finite() {
+                    total += psi(u[i] - b.hi(t)[i], mb[2 * i + 1], rho);
+                }
+            }
+        }
+        total
+    }
+}
+
+impl<M: Model> Model for Augmented<'_, M> {
+    type Workspace = AugmentedWorkspace<M::Workspace>;
+    fn nx(&self) -> usize {
+        self.inner.nx()
+    }
+    fn nu(&self) -> usize {
+        self.inner.nu()
+    }
+    fn workspace(&self) -> Self::Workspace {
+        let max = self.set.map(|s| s.max_dims()).unwrap_or_default();
+        AugmentedWorkspace {
+            inner: self.inner.workspace(),
+            eq: vec![0.0; max.eq],
+            ineq: vec![0.0; max.ineq],
+            jac: ConstraintJacobians::new(self.nx(), self.nu(), max),
+        }
+    }
+    fn step(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut Self::Workspace,
+    ) -> f64 {
+        let c = self.inner.step(t, x, u, next, &mut ws.inner);
+        c + self.penalty(t, x, u, ws)
+    }
+    fn terminal_cost(&self, x: &[f64], ws: &mut Self::Workspace) -> f64 {
+        let c = self.inner.terminal_cost(x, &mut ws.inner);
+        c + self.penalty(self.horizon, x, &[], ws)
+    }
+}
+
+impl<M: Differentiable> Augmented<'_, M> {
+    /// Adds the gradient and Gauss-Newton Hessian of the penalty at stage `t` to the blocks
+    /// `(c_x, c_u, c_xx, c_ux, c_uu)` (`u` blocks absent at the terminal stage).
+    fn add_penalty_derivatives(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        ws: &mut AugmentedWorkspace<M::Workspace>,
+        blocks: &mut PenaltyBlocks<'_>,
+    ) {
+        let rho = self.rho;
+        if let Some(set) = self.set {
+            let d = set.dims(t);
+            if d.eq + d.ineq > 0 {
+                let at = self.at(t);
+                let (eq, ineq) = (&mut ws.eq[..d.eq], &mut ws.ineq[..d.ineq]);
+                set.constraints().evaluate(at, x, u, eq, ineq);
+                ws.jac.reset(d);
+                set.constraints().jacobians(at, x, u, &mut ws.jac);
+                let jac = &ws.jac;
+                let rows = (0..d.eq)
+                    .map(|r| (true, r, self.mult.eq(t)[r] + rho * ws.eq[r]))
+                    .chain(
+                        (0..d.ineq)
+                            .map(|r| (false, r, weight(ws.ineq[r], self.mult.ineq(t)[r], rho))),
+                    );
+                for (is_eq, r, w) in rows {
+                    if w == 0.0 && !is_eq {
+                        continue;
+                    }
+                    let (jx, ju) = if is_eq {
+                        (jac.eq_x(), jac.eq_u())
+                    } else {
+                        (jac.ineq_x(), jac.ineq_u())
+                    };
+                    blocks.add(jx, ju, r, w, rho);
+                }
+            }
+        }
+        if let (Some(b), true) = (self.bounds, t < self.horizon) {
+            let mb = self.mult.bounds(t);
+            for i in 0..u.len() {
+                for (side, limit) in [(0, b.lo(t)[i]), (1, b.hi(t)[i])] {
+                    if !limit.is_finite() {
+                        continue;
+                    }
+                    let (g, sign) = if side == 0 {
+                        (limit - u[i], -1.0)
+                    } else {
+                        (u[i] - limit, 1.0)
+                    };
+                    let w = weight(g, mb[2 * i + side], rho);
+                    if w > 0.0 {
+                        blocks.add_control(i, sign * w, rho);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The cost blocks the penalty's derivatives are added to.
+struct PenaltyBlocks<'a> {
+    cx: &'a mut [f64],
+    cu: &'a mut [f64],
+    cxx: faer::MatMut<'a, f64>,
+    cux: Option<faer::MatMut<'a, f64>>,
+    cuu: Option<faer::MatMut<'a, f64>>,
+}
+
+impl PenaltyBlocks<'_> {
+    /// The terms of one constraint row `r` with weight `w`: `c_z += w j_z`, `c_zz += ρ j_z' j_z`.
+    fn add(&mut self, jx: MatRef<'_, f64>, ju: MatRef<'_, f64>, r: usize, w: f64, rho: f64) {
+        use faer::reborrow::ReborrowMut;
+        for (i, c) in self.cx.iter_mut().enumerate() {
+            *c += w * jx[(r, i)];
+        }
+        for (i, c) in self.cu.iter_mut().enumerate() {
+            *c += w * ju[(r, i)];
+        }
+        add_gram(self.cxx.rb_mut(), jx, r, jx, rho);
+        if let (Some(cux), Some(cuu)) = (self.cux.as_mut(), self.cuu.as_mut()) {
+            add_gram(cux.rb_mut(), ju, r, jx, rho);
+            add_gram(cuu.rb_mut(), ju, r, ju, rho);
+        }
+    }
+    /// A limit on control `i`: gradient `w` (signed), curvature `ρ`.
+    fn add_control(&mut self, i: usize, w: f64, rho: f64) {
+        self.cu[i] += w;
+        if let Some(cuu) = self.cuu.as_mut() {
+            cuu[(i, i)] += rho;
+        }
+    }
+}
+
+impl<M: Differentiable> Differentiable for Augmented<'_, M> {
+    fn derivatives(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        out: &mut StageDerivatives,
+        ws: &mut Self::Workspace,
+    ) {
+        self.inner.derivatives(t, x, u, out, &mut ws.inner);
+        let b = out.blocks_mut();
+        let mut blocks = PenaltyBlocks {
+            cx: b.cx,
+            cu: b.cu,
+            cxx: b.cxx,
+            cux: Some(b.cux),
+            cuu: Some(b.cuu),
+        };
+        self.add_penalty_derivatives(t, x, u, ws, &mut blocks);
+    }
+    fn dynamics_hessian(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        out: &mut DynamicsHessian,
+        ws: &mut Self::Workspace,
+    ) {
+        self.inner.dynamics_hessian(t, x, u, w, out, &mut ws.inner)
+    }
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        out: &mut TerminalDerivatives,
+        ws: &mut Self::Workspace,
+    ) {
+        self.inner.terminal_derivatives(x, out, &mut ws.inner);
+        let b = out.blocks_mut();
+        let mut none: [f64; 0] = [];
+        let mut blocks = PenaltyBlocks {
+            cx: b.x,
+            cu: &mut none,
+            cxx: b.xx,
+            cux: None,
+            cuu: None,
+        };
+        self.add_penalty_derivatives(self.horizon, x, &[], ws, &mut blocks);
+    }
+}

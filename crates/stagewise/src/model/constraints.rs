@@ -1,0 +1,523 @@
+//! Constraints, the model side: box limits on the controls and general equality and
+//! inequality constraints,
+//!
+//! ```text
+//!     u_lo,t <= u_t <= u_hi,t                          (ControlBounds, either side may be ±inf)
+//!     h_t(x_t, u_t) = 0,   g_t(x_t, u_t) <= 0          t = 0..T-1   (Constraints, At::Stage(t))
+//!     h_T(x_T) = 0,        g_T(x_T) <= 0                            (Constraints, At::Terminal)
+//! ```
+//!
+//! Box limits are solved inside the stage QP (`engine/box_qp.rs`) or, on request, by the
+//! augmented Lagrangian of [`crate::constrained`], which handles the general constraints.
+//!
+//! The Jacobians `h_x, h_u, g_x, g_u` have the three sources of the rest of the model:
+//! hand-written (override [`Constraints::jacobians`]), automatic (write the constraints once
+//! over a [`Scalar`] as an [`AdConstraints`] and wrap them in [`AutoDiff`]), and central finite
+//! differences (the default of [`Constraints::jacobians`]).
+
+use crate::derivatives::{AutoDiff, Scalar};
+use crate::error::ModelError;
+use faer::{Mat, MatMut, MatRef};
+use num_dual::Dual64;
+
+/// Where a constraint applies: a running stage `t = 0..T-1` on `(x_t, u_t)`, or the terminal
+/// state `x_T`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum At {
+    /// stage `t` (constraints on `x_t` and `u_t`)
+    Stage(usize),
+    /// the terminal state `x_T` (no control)
+    Terminal,
+}
+
+impl core::fmt::Display for At {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            At::Stage(t) => write!(f, "stage {t}"),
+            At::Terminal => write!(f, "the terminal stage"),
+        }
+    }
+}
+
+/// The number of equality (`h`) and inequality (`g`) constraints at one stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ConstraintDims {
+    /// equalities `h = 0`
+    pub eq: usize,
+    /// inequalities `g <= 0`
+    pub ineq: usize,
+}
+
+/// General constraints `h(x, u) = 0`, `g(x, u) <= 0` per stage and at the terminal state.
+///
+/// Values come from [`evaluate`](Self::evaluate) into slices of the lengths
+/// [`dims`](Self::dims) declares; Jacobians from [`jacobians`](Self::jacobians), by central
+/// finite differences unless overridden. At [`At::Terminal`], `u` is empty and the `u`
+/// blocks of the Jacobians are ignored.
+///
+/// ```
+/// use stagewise::model::{At, ConstraintDims, ConstraintJacobians, Constraints};
+/// /// x_T[0] = 1 and u_t[0] <= 2 x_t[0]
+/// struct C;
+/// impl Constraints for C {
+///     fn dims(&self, at: At) -> ConstraintDims {
+///         match at {
+///             At::Stage(_) => ConstraintDims { eq: 0, ineq: 1 },
+///             At::Terminal => ConstraintDims { eq: 1, ineq: 0 },
+///         }
+///     }
+///     fn evaluate(&self, at: At, x: &[f64], u: &[f64], eq: &mut [f64], ineq: &mut [f64]) {
+///         match at {
+///             At::Stage(_) => ineq[0] = u[0] - 2.0 * x[0],
+///             At::Terminal => eq[0] = x[0] - 1.0,
+///         }
+///     }
+/// }
+/// let mut jac = ConstraintJacobians::new(1, 1, ConstraintDims { eq: 1, ineq: 1 });
+/// jac.reset(C.dims(At::Stage(0)));
+/// C.jacobians(At::Stage(0), &[0.5], &[0.0], &mut jac);
+/// assert!((jac.ineq_x()[(0, 0)] + 2.0).abs() < 1e-8);
+/// assert!((jac.ineq_u()[(0, 0)] - 1.0).abs() < 1e-8);
+/// ```
+pub trait Constraints: Send + Sync {
+    /// How many equalities and inequalities apply at `at`.
+    fn dims(&self, at: At) -> ConstraintDims;
+    /// Writes `h(x, u)` into `eq` and `g(x, u)` into `ineq` (lengths from [`dims`](Self::dims)).
+    fn evaluate(&self, at: At, x: &[f64], u: &[f64], eq: &mut [f64], ineq: &mut [f64]);
+    /// The Jacobians `h_x, h_u, g_x, g_u` into `out` (already [`reset`](ConstraintJacobians::reset)
+    /// to this stage's dimensions and zeroed). The default: central finite differences of
+    /// [`evaluate`](Self::evaluate), step `6e-6 max(1, |z_i|)`.
+    fn jacobians(&self, at: At, x: &[f64], u: &[f64], out: &mut ConstraintJacobians) {
+        out.finite_differences(|x, u, eq, ineq| self.evaluate(at, x, u, eq, ineq), x, u);
+    }
+    /// A name for constraint `index` of the given kind (`eq` is `true` for equalities), used
+    /// in error messages and reports; `h[i]`/`g[i]` by default.
+    fn name(&self, at: At, eq: bool, index: usize) -> String {
+        let _ = at;
+        format!("{}[{index}]", if eq { "h" } else { "g" })
+    }
+}
+
+/// Constraints written once over a [`Scalar`], for [`AutoDiff`] to differentiate exactly
+/// (forward-mode dual numbers, one evaluation per input).
+///
+/// ```
+/// use stagewise::derivatives::{AutoDiff, Scalar};
+/// use stagewise::model::{AdConstraints, At, ConstraintDims, ConstraintJacobians, Constraints};
+/// /// (x_0 - 1)² + x_1² >= 0.25 as 0.25 - (x_0 - 1)² - x_1² <= 0 at every stage
+/// struct Disk;
+/// impl AdConstraints for Disk {
+///     fn dims(&self, _at: At) -> ConstraintDims { ConstraintDims { eq: 0, ineq: 1 } }
+///     fn evaluate<D: Scalar>(&self, _at: At, x: &[D], _u: &[D], _eq: &mut [D], ineq: &mut [D]) {
+///         ineq[0] = -(x[0] - 1.0) * (x[0] - 1.0) - x[1] * x[1] + 0.25;
+///     }
+/// }
+/// let c = AutoDiff(Disk);
+/// let mut jac = ConstraintJacobians::new(2, 1, ConstraintDims { eq: 0, ineq: 1 });
+/// jac.reset(c.dims(At::Stage(3)));
+/// c.jacobians(At::Stage(3), &[2.0, 0.5], &[0.0], &mut jac);
+/// assert_eq!((jac.ineq_x()[(0, 0)], jac.ineq_x()[(0, 1)]), (-2.0, -1.0));
+/// ```
+pub trait AdConstraints: Send + Sync {
+    /// As [`Constraints::dims`].
+    fn dims(&self, at: At) -> ConstraintDims;
+    /// As [`Constraints::evaluate`], over any [`Scalar`].
+    fn evaluate<D: Scalar>(&self, at: At, x: &[D], u: &[D], eq: &mut [D], ineq: &mut [D]);
+    /// As [`Constraints::name`].
+    fn name(&self, at: At, eq: bool, index: usize) -> String {
+        let _ = at;
+        format!("{}[{index}]", if eq { "h" } else { "g" })
+    }
+}
+
+impl<C: AdConstraints> Constraints for AutoDiff<C> {
+    fn dims(&self, at: At) -> ConstraintDims {
+        self.0.dims(at)
+    }
+    fn evaluate(&self, at: At, x: &[f64], u: &[f64], eq: &mut [f64], ineq: &mut [f64]) {
+        self.0.evaluate(at, x, u, eq, ineq)
+    }
+    fn jacobians(&self, at: At, x: &[f64], u: &[f64], out: &mut ConstraintJacobians) {
+        let (n, m) = (x.len(), u.len());
+        let (ne, ni) = (out.dims.eq, out.dims.ineq);
+        let ad = &mut out.ad;
+        let (z, rest) = ad.split_at_mut(n + m);
+        let (eq, rest) = rest.split_at_mut(ne);
+        let ineq = &mut rest[..ni];
+        for (k, zk) in z.iter_mut().enumerate() {
+            *zk = Dual64::from(if k < n { x[k] } else { u[k - n] });
+        }
+        for i in 0..n + m {
+            z[i].eps = 1.0;
+            let (zx, zu) = z.split_at(n);
+            self.0.evaluate(at, zx, zu, eq, ineq);
+            z[i].eps = 0.0;
+            for r in 0..ne {
+                if i < n {
+                    out.eq_x[(r, i)] = eq[r].eps;
+                } else {
+                    out.eq_u[(r, i - n)] = eq[r].eps;
+                }
+            }
+            for r in 0..ni {
+                if i < n {
+                    out.ineq_x[(r, i)] = ineq[r].eps;
+                } else {
+                    out.ineq_u[(r, i - n)] = ineq[r].eps;
+                }
+            }
+        }
+    }
+    fn name(&self, at: At, eq: bool, index: usize) -> String {
+        self.0.name(at, eq, index)
+    }
+}
+
+/// The Jacobians `h_x` (n_eq×nx), `h_u` (n_eq×nu), `g_x` (n_ineq×nx), `g_u` (n_ineq×nu) of
+/// one stage, with the scratch the finite-difference and automatic sources need: allocated
+/// once for the largest dimensions, [`reset`](Self::reset) to each stage's.
+#[derive(Debug, Clone)]
+pub struct ConstraintJacobians {
+    nx: usize,
+    nu: usize,
+    dims: ConstraintDims,
+    eq_x: Mat<f64>,
+    eq_u: Mat<f64>,
+    ineq_x: Mat<f64>,
+    ineq_u: Mat<f64>,
+    z: Vec<f64>,
+    /// h(z + h e_i), h(z - h e_i), g(z + h e_i), g(z - h e_i)
+    fd: [Vec<f64>; 4],
+    ad: Vec<Dual64>,
+}
+
+/// Mutable views of the four blocks of a [`ConstraintJacobians`] at the current dimensions.
+pub struct ConstraintJacobiansMut<'a> {
+    /// `h_x` (n_eq×nx)
+    pub eq_x: MatMut<'a, f64>,
+    /// `h_u` (n_eq×nu)
+    pub eq_u: MatMut<'a, f64>,
+    /// `g_x` (n_ineq×nx)
+    pub ineq_x: MatMut<'a, f64>,
+    /// `g_u` (n_ineq×nu)
+    pub ineq_u: MatMut<'a, f64>,
+}
+
+impl ConstraintJacobians {
+    /// Buffers for `nx` states, `nu` controls and at most `max` constraints of each kind.
+    pub fn new(nx: usize, nu: usize, max: ConstraintDims) -> Self {
+        let (ne, ni) = (max.eq, max.ineq);
+        Self {
+            nx,
+            nu,
+            dims: max,
+            eq_x: Mat::zeros(ne, nx),
+            eq_u: Mat::zeros(ne, nu),
+            ineq_x: Mat::zeros(ni, nx),
+            ineq_u: Mat::zeros(ni, nu),
+            z: vec![0.0; nx + nu],
+            fd: [vec![0.0; ne], vec![0.0; ne], vec![0.0; ni], vec![0.0; ni]],
+            ad: vec![Dual64::from(0.0); nx + nu + ne + ni],
+        }
+    }
+
+    /// Sets the dimensions of the next stage (at most those of [`new`](Self::new)) and zeroes
+    /// the blocks.
+    ///
+    /// # Panics
+    /// If `dims` exceeds the allocated maximum.
+    pub fn reset(&mut self, dims: ConstraintDims) {
+        assert!(
+            dims.eq <= self.eq_x.nrows() && dims.ineq <= self.ineq_x.nrows(),
+            "constraint dimensions {dims:?} exceed the allocated ones"
+        );
+        self.dims = dims;
+        self.eq_x.fill(0.0);
+        self.eq_u.fill(0.0);
+        self.ineq_x.fill(0.0);
+        self.ineq_u.fill(0.0);
+    }
+
+    /// The current dimensions.
+    pub fn dims(&self) -> ConstraintDims {
+        self.dims
+    }
+    /// `h_x` (n_eq×nx).
+    pub fn eq_x(&self) -> MatRef<'_, f64> {
+        self.eq_x.as_ref().subrows(0, self.dims.eq)
+    }
+    /// `h_u` (n_eq×nu).
+    pub fn eq_u(&self) -> MatRef<'_, f64> {
+        self.eq_u.as_ref().subrows(0, self.dims.eq)
+    }
+    /// `g_x` (n_ineq×nx).
+    pub fn ineq_x(&self) -> MatRef<'_, f64> {
+        self.ineq_x.as_ref().subrows(0, self.dims.ineq)
+    }
+    /// `g_u` (n_ineq×nu).
+    pub fn ineq_u(&self) -> MatRef<'_, f64> {
+        self.ineq_u.as_ref().subrows(0, self.dims.ineq)
+    }
+    /// Mutable views of the four blocks.
+    pub fn blocks_mut(&mut self) -> ConstraintJacobiansMut<'_> {
+        let (ne, ni) = (self.dims.eq, self.dims.ineq);
+        ConstraintJacobiansMut {
+            eq_x: self.eq_x.as_mut().subrows_mut(0, ne),
+            eq_u: self.eq_u.as_mut().subrows_mut(0, ne),
+            ineq_x: self.ineq_x.as_mut().subrows_mut(0, ni),
+            ineq_u: self.ineq_u.as_mut().subrows_mut(0, ni),
+        }
+    }
+
+    /// The first non-finite block (`"h_x"`, `"h_u"`, `"g_x"`, `"g_u"`), if any.
+    pub fn first_non_finite(&self) -> Option<&'static str> {
+        let bad = |m: MatRef<'_, f64>| {
+            (0..m.ncols()).any(|j| (0..m.nrows()).any(|i| !m[(i, j)].is_finite()))
+        };
+        [
+            ("h_x", self.eq_x()),
+            ("h_u", self.eq_u()),
+            ("g_x", self.ineq_x()),
+            ("g_u", self.ineq_u()),
+        ]
+        .into_iter()
+        .find(|(_, m)| bad(*m))
+        .map(|(n, _)| n)
+    }
+
+    /// Central finite differences of `eval(x, u, eq, ineq)` at `(x, u)` into the blocks
+    /// (step `6e-6 max(1, |z_i|)`), without allocating.
+    pub fn finite_differences(
+        &mut self,
+        eval: impl Fn(&[f64], &[f64], &mut [f64], &mut [f64]),
+        x: &[f64],
+        u: &[f64],
+    ) {
+        let (n, m) = (x.len(), u.len());
+        debug_assert!(n == self.nx && m <= self.nu);
+        let (ne, ni) = (self.dims.eq, self.dims.ineq);
+        self.z[..n].copy_from_slice(x);
+        self.z[n..n + m].copy_from_slice(u);
+        for i in 0..n + m {
+            let zi = self.z[i];
+            let h = 6e-6 * zi.abs().max(1.0);
+            let [ep, em, ip, im] = &mut self.fd;
+            self.z[i] = zi + h;
+            let (zx, zu) = self.z[..n + m].split_at(n);
+            eval(zx, zu, &mut ep[..ne], &mut ip[..ni]);
+            self.z[i] = zi - h;
+            let (zx, zu) = self.z[..n + m].split_at(n);
+            eval(zx, zu, &mut em[..ne], &mut im[..ni]);
+            self.z[i] = zi;
+            for r in 0..ne {
+                let d = (ep[r] - em[r]) / (2.0 * h);
+                if i < n {
+                    self.eq_x[(r, i)] = d;
+                } else {
+                    self.eq_u[(r, i - n)] = d;
+                }
+            }
+            for r in 0..ni {
+                let d = (ip[r] - im[r]) / (2.0 * h);
+                if i < n {
+                    self.ineq_x[(r, i)] = d;
+                } else {
+                    self.ineq_u[(r, i - n)] = d;
+                }
+            }
+        }
+    }
+}
+
+/// Box limits `u_lo,t <= u_t <= u_hi,t` on the controls, per stage (`T*nu` each, stage-major);
+/// an infinite side is no limit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlBounds {
+    nu: usize,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+impl ControlBounds {
+    /// Validates and expands the limits: `lo` and `hi` have `nu` entries (the same at every
+    /// stage) or `T*nu`; no NaN, `lo <= hi`, `lo < +inf`, `hi > -inf`.
+    pub fn new(nu: usize, horizon: usize, lo: &[f64], hi: &[f64]) -> Result<Self, ModelError> {
+        let expand = |v: &[f64], which: &'static str| -> Result<Vec<f64>, ModelError> {
+            if v.len() == nu {
+                Ok(v.iter().copied().cycle().take(nu * horizon).collect())
+            } else if v.len() == nu * horizon {
+                Ok(v.to_vec())
+            } else {
+                Err(ModelError::BoundsLength {
+                    which,
+                    nu,
+                    horizon,
+                    got: v.len(),
+                })
+            }
+        };
+        let (lo, hi) = (expand(lo, "lower")?, expand(hi, "upper")?);
+        for (i, (&l, &h)) in lo.iter().zip(&hi).enumerate() {
+            let reason = if l.is_nan() || h.is_nan() {
+                Some("a bound is NaN")
+            } else if l > h {
+                Some("lower bound above upper bound")
+            } else if l == f64::INFINITY || h == f64::NEG_INFINITY {
+                Some("the box is empty")
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(ModelError::InvalidBound {
+                    stage: i / nu,
+                    index: i % nu,
+                    lo: l,
+                    hi: h,
+                    reason,
+                });
+            }
+        }
+        Ok(Self { nu, lo, hi })
+    }
+
+    /// `u_lo,t`.
+    pub fn lo(&self, t: usize) -> &[f64] {
+        &self.lo[t * self.nu..(t + 1) * self.nu]
+    }
+    /// `u_hi,t`.
+    pub fn hi(&self, t: usize) -> &[f64] {
+        &self.hi[t * self.nu..(t + 1) * self.nu]
+    }
+    /// All lower limits (`T*nu`).
+    pub fn all_lo(&self) -> &[f64] {
+        &self.lo
+    }
+    /// All upper limits (`T*nu`).
+    pub fn all_hi(&self) -> &[f64] {
+        &self.hi
+    }
+    /// Whether some limit is finite.
+    pub fn any_finite(&self) -> bool {
+        self.lo.iter().chain(&self.hi).any(|v| v.is_finite())
+    }
+    /// Clamps `u_t` into the box.
+    #[inline]
+    pub fn clamp(&self, t: usize, u: &mut [f64]) {
+        for ((u, l), h) in u.iter_mut().zip(self.lo(t)).zip(self.hi(t)) {
+            *u = u.clamp(*l, *h);
+        }
+    }
+    /// The largest violation `max(u_lo - u, u - u_hi, 0)` of `controls` (`T*nu`).
+    pub fn violation(&self, controls: &[f64]) -> f64 {
+        controls
+            .iter()
+            .zip(self.lo.iter().zip(&self.hi))
+            .fold(0.0f64, |a, (u, (l, h))| a.max(l - u).max(u - h))
+    }
+    /// The number of controls at a limit (within `tol · max(1, |limit|)`).
+    pub fn active(&self, controls: &[f64], tol: f64) -> usize {
+        controls
+            .iter()
+            .zip(self.lo.iter().zip(&self.hi))
+            .filter(|(u, (l, h))| {
+                (**u - **l).abs() <= tol * l.abs().max(1.0)
+                    || (**h - **u).abs() <= tol * h.abs().max(1.0)
+            })
+            .count()
+    }
+}
+
+/// The general constraints of a [`Problem`](crate::Problem), with their dimensions per stage
+/// (index T for the terminal stage).
+#[derive(Clone)]
+pub struct ConstraintSet {
+    imp: std::sync::Arc<dyn Constraints>,
+    dims: Vec<ConstraintDims>,
+    max: ConstraintDims,
+}
+
+impl core::fmt::Debug for ConstraintSet {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ConstraintSet")
+            .field("eq", &self.total().eq)
+            .field("ineq", &self.total().ineq)
+            .finish()
+    }
+}
+
+impl ConstraintSet {
+    /// Reads and validates the dimensions of `c` for `horizon` stages of `nx` states and `nu`
+    /// controls: at most `nx` terminal equalities, at most `nx + nu` at a stage (more cannot be
+    /// independent).
+    pub fn new(
+        c: impl Constraints + 'static,
+        nx: usize,
+        nu: usize,
+        horizon: usize,
+    ) -> Result<Self, ModelError> {
+        let dims: Vec<ConstraintDims> = (0..=horizon)
+            .map(|t| {
+                c.dims(if t == horizon {
+                    At::Terminal
+                } else {
+                    At::Stage(t)
+                })
+            })
+            .collect();
+        for (t, d) in dims.iter().enumerate() {
+            let (at, limit) = if t == horizon {
+                (At::Terminal, nx)
+            } else {
+                (At::Stage(t), nx + nu)
+            };
+            if d.eq > limit {
+                return Err(ModelError::TooManyEqualities {
+                    at: at.to_string(),
+                    count: d.eq,
+                    limit,
+                });
+            }
+        }
+        let max = dims
+            .iter()
+            .fold(ConstraintDims::default(), |a, d| ConstraintDims {
+                eq: a.eq.max(d.eq),
+                ineq: a.ineq.max(d.ineq),
+            });
+        Ok(Self {
+            imp: std::sync::Arc::new(c),
+            dims,
+            max,
+        })
+    }
+
+    /// The constraints.
+    pub fn constraints(&self) -> &dyn Constraints {
+        &*self.imp
+    }
+    /// The dimensions at stage `t` (`t = T` for the terminal stage).
+    pub fn dims(&self, t: usize) -> ConstraintDims {
+        self.dims[t]
+    }
+    /// The largest dimensions of any stage.
+    pub fn max_dims(&self) -> ConstraintDims {
+        self.max
+    }
+    /// The total number of each kind over all stages.
+    pub fn total(&self) -> ConstraintDims {
+        self.dims
+            .iter()
+            .fold(ConstraintDims::default(), |a, d| ConstraintDims {
+                eq: a.eq + d.eq,
+                ineq: a.ineq + d.ineq,
+            })
+    }
+    /// `At` for stage index `t` of a horizon `T`.
+    pub fn at(&self, t: usize) -> At {
+        if t + 1 == self.dims.len() {
+            At::Terminal
+        } else {
+            At::Stage(t)
+        }
+    }
+}
