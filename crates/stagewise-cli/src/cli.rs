@@ -123,4 +123,16 @@ pub struct SolveArgs {
     /// on one thread, shows they pay off, else one; results are identical).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Control limits in the stage QP (box, the default) or in the augmented Lagrangian (al).
+    #[arg(long, default_value = "box")]
+    pub constraints: String,
+    /// Constrained problems: converged when the largest violation is at most this (default 1e-6).
+    #[arg(long)]
+    pub violation_tol: Option<f64>,
+    /// Constrained problems: and the Lagrangian's gradient at most this times max(1, |J|) (default 1e-6).
+    #[arg(long)]
+    pub stationarity_tol: Option<f64>,
+    /// Constrained problems: the limit on augmented-Lagrangian outer iterations (default 50).
+    #[arg(long)]
+    pub max_outer: Option<usize>,
 }

@@ -32,7 +32,10 @@ pub(crate) fn discretize<C: ContinuousDynamics>(
     };
     let substeps = p.substeps("Dt", "dt")?;
     // the documented domains: Q, Q_f positive semidefinite, R positive definite
-    let (q, r, qf) = (p.nonnegative("Q")?, p.positive("R")?, p.nonnegative("Qf")?);
+    // no terminal weight where the terminal state is constrained instead (pendulum-reach)
+    let has_qf = p.specs().iter().any(|s| s.key == "Qf");
+    let qf = if has_qf { p.nonnegative("Qf")? } else { 0.0 };
+    let (q, r) = (p.nonnegative("Q")?, p.positive("R")?);
     let cost = QuadraticCost::scaled_identity(ode.nu(), q, r, qf, xf).map_err(model_err)?;
     let scheme = match p.choice("scheme") {
         "rk4" => Scheme::Rk4,

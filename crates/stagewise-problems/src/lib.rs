@@ -11,6 +11,11 @@
 //! | `tp3-t20` | Test Problem 3, n=100, m=50, T=20, μ=1/20 (table `tab:test_problem_3_results_alt`) | [`tp3`] |
 //! | `tp4` | Test Problem 4, n=100, m=10, T=100 | [`tp4`] |
 //! | `lqr` | the benchmark LQR of `stagewise bench` (not from the paper) | [`lqr`] |
+//! | `pendulum-reach` | the pendulum with `x_T = (π, 0)` as an equality, `\|u\| <= 5` (not from the paper) | [`pendulum`] |
+//! | `unicycle-obstacles` | a unicycle between two circular obstacles to `x_T = (3, 0, 0)` (not from the paper) | [`unicycle`] |
+//!
+//! `pendulum` and `cartpole` take the control limit `u_max` (`--set u_max=4`: `|u| <= 4`;
+//! default none, the paper's problem).
 //!
 //! ```
 //! use stagewise_problems::Builtin;
@@ -28,12 +33,13 @@ pub mod tp1;
 pub mod tp2;
 pub mod tp3;
 pub mod tp4;
+pub mod unicycle;
 
 pub use params::{ParamError, ParamKind, ParamSpec, Params};
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
-use stagewise::derivatives::AdModel;
+use stagewise::derivatives::{AdModel, AutoDiff};
 use stagewise::model::Discretized;
 use stagewise::{Differentiable, Problem};
 
@@ -48,6 +54,8 @@ pub struct ProblemInfo {
     pub params: &'static [ParamSpec],
     /// Starts 1..=numbered_starts are defined (start 1 is u = 0 for every problem).
     pub numbered_starts: usize,
+    /// Its constraints in words (empty: none beyond the optional `u_max`).
+    pub constraints: &'static str,
 }
 
 /// Every built-in problem.
@@ -57,48 +65,70 @@ pub const PROBLEMS: &[ProblemInfo] = &[
         summary: "pendulum swing-up, x = [theta, thetadot], theta = 0 hanging down",
         params: pendulum::PARAMS,
         numbered_starts: 1,
+        constraints: "|u| <= u_max if u_max is set",
     },
     ProblemInfo {
         name: "cartpole",
         summary: "cart-pole swing-up (Barto-Sutton-Anderson), x = [x, xdot, theta, thetadot], theta = 0 upright",
         params: cartpole::PARAMS,
         numbered_starts: 1,
+        constraints: "|u| <= u_max if u_max is set",
     },
     ProblemInfo {
         name: "tp1",
         summary: "Test Problem 1, hypersensitive: xdot = -x^3 + u",
         params: tp1::PARAMS,
         numbered_starts: 1,
+        constraints: "",
     },
     ProblemInfo {
         name: "tp2",
         summary: "Test Problem 2: xdot = -0.2 x + 10 tanh(u)",
         params: tp2::PARAMS,
         numbered_starts: 1,
+        constraints: "",
     },
     ProblemInfo {
         name: "tp3",
         summary: "Test Problem 3, bilinear with quartic costs (table tab:iterations preset)",
         params: tp3::PARAMS,
         numbered_starts: 5,
+        constraints: "",
     },
     ProblemInfo {
         name: "tp3-t20",
         summary: "Test Problem 3 (table tab:test_problem_3_results_alt preset: T=20, mu=1/20)",
         params: tp3::PARAMS_T20,
         numbered_starts: 5,
+        constraints: "",
     },
     ProblemInfo {
         name: "tp4",
         summary: "Test Problem 4, the sine problem (table tab:iterations_to_optimal preset)",
         params: tp4::PARAMS,
         numbered_starts: 5,
+        constraints: "",
     },
     ProblemInfo {
         name: "lqr",
         summary: "the benchmark LQR of `stagewise bench` (not from the paper)",
         params: lqr::PARAMS,
         numbered_starts: 1,
+        constraints: "",
+    },
+    ProblemInfo {
+        name: "pendulum-reach",
+        summary: "pendulum swing-up with the terminal cost replaced by the equality x_T = (pi, 0) (not from the paper)",
+        params: pendulum::PARAMS_REACH,
+        numbered_starts: 1,
+        constraints: "x_T = (pi, 0); |u| <= u_max",
+    },
+    ProblemInfo {
+        name: "unicycle-obstacles",
+        summary: "unicycle x = (p_x, p_y, theta), u = (v, omega) to (3, 0, 0) between two circular obstacles (not from the paper)",
+        params: unicycle::PARAMS,
+        numbered_starts: 1,
+        constraints: "x_T = (3, 0, 0); |v| <= v_max, |omega| <= w_max; |p - (1, 0.2)| >= 0.4 and |p - (2, -0.2)| >= 0.4 at t = 1..T",
     },
 ];
 
@@ -119,6 +149,8 @@ pub enum Instance {
     Tp4(Problem<tp4::Tp4>),
     /// `lqr`
     Lqr(Problem<lqr::Lqr>),
+    /// `unicycle-obstacles`
+    Unicycle(Problem<unicycle::Unicycle>),
 }
 
 /// Evaluates `$body` with `$p` bound to the concrete `&Problem<_>` of the [`Builtin`] `$b`:
@@ -136,6 +168,7 @@ macro_rules! with_problem {
             $crate::Instance::Tp3($p) => $body,
             $crate::Instance::Tp4($p) => $body,
             $crate::Instance::Lqr($p) => $body,
+            $crate::Instance::Unicycle($p) => $body,
         }
     };
 }
@@ -185,7 +218,8 @@ fn check_size(name: &'static str, p: &Params) -> Result<(), ParamError> {
     };
     let horizon = int("T").transpose()?.unwrap_or(1);
     let (nx, nu, model) = match name {
-        "pendulum" => (2, 1, 0),
+        "pendulum" | "pendulum-reach" => (2, 1, 0),
+        "unicycle-obstacles" => (3, 2, 0),
         "cartpole" => (4, 1, 0),
         "tp1" | "tp2" => (1, 1, 0),
         _ => {
@@ -247,6 +281,32 @@ impl Builtin {
                 let problem = Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?)
                     .map_err(model_err)?;
                 Instance::Pendulum(common::limit_controls(problem, &p).map_err(model_err)?)
+            }
+            "pendulum-reach" => {
+                let ode = pendulum::Pendulum {
+                    m: p.positive("m")?,
+                    l: p.positive("l")?,
+                    g: p.real("g"),
+                };
+                let xf = vec![std::f64::consts::PI, 0.0];
+                let model = common::discretize(info.name, ode, &p, xf.clone())?;
+                let v = p.positive("u_max")?;
+                let problem = Problem::new(model, vec![0.0, 0.0], p.int_at_least("T", 1)?)
+                    .and_then(|q| q.with_control_bounds(&[-v], &[v]))
+                    .and_then(|q| q.with_constraints(AutoDiff(pendulum::Reach(xf))))
+                    .map_err(model_err)?;
+                Instance::Pendulum(problem)
+            }
+            "unicycle-obstacles" => {
+                let model = unicycle::Unicycle {
+                    dt: p.positive("Dt")?,
+                };
+                let (v, w) = (p.positive("v_max")?, p.positive("w_max")?);
+                let problem = Problem::new(model, vec![0.0; 3], p.int_at_least("T", 1)?)
+                    .and_then(|q| q.with_control_bounds(&[-v, -w], &[v, w]))
+                    .and_then(|q| q.with_constraints(AutoDiff(unicycle::Obstacles)))
+                    .map_err(model_err)?;
+                Instance::Unicycle(problem)
             }
             "cartpole" => {
                 let ode = cartpole::CartPole {

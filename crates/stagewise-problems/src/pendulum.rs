@@ -7,7 +7,7 @@
 use crate::params::ParamSpec;
 use faer::MatMut;
 use stagewise::derivatives::Scalar;
-use stagewise::model::ContinuousDynamics;
+use stagewise::model::{AdConstraints, At, ConstraintDims, ContinuousDynamics};
 
 /// The parameters and their defaults.
 pub const PARAMS: &[ParamSpec] = &[
@@ -26,6 +26,22 @@ pub const PARAMS: &[ParamSpec] = &[
         "u_max",
         "control limit |u| <= u_max on the torque (none: unlimited)",
     ),
+];
+
+/// `pendulum-reach`: the pendulum's parameters without the terminal weight (its terminal cost
+/// is replaced by the equality `x_T = x_f`), and the torque limit `|u| <= 5`.
+pub const PARAMS_REACH: &[ParamSpec] = &[
+    ParamSpec::int("T", "50", "number of control stages"),
+    ParamSpec::real("Dt", "0.1", "control interval [s]"),
+    ParamSpec::real("dt", "1e-3", "integration substep [s]"),
+    ParamSpec::real("m", "1", "mass [kg]"),
+    ParamSpec::real("l", "1", "length [m]"),
+    ParamSpec::real("g", "9.81", "gravity [m/s^2]"),
+    ParamSpec::real("Q", "3", "running state weight (Q = q I)"),
+    ParamSpec::real("R", "3", "control weight"),
+    crate::common::SCHEME,
+    crate::common::COST_RULE,
+    ParamSpec::real("u_max", "5", "torque limit |u| <= u_max"),
 ];
 
 /// `θ̈ = (u - m g l sin θ) / (m l²)`.
@@ -66,5 +82,32 @@ impl ContinuousDynamics for Pendulum {
         _huu: MatMut<'_, f64>,
     ) {
         hxx[(0, 0)] = w[1] * self.g / self.l * x[0].sin();
+    }
+}
+
+/// `x_T = x_f`: the terminal equality of `pendulum-reach`
+/// (written for any state dimension).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reach(pub Vec<f64>);
+
+impl AdConstraints for Reach {
+    fn dims(&self, at: At) -> ConstraintDims {
+        match at {
+            At::Stage(_) => ConstraintDims::default(),
+            At::Terminal => ConstraintDims {
+                eq: self.0.len(),
+                ineq: 0,
+            },
+        }
+    }
+    fn evaluate<D: Scalar>(&self, at: At, x: &[D], _u: &[D], eq: &mut [D], _ineq: &mut [D]) {
+        if at == At::Terminal {
+            for (e, (xi, gi)) in eq.iter_mut().zip(x.iter().zip(&self.0)) {
+                *e = *xi - *gi;
+            }
+        }
+    }
+    fn name(&self, _at: At, _eq: bool, index: usize) -> String {
+        format!("x_T[{index}] = {}", self.0[index])
     }
 }

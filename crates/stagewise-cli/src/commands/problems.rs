@@ -7,6 +7,9 @@ use std::io::Write;
 pub fn run(out: &mut dyn Write) -> Result<(), CliError> {
     for p in PROBLEMS {
         writeln!(out, "{}: {}", p.name, p.summary)?;
+        if !p.constraints.is_empty() {
+            writeln!(out, "  constraints: {}", p.constraints)?;
+        }
         writeln!(
             out,
             "  starts: 1..={} (1 is u = 0), or a seeded random start",

@@ -3,6 +3,7 @@
 use crate::cli::SolveArgs;
 use crate::error::CliError;
 use serde::Serialize;
+use stagewise::constrained::{self, AlOptions, BoundsTreatment, ConstrainedResult, OuterRecord};
 use stagewise::derivatives::AdModel;
 use stagewise::{
     AlphaStart, Differentiable, IterationRecord, LineSearch, Method, Observer, Problem,
@@ -83,6 +84,58 @@ struct Output<'a> {
     feedback: &'a [f64],
     /// `λ_0..λ_T`, `(T+1)*nx`, at the returned iterate
     costate: &'a [f64],
+    /// constrained problems only: the violation, stationarity, multipliers and outer records
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    constrained: Option<Constrained<'a>>,
+}
+
+#[derive(Serialize)]
+struct Outer {
+    outer: usize,
+    penalty: f64,
+    inner_iterations: usize,
+    inner_status: &'static str,
+    cost: f64,
+    max_violation: f64,
+    stationarity: f64,
+    active_inequalities: usize,
+    clamped_controls: usize,
+}
+
+impl From<&OuterRecord> for Outer {
+    fn from(o: &OuterRecord) -> Self {
+        Self {
+            outer: o.outer,
+            penalty: o.penalty,
+            inner_iterations: o.inner_iterations,
+            inner_status: o.inner_status.name(),
+            cost: o.cost,
+            max_violation: o.max_violation,
+            stationarity: o.stationarity,
+            active_inequalities: o.active_inequalities,
+            clamped_controls: o.clamped_controls,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Multipliers<'a> {
+    /// equalities, stage by stage (terminal last)
+    eq: &'a [f64],
+    /// inequalities, stage by stage (terminal last)
+    ineq: &'a [f64],
+    /// `[lo, hi]` per control limit, `2*T*nu`
+    bounds: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct Constrained<'a> {
+    treatment: &'static str,
+    max_violation: f64,
+    stationarity: f64,
+    outer_iterations: usize,
+    multipliers: Multipliers<'a>,
+    outer: Vec<Outer>,
 }
 
 /// Prints through a `VerbosePrinter` to stderr when asked.
@@ -98,17 +151,28 @@ impl Observer for Printer {
 
 struct Run {
     options: stagewise::Options,
+    al: AlOptions,
     controls: Vec<f64>,
     verbose: bool,
 }
 
+/// An unconstrained solve and its costate, or a constrained one.
+enum Outcome {
+    Plain(SolveResult, Vec<f64>),
+    Constrained(Box<ConstrainedResult>),
+}
+
 impl Visitor for Run {
-    type Output = Result<(SolveResult, Vec<f64>), CliError>;
+    type Output = Result<Outcome, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let mut solver = Solver::new(p, self.options, &self.controls)?;
         let mut printer = Printer(self.verbose.then(|| VerbosePrinter::new(std::io::stderr())));
+        if p.bounds().is_some() || p.constraints().is_some() {
+            let r = constrained::solve(p, self.al, &self.controls, &mut printer)?;
+            return Ok(Outcome::Constrained(Box::new(r)));
+        }
+        let mut solver = Solver::new(p, self.options, &self.controls)?;
         solver.solve(&mut printer)?;
-        Ok((solver.result(), solver.costate().to_vec()))
+        Ok(Outcome::Plain(solver.result(), solver.costate().to_vec()))
     }
 }
 
@@ -166,19 +230,53 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         (_, Some(seed)) => b.random_start(seed),
         (k, None) => b.start(k.unwrap_or(1))?,
     };
-    let (r, costate) = b.visit(Run {
+    let mut al = AlOptions::new(options);
+    al.bounds = match a.constraints.as_str() {
+        "box" => BoundsTreatment::StageQp,
+        "al" => BoundsTreatment::AugmentedLagrangian,
+        s => {
+            return Err(CliError::Usage(format!(
+                "unknown constraint treatment `{s}`; choose box or al"
+            )))
+        }
+    };
+    if let Some(v) = a.violation_tol {
+        al.violation_tol = v;
+    }
+    if let Some(v) = a.stationarity_tol {
+        al.stationarity_tol = v;
+    }
+    if let Some(n) = a.max_outer {
+        al.max_outer_iterations = n;
+    }
+    let outcome = b.visit(Run {
         options,
+        al,
         controls,
         verbose: a.verbose,
     })?;
+    let (r, costate, cr) = match outcome {
+        Outcome::Plain(r, costate) => (r, costate, None),
+        Outcome::Constrained(c) => {
+            let mut r = c.inner.clone();
+            r.trace = c.trace.clone();
+            (r, Vec::new(), Some(c))
+        }
+    };
+    let converged = cr
+        .as_ref()
+        .map_or(r.status.converged(), |c| c.status.converged());
+    let status_name = cr.as_ref().map_or(r.status.name(), |c| c.status.name());
     if a.json {
         let o = Output {
             problem: b.name(),
             method: method.name(),
-            status: r.status.name(),
-            converged: r.status.converged(),
-            iterations: r.iterations,
-            cost: r.cost,
+            status: status_name,
+            converged,
+            iterations: cr.as_ref().map_or(r.iterations, |c| {
+                c.outer.iter().map(|o| o.inner_iterations).sum()
+            }),
+            cost: cr.as_ref().map_or(r.cost, |c| c.cost),
             gradient_norm: r.gradient_norm,
             quu_not_pd: r.quu_not_pd,
             nx: b.nx(),
@@ -194,18 +292,28 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
             feedforward: &r.feedforward,
             feedback: &r.feedback,
             costate: &costate,
+            constrained: cr.as_deref().map(|c| Constrained {
+                treatment: a.constraints_name(),
+                max_violation: c.max_violation,
+                stationarity: c.stationarity,
+                outer_iterations: c.outer.len(),
+                multipliers: Multipliers {
+                    eq: &c.multipliers.eq,
+                    ineq: &c.multipliers.ineq,
+                    bounds: &c.multipliers.bounds,
+                },
+                outer: c.outer.iter().map(Outer::from).collect(),
+            }),
         };
         serde_json::to_writer(&mut *out, &o).map_err(std::io::Error::from)?;
         writeln!(out)?;
-        return finished(&r);
+        return finished(converged, status_name, r.status.stage());
     }
-    writeln!(
-        out,
-        "{} with {}: {}",
-        b.name(),
-        method.name(),
-        r.status.name()
-    )?;
+    writeln!(out, "{} with {}: {}", b.name(), method.name(), status_name)?;
+    if let Some(c) = &cr {
+        // the outer iterations (each inner solve's rows are in --verbose and --json)
+        return constrained_summary(out, a, c, (converged, status_name, r.status.stage()));
+    }
     writeln!(out, "{}", VerbosePrinter::<Vec<u8>>::HEADER)?;
     let mut table = VerbosePrinter::new(Vec::new());
     for rec in &r.trace {
@@ -227,17 +335,80 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
             String::new()
         }
     )?;
-    finished(&r)
+    finished(converged, status_name, r.status.stage())
+}
+
+/// The text report of a constrained solve: one line per outer iteration and the totals.
+fn constrained_summary(
+    out: &mut dyn Write,
+    a: &SolveArgs,
+    c: &ConstrainedResult,
+    (converged, status_name, stage): (bool, &str, Option<usize>),
+) -> Result<(), CliError> {
+    {
+        writeln!(
+            out,
+            "constraints ({}): cost J = {:.10}, max violation {:.3e}, stationarity {:.3e}, {} outer iterations, {} inner",
+            a.constraints_name(),
+            c.cost,
+            c.max_violation,
+            c.stationarity,
+            c.outer.len(),
+            c.outer.iter().map(|o| o.inner_iterations).sum::<usize>()
+        )?;
+        writeln!(
+            out,
+            " outer   penalty  inner  inner status          cost   max viol   stationarity  active  clamped"
+        )?;
+        for o in &c.outer {
+            writeln!(
+                out,
+                "{:>6} {:>9.1e} {:>6}  {:<18} {:>11.6e} {:>10.2e} {:>14.2e} {:>7} {:>8}",
+                o.outer,
+                o.penalty,
+                o.inner_iterations,
+                o.inner_status.name(),
+                o.cost,
+                o.max_violation,
+                o.stationarity,
+                o.active_inequalities,
+                o.clamped_controls
+            )?;
+        }
+        let m = &c.multipliers;
+        let largest = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        writeln!(
+            out,
+            "multipliers: {} equalities (largest |λ| {:.3e}), {} inequalities (largest μ {:.3e}), control limits (largest μ {:.3e}); all in --json",
+            m.eq.len(),
+            largest(&m.eq),
+            m.ineq.len(),
+            largest(&m.ineq),
+            largest(&m.bounds)
+        )?;
+    }
+    finished(converged, status_name, stage)
 }
 
 /// `Ok` when converged, else the status as [`CliError::NotConverged`] (exit code 1).
-fn finished(r: &SolveResult) -> Result<(), CliError> {
-    if r.status.converged() {
+fn finished(converged: bool, name: &str, stage: Option<usize>) -> Result<(), CliError> {
+    if converged {
         Ok(())
     } else {
-        Err(CliError::NotConverged(match r.status.stage() {
-            Some(t) => format!("{} at stage {t}", r.status.name()),
-            None => r.status.name().to_string(),
+        Err(CliError::NotConverged(match stage {
+            Some(t) => format!("{name} at stage {t}"),
+            None => name.to_string(),
         }))
+    }
+}
+
+impl SolveArgs {
+    /// `box` or `al`, as validated.
+    fn constraints_name(&self) -> &'static str {
+        if self.constraints == "al" {
+            "al"
+        } else {
+            "box"
+        }
     }
 }
