@@ -40,7 +40,7 @@ pub enum Command {
         tol: f64,
     },
     /// Solve a problem with one of the paper's methods.
-    Solve(SolveArgs),
+    Solve(Box<SolveArgs>),
     /// Time the fixed benchmark suite (LQR phases vs the dgemm peak, solves, scaling, threads).
     Bench {
         /// quick (small, for the tests) or full.

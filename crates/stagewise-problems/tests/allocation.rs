@@ -33,6 +33,7 @@ fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
 }
 
+use stagewise::constrained::{augmented::Augmented, BoundsTreatment, Multipliers};
 use stagewise::derivatives::AdModel;
 use stagewise::{Differentiable, Method, NoObserver, Problem, Solver};
 use stagewise_problems::{Builtin, Visitor};
@@ -50,6 +51,16 @@ impl Visitor for CountSolve {
         // serial stage evaluation: rayon's scheduler (threads > 1) may allocate
         o.threads = Some(1);
         let u0 = vec![0.1; p.horizon() * p.nu()];
+        if p.constraints().is_some() {
+            // the inner solve of the augmented Lagrangian, on the augmented model
+            let mult = Multipliers::for_problem(p);
+            let aug = Augmented::new(p, &mult, 10.0, BoundsTreatment::AugmentedLagrangian);
+            let q = Problem::new(aug, p.x0().to_vec(), p.horizon()).unwrap();
+            let mut solver = Solver::new(&q, o, &u0).unwrap();
+            let before = allocations();
+            solver.solve(&mut NoObserver).unwrap();
+            return (allocations() - before, solver.trace().len());
+        }
         let mut solver = Solver::new(p, o, &u0).unwrap();
         let before = allocations();
         solver.solve(&mut NoObserver).unwrap();
@@ -60,8 +71,13 @@ impl Visitor for CountSolve {
 
 #[test]
 fn no_allocation_in_the_iteration_loop() {
-    let cases: [(&str, &[(&str, &str)]); 3] = [
+    let cases: [(&str, &[(&str, &str)]); 6] = [
         ("pendulum", &[]),
+        // control limits in the stage QP, active
+        ("pendulum", &[("u_max", "2")]),
+        ("cartpole", &[("T", "20"), ("u_max", "5")]),
+        // general constraints (automatic Jacobians) in the augmented cost
+        ("unicycle-obstacles", &[]),
         ("cartpole", &[("T", "20")]),
         ("tp4", &[("n", "12"), ("m", "4"), ("T", "15")]),
     ];

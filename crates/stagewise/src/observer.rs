@@ -11,6 +11,10 @@ pub trait Observer {
     fn on_iteration(&mut self, _record: &IterationRecord) -> ControlFlow<()> {
         ControlFlow::Continue(())
     }
+    /// Called after [`on_iteration`](Self::on_iteration) with the iterate the iteration left
+    /// (`(T+1)*nx` states and `T*nu` controls, stage-major): for plotting iterates or checking
+    /// them (e.g. that every iterate respects the control limits).
+    fn on_iterate(&mut self, _states: &[f64], _controls: &[f64]) {}
 }
 
 /// Observes nothing.

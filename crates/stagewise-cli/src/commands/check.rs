@@ -4,8 +4,10 @@
 use crate::error::CliError;
 use rand::{Rng, SeedableRng};
 use stagewise::derivatives::{
-    check_derivatives, compare_derivatives, AdModel, AutoDiff, DerivativeReport,
+    check_constraint_jacobians, check_derivatives, compare_derivatives, AdModel, AutoDiff,
+    DerivativeReport,
 };
+use stagewise::model::At;
 use stagewise::{Differentiable, Problem};
 use stagewise_problems::{params::parse_overrides, Builtin, Visitor};
 use std::io::Write;
@@ -16,7 +18,9 @@ struct Checker {
     seed: u64,
 }
 
-type Outcome = Result<(usize, DerivativeReport, DerivativeReport), CliError>;
+/// Points checked, the model's blocks against AD and FD, and the constraint Jacobians
+/// against FD (`None` without general constraints).
+type Outcome = Result<(usize, DerivativeReport, DerivativeReport, Option<f64>), CliError>;
 
 impl Visitor for Checker {
     type Output = Outcome;
@@ -51,7 +55,19 @@ impl Visitor for Checker {
             ad = ad.worst(&compare_derivatives(p.model(), &ad_model, *t, x, u, &w));
             fd = fd.worst(&check_derivatives(p.model(), *t, x, u, &w)?);
         }
-        Ok((points.len(), ad, fd))
+        // constraint Jacobians at the same points (and the terminal stage at each point's x)
+        let constraints = p.constraints().map(|set| {
+            points
+                .iter()
+                .flat_map(|(t, x, u)| {
+                    [
+                        check_constraint_jacobians(set.constraints(), At::Stage(*t), x, u, nu),
+                        check_constraint_jacobians(set.constraints(), At::Terminal, x, &[], nu),
+                    ]
+                })
+                .fold(0.0, f64::max)
+        });
+        Ok((points.len(), ad, fd, constraints))
     }
 }
 
@@ -75,7 +91,7 @@ pub fn run(
         ));
     }
     let b = Builtin::build(problem, &parse_overrides(set)?)?;
-    let (points, ad, fd) = b.visit(Checker {
+    let (points, ad, fd, constraints) = b.visit(Checker {
         stages,
         random,
         seed,
@@ -94,10 +110,13 @@ pub fn run(
     for ((name, a), (_, f)) in ad.blocks().iter().zip(fd.blocks().iter()) {
         writeln!(out, "  {name:<8} {a:>12.2e} {f:>12.2e}")?;
     }
-    if fd.max() > tol {
+    if let Some(c) = constraints {
+        writeln!(out, "  {:<8} {:>12} {c:>12.2e}", "h_z, g_z", "")?;
+    }
+    let fd_worst = fd.max().max(constraints.unwrap_or(0.0));
+    if fd_worst > tol {
         return Err(CliError::CheckFailed(format!(
-            "derivative check failed: worst finite-difference error {:.2e} > tol {tol:.0e}",
-            fd.max()
+            "derivative check failed: worst finite-difference error {fd_worst:.2e} > tol {tol:.0e}"
         )));
     }
     writeln!(

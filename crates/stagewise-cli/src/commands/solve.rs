@@ -158,7 +158,7 @@ struct Run {
 
 /// An unconstrained solve and its costate, or a constrained one.
 enum Outcome {
-    Plain(SolveResult, Vec<f64>),
+    Plain(Box<SolveResult>, Vec<f64>),
     Constrained(Box<ConstrainedResult>),
 }
 
@@ -172,7 +172,10 @@ impl Visitor for Run {
         }
         let mut solver = Solver::new(p, self.options, &self.controls)?;
         solver.solve(&mut printer)?;
-        Ok(Outcome::Plain(solver.result(), solver.costate().to_vec()))
+        Ok(Outcome::Plain(
+            Box::new(solver.result()),
+            solver.costate().to_vec(),
+        ))
     }
 }
 
@@ -256,7 +259,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         verbose: a.verbose,
     })?;
     let (r, costate, cr) = match outcome {
-        Outcome::Plain(r, costate) => (r, costate, None),
+        Outcome::Plain(r, costate) => (*r, costate, None),
         Outcome::Constrained(c) => {
             let mut r = c.inner.clone();
             r.trace = c.trace.clone();

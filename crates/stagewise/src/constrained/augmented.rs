@@ -20,7 +20,8 @@ use crate::Differentiable;
 use faer::MatRef;
 
 /// The model `M` with augmented-Lagrangian terms for the multipliers and penalty of one outer
-/// iteration.
+/// iteration. [`crate::constrained::solve`] builds one per outer iteration; [`new`](Self::new)
+/// is public for running the engine on it directly.
 pub struct Augmented<'a, M> {
     pub(super) inner: &'a M,
     pub(super) set: Option<&'a ConstraintSet>,
@@ -66,6 +67,30 @@ fn add_gram(
             for i in 0..a.ncols() {
                 out[(i, j)] += a[(row, i)] * bj;
             }
+        }
+    }
+}
+
+impl<'a, M: Model> Augmented<'a, M> {
+    /// The augmented model of `problem`'s constraints (and, for
+    /// [`BoundsTreatment::AugmentedLagrangian`], its control limits) at multipliers `mult`
+    /// ([`Multipliers::for_problem`] for zeros) and penalty `rho`.
+    pub fn new(
+        problem: &'a crate::Problem<M>,
+        mult: &'a Multipliers,
+        rho: f64,
+        bounds: super::BoundsTreatment,
+    ) -> Self {
+        Self {
+            inner: problem.model(),
+            set: problem.constraints(),
+            bounds: match bounds {
+                super::BoundsTreatment::StageQp => None,
+                super::BoundsTreatment::AugmentedLagrangian => problem.bounds(),
+            },
+            mult,
+            rho,
+            horizon: problem.horizon(),
         }
     }
 }
@@ -170,6 +195,12 @@ impl<M: Differentiable> Augmented<'_, M> {
                 set.constraints().evaluate(at, x, u, eq, ineq);
                 ws.jac.reset(d);
                 set.constraints().jacobians(at, x, u, &mut ws.jac);
+                if ws.jac.first_non_finite().is_some() {
+                    // reported by the engine as a non-finite c_x, then named by the outer
+                    // loop (constrained::solve), whatever the multiplier
+                    blocks.cx[0] = f64::NAN;
+                    return;
+                }
                 let jac = &ws.jac;
                 let rows = (0..d.eq)
                     .map(|r| (true, r, self.mult.eq(t)[r] + rho * ws.eq[r]))

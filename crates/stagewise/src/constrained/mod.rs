@@ -185,6 +185,10 @@ pub struct Multipliers {
 }
 
 impl Multipliers {
+    /// Zero multipliers for every constraint and control limit of `problem`.
+    pub fn for_problem<M: crate::Model>(problem: &Problem<M>) -> Self {
+        Self::zeros(problem.constraints(), problem.nu(), problem.horizon())
+    }
     fn zeros(set: Option<&ConstraintSet>, nu: usize, horizon: usize) -> Self {
         let (mut eq_off, mut ineq_off) = (vec![0], vec![0]);
         for t in 0..=horizon {

@@ -374,3 +374,35 @@ pub fn check_derivatives<M: Differentiable>(
     }
     Ok(compare_derivatives(model, &FiniteDiff(model), t, x, u, w))
 }
+
+/// The constraint Jacobians of `c` (from [`Constraints::jacobians`](crate::model::Constraints::jacobians):
+/// hand-written, automatic or finite differences) against central finite differences of its
+/// values at `at`, `(x, u)` (`u` empty at the terminal stage): the worst relative error over
+/// `h_x, h_u, g_x, g_u` (0 where there are no constraints).
+pub fn check_constraint_jacobians(
+    c: &dyn crate::model::Constraints,
+    at: crate::model::At,
+    x: &[f64],
+    u: &[f64],
+    nu: usize,
+) -> f64 {
+    use crate::model::ConstraintJacobians;
+    let dims = c.dims(at);
+    let (mut a, mut b) = (
+        ConstraintJacobians::new(x.len(), nu, dims),
+        ConstraintJacobians::new(x.len(), nu, dims),
+    );
+    a.reset(dims);
+    b.reset(dims);
+    c.jacobians(at, x, u, &mut a);
+    b.finite_differences(|x, u, eq, ineq| c.evaluate(at, x, u, eq, ineq), x, u);
+    let mm = |p: faer::MatRef<'_, f64>, q: faer::MatRef<'_, f64>| rel_err(mat_iter(p), mat_iter(q));
+    [
+        mm(a.eq_x(), b.eq_x()),
+        mm(a.eq_u(), b.eq_u()),
+        mm(a.ineq_x(), b.ineq_x()),
+        mm(a.ineq_u(), b.ineq_u()),
+    ]
+    .into_iter()
+    .fold(0.0, f64::max)
+}

@@ -14,5 +14,6 @@ mod finite_diff;
 
 pub use autodiff::{AdModel, AdWorkspace, AutoDiff, Scalar};
 pub use finite_diff::{
-    check_derivatives, compare_derivatives, DerivativeReport, FdWorkspace, FiniteDiff,
+    check_constraint_jacobians, check_derivatives, compare_derivatives, DerivativeReport,
+    FdWorkspace, FiniteDiff,
 };

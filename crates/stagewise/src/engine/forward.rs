@@ -56,10 +56,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             if let Some(b) = self.problem.bounds() {
                 // control limits: the candidate is clamped into the box, and the linear
-                // propagation follows the clamped step
-                b.clamp(t, &mut self.us_new[t * nu..(t + 1) * nu]);
+                // propagation follows the clamped step (only where it clamped, so that an
+                // inactive limit changes no bit)
+                let (lo, hi) = (b.lo(t), b.hi(t));
                 for i in 0..nu {
-                    self.du[i] = self.us_new[t * nu + i] - self.us[t * nu + i];
+                    let u = &mut self.us_new[t * nu + i];
+                    if *u < lo[i] || *u > hi[i] {
+                        *u = u.clamp(lo[i], hi[i]);
+                        self.du[i] = *u - self.us[t * nu + i];
+                    }
                 }
             }
             if propagation == Propagation::Linear {

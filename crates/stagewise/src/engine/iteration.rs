@@ -25,10 +25,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// Records the iteration and tells the observer; `Some(status)` if the observer stops.
     fn record(&mut self, rec: IterationRecord, observer: &mut dyn Observer) -> Option<Status> {
         self.trace.push(rec);
-        observer
-            .on_iteration(&rec)
-            .is_break()
-            .then_some(Status::StoppedByObserver)
+        let stop = observer.on_iteration(&rec).is_break();
+        observer.on_iterate(&self.xs, &self.us);
+        stop.then_some(Status::StoppedByObserver)
     }
 
     /// The convergence bound on the gradient's largest |entry|: `gradient_tol · max(1,

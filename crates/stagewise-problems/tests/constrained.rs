@@ -1,0 +1,514 @@
+//! Issue 14, constraints: control limits in the stage QP and general constraints by the
+//! augmented Lagrangian, for every method.
+//!
+//! References, independent of the solver:
+//! * IPOPT through CasADi on the same discrete problems, run once by
+//!   `tools/reference_ipopt.py` (its printed optima are the constants below);
+//! * the KKT conditions at the returned solution by central finite differences of the true
+//!   objective and constraints with the returned multipliers (the solver's own residuals are
+//!   not used).
+
+use stagewise::constrained::{
+    self, AlOptions, BoundsTreatment, ConstrainedResult, ConstrainedStatus,
+};
+use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+use stagewise::model::{AdConstraints, At, ConstraintDims, Constraints};
+use stagewise::{
+    Differentiable, IterationRecord, Method, ModelError, NoObserver, Observer, Problem,
+    SolverError, StepSolver,
+};
+use stagewise_problems::{Builtin, Visitor};
+use std::ops::ControlFlow;
+
+/// `tools/reference_ipopt.py` (IPOPT 3.14 through CasADi 3.8.2, tol 1e-12, from u = 0).
+const IPOPT_PENDULUM_UMAX4: f64 = 108.510723713911;
+const IPOPT_PENDULUM_REACH: f64 = 106.336985356120;
+const IPOPT_UNICYCLE: f64 = 1.641774511789;
+
+fn build(name: &str, kv: &[(&str, &str)]) -> Builtin {
+    let set: Vec<(String, String)> = kv
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    Builtin::build(name, &set).unwrap()
+}
+
+/// Checks every iterate against the control limits (exactly: the forward pass clamps).
+struct Feasible<'a> {
+    lo: &'a [f64],
+    hi: &'a [f64],
+    worst: f64,
+    iterates: usize,
+}
+impl Observer for Feasible<'_> {
+    fn on_iteration(&mut self, _r: &IterationRecord) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+    fn on_iterate(&mut self, _x: &[f64], u: &[f64]) {
+        self.iterates += 1;
+        for ((u, l), h) in u.iter().zip(self.lo).zip(self.hi) {
+            self.worst = self.worst.max(l - u).max(u - h);
+        }
+    }
+}
+
+struct Solve {
+    options: AlOptions,
+    check_feasible: bool,
+}
+impl Visitor for Solve {
+    type Output = (ConstrainedResult, f64, usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let (lo, hi) = p
+            .bounds()
+            .map(|b| (b.all_lo().to_vec(), b.all_hi().to_vec()))
+            .unwrap_or_default();
+        let mut obs = Feasible {
+            lo: &lo,
+            hi: &hi,
+            worst: 0.0,
+            iterates: 0,
+        };
+        let r = if self.check_feasible {
+            constrained::solve(p, self.options, &u0, &mut obs)
+        } else {
+            constrained::solve(p, self.options, &u0, &mut NoObserver)
+        }
+        .unwrap();
+        (r, obs.worst, obs.iterates)
+    }
+}
+
+fn solve(b: &Builtin, options: AlOptions, check_feasible: bool) -> (ConstrainedResult, f64, usize) {
+    b.visit(Solve {
+        options,
+        check_feasible,
+    })
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1.0)
+}
+
+#[test]
+fn box_limited_swing_ups_every_method_feasible_iterates_same_optimum() {
+    for (name, umax, reference) in [
+        ("pendulum", "4", Some(IPOPT_PENDULUM_UMAX4)),
+        ("cartpole", "20", None),
+    ] {
+        let b = build(name, &[("u_max", umax)]);
+        let mut costs = Vec::new();
+        for m in Method::ALL {
+            let (r, worst, iterates) = solve(&b, AlOptions::new(m.options()), true);
+            assert_eq!(r.status, ConstrainedStatus::Converged, "{name} {m:?}");
+            assert!(iterates >= 10, "{name} {m:?}: {iterates} iterates observed");
+            assert_eq!(
+                worst, 0.0,
+                "{name} {m:?}: an iterate left the box by {worst}"
+            );
+            // the limit is active (the unconstrained peaks are 5.8 and 43.6)
+            let v: f64 = umax.parse().unwrap();
+            let peak = r.controls().iter().fold(0.0f64, |a, u| a.max(u.abs()));
+            assert_eq!(peak, v, "{name} {m:?}");
+            assert!(r.outer[0].clamped_controls > 0);
+            costs.push(r.cost);
+        }
+        let first = costs[0];
+        for (m, c) in Method::ALL.iter().zip(&costs) {
+            assert!(rel(*c, first) < 1e-9, "{name} {m:?}: {c} against {first}");
+            if let Some(j) = reference {
+                assert!(rel(*c, j) < 1e-9, "{name} {m:?}: {c} against IPOPT {j}");
+            }
+        }
+    }
+}
+
+#[test]
+fn limits_by_augmented_lagrangian_reach_the_stage_qp_optimum() {
+    let b = build("pendulum", &[("u_max", "4")]);
+    for m in [Method::Ilqr, Method::Ddp, Method::StagewiseNewton] {
+        let mut o = AlOptions::new(m.options());
+        o.bounds = BoundsTreatment::AugmentedLagrangian;
+        o.violation_tol = 1e-9;
+        let (r, _, _) = solve(&b, o, false);
+        assert_eq!(r.status, ConstrainedStatus::Converged, "{m:?}");
+        assert!(r.max_violation <= 1e-9);
+        assert!(r.outer.len() > 1, "the limits were not active for {m:?}");
+        assert!(
+            rel(r.cost, IPOPT_PENDULUM_UMAX4) < 1e-8,
+            "{m:?}: {}",
+            r.cost
+        );
+    }
+}
+
+#[test]
+fn equality_and_obstacle_problems_match_ipopt_for_every_method() {
+    for (name, reference) in [
+        ("pendulum-reach", IPOPT_PENDULUM_REACH),
+        ("unicycle-obstacles", IPOPT_UNICYCLE),
+    ] {
+        let b = build(name, &[]);
+        for m in Method::ALL {
+            for treatment in [
+                BoundsTreatment::StageQp,
+                BoundsTreatment::AugmentedLagrangian,
+            ] {
+                let mut o = AlOptions::new(m.options());
+                o.bounds = treatment;
+                o.violation_tol = 1e-9;
+                let (r, _, _) = solve(&b, o, false);
+                assert_eq!(
+                    r.status,
+                    ConstrainedStatus::Converged,
+                    "{name} {m:?} {treatment:?}"
+                );
+                assert!(r.max_violation <= 1e-9);
+                assert!(
+                    rel(r.cost, reference) < 1e-6,
+                    "{name} {m:?} {treatment:?}: {} against IPOPT {reference}",
+                    r.cost
+                );
+            }
+        }
+    }
+}
+
+/// The KKT conditions of the returned solution, by finite differences of the single-shooting
+/// Lagrangian `L(U) = J(U) + λ'h(U) + μ'g(U) + μ_lo'(u_lo - U) + μ_hi'(U - u_hi)`, with the
+/// constraints evaluated along the rollout: (stationarity, violation, complementarity,
+/// smallest inequality multiplier).
+struct Kkt<'a>(&'a ConstrainedResult);
+impl Visitor for Kkt<'_> {
+    type Output = (f64, f64, f64, f64);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let r = self.0;
+        let (nx, nu, horizon) = (p.nx(), p.nu(), p.horizon());
+        let m = &r.multipliers;
+        // (violation, complementarity, L) at controls u
+        let eval = |u: &[f64]| -> (f64, f64, f64) {
+            let roll = p.rollout(u).unwrap();
+            let (mut viol, mut comp, mut l) = (0.0f64, 0.0f64, roll.cost);
+            if let Some(set) = p.constraints() {
+                let (mut ie, mut ii) = (0, 0);
+                for t in 0..=horizon {
+                    let d = set.dims(t);
+                    let (mut eq, mut ineq) = (vec![0.0; d.eq], vec![0.0; d.ineq]);
+                    let ut = if t < horizon {
+                        &u[t * nu..(t + 1) * nu]
+                    } else {
+                        &[][..]
+                    };
+                    set.constraints().evaluate(
+                        set.at(t),
+                        &roll.states[t * nx..(t + 1) * nx],
+                        ut,
+                        &mut eq,
+                        &mut ineq,
+                    );
+                    for h in eq {
+                        viol = viol.max(h.abs());
+                        l += m.eq[ie] * h;
+                        ie += 1;
+                    }
+                    for g in ineq {
+                        viol = viol.max(g);
+                        comp = comp.max((m.ineq[ii] * g).abs());
+                        l += m.ineq[ii] * g;
+                        ii += 1;
+                    }
+                }
+            }
+            if let Some(b) = p.bounds() {
+                for (i, ui) in u.iter().enumerate() {
+                    let (lo, hi) = (b.all_lo()[i], b.all_hi()[i]);
+                    for (mu, g) in [(m.bounds[2 * i], lo - ui), (m.bounds[2 * i + 1], ui - hi)] {
+                        if g.is_finite() {
+                            viol = viol.max(g);
+                            comp = comp.max((mu * g).abs());
+                            l += mu * g;
+                        }
+                    }
+                }
+            }
+            (viol, comp, l)
+        };
+        let u = r.controls().to_vec();
+        let (viol, comp, _) = eval(&u);
+        // central differences at h and h/10 combined by Richardson extrapolation (the h²
+        // term cancels): the swing-ups' third derivatives (about 3e5 along one pendulum
+        // control) make a plain difference at h = 1e-5 wrong by 1e-5
+        let mut grad = 0.0f64;
+        let central = |i: usize, h: f64| {
+            let (mut a, mut b) = (u.clone(), u.clone());
+            a[i] += h;
+            b[i] -= h;
+            (eval(&a).2 - eval(&b).2) / (2.0 * h)
+        };
+        for i in 0..u.len() {
+            let h = 1e-4 * u[i].abs().max(1.0);
+            let d = (100.0 * central(i, h / 10.0) - central(i, h)) / 99.0;
+            grad = grad.max(d.abs());
+        }
+        let min_mu = m
+            .ineq
+            .iter()
+            .chain(&m.bounds)
+            .fold(0.0f64, |a, v| a.min(*v));
+        (grad, viol, comp, min_mu)
+    }
+}
+
+#[test]
+fn kkt_conditions_hold_by_finite_differences_at_the_returned_solutions() {
+    // (the limited cart-pole is left to the agreement of the six methods above: its cost's
+    // second derivative along one control reaches 4.7e9, and no difference step resolves
+    // its gradient to 1e-5)
+    let cases: [(&str, &[(&str, &str)]); 3] = [
+        ("pendulum", &[("u_max", "4")]),
+        ("pendulum-reach", &[]),
+        ("unicycle-obstacles", &[]),
+    ];
+    for (name, kv) in cases {
+        let b = build(name, kv);
+        for treatment in [
+            BoundsTreatment::StageQp,
+            BoundsTreatment::AugmentedLagrangian,
+        ] {
+            let mut o = AlOptions::new(Method::Ddp.options());
+            o.bounds = treatment;
+            o.stationarity_tol = 1e-8;
+            o.violation_tol = 1e-8;
+            let (r, _, _) = solve(&b, o, false);
+            assert!(r.status.converged(), "{name} {treatment:?}: {:?}", r.status);
+            let (grad, viol, comp, min_mu) = b.visit(Kkt(&r));
+            assert!(grad <= 1e-5, "{name} {treatment:?}: |dL/dU| = {grad:e}");
+            assert!(viol <= 1e-5, "{name} {treatment:?}: violation {viol:e}");
+            assert!(
+                comp <= 1e-5,
+                "{name} {treatment:?}: complementarity {comp:e}"
+            );
+            assert!(min_mu >= 0.0, "{name} {treatment:?}: multiplier {min_mu}");
+            // the solver's own stationarity agrees with the independent one
+            assert!(r.stationarity <= 1e-8 * r.cost.abs().max(1.0));
+        }
+    }
+}
+
+#[test]
+fn infinite_limits_change_nothing() {
+    // the box code with no finite limit reproduces the unconstrained solve bit for bit
+    let b = build("pendulum", &[]);
+    struct Both;
+    impl Visitor for Both {
+        type Output = ();
+        fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) {
+            let inf = p
+                .clone()
+                .with_control_bounds(&[f64::NEG_INFINITY], &[f64::INFINITY])
+                .unwrap();
+            let u0 = vec![0.0; p.horizon()];
+            for m in Method::ALL {
+                let a = stagewise::solve(p, m.options(), &u0, &mut NoObserver).unwrap();
+                let b = stagewise::solve(&inf, m.options(), &u0, &mut NoObserver).unwrap();
+                assert_eq!(a.iterations, b.iterations, "{m:?}");
+                assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "{m:?}");
+                assert_eq!(a.controls, b.controls, "{m:?}");
+                assert_eq!(a.feedback, b.feedback, "{m:?}");
+            }
+        }
+    }
+    b.visit(Both);
+}
+
+/// `x' = x + 0.1 u`, `c = u²` (the tests of bad input).
+#[derive(Clone, Debug)]
+struct Line;
+impl AdModel for Line {
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        next[0] = x[0] + u[0] * 0.1;
+        u[0] * u[0]
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        x[0] * x[0]
+    }
+}
+
+/// `g = x - 1 <= 0` at every stage; NaN (value or Jacobian) at stage 3 when asked.
+struct Poisoned {
+    value: bool,
+}
+impl Constraints for Poisoned {
+    fn dims(&self, _at: At) -> ConstraintDims {
+        ConstraintDims { eq: 0, ineq: 1 }
+    }
+    fn evaluate(&self, at: At, x: &[f64], _u: &[f64], _eq: &mut [f64], ineq: &mut [f64]) {
+        ineq[0] = if self.value && at == At::Stage(3) {
+            f64::NAN
+        } else {
+            x[0] - 1.0
+        };
+    }
+    fn jacobians(
+        &self,
+        at: At,
+        _x: &[f64],
+        _u: &[f64],
+        out: &mut stagewise::model::ConstraintJacobians,
+    ) {
+        out.blocks_mut().ineq_x[(0, 0)] = if at == At::Stage(3) { f64::NAN } else { 1.0 };
+    }
+    fn name(&self, _at: At, _eq: bool, _index: usize) -> String {
+        "x <= 1".into()
+    }
+}
+
+#[test]
+fn bad_input_is_a_typed_error_naming_the_stage_and_the_constraint() {
+    let p = Problem::new(AutoDiff(Line), vec![0.0], 10).unwrap();
+    // bounds
+    assert!(matches!(
+        p.clone().with_control_bounds(&[1.0], &[-1.0]),
+        Err(ModelError::InvalidBound {
+            stage: 0,
+            index: 0,
+            ..
+        })
+    ));
+    let mut lo = vec![-1.0; 10];
+    lo[7] = f64::NAN;
+    let e = p.clone().with_control_bounds(&lo, &[1.0; 10]).unwrap_err();
+    assert!(
+        matches!(e, ModelError::InvalidBound { stage: 7, .. }),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("u_7[0]") && e.to_string().contains("NaN"),
+        "{e}"
+    );
+    let e = p
+        .clone()
+        .with_control_bounds(&[-1.0; 3], &[1.0; 3])
+        .unwrap_err();
+    assert!(matches!(e, ModelError::BoundsLength { got: 3, .. }), "{e}");
+    // too many terminal equalities for one state
+    struct Two;
+    impl AdConstraints for Two {
+        fn dims(&self, at: At) -> ConstraintDims {
+            ConstraintDims {
+                eq: if at == At::Terminal { 2 } else { 0 },
+                ineq: 0,
+            }
+        }
+        fn evaluate<D: Scalar>(&self, _: At, x: &[D], _: &[D], eq: &mut [D], _: &mut [D]) {
+            if !eq.is_empty() {
+                eq[0] = x[0];
+                eq[1] = x[0] - 1.0;
+            }
+        }
+    }
+    let e = p.clone().with_constraints(AutoDiff(Two)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ModelError::TooManyEqualities {
+                count: 2,
+                limit: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    // a constraint returning NaN: an error naming it and its stage, before any iteration
+    let bad = p
+        .clone()
+        .with_constraints(Poisoned { value: true })
+        .unwrap();
+    let o = AlOptions::new(Method::Ddp.options());
+    let e = constrained::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+    assert!(
+        matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { name, what: "value", at }) if name == "x <= 1" && at == "stage 3"),
+        "{e}"
+    );
+    // a NaN Jacobian: named too
+    let bad = p
+        .clone()
+        .with_constraints(Poisoned { value: false })
+        .unwrap();
+    let e = constrained::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+    assert!(
+        matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { what: "g_x", at, .. }) if at == "stage 3"),
+        "{e}"
+    );
+    // options
+    let limited = p.clone().with_control_bounds(&[-1.0], &[1.0]).unwrap();
+    let mut kkt = Method::StagewiseNewton.options();
+    kkt.step = StepSolver::Kkt;
+    kkt.regularization = stagewise::Regularization::None;
+    assert!(matches!(
+        stagewise::Solver::new(&limited, kkt, &[0.0; 10]),
+        Err(SolverError::InvalidOption { field: "step", .. })
+    ));
+    for (field, change) in [
+        (
+            "violation_tol",
+            (|o: &mut AlOptions| o.violation_tol = f64::NAN) as fn(&mut AlOptions),
+        ),
+        ("penalty_factor", |o: &mut AlOptions| o.penalty_factor = 1.0),
+        ("penalty_max", |o: &mut AlOptions| o.penalty_max = 0.5),
+        ("max_outer_iterations", |o: &mut AlOptions| {
+            o.max_outer_iterations = 0
+        }),
+    ] {
+        let mut o = AlOptions::new(Method::Ddp.options());
+        change(&mut o);
+        let e = constrained::solve(&limited, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+        assert!(
+            matches!(e, SolverError::InvalidOption { field: f, .. } if f == field),
+            "{field}: {e}"
+        );
+    }
+}
+
+#[test]
+fn infeasible_constraints_end_at_the_penalty_limit_with_the_best_iterate() {
+    // x_T = 1 is out of reach with |u| <= 1 over 5 steps of 0.1 u (|x_T| <= 0.5)
+    struct Reach;
+    impl AdConstraints for Reach {
+        fn dims(&self, at: At) -> ConstraintDims {
+            ConstraintDims {
+                eq: usize::from(at == At::Terminal),
+                ineq: 0,
+            }
+        }
+        fn evaluate<D: Scalar>(&self, at: At, x: &[D], _: &[D], eq: &mut [D], _: &mut [D]) {
+            if at == At::Terminal {
+                eq[0] = x[0] - 1.0;
+            }
+        }
+    }
+    let p = Problem::new(AutoDiff(Line), vec![0.0], 5)
+        .unwrap()
+        .with_control_bounds(&[-1.0], &[1.0])
+        .unwrap()
+        .with_constraints(AutoDiff(Reach))
+        .unwrap();
+    let r = constrained::solve(
+        &p,
+        AlOptions::new(Method::Ddp.options()),
+        &[0.0; 5],
+        &mut NoObserver,
+    )
+    .unwrap();
+    assert_eq!(r.status, ConstrainedStatus::PenaltyLimit);
+    // the best iterate: as close as the limits allow, u = 1 throughout, violation 0.5
+    assert!((r.max_violation - 0.5).abs() < 1e-9, "{}", r.max_violation);
+    assert!(r.controls().iter().all(|u| *u == 1.0));
+}
