@@ -42,7 +42,7 @@ pub enum ReportError {
 
 /// The items, in the paper's order; each comment names the experiment group that produces the
 /// items below it (`experiments::run` takes the groups as ranges of this list).
-pub const ITEMS: [&str; 17] = [
+pub const ITEMS: [&str; 19] = [
     // 0..3: tables
     "tab:iterations",
     "tab:iterations_to_optimal",
@@ -67,6 +67,9 @@ pub const ITEMS: [&str; 17] = [
     "fig:pendulum_feedback_states",
     // 16..17: convergence (beyond the paper)
     "tab:convergence",
+    // 17..19: constrained problems (beyond the paper)
+    "tab:constrained",
+    "fig:constrained",
 ];
 
 /// What to reproduce and where.

@@ -14,7 +14,8 @@ use std::sync::Once;
 pub struct Series {
     /// legend label
     pub name: String,
-    /// `(x, y)` points (non-finite y and, on a log axis, y <= 0 are skipped)
+    /// `(x, y)` points (non-finite y and, on a log axis, y <= 0 are skipped; a NaN x ends
+    /// one line and starts the next)
     pub points: Vec<(f64, f64)>,
     /// for a band: the lower edge at the same x (the points are the upper edge)
     pub lower: Option<Vec<f64>>,
@@ -184,7 +185,11 @@ fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
 macro_rules! draw_panel {
     ($area:expr, $panel:expr, $ycoord:expr) => {{
         let p: &Panel = $panel;
-        let ((x0, x1), _) = ranges(p);
+        let ((x0, x1), (y0, y1)) = ranges(p);
+        // a tick at zero on a linear axis comes out as rounding noise (-1.1e-16)
+        let (xspan, yspan) = (x1 - x0, if p.log_y { 0.0 } else { y1 - y0 });
+        let x_tick = move |v: &f64| tick(if v.abs() < 1e-9 * xspan { 0.0 } else { *v });
+        let y_tick = move |v: &f64| tick(if v.abs() < 1e-9 * yspan { 0.0 } else { *v });
         let mut chart = ChartBuilder::on($area)
             .caption(&p.title, ("sans-serif", 18))
             .margin(12)
@@ -194,8 +199,8 @@ macro_rules! draw_panel {
             .map_err(err)?;
         chart
             .configure_mesh()
-            .x_label_formatter(&|v: &f64| tick(*v))
-            .y_label_formatter(&|v: &f64| tick(*v))
+            .x_label_formatter(&x_tick)
+            .y_label_formatter(&y_tick)
             .x_desc(p.x_label.as_str())
             .y_desc(p.y_label.as_str())
             .label_style(("sans-serif", 13))
@@ -230,13 +235,23 @@ macro_rules! draw_panel {
                 .copied()
                 .filter(|q| q.0.is_finite() && ok(q.1))
                 .collect();
-            chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                .map_err(err)?
-                .label(s.name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
+            // a point with a NaN x breaks the line (e.g. two limit lines as one series)
+            let segments = s.points.split(|q| q.0.is_nan()).map(|seg| {
+                seg.iter()
+                    .copied()
+                    .filter(|q| q.0.is_finite() && ok(q.1))
+                    .collect::<Vec<_>>()
+            });
+            for (i, seg) in segments.enumerate() {
+                let drawn = chart
+                    .draw_series(LineSeries::new(seg, c.stroke_width(2)))
+                    .map_err(err)?;
+                if i == 0 {
+                    drawn.label(s.name.as_str()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+                }
+            }
             if s.markers {
                 chart
                     .draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled())))

@@ -82,6 +82,10 @@ fn quick_run_writes_every_item_and_is_deterministic() {
     assert_eq!(fa.len(), fb.len());
     assert!(fa.len() >= 20);
     for (x, y) in fa.iter().zip(&fb) {
+        // wall-clock times (tab:constrained) are the only non-reproducible output
+        if x.to_string_lossy().ends_with("-times.csv") {
+            continue;
+        }
         assert_eq!(
             std::fs::read(x).unwrap(),
             std::fs::read(y).unwrap(),

@@ -1,5 +1,6 @@
 //! The experiments, grouped by the computations they share.
 
+mod constrained;
 mod convergence;
 mod cooling;
 pub(crate) mod feedback;
@@ -29,7 +30,7 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
     );
     // contiguous ranges of ITEMS (the paper's order), so that every id is written once
     let ids = &crate::ITEMS;
-    let groups: [Group; 7] = [
+    let groups: [Group; 8] = [
         (&ids[0..3], tables::run, 3),
         (&ids[3..4], quu::run, 1),
         (&ids[4..11], cooling::run, 4),
@@ -37,6 +38,7 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
         (&ids[12..13], forward_pass::run, 1),
         (&ids[13..16], feedback::run, 2),
         (&ids[16..17], convergence::run, 2),
+        (&ids[17..19], constrained::run, 2),
     ];
     let needed: Vec<&Group> = groups
         .iter()

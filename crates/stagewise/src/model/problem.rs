@@ -67,6 +67,7 @@ impl<M: Model> Problem<M> {
     ///
     /// ```
     /// # use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+    /// # #[derive(Clone)]
     /// # struct M;
     /// # impl AdModel for M {
     /// #     fn nx(&self) -> usize { 1 }
