@@ -172,6 +172,23 @@ struct ThreadsCase {
     default_parallel: bool,
 }
 
+/// The cost of control limits in the stage QP: one iteration (derivatives, backward pass,
+/// forward pass at a = 1) and the backward pass alone, with the limits and without them, at
+/// the same trajectory (the limited optimum, where the limits are active), timed interleaved.
+#[derive(Serialize)]
+struct LimitsCase {
+    case: String,
+    method: String,
+    /// controls at a limit at the trajectory
+    clamped: usize,
+    iteration_unlimited: f64,
+    iteration_limited: f64,
+    iteration_ratio: f64,
+    backward_unlimited: f64,
+    backward_limited: f64,
+    backward_ratio: f64,
+}
+
 #[derive(Serialize)]
 struct Report {
     suite: String,
@@ -180,6 +197,53 @@ struct Report {
     solves: Vec<SolveCase>,
     scaling: Vec<ScalingCase>,
     threads: Vec<ThreadsCase>,
+    limits: Vec<LimitsCase>,
+}
+
+/// [`LimitsCase`] for `|u| <= umax` on a problem without limits.
+struct LimitsCost {
+    umax: f64,
+    method: Method,
+    reps: usize,
+}
+impl Visitor for LimitsCost {
+    /// (clamped, iteration unlimited, limited, backward unlimited, limited)
+    type Output = Result<(usize, Timing, Timing, Timing, Timing), BenchError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let nu = p.nu();
+        let limited = p
+            .clone()
+            .with_control_bounds(&vec![-self.umax; nu], &vec![self.umax; nu])?;
+        let opt = stagewise::solve(
+            &limited,
+            serial(self.method),
+            &vec![0.0; p.horizon() * nu],
+            &mut NoObserver,
+        )?;
+        let clamped = limited.bounds().map_or(0, |b| b.active(&opt.controls, 0.0));
+        let mut a = Solver::new(p, serial(self.method), &opt.controls)?;
+        let mut b = Solver::new(&limited, serial(self.method), &opt.controls)?;
+        let (mut ia, mut ib, mut ba, mut bb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..self.reps {
+            let t = Instant::now();
+            a.compute_derivatives()?;
+            let t1 = Instant::now();
+            a.backward_pass()?;
+            let t2 = Instant::now();
+            a.try_step(1.0);
+            ia.push(t.elapsed().as_secs_f64());
+            ba.push((t2 - t1).as_secs_f64());
+            let t = Instant::now();
+            b.compute_derivatives()?;
+            let t1 = Instant::now();
+            b.backward_pass()?;
+            let t2 = Instant::now();
+            b.try_step(1.0);
+            ib.push(t.elapsed().as_secs_f64());
+            bb.push((t2 - t1).as_secs_f64());
+        }
+        Ok((clamped, timing(ia), timing(ib), timing(ba), timing(bb)))
+    }
 }
 
 /// One peak measurement: the median GFLOP/s of `reps` products of size `size`.
@@ -685,6 +749,33 @@ pub fn run(
             default_parallel,
         });
     }
+    let mut limits = Vec::new();
+    let limit_cases: &[(&str, f64)] = if quick {
+        &[("pendulum", 4.0)]
+    } else {
+        &[("pendulum", 4.0), ("cartpole", 20.0)]
+    };
+    for &(name, umax) in limit_cases {
+        let b = build(name, &[])?;
+        for method in [Method::Ilqr, Method::Ddp] {
+            let (clamped, ia, ib, ba, bb) = b.visit(LimitsCost {
+                umax,
+                method,
+                reps: if quick { 20 } else { 200 },
+            })?;
+            limits.push(LimitsCase {
+                case: format!("{name} |u| <= {umax}"),
+                method: method.name().into(),
+                clamped,
+                iteration_unlimited: ia.min,
+                iteration_limited: ib.min,
+                iteration_ratio: ib.min / ia.min,
+                backward_unlimited: ba.min,
+                backward_limited: bb.min,
+                backward_ratio: bb.min / ba.min,
+            });
+        }
+    }
     let report = Report {
         suite: suite.into(),
         peak: pk,
@@ -692,6 +783,7 @@ pub fn run(
         solves,
         scaling,
         threads: par,
+        limits,
     };
     if json {
         serde_json::to_writer_pretty(&mut *out, &report).map_err(std::io::Error::from)?;
@@ -859,6 +951,25 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
             us(t.iteration_n_threads),
             t.iteration_speedup,
             if t.default_parallel { "all cores" } else { "1 thread" }
+        )?;
+    }
+    writeln!(
+        out,
+        "\nControl limits in the stage QP (at the limited optimum, best of interleaved runs; without limits / with them):"
+    )?;
+    for l in &r.limits {
+        writeln!(
+            out,
+            "  {:<20} {:<5} {:>3} controls clamped   iteration {:>10} / {:>10} ({:.2}x)   backward pass {:>10} / {:>10} ({:.2}x)",
+            l.case,
+            l.method,
+            l.clamped,
+            us(l.iteration_unlimited),
+            us(l.iteration_limited),
+            l.iteration_ratio,
+            us(l.backward_unlimited),
+            us(l.backward_limited),
+            l.backward_ratio
         )?;
     }
     Ok(())

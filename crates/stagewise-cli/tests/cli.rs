@@ -171,6 +171,19 @@ fn bench_quick_suite_runs_end_to_end() {
     let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
     let finite_pos = |x: &serde_json::Value| x.as_f64().is_some_and(|t| t.is_finite() && t > 0.0);
     assert!(finite_pos(&v["peak"]["gflops"]));
+    // the cost of control limits, measured where they are active
+    let limits = v["limits"].as_array().unwrap();
+    assert_eq!(limits.len(), 2, "pendulum with iLQR and DDP");
+    for l in limits {
+        assert!(l["clamped"].as_u64().unwrap() > 0, "{l}");
+        for key in [
+            "iteration_unlimited",
+            "iteration_limited",
+            "backward_limited",
+        ] {
+            assert!(finite_pos(&l[key]), "{key}: {l}");
+        }
+    }
     // the peak is the largest of its measurements (one before each LQR size, one after)
     let peaks: Vec<f64> = v["peak"]["measurements"]
         .as_array()
@@ -350,4 +363,81 @@ fn solve_json_without_timings_is_deterministic_and_has_the_policy() {
         "{lt:?}"
     );
     assert!((lt[1] - 30.0 * xt[1]).abs() < 1e-12, "{lt:?}");
+}
+
+#[test]
+fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
+    let (code, out, _) = stagewise(&["problems"]);
+    assert_eq!(code, 0);
+    assert!(out.contains("pendulum-reach:") && out.contains("unicycle-obstacles:"));
+    assert!(out.contains("constraints: x_T = (3, 0, 0)"), "{out}");
+    assert!(out.contains("u_max      = none"), "{out}");
+    // JSON: the constrained fields, converged with both tolerances
+    let (code, out, err) = stagewise(&[
+        "solve",
+        "unicycle-obstacles",
+        "--method",
+        "ddp",
+        "--json",
+        "--no-timings",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["converged"], true);
+    assert_eq!(v["treatment"], "box");
+    assert!(v["max_violation"].as_f64().unwrap() <= 1e-6);
+    // IPOPT's optimum, tools/reference_ipopt.py (within the violation tolerance's effect)
+    assert!((v["cost"].as_f64().unwrap() - 1.641774511789).abs() < 1e-5);
+    // 3 terminal equalities, 2 obstacles at stages 1..T (50 of them)
+    assert_eq!(v["multipliers"]["eq"].as_array().unwrap().len(), 3);
+    assert_eq!(v["multipliers"]["ineq"].as_array().unwrap().len(), 100);
+    let outer = v["outer"].as_array().unwrap();
+    assert_eq!(
+        outer.len(),
+        v["outer_iterations"].as_u64().unwrap() as usize
+    );
+    let inner: u64 = outer
+        .iter()
+        .map(|o| o["inner_iterations"].as_u64().unwrap())
+        .sum();
+    assert_eq!(inner, v["iterations"].as_u64().unwrap());
+    // the table: the outer iterations and the multipliers
+    let (code, out, _) = stagewise(&["solve", "pendulum-reach", "--method", "ddp"]);
+    assert_eq!(code, 0);
+    assert!(
+        out.contains("constraints (box)") && out.contains("outer   penalty"),
+        "{out}"
+    );
+    assert!(out.contains("multipliers: 2 equalities"), "{out}");
+    // limits by the augmented Lagrangian: never a clamped control, the limit still holds
+    let (code, out, _) = stagewise(&[
+        "solve",
+        "pendulum",
+        "--set",
+        "u_max=4",
+        "--constraints",
+        "al",
+        "--json",
+        "--no-timings",
+    ]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["treatment"], "al");
+    let peak = v["controls"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|u| u.as_f64().unwrap().abs())
+        .fold(0.0, f64::max);
+    assert!(peak <= 4.0 + 1e-6 && peak > 3.99, "{peak}");
+    // bad input
+    let (code, _, err) = stagewise(&["solve", "pendulum", "--constraints", "soft"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown constraint treatment `soft`"), "{err}");
+    let (code, _, err) = stagewise(&["solve", "pendulum", "--set", "u_max=-1"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("u_max") && err.contains("none"), "{err}");
+    let (code, _, err) = stagewise(&["solve", "unicycle-obstacles", "--violation-tol", "0"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("violation_tol"), "{err}");
 }

@@ -13,6 +13,10 @@
 //! 3. multiplies `ρ` by [`AlOptions::penalty_factor`] when the largest violation did not fall
 //!    below [`AlOptions::violation_decrease`] times the previous one.
 //!
+//! The inner solves are loose while the violation is large: their gradient tolerance is
+//! `min(1e-3, 0.1 v)` relative (`v` the last largest violation), but never looser than the
+//! inner options' own and [`AlOptions::stationarity_tol`], which the last solves meet.
+//!
 //! With the updated multipliers the gradient of the augmented cost the inner solve made small
 //! is exactly the gradient of the Lagrangian `∇_U J + Σ (∂h/∂U)' λ + Σ (∂g/∂U)' μ` (along the
 //! dynamics, by the costate): the **stationarity** reported is its largest |entry|
@@ -451,10 +455,20 @@ pub fn solve<M: Differentiable>(
             inner_problem = inner_problem.with_control_bounds(b.all_lo(), b.all_hi())?;
         }
         let mut inner_opts = options.inner;
-        inner_opts.stopping.gradient_tol = inner_opts
+        // inner solves as loose as the violation allows: gradient tolerance
+        // min(1e-3, 0.1 × the last violation), at least the final one (as ALTRO tightens its
+        // inner tolerances); measured on the al treatment, iLQR/DDP/SN inner iterations
+        // unicycle-obstacles 829/656/662 -> 313/275/277, pendulum-reach 377/69/289 ->
+        // 202/60/216, pendulum |u| <= 4 533/54/336 -> 230/44/216
+        let final_tol = inner_opts
             .stopping
             .gradient_tol
             .min(options.stationarity_tol);
+        inner_opts.stopping.gradient_tol = if constrained {
+            final_tol.max((0.1 * prev_violation).min(1e-3))
+        } else {
+            final_tol
+        };
         let mut solver = Solver::new(&inner_problem, inner_opts, &controls)?;
         let inner_status = match solver.solve(observer) {
             Ok(s) => s,
