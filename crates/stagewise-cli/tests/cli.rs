@@ -430,6 +430,10 @@ fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
         .map(|u| u.as_f64().unwrap().abs())
         .fold(0.0, f64::max);
     assert!(peak <= 4.0 + 1e-6 && peak > 3.99, "{peak}");
+    // the constraint Jacobians (automatic) against finite differences
+    let (code, out, err) = stagewise(&["check-derivatives", "unicycle-obstacles"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("h_z, g_z"), "{out}");
     // bad input
     let (code, _, err) = stagewise(&["solve", "pendulum", "--constraints", "soft"]);
     assert_eq!(code, 2);

@@ -512,3 +512,64 @@ fn infeasible_constraints_end_at_the_penalty_limit_with_the_best_iterate() {
     assert!((r.max_violation - 0.5).abs() < 1e-9, "{}", r.max_violation);
     assert!(r.controls().iter().all(|u| *u == 1.0));
 }
+
+/// `x' = x + u`, `c = -u²`: concave in the control, bounded only by `|u| <= 1`.
+#[derive(Clone, Debug)]
+struct Concave;
+impl AdModel for Concave {
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        next[0] = x[0] + u[0];
+        -(u[0] * u[0])
+    }
+    fn terminal<D: Scalar>(&self, _x: &[D]) -> D {
+        D::from(0.0)
+    }
+}
+
+#[test]
+fn every_regularization_reaches_the_limits_of_a_concave_stage() {
+    // Q_uu = -2 at every stage: the regularizations convexify it (Levenberg-Marquardt by μ,
+    // the shift by β, eigen-shift by |λ|, the box QP then on V|Λ|V'), and the minimum over the
+    // box is |u| = 1 everywhere, J = -T
+    use stagewise::Regularization;
+    let p = Problem::new(AutoDiff(Concave), vec![0.0], 10)
+        .unwrap()
+        .with_control_bounds(&[-1.0], &[1.0])
+        .unwrap();
+    for reg in [
+        Regularization::LevenbergMarquardt {
+            initial: 0.0,
+            min: 1e-6,
+            max: 1e10,
+            factor: 1.6,
+        },
+        Regularization::ShiftIfIndefinite { margin: 1e-6 },
+        Regularization::EigenShift { delta: 1e-6 },
+    ] {
+        for m in Method::ALL {
+            for fixed in [true, false] {
+                let mut o = m.options();
+                o.regularization = reg;
+                o.fixed_size_kernels = fixed;
+                let r = stagewise::solve(&p, o, &[0.1; 10], &mut NoObserver).unwrap();
+                assert!(r.status.converged(), "{reg:?} {m:?}: {:?}", r.status);
+                assert_eq!(
+                    r.cost,
+                    -10.0,
+                    "{reg:?} {m:?}: {:?} {:?}",
+                    r.controls,
+                    r.trace.len()
+                );
+                assert!(r.controls.iter().all(|u| u.abs() == 1.0), "{reg:?} {m:?}");
+                // every control clamped: no feedback
+                assert!(r.feedback.iter().all(|k| *k == 0.0), "{reg:?} {m:?}");
+            }
+        }
+    }
+}
