@@ -108,7 +108,7 @@ pub struct SolveArgs {
     /// Step computation: riccati (default) or kkt (sparse KKT solve; sqp and sn only).
     #[arg(long, default_value = "riccati")]
     pub step: String,
-    /// Print one line per iteration.
+    /// Add the table of every iteration after the summary.
     #[arg(long)]
     pub verbose: bool,
     /// Print one JSON object instead of a table (with the feedforward, the feedback gains and

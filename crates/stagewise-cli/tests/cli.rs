@@ -110,7 +110,35 @@ fn solve_table_and_errors() {
         out.starts_with("pendulum with ddp: max iterations"),
         "{out}"
     );
-    assert!(out.contains("iterations: 3"));
+    // the summary first; the iteration table only with --verbose
+    assert!(
+        out.contains("  converged       no") && out.contains("  iterations      3"),
+        "{out}"
+    );
+    assert!(!out.contains("dJ(1)pred"), "{out}");
+    let (_, verbose, _) = stagewise(&[
+        "solve",
+        "pendulum",
+        "--method",
+        "ddp",
+        "--set",
+        "T=20",
+        "--max-iter",
+        "3",
+        "--verbose",
+    ]);
+    // (the summary's lines but its time)
+    for line in out.lines().filter(|l| !l.contains("time ")) {
+        assert!(
+            verbose.contains(line),
+            "--verbose adds to the summary: {line}"
+        );
+    }
+    assert_eq!(
+        verbose.matches("dJ(1)pred").count(),
+        1,
+        "the table once: {verbose}"
+    );
     assert!(err.contains("without converging: max iterations"), "{err}");
     let (code, _, err) = stagewise(&["solve", "pendulum", "--method", "newton"]);
     assert_eq!(code, 2);
@@ -405,10 +433,10 @@ fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
     let (code, out, _) = stagewise(&["solve", "pendulum-reach", "--method", "ddp"]);
     assert_eq!(code, 0);
     assert!(
-        out.contains("constraints (box)") && out.contains("outer   penalty"),
+        out.contains("constraints     box") && out.contains("outer   penalty"),
         "{out}"
     );
-    assert!(out.contains("multipliers: 2 equalities"), "{out}");
+    assert!(out.contains("multipliers     2 equalities"), "{out}");
     // limits by the augmented Lagrangian: never a clamped control, the limit still holds
     let (code, out, _) = stagewise(&[
         "solve",

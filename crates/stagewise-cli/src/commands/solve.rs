@@ -138,13 +138,49 @@ struct Constrained<'a> {
     outer: Vec<Outer>,
 }
 
-/// Prints through a `VerbosePrinter` to stderr when asked.
-struct Printer(Option<VerbosePrinter<std::io::Stderr>>);
-impl Observer for Printer {
+/// A progress line on stderr, rewritten in place at most every 0.2 s, for solves that run
+/// longer than a second, when stderr is a terminal; erased at the end.
+struct Progress {
+    start: std::time::Instant,
+    last: Option<std::time::Instant>,
+    terminal: bool,
+}
+
+impl Progress {
+    fn new() -> Self {
+        use std::io::IsTerminal;
+        Self {
+            start: std::time::Instant::now(),
+            last: None,
+            terminal: std::io::stderr().is_terminal(),
+        }
+    }
+}
+
+impl Observer for Progress {
     fn on_iteration(&mut self, r: &IterationRecord) -> ControlFlow<()> {
-        match &mut self.0 {
-            Some(p) => p.on_iteration(r),
-            None => ControlFlow::Continue(()),
+        let now = std::time::Instant::now();
+        let due = self.last.is_none_or(|t| (now - t).as_secs_f64() >= 0.2);
+        if self.terminal && due && (now - self.start).as_secs_f64() >= 1.0 {
+            self.last = Some(now);
+            // a failed write to stderr only loses the progress line
+            let _ = write!(
+                std::io::stderr(),
+                "\r  iteration {:>5}  cost {:.10e}  |grad| {:.2e}  {:.1} s ",
+                r.iteration,
+                r.cost,
+                r.gradient_norm,
+                (now - self.start).as_secs_f64()
+            );
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        if self.last.is_some() {
+            let _ = write!(std::io::stderr(), "\r{:79}\r", "");
         }
     }
 }
@@ -153,7 +189,6 @@ struct Run {
     options: stagewise::Options,
     al: AlOptions,
     controls: Vec<f64>,
-    verbose: bool,
 }
 
 /// An unconstrained solve and its costate, or a constrained one.
@@ -165,7 +200,7 @@ enum Outcome {
 impl Visitor for Run {
     type Output = Result<Outcome, CliError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
-        let mut printer = Printer(self.verbose.then(|| VerbosePrinter::new(std::io::stderr())));
+        let mut printer = Progress::new();
         if p.bounds().is_some() || p.constraints().is_some() {
             let r = constrained::solve(p, self.al, &self.controls, &mut printer)?;
             return Ok(Outcome::Constrained(Box::new(r)));
@@ -252,12 +287,13 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
     if let Some(n) = a.max_outer {
         al.max_outer_iterations = n;
     }
+    let clock = std::time::Instant::now();
     let outcome = b.visit(Run {
         options,
         al,
         controls,
-        verbose: a.verbose,
     })?;
+    let seconds = clock.elapsed().as_secs_f64();
     let (r, costate, cr) = match outcome {
         Outcome::Plain(r, costate) => (*r, costate, None),
         Outcome::Constrained(c) => {
@@ -312,32 +348,50 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         writeln!(out)?;
         return finished(converged, status_name, r.status.stage());
     }
-    writeln!(out, "{} with {}: {}", b.name(), method.name(), status_name)?;
-    if let Some(c) = &cr {
-        // the outer iterations (each inner solve's rows are in --verbose and --json)
-        return constrained_summary(out, a, c, (converged, status_name, r.status.stage()));
-    }
-    writeln!(out, "{}", VerbosePrinter::<Vec<u8>>::HEADER)?;
-    let mut table = VerbosePrinter::new(Vec::new());
-    for rec in &r.trace {
-        let _ = table.on_iteration(rec);
-    }
-    let text = String::from_utf8_lossy(&table.into_inner()).into_owned();
-    for line in text.lines().filter(|l| !l.starts_with(" iter")) {
-        writeln!(out, "{line}")?;
-    }
+    // the answer first: status, cost, iterations, gradient, time
+    let inner_iterations = cr.as_ref().map_or(r.iterations, |c| {
+        c.outer.iter().map(|o| o.inner_iterations).sum()
+    });
+    writeln!(out, "{} with {}: {status_name}", b.name(), method.name())?;
     writeln!(
         out,
-        "iterations: {}, cost J = {:.10}, gradient norm {:.3e}{}",
-        r.iterations,
-        r.cost,
-        r.gradient_norm,
-        if r.quu_not_pd > 0 {
-            format!(", Q_uu not positive definite at {} stages", r.quu_not_pd)
-        } else {
-            String::new()
-        }
+        "  converged       {}",
+        if converged { "yes" } else { "no" }
     )?;
+    writeln!(
+        out,
+        "  cost J          {:.10}",
+        cr.as_ref().map_or(r.cost, |c| c.cost)
+    )?;
+    writeln!(out, "  iterations      {inner_iterations}")?;
+    writeln!(out, "  gradient norm   {:.3e}", r.gradient_norm)?;
+    if r.quu_not_pd > 0 {
+        writeln!(
+            out,
+            "  Q_uu            not positive definite at {} stages (a saddle, if stationary)",
+            r.quu_not_pd
+        )?;
+    }
+    writeln!(out, "  time            {seconds:.3} s")?;
+    if let Some(c) = &cr {
+        constrained_summary(out, a, c)?;
+    }
+    if a.verbose {
+        writeln!(out)?;
+        writeln!(out, "{}", VerbosePrinter::<Vec<u8>>::HEADER)?;
+        let mut table = VerbosePrinter::new(Vec::new());
+        for rec in &r.trace {
+            let _ = table.on_iteration(rec);
+        }
+        let text = String::from_utf8_lossy(&table.into_inner()).into_owned();
+        for line in text.lines().filter(|l| !l.starts_with(" iter")) {
+            writeln!(out, "{line}")?;
+        }
+        writeln!(
+            out,
+            "(a row whose alpha is 0 took no step; the last row checks the returned iterate: its gradient decides the status)"
+        )?;
+    }
     finished(converged, status_name, r.status.stage())
 }
 
@@ -346,18 +400,15 @@ fn constrained_summary(
     out: &mut dyn Write,
     a: &SolveArgs,
     c: &ConstrainedResult,
-    (converged, status_name, stage): (bool, &str, Option<usize>),
 ) -> Result<(), CliError> {
     {
         writeln!(
             out,
-            "constraints ({}): cost J = {:.10}, max violation {:.3e}, stationarity {:.3e}, {} outer iterations, {} inner",
+            "  constraints     {} (limits), max violation {:.3e}, stationarity {:.3e}, {} outer iterations",
             a.constraints_name(),
-            c.cost,
             c.max_violation,
             c.stationarity,
             c.outer.len(),
-            c.outer.iter().map(|o| o.inner_iterations).sum::<usize>()
         )?;
         writeln!(
             out,
@@ -382,7 +433,7 @@ fn constrained_summary(
         let largest = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         writeln!(
             out,
-            "multipliers: {} equalities (largest |λ| {:.3e}), {} inequalities (largest μ {:.3e}), control limits (largest μ {:.3e}); all in --json",
+            "  multipliers     {} equalities (largest |λ| {:.3e}), {} inequalities (largest μ {:.3e}), control limits (largest μ {:.3e}); all in --json",
             m.eq.len(),
             largest(&m.eq),
             m.ineq.len(),
@@ -390,7 +441,7 @@ fn constrained_summary(
             largest(&m.bounds)
         )?;
     }
-    finished(converged, status_name, stage)
+    Ok(())
 }
 
 /// `Ok` when converged, else the status as [`CliError::NotConverged`] (exit code 1).
