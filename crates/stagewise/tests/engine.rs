@@ -305,8 +305,18 @@ fn sweep_outputs(p: &Problem<AutoDiff<Test>>, u0: &[f64], o: Options) -> (Vec<f6
     for t in 0..p.horizon() {
         out.extend_from_slice(s.feedforward(t));
         let (g, h) = (s.feedback(t), s.value_hessian(t));
-        out.extend((0..nx).flat_map(|j| (0..nu).map(move |i| g[(i, j)])));
-        out.extend((0..nx).flat_map(|j| (0..nx).map(move |i| h[(i, j)])));
+        let (gv, hv): (Vec<f64>, Vec<f64>) = (
+            (0..nx).flat_map(|j| (0..nu).map(move |i| g[(i, j)])).collect(),
+            (0..nx).flat_map(|j| (0..nx).map(move |i| h[(i, j)])).collect(),
+        );
+        // the slice accessors give the same entries, column-major
+        let (mut gs, mut hs) = (vec![0.0; nu * nx], vec![0.0; nx * nx]);
+        s.feedback_into(t, &mut gs);
+        s.value_hessian_into(t, &mut hs);
+        assert_eq!((&gs, &hs), (&gv, &hv));
+        assert_eq!(s.feedback_column(t, nx - 1), &gv[(nx - 1) * nu..]);
+        out.extend(gv);
+        out.extend(hv);
         out.extend_from_slice(s.value_gradient(t));
     }
     (out, s.expected_change_terms())

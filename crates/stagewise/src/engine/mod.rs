@@ -431,7 +431,23 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn feedforward(&self, t: usize) -> &[f64] {
         &self.k[t * self.nu..(t + 1) * self.nu]
     }
-    /// Feedback `K_t` (nu×nx) of the last sweep.
+    /// Feedback `K_t` (nu×nx) of the last sweep, column `j` (the gains on state `j`, `nu`
+    /// entries): `u_t = ū_t + a k_t + sum_j K_t[:, j] (x_t - x̄_t)[j]`.
+    pub fn feedback_column(&self, t: usize, j: usize) -> &[f64] {
+        self.gains.col(t, j)
+    }
+    /// Feedback `K_t` (nu×nx) of the last sweep into `out` (`nu*nx` entries, column-major:
+    /// the layout of [`SolveResult::feedback`](crate::SolveResult::feedback) per stage).
+    ///
+    /// # Panics
+    /// If `out` does not have `nu*nx` entries.
+    pub fn feedback_into(&self, t: usize, out: &mut [f64]) {
+        assert_eq!(out.len(), self.nu * self.nx, "feedback_into needs nu*nx entries");
+        for (j, o) in out.chunks_exact_mut(self.nu).enumerate() {
+            o.copy_from_slice(self.gains.col(t, j));
+        }
+    }
+    /// Feedback `K_t` (nu×nx) of the last sweep as a faer view.
     pub fn feedback(&self, t: usize) -> MatRef<'_, f64> {
         self.gains.get(t)
     }
@@ -439,7 +455,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn value_gradient(&self, t: usize) -> &[f64] {
         &self.v[t * self.nx..(t + 1) * self.nx]
     }
-    /// Value Hessian `S_t` of the last sweep.
+    /// Value Hessian `S_t` (nx×nx) of the last sweep into `out` (`nx*nx` entries,
+    /// column-major).
+    ///
+    /// # Panics
+    /// If `out` does not have `nx*nx` entries.
+    pub fn value_hessian_into(&self, t: usize, out: &mut [f64]) {
+        assert_eq!(out.len(), self.nx * self.nx, "value_hessian_into needs nx*nx entries");
+        let s = self.s.get(t);
+        for (j, o) in out.chunks_exact_mut(self.nx).enumerate() {
+            for (i, v) in o.iter_mut().enumerate() {
+                *v = s[(i, j)];
+            }
+        }
+    }
+    /// Value Hessian `S_t` of the last sweep as a faer view.
     pub fn value_hessian(&self, t: usize) -> MatRef<'_, f64> {
         self.s.get(t)
     }
