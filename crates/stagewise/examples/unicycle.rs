@@ -1,15 +1,14 @@
 //! A new problem from scratch with the automatic source of derivatives only: a unicycle
-//! driving to a goal.
+//! driven to a goal, solved by DDP and by iLQR.
 //!
 //! The stage is written once, generically over the scalar `D`; `AutoDiff` turns it into a
 //! `Differentiable` model (exact first and second derivatives, the `w·f_zz` contraction
-//! included). The example checks those derivatives against finite differences and evaluates a
-//! rollout.
+//! included). The example checks those derivatives against finite differences, then solves.
 //!
-//! Run with `cargo run --example unicycle`.
+//! Run with `cargo run --release --example unicycle`.
 
 use stagewise::derivatives::{check_derivatives, AdModel, AutoDiff, Scalar};
-use stagewise::Problem;
+use stagewise::{solve, Method, NoObserver, Problem};
 
 /// State `[p_x, p_y, θ]`, control `[v, ω]`, explicit Euler with step `dt`.
 /// Cost: `dt/2 (r_v v² + r_ω ω²)` per stage, terminal `q_f/2 ||x - goal||²`.
@@ -43,12 +42,16 @@ impl AdModel for Unicycle {
     }
 }
 
+/// The distance of the final state from the goal that counts as reached.
+pub const GOAL_TOLERANCE: f64 = 1e-2;
+
 pub fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let goal = [1.0, 1.0, 0.0];
     let model = AutoDiff(Unicycle {
         dt: 0.1,
         r: [0.1, 0.1],
-        qf: 100.0,
-        goal: [1.0, 1.0, 0.0],
+        qf: 1000.0,
+        goal,
     });
     let problem = Problem::new(model, vec![0.0, 0.0, 0.0], 40)?;
 
@@ -60,23 +63,36 @@ pub fn main() -> Result<(), Box<dyn std::error::Error>> {
         &[1.2, -0.4],
         &[1.0, -2.0, 0.5],
     )?;
-    println!("worst relative error per block (AD vs finite differences):");
-    for (block, err) in report.blocks() {
-        println!("  {block:7} {err:.1e}");
-    }
+    println!(
+        "automatic derivatives against finite differences: worst relative error {:.1e}",
+        report.max()
+    );
     if report.max() > 1e-5 {
         return Err(format!("derivative check failed: {:.1e}", report.max()).into());
     }
 
-    // 2. a rollout: drive forward while turning left, then straight
-    let controls: Vec<f64> = (0..problem.horizon())
-        .flat_map(|t| if t < 10 { [1.0, 1.5] } else { [1.0, 0.0] })
-        .collect();
-    let rollout = problem.rollout(&controls)?;
-    let last = &rollout.states[problem.horizon() * 3..];
-    println!(
-        "rollout: cost J = {:.4}, x_T = [{:.3}, {:.3}, {:.3}]",
-        rollout.cost, last[0], last[1], last[2]
-    );
+    // 2. solve from u = 0 with DDP and with iLQR
+    let u0 = vec![0.0; problem.horizon() * problem.nu()];
+    for method in [Method::Ddp, Method::Ilqr] {
+        let r = solve(&problem, method.options(), &u0, &mut NoObserver)?;
+        let last = &r.states[problem.horizon() * 3..];
+        let miss = (0..3)
+            .map(|i| (last[i] - goal[i]).abs())
+            .fold(0.0, f64::max);
+        println!(
+            "{:5}: {} in {} iterations, J = {:.6}, x_T = [{:.4}, {:.4}, {:.4}] ({:.1e} from the goal)",
+            method.name(),
+            r.status.name(),
+            r.iterations,
+            r.cost,
+            last[0],
+            last[1],
+            last[2],
+            miss
+        );
+        if !r.status.converged() || miss > GOAL_TOLERANCE {
+            return Err(format!("{}: did not reach the goal", method.name()).into());
+        }
+    }
     Ok(())
 }

@@ -306,8 +306,12 @@ fn sweep_outputs(p: &Problem<AutoDiff<Test>>, u0: &[f64], o: Options) -> (Vec<f6
         out.extend_from_slice(s.feedforward(t));
         let (g, h) = (s.feedback(t), s.value_hessian(t));
         let (gv, hv): (Vec<f64>, Vec<f64>) = (
-            (0..nx).flat_map(|j| (0..nu).map(move |i| g[(i, j)])).collect(),
-            (0..nx).flat_map(|j| (0..nx).map(move |i| h[(i, j)])).collect(),
+            (0..nx)
+                .flat_map(|j| (0..nu).map(move |i| g[(i, j)]))
+                .collect(),
+            (0..nx)
+                .flat_map(|j| (0..nx).map(move |i| h[(i, j)]))
+                .collect(),
         );
         // the slice accessors give the same entries, column-major
         let (mut gs, mut hs) = (vec![0.0; nu * nx], vec![0.0; nx * nx]);

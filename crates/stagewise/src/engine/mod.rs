@@ -442,7 +442,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// # Panics
     /// If `out` does not have `nu*nx` entries.
     pub fn feedback_into(&self, t: usize, out: &mut [f64]) {
-        assert_eq!(out.len(), self.nu * self.nx, "feedback_into needs nu*nx entries");
+        assert_eq!(
+            out.len(),
+            self.nu * self.nx,
+            "feedback_into needs nu*nx entries"
+        );
         for (j, o) in out.chunks_exact_mut(self.nu).enumerate() {
             o.copy_from_slice(self.gains.col(t, j));
         }
@@ -461,7 +465,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// # Panics
     /// If `out` does not have `nx*nx` entries.
     pub fn value_hessian_into(&self, t: usize, out: &mut [f64]) {
-        assert_eq!(out.len(), self.nx * self.nx, "value_hessian_into needs nx*nx entries");
+        assert_eq!(
+            out.len(),
+            self.nx * self.nx,
+            "value_hessian_into needs nx*nx entries"
+        );
         let s = self.s.get(t);
         for (j, o) in out.chunks_exact_mut(self.nx).enumerate() {
             for (i, v) in o.iter_mut().enumerate() {
