@@ -18,3 +18,12 @@ fn unicycle_example_reaches_its_goal_with_ddp_and_ilqr() {
 fn quadrotor_example_reaches_its_hover_point_within_the_thrust_limits() {
     quadrotor::main().expect("the quadrotor example reaches its goal");
 }
+
+#[path = "../examples/swing_up.rs"]
+#[allow(dead_code)]
+mod swing_up;
+
+#[test]
+fn swing_up_example_reaches_upright_and_its_feedback_holds_it_under_noise() {
+    swing_up::main().expect("the swing-up example reaches upright and stabilizes");
+}

@@ -10,6 +10,7 @@
 //!   [`check_derivatives`] compares a model's derivatives against it.
 
 mod autodiff;
+pub mod continuous;
 mod finite_diff;
 
 pub use autodiff::{AdModel, AdWorkspace, AutoDiff, Scalar};

@@ -30,16 +30,25 @@
 
 use super::small::{gemm, gemm_tn, gemv, gemv_t};
 use super::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
+use crate::derivatives::continuous as ad;
 use crate::derivatives::{AdModel, Scalar};
 use crate::error::ModelError;
 use crate::Differentiable;
 use faer::{Mat, MatMut};
 
-/// A continuous-time model `xdot = g(x, u)` with hand-written derivatives.
+/// A continuous-time model `xdot = g(x, u)`.
 ///
-/// `xdot` is generic over the scalar so that the same function serves the values, the
-/// automatic-differentiation reference and the analytic path. Output buffers of
-/// [`jacobians`](Self::jacobians) and [`weighted_hessian`](Self::weighted_hessian) arrive zeroed.
+/// `xdot` is written once, generic over the scalar, so that the same function serves the
+/// values and the derivatives: [`jacobians`](Self::jacobians) and
+/// [`weighted_hessian`](Self::weighted_hessian) default to forward-mode automatic
+/// differentiation of `xdot` (exact; `nx + nu` dual evaluations for the Jacobians,
+/// `(nx+nu)(nx+nu+1)/2` hyper-dual ones for the Hessian, per substep, without allocating up to
+/// `nx + nu = 32`), and a model may override them with hand-written ones for speed (the
+/// built-in problems do). Output buffers arrive zeroed.
+///
+/// A model that branches on a state (a saturation, a contact) branches on the value part of
+/// the scalar, `x[0].re() > 0.0` ([`num_dual::DualNum::re`]), so that every scalar type takes
+/// the same branch.
 pub trait ContinuousDynamics: Send + Sync {
     /// State dimension.
     fn nx(&self) -> usize;
@@ -47,9 +56,12 @@ pub trait ContinuousDynamics: Send + Sync {
     fn nu(&self) -> usize;
     /// `out = g(x, u)`.
     fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]);
-    /// `gx = ∂g/∂x` (nx×nx), `gu = ∂g/∂u` (nx×nu).
-    fn jacobians(&self, x: &[f64], u: &[f64], gx: MatMut<'_, f64>, gu: MatMut<'_, f64>);
-    /// The Hessian of `w' g(x, u)`: `hxx` (nx×nx), `hux` (nu×nx), `huu` (nu×nu).
+    /// `gx = ∂g/∂x` (nx×nx), `gu = ∂g/∂u` (nx×nu). Default: dual numbers through `xdot`.
+    fn jacobians(&self, x: &[f64], u: &[f64], gx: MatMut<'_, f64>, gu: MatMut<'_, f64>) {
+        ad::jacobians(self, x, u, gx, gu)
+    }
+    /// The Hessian of `w' g(x, u)`: `hxx` (nx×nx), `hux` (nu×nx), `huu` (nu×nu). Default:
+    /// hyper-dual numbers through `xdot`.
     fn weighted_hessian(
         &self,
         x: &[f64],
@@ -58,7 +70,55 @@ pub trait ContinuousDynamics: Send + Sync {
         hxx: MatMut<'_, f64>,
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
-    );
+    ) {
+        ad::weighted_hessian(self, x, u, w, (hxx, hux, huu))
+    }
+}
+
+/// A running cost `ℓ(τ, x, u)` (τ the time from the start of the horizon, so that references
+/// `x_ref(τ)` may vary) and a terminal cost `C_T(x)`, integrated by [`Discretized`] on its
+/// substeps. Written once over the scalar; the derivative methods default to automatic
+/// differentiation (exact), and [`QuadraticCost`] overrides them.
+///
+/// `scratch` has at least `nx² + nx + nu` entries, free to overwrite.
+pub trait RunningCost: Send + Sync {
+    /// `ℓ(τ, x, u)`.
+    fn running<D: Scalar>(&self, time: f64, x: &[D], u: &[D]) -> D;
+    /// `C_T(x)`.
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D;
+    /// `(nx, nu)` the cost is defined for, checked by [`Discretized::new`] (`None`: any).
+    fn shape(&self) -> Option<(usize, usize)> {
+        None
+    }
+    /// `gx += scale ℓ_x`, `gu += scale ℓ_u` at `(τ, x, u)`.
+    fn add_gradient(
+        &self,
+        time: f64,
+        x: &[f64],
+        u: &[f64],
+        scale: f64,
+        gx: &mut [f64],
+        gu: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        let _ = scratch;
+        ad::cost_gradient(self, time, x, u, scale, gx, gu)
+    }
+    /// `h += scale ℓ_zz` for the column-major `(nx+nu)²` Hessian `h` over `z = (x, u)`.
+    fn add_hessian(&self, time: f64, x: &[f64], u: &[f64], scale: f64, h: &mut [f64]) {
+        ad::cost_hessian(self, time, x, u, scale, h)
+    }
+    /// `gx = C_T,x`, `hxx = C_T,xx` (both zeroed on entry).
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        gx: &mut [f64],
+        hxx: MatMut<'_, f64>,
+        scratch: &mut [f64],
+    ) {
+        let _ = scratch;
+        ad::terminal(self, x, gx, hxx)
+    }
 }
 
 /// Explicit Runge-Kutta scheme of each substep.
@@ -224,25 +284,70 @@ impl QuadraticCost {
     }
 }
 
+/// The hand-written derivatives (constant `Q`, `R`, `Q_f`; the time is not used).
+impl RunningCost for QuadraticCost {
+    fn running<D: Scalar>(&self, _time: f64, x: &[D], u: &[D]) -> D {
+        QuadraticCost::running(self, x, u)
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        QuadraticCost::terminal(self, x)
+    }
+    fn shape(&self) -> Option<(usize, usize)> {
+        Some((self.xf.len(), self.r.nrows()))
+    }
+    #[inline(always)]
+    fn add_gradient(
+        &self,
+        _time: f64,
+        x: &[f64],
+        u: &[f64],
+        scale: f64,
+        gx: &mut [f64],
+        gu: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        add_cost_gradient(gx, gu, self, x, u, scale, &mut scratch[..x.len()]);
+    }
+    #[inline(always)]
+    fn add_hessian(&self, _time: f64, x: &[f64], u: &[f64], scale: f64, h: &mut [f64]) {
+        add_cost_hessian(h, self, scale, x.len(), u.len());
+    }
+    fn terminal_derivatives(
+        &self,
+        x: &[f64],
+        gx: &mut [f64],
+        mut hxx: MatMut<'_, f64>,
+        scratch: &mut [f64],
+    ) {
+        let n = x.len();
+        let (dx, tmp) = scratch.split_at_mut(n);
+        for (d, (xi, fi)) in dx.iter_mut().zip(x.iter().zip(&self.xf)) {
+            *d = xi - fi;
+        }
+        gemv(gx, qf_slice(&self.qf, tmp, n), dx, n, 1.0, 0.0);
+        hxx.copy_from(&self.qf);
+    }
+}
+
 /// A continuous-time model discretized on `N` substeps per control interval `Δt`, with its
 /// quadratic cost integrated on the same grid. Implements [`Model`] and [`Differentiable`]
 /// with exactly propagated derivatives (see the module docs), and [`AdModel`] (the composed map
 /// written generically) as the automatic-differentiation reference.
 #[derive(Debug, Clone)]
-pub struct Discretized<C> {
+pub struct Discretized<C, L = QuadraticCost> {
     ode: C,
-    cost: QuadraticCost,
+    cost: L,
     control_dt: f64,
     substeps: usize,
     scheme: Scheme,
     rule: CostRule,
 }
 
-impl<C: ContinuousDynamics> Discretized<C> {
+impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     /// `control_dt = Δt > 0`, `substeps = N >= 1` (so `h = Δt/N`), the scheme and the cost rule.
     pub fn new(
         ode: C,
-        cost: QuadraticCost,
+        cost: L,
         control_dt: f64,
         substeps: usize,
         scheme: Scheme,
@@ -260,11 +365,11 @@ impl<C: ContinuousDynamics> Discretized<C> {
                 reason: "must be at least 1".into(),
             });
         }
-        if cost.xf.len() != ode.nx() || cost.r.nrows() != ode.nu() {
+        if let Some((n, m)) = cost.shape().filter(|&s| s != (ode.nx(), ode.nu())) {
             return Err(ModelError::Shape {
                 what: "cost",
                 expected: format!("nx={}, nu={}", ode.nx(), ode.nu()),
-                got: format!("nx={}, nu={}", cost.xf.len(), cost.r.nrows()),
+                got: format!("nx={n}, nu={m}"),
             });
         }
         Ok(Self {
@@ -281,8 +386,8 @@ impl<C: ContinuousDynamics> Discretized<C> {
     pub fn ode(&self) -> &C {
         &self.ode
     }
-    /// The quadratic cost.
-    pub fn cost(&self) -> &QuadraticCost {
+    /// The cost.
+    pub fn cost(&self) -> &L {
         &self.cost
     }
     /// `Δt`.
@@ -296,6 +401,10 @@ impl<C: ContinuousDynamics> Discretized<C> {
     /// `h = Δt / N`.
     pub fn substep_dt(&self) -> f64 {
         self.control_dt / self.substeps as f64
+    }
+    /// `τ_t = t Δt`, the time at the start of stage `t` (the running cost's time argument).
+    pub fn start_time(&self, t: usize) -> f64 {
+        t as f64 * self.control_dt
     }
     /// The integration scheme.
     pub fn scheme(&self) -> Scheme {
@@ -311,6 +420,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
     /// `x_0..x_N` ((N+1)*nx).
     fn integrate<D: Scalar>(
         &self,
+        t0: f64,
         x: &[D],
         u: &[D],
         next: &mut [D],
@@ -328,7 +438,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
                 st[sub * n..(sub + 1) * n].copy_from_slice(next);
             }
             if self.rule == CostRule::Substeps {
-                cost += self.cost.running(next, u) * h;
+                cost += self.cost.running(t0 + sub as f64 * h, next, u) * h;
             }
             for i in 0..tab.stages {
                 s.copy_from_slice(next);
@@ -353,7 +463,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
             st[self.substeps * n..].copy_from_slice(next);
         }
         if self.rule == CostRule::ControlStep {
-            cost = self.cost.running(x, u) * self.control_dt;
+            cost = self.cost.running(t0, x, u) * self.control_dt;
         }
         cost
     }
@@ -518,6 +628,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
     /// `M_0` in `ws.m`.
     fn backward(
         &self,
+        t0: f64,
         u: &[f64],
         w: Option<&[f64]>,
         with_cost: bool,
@@ -531,9 +642,9 @@ impl<C: ContinuousDynamics> Discretized<C> {
         // systems run the general code.
         let dims = (self.ode.nx(), self.ode.nu());
         match dims {
-            (1, 1) => self.backward_in((1, 1), u, w, with_cost, jacobian, ws),
-            (2, 1) => self.backward_in((2, 1), u, w, with_cost, jacobian, ws),
-            _ => self.backward_in(dims, u, w, with_cost, jacobian, ws),
+            (1, 1) => self.backward_in((1, 1), t0, u, w, with_cost, jacobian, ws),
+            (2, 1) => self.backward_in((2, 1), t0, u, w, with_cost, jacobian, ws),
+            _ => self.backward_in(dims, t0, u, w, with_cost, jacobian, ws),
         }
     }
 
@@ -541,6 +652,7 @@ impl<C: ContinuousDynamics> Discretized<C> {
     fn backward_in(
         &self,
         (n, m): (usize, usize),
+        t0: f64,
         u: &[f64],
         w: Option<&[f64]>,
         with_cost: bool,
@@ -572,7 +684,8 @@ impl<C: ContinuousDynamics> Discretized<C> {
                 ws.mu = mu;
             }
             if substep_cost {
-                add_cost_hessian(&mut ws.pn, &self.cost, h, n, m);
+                self.cost
+                    .add_hessian(t0 + k as f64 * h, &xk, u, h, &mut ws.pn);
             }
             std::mem::swap(&mut ws.p, &mut ws.pn);
             // ν += F_u' μ + h R u ; μ = F_x' μ + h Q (x_k - x_f)
@@ -580,7 +693,16 @@ impl<C: ContinuousDynamics> Discretized<C> {
             gemv_t(&mut ws.mun, &ws.fz[..n * n], &ws.mu, n, 1.0, 0.0);
             std::mem::swap(&mut ws.mu, &mut ws.mun);
             if substep_cost {
-                add_cost_gradient(&mut ws.mu, &mut ws.nu, &self.cost, &xk, u, h, &mut ws.dx);
+                let time = t0 + k as f64 * h;
+                self.cost.add_gradient(
+                    time,
+                    &xk,
+                    u,
+                    h,
+                    &mut ws.mu,
+                    &mut ws.nu,
+                    &mut ws.cost_scratch,
+                );
             }
             if jacobian {
                 gemm(&mut ws.mn, &ws.m, &ws.d, n, p, p, 1.0, 0.0);
@@ -590,18 +712,32 @@ impl<C: ContinuousDynamics> Discretized<C> {
         }
         if with_cost && self.rule == CostRule::ControlStep {
             let dt = self.control_dt;
-            add_cost_hessian(&mut ws.p, &self.cost, dt, n, m);
             ws.xk.copy_from_slice(&ws.xs[..n]);
-            add_cost_gradient(
-                &mut ws.mu, &mut ws.nu, &self.cost, &ws.xk, u, dt, &mut ws.dx,
+            self.cost.add_hessian(t0, &ws.xk, u, dt, &mut ws.p);
+            self.cost.add_gradient(
+                t0,
+                &ws.xk,
+                u,
+                dt,
+                &mut ws.mu,
+                &mut ws.nu,
+                &mut ws.cost_scratch,
             );
         }
     }
 
-    fn forward_store(&self, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) -> f64 {
+    fn forward_store(&self, t0: f64, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) -> f64 {
         let mut next = std::mem::take(&mut ws.next);
         let mut xs = std::mem::take(&mut ws.xs);
-        let c = self.integrate(x, u, &mut next, &mut ws.stage_k, &mut ws.s, Some(&mut xs));
+        let c = self.integrate(
+            t0,
+            x,
+            u,
+            &mut next,
+            &mut ws.stage_k,
+            &mut ws.s,
+            Some(&mut xs),
+        );
         ws.next = next;
         ws.xs = xs;
         c
@@ -669,7 +805,6 @@ pub struct DiscretizedWorkspace {
     xs: Vec<f64>,
     next: Vec<f64>,
     xk: Vec<f64>,
-    dx: Vec<f64>,
     s: Vec<f64>,
     stage_k: Vec<f64>,
     stage_x: Vec<f64>,
@@ -694,9 +829,11 @@ pub struct DiscretizedWorkspace {
     nu: Vec<f64>,
     m: Vec<f64>,
     mn: Vec<f64>,
+    /// the running cost's scratch (nx² + nx + nu)
+    cost_scratch: Vec<f64>,
 }
 
-impl<C: ContinuousDynamics> Model for Discretized<C> {
+impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
     type Workspace = DiscretizedWorkspace;
 
     fn nx(&self) -> usize {
@@ -714,7 +851,6 @@ impl<C: ContinuousDynamics> Model for Discretized<C> {
             xs: vec![0.0; (self.substeps + 1) * n],
             next: vec![0.0; n],
             xk: vec![0.0; n],
-            dx: vec![0.0; n],
             s: vec![0.0; n],
             stage_k: vec![0.0; st * n],
             stage_x: vec![0.0; st * n],
@@ -739,18 +875,20 @@ impl<C: ContinuousDynamics> Model for Discretized<C> {
             nu: vec![0.0; m],
             m: vec![0.0; n * p],
             mn: vec![0.0; n * p],
+            cost_scratch: vec![0.0; n * n + p],
         }
     }
 
     fn step(
         &self,
-        _t: usize,
+        t: usize,
         x: &[f64],
         u: &[f64],
         next: &mut [f64],
         ws: &mut DiscretizedWorkspace,
     ) -> f64 {
-        self.integrate(x, u, next, &mut ws.stage_k, &mut ws.s, None)
+        let t0 = self.start_time(t);
+        self.integrate(t0, x, u, next, &mut ws.stage_k, &mut ws.s, None)
     }
 
     fn terminal_cost(&self, x: &[f64], _ws: &mut DiscretizedWorkspace) -> f64 {
@@ -758,18 +896,19 @@ impl<C: ContinuousDynamics> Model for Discretized<C> {
     }
 }
 
-impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
+impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L> {
     fn derivatives(
         &self,
-        _t: usize,
+        t: usize,
         x: &[f64],
         u: &[f64],
         out: &mut StageDerivatives,
         ws: &mut DiscretizedWorkspace,
     ) {
         let (n, m) = (self.ode.nx(), self.ode.nu());
-        self.forward_store(x, u, ws);
-        self.backward(u, None, true, true, ws);
+        let t0 = self.start_time(t);
+        self.forward_store(t0, x, u, ws);
+        self.backward(t0, u, None, true, true, ws);
         let mut out = out.blocks_mut();
         for c in 0..n {
             super::col_slice_mut(&mut out.fx, c).copy_from_slice(&ws.m[c * n..(c + 1) * n]);
@@ -785,7 +924,7 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
 
     fn dynamics_hessian(
         &self,
-        _t: usize,
+        t: usize,
         x: &[f64],
         u: &[f64],
         w: &[f64],
@@ -794,8 +933,9 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
     ) {
         let out = out.blocks_mut();
         let (n, m) = (self.ode.nx(), self.ode.nu());
-        self.forward_store(x, u, ws);
-        self.backward(u, Some(w), false, false, ws);
+        let t0 = self.start_time(t);
+        self.forward_store(t0, x, u, ws);
+        self.backward(t0, u, Some(w), false, false, ws);
         split_hessian(&ws.p, n, m, out.xx, out.ux, out.uu);
     }
 
@@ -805,20 +945,9 @@ impl<C: ContinuousDynamics> Differentiable for Discretized<C> {
         out: &mut TerminalDerivatives,
         ws: &mut DiscretizedWorkspace,
     ) {
-        let mut out = out.blocks_mut();
-        let n = self.ode.nx();
-        for (d, (xi, fi)) in ws.dx.iter_mut().zip(x.iter().zip(&self.cost.xf)) {
-            *d = xi - fi;
-        }
-        gemv(
-            out.x,
-            qf_slice(&self.cost.qf, &mut ws.tmp, n),
-            &ws.dx,
-            n,
-            1.0,
-            0.0,
-        );
-        out.xx.copy_from(&self.cost.qf);
+        let out = out.blocks_mut();
+        self.cost
+            .terminal_derivatives(x, out.x, out.xx, &mut ws.cost_scratch);
     }
 }
 
@@ -852,7 +981,7 @@ fn qf_slice<'a>(qf: &Mat<f64>, tmp: &'a mut [f64], n: usize) -> &'a [f64] {
     &tmp[..n * n]
 }
 
-impl<C: ContinuousDynamics> AdModel for Discretized<C> {
+impl<C: ContinuousDynamics, L: RunningCost> AdModel for Discretized<C, L> {
     fn nx(&self) -> usize {
         self.ode.nx()
     }
@@ -861,12 +990,12 @@ impl<C: ContinuousDynamics> AdModel for Discretized<C> {
     }
     /// The composed substep map written generically: the reference that the propagated
     /// derivatives are tested against (allocates its stage buffers).
-    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+    fn stage<D: Scalar>(&self, t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
         let n = self.ode.nx();
         let st = self.scheme.tableau().stages;
         let mut k = vec![D::from(0.0); st * n];
         let mut s = vec![D::from(0.0); n];
-        self.integrate(x, u, next, &mut k, &mut s, None)
+        self.integrate(self.start_time(t), x, u, next, &mut k, &mut s, None)
     }
     fn terminal<D: Scalar>(&self, x: &[D]) -> D {
         self.cost.terminal(x)

@@ -34,7 +34,9 @@ pub use constraints::{
     AdConstraints, At, ConstraintDims, ConstraintJacobians, ConstraintJacobiansMut, ConstraintSet,
     Constraints, ControlBounds,
 };
-pub use continuous::{ContinuousDynamics, CostRule, Discretized, QuadraticCost, Scheme};
+pub use continuous::{
+    ContinuousDynamics, CostRule, Discretized, QuadraticCost, RunningCost, Scheme,
+};
 pub use problem::{Problem, Rollout};
 
 use blocks::BlockBuffer;
