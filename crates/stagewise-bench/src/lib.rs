@@ -804,6 +804,38 @@ fn us(s: f64) -> String {
     }
 }
 
+/// Prints `rows` (the first is the header) as a table: each column as wide as its widest cell,
+/// the first left-aligned, the others right-aligned, two spaces apart.
+fn aligned(out: &mut dyn Write, rows: &[Vec<String>]) -> Result<(), BenchError> {
+    let cols = rows.iter().map(|r| r.len()).max().unwrap_or(0);
+    let width: Vec<usize> = (0..cols)
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c))
+                .map(|s| s.chars().count())
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    for r in rows {
+        let mut line = String::from(" ");
+        for (c, cell) in r.iter().enumerate() {
+            let pad = width[c] - cell.chars().count();
+            line.push(' ');
+            if c == 0 {
+                line.push_str(cell);
+                line.push_str(&" ".repeat(pad));
+            } else {
+                line.push(' ');
+                line.push_str(&" ".repeat(pad));
+                line.push_str(cell);
+            }
+        }
+        writeln!(out, "{}", line.trim_end())?;
+    }
+    Ok(())
+}
+
 fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
     writeln!(
         out,
@@ -826,33 +858,20 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
     )?;
     writeln!(
         out,
-        "\nLQR, one iteration at u = 0 (median over runs [min, max]; in cache: the best of 3 solver \
-         instances, worst: the slowest instance, us/stage; speedup: Crocoddyl's backward pass over \
-         our backward pass, then over our whole iteration):"
+        "\nLQR, one iteration at u = 0: times (median over runs, [min, max] for the backward pass; \
+         general stage: the backward pass without the fixed-size kernels, and the kernels' speed-up):"
     )?;
-    writeln!(
-        out,
-        "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9} {:>7} {:>23} {:>8} {:>11} {:>9} {:>12} {:>9} {:>6}",
-        "case",
-        "derivatives",
-        "backward [min, max]",
-        "general stage",
-        "forward",
-        "GFLOP/s",
-        "peak",
-        "in cache (peak)",
-        "worst",
-        "Crocoddyl",
-        "speedup",
-        "iteration",
-        "speedup",
-        "1-step"
-    )?;
+    let mut times = vec![vec![
+        "case".to_string(),
+        "derivatives".into(),
+        "backward [min, max]".into(),
+        "general stage".into(),
+        "forward".into(),
+        "iteration".into(),
+    ]];
     for p in &r.phases {
-        writeln!(
-            out,
-            "  {:<16} {:>12} {:>24} {:>20} {:>12} {:>9.1} {:>6.0}% {:>23} {:>8.2} {:>11} {:>8.2}x {:>12} {:>8.2}x {:>6}",
-            p.case,
+        times.push(vec![
+            p.case.clone(),
             us(p.derivatives.median),
             format!(
                 "{} [{}, {}]",
@@ -865,26 +884,57 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
                 _ => "-".into(),
             },
             us(p.forward.median),
-            p.backward_gflops,
-            100.0 * p.fraction_of_peak,
+            us(p.iteration.median),
+        ]);
+    }
+    aligned(out, &times)?;
+    writeln!(
+        out,
+        "\nLQR, the backward pass against the peak and Crocoddyl (in cache: the same sweep over T = 2 \
+         stages, best and slowest of 3 solver instances; speed-up: Crocoddyl's backward pass over \
+         ours, and over our whole iteration; 1-step: iLQR lands on the Riccati solution in one \
+         iteration):"
+    )?;
+    let mut rates = vec![vec![
+        "case".to_string(),
+        "GFLOP/s".into(),
+        "of peak".into(),
+        "in cache [us/stage] (of peak)".into(),
+        "slowest [us/stage]".into(),
+        "Crocoddyl backward".into(),
+        "speed-up".into(),
+        "speed-up (iteration)".into(),
+        "1-step".into(),
+    ]];
+    for p in &r.phases {
+        rates.push(vec![
+            p.case.clone(),
+            format!("{:.1}", p.backward_gflops),
+            format!("{:.0}%", 100.0 * p.fraction_of_peak),
             format!(
-                "{:.2} us/stage ({:.0}%)",
+                "{:.2} ({:.0}%)",
                 p.in_cache_backward_per_stage * 1e6,
                 100.0 * p.in_cache_fraction_of_peak
             ),
-            p.in_cache_instances_per_stage
-                .iter()
-                .copied()
-                .fold(0.0, f64::max)
-                * 1e6,
+            format!(
+                "{:.2}",
+                p.in_cache_instances_per_stage
+                    .iter()
+                    .copied()
+                    .fold(0.0, f64::max)
+                    * 1e6
+            ),
             p.crocoddyl_backward.map_or("-".into(), us),
-            p.speedup_vs_crocoddyl.unwrap_or(f64::NAN),
-            us(p.iteration.median),
-            p.iteration_speedup_vs_crocoddyl.unwrap_or(f64::NAN),
+            p.speedup_vs_crocoddyl
+                .map_or("-".into(), |x| format!("{x:.2}x")),
+            p.iteration_speedup_vs_crocoddyl
+                .map_or("-".into(), |x| format!("{x:.2}x")),
             p.converged_in_one_iteration
-                .map_or("-", |b| if b { "yes" } else { "NO" }),
-        )?;
+                .map_or("-", |b| if b { "yes" } else { "NO" })
+                .into(),
+        ]);
     }
+    aligned(out, &rates)?;
     writeln!(out, "\nSolves from start 1 (robust defaults):")?;
     for s in &r.solves {
         writeln!(

@@ -27,60 +27,27 @@ impl Table {
     pub fn row(&mut self, cells: Vec<String>) {
         self.rows.push(cells);
     }
-    /// As CSV.
+    /// As CSV (the csv crate: quoting as RFC 4180).
     pub fn csv(&self) -> String {
-        let esc = |s: &str| {
-            if s.contains([',', '"', '\n']) {
-                format!("\"{}\"", s.replace('"', "\"\""))
-            } else {
-                s.to_string()
-            }
-        };
-        let mut out = self
-            .columns
-            .iter()
-            .map(|c| esc(c))
-            .collect::<Vec<_>>()
-            .join(",");
-        out.push('\n');
+        let mut w = csv::Writer::from_writer(Vec::new());
+        // writing to memory cannot fail
+        let _ = w.write_record(&self.columns);
         for r in &self.rows {
-            out.push_str(&r.iter().map(|c| esc(c)).collect::<Vec<_>>().join(","));
-            out.push('\n');
+            let _ = w.write_record(r);
         }
-        out
+        String::from_utf8(w.into_inner().unwrap_or_default()).unwrap_or_default()
     }
-    /// As a markdown table.
+    /// As a markdown table (`|` in a cell escaped).
     pub fn markdown(&self) -> String {
-        let mut out = format!("| {} |\n", self.columns.join(" | "));
+        let cell = |c: &String| c.replace('|', "\\|");
+        let row = |r: &[String]| r.iter().map(cell).collect::<Vec<_>>().join(" | ");
+        let mut out = format!("| {} |\n", row(&self.columns));
         out.push_str(&format!("|{}\n", "---|".repeat(self.columns.len())));
         for r in &self.rows {
-            out.push_str(&format!("| {} |\n", r.join(" | ")));
+            out.push_str(&format!("| {} |\n", row(r)));
         }
         out
     }
-    /// As an HTML table.
-    pub fn html(&self) -> String {
-        let mut out = String::from("<table><tr>");
-        for c in &self.columns {
-            out.push_str(&format!("<th>{}</th>", html_escape(c)));
-        }
-        out.push_str("</tr>\n");
-        for r in &self.rows {
-            out.push_str("<tr>");
-            for c in r {
-                out.push_str(&format!("<td>{}</td>", html_escape(c)));
-            }
-            out.push_str("</tr>\n");
-        }
-        out.push_str("</table>\n");
-        out
-    }
-}
-
-pub(crate) fn html_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 /// A reproduced item of the paper.
@@ -109,20 +76,56 @@ impl Item {
     }
 }
 
-/// Formats a number for a table: 7 significant digits.
+/// Formats a number for a table: at most 7 significant digits (the paper's precision),
+/// without trailing zeros (`0.005`, not `0.005000000`; `58.32139`; `1.5e-8`).
 pub fn num(v: f64) -> String {
     if !v.is_finite() {
         return format!("{v}");
     }
+    let trim = |s: String| -> String {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
     let a = v.abs();
     if a != 0.0 && !(1e-3..1e6).contains(&a) {
-        format!("{v:.6e}")
+        let s = format!("{v:.6e}");
+        let (m, e) = s.split_once('e').expect("exponent form");
+        format!("{}e{e}", trim(m.to_string()))
     } else {
         let digits = if a == 0.0 {
             6
         } else {
             (6 - a.log10().floor() as i32).max(0) as usize
         };
-        format!("{v:.digits$}")
+        trim(format!("{v:.digits$}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // Reference: the values written out by hand.
+    #[test]
+    fn numbers_print_their_significant_digits_only() {
+        assert_eq!(num(0.005), "0.005");
+        assert_eq!(num(58.321387), "58.32139");
+        assert_eq!(num(106.062), "106.062");
+        assert_eq!(num(1.5e-8), "1.5e-8");
+        assert_eq!(num(3.0172e7), "3.0172e7");
+        assert_eq!(num(-224.0154), "-224.0154");
+        assert_eq!(num(0.0), "0");
+        assert_eq!(num(20.0), "20");
+    }
+
+    #[test]
+    fn csv_quotes_what_needs_quoting() {
+        let mut t = Table::new("", &["a", "b, c"]);
+        t.row(vec!["1".into(), "say \"hi\"".into()]);
+        assert_eq!(t.csv(), "a,\"b, c\"\n1,\"say \"\"hi\"\"\"\n");
+        assert!(t.markdown().starts_with("| a | b, c |"));
     }
 }

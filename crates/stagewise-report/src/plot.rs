@@ -183,7 +183,7 @@ fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
 }
 
 macro_rules! draw_panel {
-    ($area:expr, $panel:expr, $ycoord:expr) => {{
+    ($area:expr, $legend:expr, $panel:expr, $ycoord:expr) => {{
         let p: &Panel = $panel;
         let ((x0, x1), (y0, y1)) = ranges(p);
         // a tick at zero on a linear axis comes out as rounding noise (-1.1e-16)
@@ -197,8 +197,16 @@ macro_rules! draw_panel {
             .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, $ycoord)
             .map_err(err)?;
+        // a log axis gets a label at every decade (plotters thins them out beyond its
+        // default of 10 labels)
+        let y_labels = if p.log_y {
+            ((y1.log10() - y0.log10()).ceil() as usize + 2).max(3)
+        } else {
+            10
+        };
         chart
             .configure_mesh()
+            .y_labels(y_labels)
             .x_label_formatter(&x_tick)
             .y_label_formatter(&y_tick)
             .x_desc(p.x_label.as_str())
@@ -258,14 +266,31 @@ macro_rules! draw_panel {
                     .map_err(err)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        // the legend beside the chart, in its own strip: it never hides a curve
+        let legend = $legend;
+        for (k, sr) in p.series.iter().enumerate() {
+            let c = COLORS[k % COLORS.len()];
+            let y = 40 + 20 * k as i32;
+            if sr.lower.is_some() {
+                legend
+                    .draw(&Rectangle::new(
+                        [(4, y - 5), (24, y + 5)],
+                        c.mix(0.25).filled(),
+                    ))
+                    .map_err(err)?;
+            } else {
+                legend
+                    .draw(&PathElement::new(vec![(4, y), (24, y)], c.stroke_width(2)))
+                    .map_err(err)?;
+            }
+            legend
+                .draw(&Text::new(
+                    sr.name.clone(),
+                    (30, y - 7),
+                    ("sans-serif", 13).into_font(),
+                ))
+                .map_err(err)?;
+        }
     }};
 }
 
@@ -277,11 +302,28 @@ where
     let rows = fig.panels.len().div_ceil(fig.cols);
     let areas = root.split_evenly((rows, fig.cols));
     for (area, panel) in areas.iter().zip(&fig.panels) {
-        let (_, (y0, y1)) = ranges(panel);
-        if panel.log_y {
-            draw_panel!(area, panel, (y0..y1).log_scale());
+        // a log axis over less than two decades has too few powers of ten to label: linear
+        let linear;
+        let panel = if panel.log_y && {
+            let (_, (y0, y1)) = ranges(panel);
+            y1 / y0 < 100.0
+        } {
+            linear = Panel {
+                log_y: false,
+                ..panel.clone()
+            };
+            &linear
         } else {
-            draw_panel!(area, panel, y0..y1);
+            panel
+        };
+        let (_, (y0, y1)) = ranges(panel);
+        // the chart and, at its right, the legend's strip
+        let width = area.dim_in_pixel().0;
+        let (chart_area, legend_area) = area.split_horizontally(width - LEGEND_WIDTH);
+        if panel.log_y {
+            draw_panel!(&chart_area, &legend_area, panel, (y0..y1).log_scale());
+        } else {
+            draw_panel!(&chart_area, &legend_area, panel, y0..y1);
         }
     }
     root.present().map_err(err)?;
@@ -291,8 +333,11 @@ where
 /// Pixel size of a figure.
 pub fn size(fig: &Figure) -> (u32, u32) {
     let rows = fig.panels.len().div_ceil(fig.cols) as u32;
-    (560 * fig.cols as u32, 400 * rows)
+    ((560 + LEGEND_WIDTH) * fig.cols as u32, 400 * rows)
 }
+
+/// Pixels of the legend strip at the right of each panel.
+const LEGEND_WIDTH: u32 = 200;
 
 /// The figure as an SVG document.
 pub fn to_svg(fig: &Figure) -> Result<String, ReportError> {

@@ -4,7 +4,7 @@
 //! that a signal handler can remove them ([`remove_temporaries`]), and temporaries a killed
 //! run left behind are swept at the start of the next ([`sweep_stale`]).
 
-use crate::item::{html_escape, Item};
+use crate::item::Item;
 use crate::plot::{self, Figure};
 use crate::ReportError;
 use std::fmt::Write as _;
@@ -162,61 +162,100 @@ pub fn write_item(dir: &Path, item: &Item) -> Result<Vec<String>, ReportError> {
     Ok(stems)
 }
 
-/// `report.md` and the self-contained `report.html` (figures inlined as SVG).
+/// Settings longer than this that several items share are printed once, at the top of the
+/// report, and referred to by their label (`[S1]`).
+const SHARED_SETTING_CHARS: usize = 120;
+
+/// `report.md`, and the self-contained `report.html` rendered from the same Markdown by
+/// pulldown-cmark (tables, inline code), with the figures inlined as SVG.
 pub fn write_report(dir: &Path, items: &[Item], header: &[String]) -> Result<(), ReportError> {
-    let mut md = String::from("# stagewise reproduce: the paper's tables and figures\n\n");
-    let mut html = String::from(
-        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>stagewise reproduce</title>\n<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #999;padding:2px 8px;text-align:right}th{background:#eee}svg{max-width:100%;height:auto}.settings{color:#444;font-size:90%}</style></head><body>\n<h1>stagewise reproduce: the paper's tables and figures</h1>\n",
-    );
-    for h in header {
-        let _ = writeln!(md, "{h}  ");
-        let _ = writeln!(html, "<p>{}</p>", html_escape(h));
-    }
-    md.push('\n');
+    // long settings repeated across items: defined once
+    let mut shared: Vec<&str> = Vec::new();
     for item in items {
-        let _ = writeln!(md, "## `{}`: {}\n", item.id, item.title);
-        let _ = writeln!(
-            html,
-            "<h2 id=\"{}\"><code>{}</code>: {}</h2>",
-            item.slug(),
-            item.id,
-            html_escape(&item.title)
-        );
-        md.push_str("Settings:\n\n");
-        html.push_str("<ul class=\"settings\">");
-        for s in &item.settings {
-            let _ = writeln!(md, "- {s}");
-            let _ = write!(html, "<li>{}</li>", html_escape(s));
+        for st in &item.settings {
+            let uses = items
+                .iter()
+                .filter(|i| i.settings.iter().any(|x| x == st))
+                .count();
+            if st.chars().count() > SHARED_SETTING_CHARS
+                && uses > 1
+                && !shared.contains(&st.as_str())
+            {
+                shared.push(st);
+            }
         }
-        html.push_str("</ul>\n");
+    }
+    let label = |st: &str| {
+        shared
+            .iter()
+            .position(|x| *x == st)
+            .map(|k| format!("S{}", k + 1))
+    };
+    // the Markdown of the report, with `figure` deciding how figures appear
+    let render = |figure: &dyn Fn(&Item, &Figure) -> Result<String, ReportError>| {
+        let mut md = String::from("# stagewise reproduce: the paper's tables and figures\n\n");
+        for h in header {
+            let _ = writeln!(md, "{h}  ");
+        }
         md.push('\n');
-        for t in &item.tables {
-            md.push_str(&t.markdown());
+        if !shared.is_empty() {
+            md.push_str("## Settings shared by several items\n\n| | settings |\n|---|---|\n");
+            for (k, st) in shared.iter().enumerate() {
+                let _ = writeln!(md, "| S{} | {} |", k + 1, st.replace('|', "\\|"));
+            }
             md.push('\n');
-            html.push_str(&t.html());
         }
-        for fig in &item.figures {
-            let stem = figure_stem(item, fig);
+        for item in items {
+            let _ = writeln!(md, "## `{}`: {}\n", item.id, item.title);
+            md.push_str("Settings:\n\n");
+            for st in &item.settings {
+                match label(st) {
+                    Some(l) => {
+                        let _ = writeln!(md, "- {l} (above)");
+                    }
+                    None => {
+                        let _ = writeln!(md, "- {st}");
+                    }
+                }
+            }
+            md.push('\n');
+            for t in &item.tables {
+                md.push_str(&t.markdown());
+                md.push('\n');
+            }
+            for fig in &item.figures {
+                md.push_str(&figure(item, fig)?);
+                md.push_str("\n\n");
+            }
             let _ = writeln!(
                 md,
-                "![{}]({stem}.png) ([svg]({stem}.svg), [data]({stem}-data.csv))\n",
-                item.id
+                "**Paper:** {}\n\n**Agreement:** {}\n",
+                item.paper, item.agreement
             );
-            html.push_str(&plot::to_svg(fig)?);
-            html.push('\n');
         }
-        let _ = writeln!(
-            md,
-            "**Paper:** {}\n\n**Agreement:** {}\n",
-            item.paper, item.agreement
-        );
-        let _ = writeln!(
-            html,
-            "<p><b>Paper:</b> {}</p><p><b>Agreement:</b> {}</p>",
-            html_escape(&item.paper),
-            html_escape(&item.agreement)
-        );
-    }
+        Ok::<String, ReportError>(md)
+    };
+    let md = render(&|item, fig| {
+        let stem = figure_stem(item, fig);
+        Ok(format!(
+            "![{}]({stem}.png) ([svg]({stem}.svg), [data]({stem}-data.csv))",
+            item.id
+        ))
+    })?;
+    // the figures as raw HTML blocks (an HTML block ends at a blank line: none inside)
+    let md_html = render(&|_, fig| {
+        let svg = plot::to_svg(fig)?;
+        let body: Vec<&str> = svg.lines().filter(|l| !l.trim().is_empty()).collect();
+        Ok(format!(
+            "<div class=\"figure\">\n{}\n</div>",
+            body.join("\n")
+        ))
+    })?;
+    let mut html = String::from(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>stagewise reproduce</title>\n<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #999;padding:2px 8px;text-align:right}th{background:#eee}svg{max-width:100%;height:auto}code{background:#f3f3f3;padding:0 2px}</style></head><body>\n",
+    );
+    let parser = pulldown_cmark::Parser::new_ext(&md_html, pulldown_cmark::Options::ENABLE_TABLES);
+    pulldown_cmark::html::push_html(&mut html, parser);
     html.push_str("</body></html>\n");
     write_atomic(&dir.join("report.md"), md.as_bytes())?;
     write_atomic(&dir.join("report.html"), html.as_bytes())

@@ -64,6 +64,16 @@ fn quick_run_writes_every_item_and_is_deterministic() {
         );
     }
     assert!(html.matches("<svg").count() >= 10, "figures are inlined");
+    // report.html is rendered from the Markdown: inline code and tables become HTML
+    assert!(
+        html.contains("<code>tab:iterations</code>"),
+        "inline code rendered"
+    );
+    assert!(!html.contains("`tab:iterations`"), "no literal backticks");
+    assert!(html.contains("<table>"));
+    // long settings shared by several items are printed once and referred to
+    assert!(md.contains("## Settings shared by several items"));
+    assert!(md.contains("- S1 (above)"));
     // the paper's J* = 58.32139 for unregularized iLQR on Test Problem 3 (T=20)
     let tp3 = std::fs::read_to_string(a.join("tab_test_problem_3_results_alt.csv")).unwrap();
     let ilqr = tp3

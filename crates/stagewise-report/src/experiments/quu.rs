@@ -73,16 +73,40 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             paper_ilqr.into(),
             paper_ddp.into(),
         ]);
+        // the last stage (where Q_f enters, 300 on the cart-pole and 1e6 on TP-1) is given
+        // in the title, not drawn: it would flatten the sign changes the figure shows
+        let last = qi.len() - 1;
+        // sign(Q_uu) log10(1 + |Q_uu|/c), c the median |Q_uu| of the panel: the sign
+        // changes stay visible next to values a thousand times larger (TP-1's last stages)
+        let mut mags: Vec<f64> = qi[..last]
+            .iter()
+            .chain(&qd[..last])
+            .map(|v| v.abs())
+            .filter(|v| *v > 0.0)
+            .collect();
+        mags.sort_by(f64::total_cmp);
+        let c = mags.get(mags.len() / 2).copied().unwrap_or(1.0);
+        let symlog = |v: f64| v.signum() * (v.abs() / c).ln_1p() / std::f64::consts::LN_10;
         let pts = |q: &[f64]| {
-            q.iter()
+            q[..last]
+                .iter()
                 .enumerate()
-                .map(|(k, v)| (k as f64, *v))
+                .map(|(k, v)| (k as f64, symlog(*v)))
                 .collect::<Vec<_>>()
         };
         panels.push(
-            Panel::new(title, "stage t", "Q_uu", false)
-                .with(Series::line("iLQR", pts(&qi)))
-                .with(Series::line("DDP", pts(&qd))),
+            Panel::new(
+                format!("{title}: last stage {} / {}", num(qi[last]), num(qd[last]),),
+                "stage t (the last stage not drawn)",
+                &format!("sign(Q_uu) log10(1 + |Q_uu| / {})", num(c)),
+                false,
+            )
+            .with(Series::line("iLQR", pts(&qi)))
+            .with(Series::line("DDP", pts(&qd)))
+            .with(Series::line(
+                "zero",
+                vec![(0.0, 0.0), ((last.max(1) - 1) as f64, 0.0)],
+            )),
         );
     }
     Ok(vec![Item {
