@@ -82,6 +82,26 @@ impl Panel {
         self.series.push(s);
         self
     }
+    /// Marks a value the paper states for this figure: a vertical line at `x` over the y
+    /// range of the curves added so far, labelled `paper: {what}` (call after the data).
+    pub fn with_paper_mark(self, what: &str, x: f64) -> Self {
+        let ok = |y: &f64| y.is_finite() && (!self.log_y || *y > 0.0);
+        let ys: Vec<f64> = self
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .filter(ok)
+            .collect();
+        let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !(lo.is_finite() && hi.is_finite()) {
+            return self;
+        }
+        self.with(Series::line(
+            format!("paper: {what}"),
+            vec![(x, lo), (x, hi)],
+        ))
+    }
 }
 
 /// A figure: panels on a grid of `cols` columns.

@@ -106,12 +106,22 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             hybrid: go(o_hyb, "Hybrid")?,
             notes,
         };
-        let alpha = Panel::new(format!("{title}: step size"), "iteration", "a", true)
+        let mut alpha = Panel::new(format!("{title}: step size"), "iteration", "a", true)
             .with(Series::marked("iLQR", alpha_curve(&runs.ilqr)))
             .with(Series::marked("DDP", alpha_curve(&runs.ddp)));
-        let cost = Panel::new(format!("{title}: cost"), "iteration", "J", true)
+        let mut cost = Panel::new(format!("{title}: cost"), "iteration", "J", true)
             .with(Series::marked("iLQR", cost_curve(&runs.ilqr)))
             .with(Series::marked("DDP", cost_curve(&runs.ddp)));
+        // the iterations the paper names for these figures
+        match name {
+            "pendulum" => {
+                alpha = alpha.with_paper_mark("DDP a drops after 4", 4.0);
+                cost = cost.with_paper_mark("DDP J rises 9 to 10", 9.5);
+            }
+            "tp1" => cost = cost.with_paper_mark("iLQR done in 24", 24.0),
+            "tp2" => alpha = alpha.with_paper_mark("DDP bigger a at 4, 5", 4.5),
+            _ => {}
+        }
         let mean_alpha = |r: &SolveResult| {
             let a: Vec<f64> = r
                 .trace
@@ -173,10 +183,14 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             ),
         });
         lr_panels.push(
+            // Hybrid is DDP until its switch: drawn first, DDP over it, so that both show
             Panel::new(title, "iteration", "J", true)
+                .with(Series::marked(
+                    "Hybrid (DDP until the switch)",
+                    cost_curve(&runs.hybrid),
+                ))
                 .with(Series::marked("iLQR", cost_curve(&runs.ilqr)))
-                .with(Series::marked("DDP", cost_curve(&runs.ddp)))
-                .with(Series::marked("Hybrid", cost_curve(&runs.hybrid))),
+                .with(Series::marked("DDP", cost_curve(&runs.ddp))),
         );
         match name {
             "pendulum" => pend_ddp = Some((runs.ddp, settings)),

@@ -223,7 +223,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                     pts(&ddp),
                 ))
                 .with(Series::marked("iLQR feedback", pts(&ilqr)))
-                .with(Series::marked("open loop", pts(&open))),
+                .with(Series::marked("open loop", pts(&open)))
+                .with_paper_mark("perfect to 0.01", 0.01),
         );
         optima.push((name, opt));
     }

@@ -111,7 +111,9 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         panels.push(
             Panel::new(title, "iteration", "J - J*", true)
                 .with(Series::marked("iLQR", gap_curve(&ri, star.cost)))
-                .with(Series::marked("DDP", gap_curve(&rd, star.cost))),
+                .with(Series::marked("DDP", gap_curve(&rd, star.cost)))
+                .with_paper_mark(&format!("DDP done at {p_ddp}"), p_ddp as f64)
+                .with_paper_mark(&format!("iLQR at {p_ilqr}"), p_ilqr as f64),
         );
     }
     Ok(vec![Item {
