@@ -185,10 +185,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         lr_panels.push(
             // Hybrid is DDP until its switch: drawn first, DDP over it, so that both show
             Panel::new(title, "iteration", "J", true)
-                .with(Series::marked(
-                    "Hybrid (DDP until the switch)",
-                    cost_curve(&runs.hybrid),
-                ))
+                .with(Series::marked("Hybrid", cost_curve(&runs.hybrid)))
                 .with(Series::marked("iLQR", cost_curve(&runs.ilqr)))
                 .with(Series::marked("DDP", cost_curve(&runs.ddp))),
         );
