@@ -191,7 +191,14 @@ fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
         if y1 <= y0 {
             y1 = y0 * 10.0;
         }
-        ((x0, x1), (y0 / 1.5, y1 * 1.5))
+        // whole decades: every decade of the data has its label, the lowest and highest too
+        (
+            (x0, x1),
+            (
+                10f64.powf(y0.log10().floor()),
+                10f64.powf(y1.log10().ceil()),
+            ),
+        )
     } else {
         let pad = if y1 > y0 {
             0.05 * (y1 - y0)
@@ -322,11 +329,16 @@ where
     let rows = fig.panels.len().div_ceil(fig.cols);
     let areas = root.split_evenly((rows, fig.cols));
     for (area, panel) in areas.iter().zip(&fig.panels) {
-        // a log axis over less than two decades has too few powers of ten to label: linear
+        // data within one decade: a log axis would have one label or none, so linear
         let linear;
         let panel = if panel.log_y && {
-            let (_, (y0, y1)) = ranges(panel);
-            y1 / y0 < 100.0
+            let ys = panel
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|q| q.1))
+                .filter(|y| y.is_finite() && *y > 0.0);
+            let (lo, hi) = ys.fold((f64::INFINITY, 0.0f64), |(a, b), y| (a.min(y), b.max(y)));
+            hi / lo < 10.0
         } {
             linear = Panel {
                 log_y: false,

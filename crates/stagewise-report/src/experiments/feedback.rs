@@ -218,10 +218,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         };
         panels.push(
             Panel::new(title, "noise standard deviation", "success rate", false)
-                .with(Series::marked(
-                    "DDP feedback (neighbouring extremal)",
-                    pts(&ddp),
-                ))
+                .with(Series::marked("DDP feedback", pts(&ddp)))
                 .with(Series::marked("iLQR feedback", pts(&ilqr)))
                 .with(Series::marked("open loop", pts(&open)))
                 .with_paper_mark("perfect to 0.01", 0.01),
