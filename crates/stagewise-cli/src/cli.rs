@@ -61,7 +61,7 @@ pub enum Command {
         /// Only these items (the paper's labels, comma-separated), e.g. `tab:iterations,fig:Quu_pd`.
         #[arg(long, value_delimiter = ',')]
         only: Option<Vec<String>>,
-        /// Fewer Monte Carlo runs and iterations (about 21 s here; the full run about 214 s).
+        /// Fewer Monte Carlo runs and iterations (about 46 s here; the full run about 261 s).
         #[arg(long)]
         quick: bool,
     },
