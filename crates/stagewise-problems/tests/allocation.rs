@@ -100,3 +100,59 @@ fn no_allocation_in_the_iteration_loop() {
         }
     }
 }
+
+struct Ticks(Method);
+
+impl Visitor for Ticks {
+    type Output = (usize, usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(
+        self,
+        p: &Problem<M>,
+    ) -> (usize, usize) {
+        use stagewise::engine::mpc::ShiftTail;
+        let mut o = self.0.options();
+        o.threads = Some(1);
+        o.stopping.max_iterations = 20;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        let mut solver = Solver::new(p, o, &u0).unwrap();
+        solver.solve(&mut NoObserver).unwrap();
+        let mut x = vec![0.0; p.nx()];
+        let before = allocations();
+        let mut iterations = 0;
+        for tick in 0..5 {
+            // the predicted next state, slightly perturbed, as the measurement
+            x.copy_from_slice(&solver.states()[p.nx()..2 * p.nx()]);
+            x[0] += 1e-3 * tick as f64;
+            let tail = if tick % 2 == 0 {
+                ShiftTail::RepeatLast
+            } else {
+                ShiftTail::LastGain
+            };
+            solver.shift(tail).unwrap();
+            solver.set_initial_state(&x).unwrap();
+            solver.set_budget(Some(3), None).unwrap();
+            solver.solve(&mut NoObserver).unwrap();
+            iterations += solver.trace().len();
+        }
+        (allocations() - before, iterations)
+    }
+}
+
+#[test]
+fn no_allocation_in_model_predictive_control_ticks() {
+    for (name, set) in [("pendulum", vec![]), ("cartpole", vec![("u_max", "20")])] {
+        let set: Vec<(String, String)> = set
+            .iter()
+            .map(|(k, v): &(&str, &str)| (k.to_string(), v.to_string()))
+            .collect();
+        let b = Builtin::build(name, &set).unwrap();
+        for m in Method::ALL {
+            let (n, iterations) = b.visit(Ticks(m));
+            assert!(
+                iterations >= 5,
+                "{name} {m:?}: {iterations} iterations in 5 ticks"
+            );
+            assert_eq!(n, 0, "{name} {m:?}: {n} allocations in 5 ticks");
+        }
+    }
+}

@@ -25,7 +25,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn try_step(&mut self, alpha: f64) -> f64 {
         let (nx, nu) = (self.nx, self.nu);
         let model = self.problem.model();
-        self.xs_new[..nx].copy_from_slice(self.problem.x0());
+        self.xs_new[..nx].copy_from_slice(&self.x0);
         self.dx.fill(0.0);
         let mut total = 0.0;
         // the Gauss-Newton fallback step is iLQR's: nonlinear propagation

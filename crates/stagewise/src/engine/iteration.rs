@@ -152,7 +152,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             *n = u + s * d;
         }
         self.problem
-            .rollout_into(
+            .rollout_from(
+                &self.x0,
                 &self.us_new,
                 &mut self.xs_new,
                 &mut self.stage_costs_new,
@@ -303,6 +304,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let start = Instant::now();
         let stop = self.opts.stopping;
         self.start_cost = self.cost;
+        // each solve keeps its own record and best iterate (a reused solver, as in model
+        // predictive control, starts from the current iterate; the regularization state,
+        // the gains and the multipliers are kept as warm starts)
+        self.trace.clear();
+        self.iteration = 0;
+        self.status = None;
+        self.cost_best = self.cost;
+        self.xs_best.copy_from_slice(&self.xs);
+        self.us_best.copy_from_slice(&self.us);
         // progress: the smallest gradient seen and whether the last step changed the cost
         let mut best_gradient = f64::INFINITY;
         let mut measurable = true;

@@ -40,6 +40,7 @@ mod forward;
 mod iteration;
 pub mod kkt;
 pub(crate) mod linalg;
+pub mod mpc;
 pub mod options;
 mod parallel;
 pub mod trace;
@@ -158,6 +159,8 @@ fn first_order(out: &mut [f64], c: &[f64], f: MatRef<'_, f64>, w: &[f64]) {
 /// The solver: a problem, its options and every buffer an iteration needs.
 pub struct Solver<'p, M: Differentiable> {
     problem: &'p Problem<M>,
+    /// the initial state (the problem's, until [`Solver::set_initial_state`])
+    x0: Vec<f64>,
     opts: Options,
     nx: usize,
     nu: usize,
@@ -303,6 +306,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         Ok(Self {
             problem,
+            x0: problem.x0().to_vec(),
             opts: options,
             nx,
             nu,

@@ -164,10 +164,24 @@ impl<M: Model> Problem<M> {
         stage_costs: &mut [f64],
         ws: &mut M::Workspace,
     ) -> Result<f64, ModelError> {
+        self.rollout_from(&self.x0, controls, states, stage_costs, ws)
+    }
+
+    /// [`rollout_into`](Self::rollout_into) from another initial state `x0` (`nx` entries):
+    /// the same model and horizon from a new measured state, as model predictive control
+    /// needs. Does not allocate.
+    pub fn rollout_from(
+        &self,
+        x0: &[f64],
+        controls: &[f64],
+        states: &mut [f64],
+        stage_costs: &mut [f64],
+        ws: &mut M::Workspace,
+    ) -> Result<f64, ModelError> {
         let (nx, nu, t_max) = (self.nx(), self.nu(), self.horizon);
         debug_assert_eq!(states.len(), (t_max + 1) * nx);
         debug_assert_eq!(stage_costs.len(), t_max + 1);
-        states[..nx].copy_from_slice(&self.x0);
+        states[..nx].copy_from_slice(x0);
         let mut total = 0.0;
         for t in 0..t_max {
             let (head, tail) = states.split_at_mut((t + 1) * nx);
