@@ -280,6 +280,8 @@ fn kkt_conditions_hold_by_finite_differences_at_the_returned_solutions() {
             o.bounds = treatment;
             o.stationarity_tol = 1e-8;
             o.violation_tol = 1e-8;
+            // (limits alone in the stage QP are one engine solve with its own tolerance)
+            o.inner.stopping.gradient_tol = 1e-8;
             let (r, _, _) = solve(&b, o, false);
             assert!(r.status.converged(), "{name} {treatment:?}: {:?}", r.status);
             let (grad, viol, comp, min_mu) = b.visit(Kkt(&r));

@@ -23,7 +23,9 @@
 //! (projected onto the control limits of the stage QP). A solve has
 //! [`ConstrainedStatus::Converged`] when the largest violation is at most
 //! [`AlOptions::violation_tol`] and the stationarity at most
-//! `stationarity_tol · max(1, |J|)` at the returned iterate.
+//! `stationarity_tol · max(1, |J|)` at the returned iterate. A problem with control limits
+//! only (in the stage QP) is one engine solve, with the inner options' own tolerance, and its
+//! status is the engine's (`converged` by the projected gradient).
 
 pub mod augmented;
 
@@ -54,7 +56,8 @@ pub struct AlOptions {
     pub bounds: BoundsTreatment,
     /// converged when the largest violation `max(|h|, max(g, 0))` is at most this (1e-6)
     pub violation_tol: f64,
-    /// and `||∇_U L||_∞ <= stationarity_tol · max(1, |J|)` (1e-6)
+    /// and `||∇_U L||_∞ <= stationarity_tol · max(1, |J|)` (1e-6), with general constraints
+    /// (control limits alone in the stage QP are one engine solve with `inner`'s tolerance)
     pub stationarity_tol: f64,
     /// the first penalty ρ (1)
     pub initial_penalty: f64,
@@ -464,10 +467,12 @@ pub fn solve<M: Differentiable>(
             .stopping
             .gradient_tol
             .min(options.stationarity_tol);
+        // (with control limits only, the one engine solve keeps its own tolerance and its
+        // status is the result's)
         inner_opts.stopping.gradient_tol = if constrained {
             final_tol.max((0.1 * prev_violation).min(1e-3))
         } else {
-            final_tol
+            options.inner.stopping.gradient_tol
         };
         let mut solver = Solver::new(&inner_problem, inner_opts, &controls)?;
         let inner_status = match solver.solve(observer) {
@@ -555,13 +560,18 @@ pub fn solve<M: Differentiable>(
             status = ConstrainedStatus::Inner(inner_status);
             break;
         }
-        if feasible && stationary && (constrained || inner_status.converged()) {
-            status = ConstrainedStatus::Converged;
+        if !constrained {
+            // only stage-QP limits: one engine solve is the whole solve, and its status
+            // (first-order optimality by its own rule, the projected gradient) is the result's
+            status = if inner_status.converged() {
+                ConstrainedStatus::Converged
+            } else {
+                ConstrainedStatus::Inner(inner_status)
+            };
             break;
         }
-        if !constrained {
-            // only stage-QP limits: one engine solve is the whole solve
-            status = ConstrainedStatus::Inner(inner_status);
+        if feasible && stationary {
+            status = ConstrainedStatus::Converged;
             break;
         }
         if !feasible && violation > options.violation_decrease * prev_violation {
@@ -579,7 +589,8 @@ pub fn solve<M: Differentiable>(
         // the converged iterate is the last one, which `best` holds unless an earlier one
         // had a smaller merit; either meets both tolerances
         debug_assert!(result.max_violation <= options.violation_tol);
-    } else if result.max_violation <= options.violation_tol
+    } else if constrained
+        && result.max_violation <= options.violation_tol
         && result.stationarity <= options.stationarity_tol * result.cost.abs().max(1.0)
     {
         // the best iterate met both tolerances although the last one did not
