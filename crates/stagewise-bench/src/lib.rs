@@ -224,23 +224,13 @@ impl Visitor for LimitsCost {
         let mut a = Solver::new(p, serial(self.method), &opt.controls)?;
         let mut b = Solver::new(&limited, serial(self.method), &opt.controls)?;
         let (mut ia, mut ib, mut ba, mut bb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        // interleaved: without, then with the limits, in every repetition
         for _ in 0..self.reps {
-            let t = Instant::now();
-            a.compute_derivatives()?;
-            let t1 = Instant::now();
-            a.backward_pass()?;
-            let t2 = Instant::now();
-            a.try_step(1.0);
-            ia.push(t.elapsed().as_secs_f64());
-            ba.push((t2 - t1).as_secs_f64());
-            let t = Instant::now();
-            b.compute_derivatives()?;
-            let t1 = Instant::now();
-            b.backward_pass()?;
-            let t2 = Instant::now();
-            b.try_step(1.0);
-            ib.push(t.elapsed().as_secs_f64());
-            bb.push((t2 - t1).as_secs_f64());
+            for (s, it, bw) in [(&mut a, &mut ia, &mut ba), (&mut b, &mut ib, &mut bb)] {
+                let [pd, pb, pf] = time_phases(s)?;
+                it.push(pd + pb + pf);
+                bw.push(pb);
+            }
         }
         Ok((clamped, timing(ia), timing(ib), timing(ba), timing(bb)))
     }
@@ -280,6 +270,23 @@ fn from_zero<M: Differentiable>(p: &Problem<M>, o: Options) -> Result<Solver<'_,
     Ok(Solver::new(p, o, &vec![0.0; p.horizon() * p.nu()])?)
 }
 
+/// One iteration's three phases at the solver's iterate, timed: derivatives, backward pass,
+/// forward pass at a = 1 (the iterate is not changed).
+fn time_phases<M: Differentiable>(s: &mut Solver<'_, M>) -> Result<[f64; 3], BenchError> {
+    let t = Instant::now();
+    s.compute_derivatives()?;
+    let t1 = Instant::now();
+    s.backward_pass()?;
+    let t2 = Instant::now();
+    s.try_step(1.0);
+    let t3 = Instant::now();
+    Ok([
+        (t1 - t).as_secs_f64(),
+        (t2 - t1).as_secs_f64(),
+        (t3 - t2).as_secs_f64(),
+    ])
+}
+
 /// Times the three phases of one iteration at the start (repeated `reps` times).
 struct Phases {
     reps: usize,
@@ -295,17 +302,11 @@ impl Visitor for Phases {
         let mut s = from_zero(p, o)?;
         let (mut d, mut b, mut f, mut it) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..self.reps {
-            let t = Instant::now();
-            s.compute_derivatives()?;
-            let t1 = Instant::now();
-            s.backward_pass()?;
-            let t2 = Instant::now();
-            s.try_step(1.0);
-            let t3 = Instant::now();
-            d.push((t1 - t).as_secs_f64());
-            b.push((t2 - t1).as_secs_f64());
-            f.push((t3 - t2).as_secs_f64());
-            it.push((t3 - t).as_secs_f64());
+            let [pd, pb, pf] = time_phases(&mut s)?;
+            d.push(pd);
+            b.push(pb);
+            f.push(pf);
+            it.push(pd + pb + pf);
         }
         Ok((timing(d), timing(b), timing(f), timing(it)))
     }

@@ -89,6 +89,11 @@ fn shifting_moves_the_horizon_one_stage_and_fills_the_tail() {
         (0..2).map(|j| s.feedback(0)[(0, j)]).collect::<Vec<_>>(),
         gain_1
     );
+    // and K_29 to stage 28
+    assert_eq!(
+        (0..2).map(|j| s.feedback(28)[(0, j)]).collect::<Vec<_>>(),
+        gain_last
+    );
     // the last gain applied at the old terminal state
     let mut t = Solver::new(&p, Method::Ilqr.options(), &u).unwrap();
     t.compute_derivatives().unwrap();
@@ -104,7 +109,6 @@ fn shifting_moves_the_horizon_one_stage_and_fills_the_tail() {
         "{} vs {want}",
         t.controls()[29]
     );
-    assert!(gain_last.iter().all(|g| g.is_finite()));
 }
 
 #[test]

@@ -13,8 +13,8 @@
 
 use super::Multipliers;
 use crate::model::{
-    At, ConstraintJacobians, ConstraintSet, ControlBounds, DynamicsHessian, Model,
-    StageDerivatives, TerminalDerivatives,
+    ConstraintJacobians, ConstraintSet, ControlBounds, DynamicsHessian, Model, StageDerivatives,
+    TerminalDerivatives,
 };
 use crate::Differentiable;
 use faer::MatRef;
@@ -95,15 +95,26 @@ impl<'a, M: Model> Augmented<'a, M> {
     }
 }
 
-impl<M: Model> Augmented<'_, M> {
-    fn at(&self, t: usize) -> At {
-        if t == self.horizon {
-            At::Terminal
-        } else {
-            At::Stage(t)
-        }
-    }
+/// The inequalities of the control limits at stage `t`: `(control i, g, μ, ∂g/∂u_i)` with
+/// `g = u_lo - u_i` (`∂g/∂u_i = -1`) and `g = u_i - u_hi` (`+1`) for each finite side.
+fn limit_terms<'b>(
+    b: &'b ControlBounds,
+    t: usize,
+    u: &'b [f64],
+    mb: &'b [f64],
+) -> impl Iterator<Item = (usize, f64, f64, f64)> + 'b {
+    (0..u.len()).flat_map(move |i| {
+        let (lo, hi) = (b.lo(t)[i], b.hi(t)[i]);
+        [
+            (lo.is_finite()).then(|| (i, lo - u[i], mb[2 * i], -1.0)),
+            (hi.is_finite()).then(|| (i, u[i] - hi, mb[2 * i + 1], 1.0)),
+        ]
+        .into_iter()
+        .flatten()
+    })
+}
 
+impl<M: Model> Augmented<'_, M> {
     /// The augmented-Lagrangian terms of stage `t` (T: terminal) at `(x, u)`, with the
     /// constraint values left in the workspace.
     fn penalty(
@@ -118,7 +129,7 @@ impl<M: Model> Augmented<'_, M> {
         if let Some(set) = self.set {
             let d = set.dims(t);
             let (eq, ineq) = (&mut ws.eq[..d.eq], &mut ws.ineq[..d.ineq]);
-            set.constraints().evaluate(self.at(t), x, u, eq, ineq);
+            set.constraints().evaluate(set.at(t), x, u, eq, ineq);
             for (h, l) in eq.iter().zip(self.mult.eq(t)) {
                 total += l * h + 0.5 * rho * h * h;
             }
@@ -127,14 +138,8 @@ impl<M: Model> Augmented<'_, M> {
             }
         }
         if let (Some(b), true) = (self.bounds, t < self.horizon) {
-            let mb = self.mult.bounds(t);
-            for i in 0..u.len() {
-                if b.lo(t)[i].is_finite() {
-                    total += psi(b.lo(t)[i] - u[i], mb[2 * i], rho);
-                }
-                if b.hi(t)[i].is_finite() {
-                    total += psi(u[i] - b.hi(t)[i], mb[2 * i + 1], rho);
-                }
+            for (_, g, mu, _) in limit_terms(b, t, u, self.mult.bounds(t)) {
+                total += psi(g, mu, rho);
             }
         }
         total
@@ -190,7 +195,7 @@ impl<M: Differentiable> Augmented<'_, M> {
         if let Some(set) = self.set {
             let d = set.dims(t);
             if d.eq + d.ineq > 0 {
-                let at = self.at(t);
+                let at = set.at(t);
                 let (eq, ineq) = (&mut ws.eq[..d.eq], &mut ws.ineq[..d.ineq]);
                 set.constraints().evaluate(at, x, u, eq, ineq);
                 ws.jac.reset(d);
@@ -222,21 +227,10 @@ impl<M: Differentiable> Augmented<'_, M> {
             }
         }
         if let (Some(b), true) = (self.bounds, t < self.horizon) {
-            let mb = self.mult.bounds(t);
-            for i in 0..u.len() {
-                for (side, limit) in [(0, b.lo(t)[i]), (1, b.hi(t)[i])] {
-                    if !limit.is_finite() {
-                        continue;
-                    }
-                    let (g, sign) = if side == 0 {
-                        (limit - u[i], -1.0)
-                    } else {
-                        (u[i] - limit, 1.0)
-                    };
-                    let w = weight(g, mb[2 * i + side], rho);
-                    if w > 0.0 {
-                        blocks.add_control(i, sign * w, rho);
-                    }
+            for (i, g, mu, sign) in limit_terms(b, t, u, self.mult.bounds(t)) {
+                let w = weight(g, mu, rho);
+                if w > 0.0 {
+                    blocks.add_control(i, sign * w, rho);
                 }
             }
         }

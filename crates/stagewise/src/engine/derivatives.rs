@@ -36,12 +36,7 @@ fn costate_pass(
         first_order(&mut head[t * nx..], d.cx(), d.fx(), lam_next);
         first_order(du, d.cu(), d.fu(), lam_next);
         if let Some(b) = bounds {
-            let u = &us[t * nu..(t + 1) * nu];
-            for (i, g) in du.iter_mut().enumerate() {
-                if (u[i] <= b.lo(t)[i] && *g > 0.0) || (u[i] >= b.hi(t)[i] && *g < 0.0) {
-                    *g = 0.0;
-                }
-            }
+            b.project_gradient(t, &us[t * nu..(t + 1) * nu], du);
         }
         gmax = du.iter().fold(gmax, |a, g| a.max(g.abs()));
     }

@@ -212,10 +212,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 // control limit, where the projected gradient is zero but g_i is not, the
                 // difference D_i J - g_i
                 let nu = self.nu;
-                let at_limit = self.problem.bounds().is_some_and(|b| {
-                    let (t, j) = (i / nu, i % nu);
-                    self.us[i] <= b.lo(t)[j] || self.us[i] >= b.hi(t)[j]
-                });
+                let at_limit = self
+                    .problem
+                    .bounds()
+                    .is_some_and(|b| b.at_limit(i / nu, i % nu, self.us[i]));
                 let model = if at_limit { g[i] } else { 0.0 };
                 if mismatch(self, self.us[i].abs().max(1.0), model, FD_BOUND * tol) {
                     ok = false;

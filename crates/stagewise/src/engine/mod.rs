@@ -263,13 +263,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             });
         }
         // with control limits every iterate is feasible, the first one too
-        let mut initial = initial_controls.to_vec();
-        if let Some(b) = problem.bounds() {
-            for t in 0..horizon {
-                b.clamp(t, &mut initial[t * nu..(t + 1) * nu]);
+        let clamped;
+        let initial_controls = match problem.bounds() {
+            Some(b) => {
+                let mut u = initial_controls.to_vec();
+                for t in 0..horizon {
+                    b.clamp(t, &mut u[t * nu..(t + 1) * nu]);
+                }
+                clamped = u;
+                &clamped[..]
             }
-        }
-        let initial_controls = &initial[..];
+            None => initial_controls,
+        };
         let bytes = memory_estimate(nx, nu, horizon);
         if let Some(available) = available_memory().filter(|&a| bytes > a) {
             return Err(SolverError::TooLarge {

@@ -95,16 +95,8 @@ impl<M: Differentiable> Solver<'_, M> {
         if last_gain {
             self.us[(t_end - 1) * nu..].copy_from_slice(&self.du);
         }
-        // K_t <- K_{t+1}, column by column through the nu-entry scratch
-        for t in 0..t_end - 1 {
-            for j in 0..nx {
-                self.du.copy_from_slice(self.gains.col(t + 1, j));
-                let mut g = self.gains.get_mut(t);
-                for (i, v) in self.du.iter().enumerate() {
-                    g[(i, j)] = *v;
-                }
-            }
-        }
+        // K_t <- K_{t+1}
+        self.gains.shift_down(t_end);
         self.multipliers.copy_within(nx.., 0);
         self.costate.copy_within(nx.., 0);
         self.x0.copy_from_slice(&self.xs[nx..2 * nx]);

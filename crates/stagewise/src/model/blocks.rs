@@ -198,6 +198,14 @@ impl MatStack {
         }
     }
 
+    /// Matrix `t` takes the values of matrix `t + 1` for `t < count - 1` (one copy: the
+    /// matrices lie at a fixed step).
+    pub(crate) fn shift_down(&mut self, count: usize) {
+        let (from, to) = (self.base + self.step, self.base + (count - 1) * self.step);
+        self.buf
+            .copy_within(from..to + self.stride * self.cols, self.base);
+    }
+
     #[inline]
     fn range(&self, t: usize) -> core::ops::Range<usize> {
         let start = self.base + t * self.step;

@@ -407,6 +407,21 @@ impl ControlBounds {
             *u = u.clamp(*l, *h);
         }
     }
+    /// Whether `u`, control `i` of stage `t`, is at (or beyond) one of its limits.
+    #[inline]
+    pub fn at_limit(&self, t: usize, i: usize, u: f64) -> bool {
+        u <= self.lo(t)[i] || u >= self.hi(t)[i]
+    }
+    /// The projected gradient of stage `t`: a component of `g` at its lower limit with
+    /// `g > 0`, or at its upper limit with `g < 0` (pointing out of the box), becomes zero.
+    #[inline]
+    pub fn project_gradient(&self, t: usize, u: &[f64], g: &mut [f64]) {
+        for (i, g) in g.iter_mut().enumerate() {
+            if (u[i] <= self.lo(t)[i] && *g > 0.0) || (u[i] >= self.hi(t)[i] && *g < 0.0) {
+                *g = 0.0;
+            }
+        }
+    }
     /// The largest violation `max(u_lo - u, u - u_hi, 0)` of `controls` (`T*nu`).
     pub fn violation(&self, controls: &[f64]) -> f64 {
         controls
