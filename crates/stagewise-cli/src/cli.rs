@@ -41,6 +41,10 @@ pub enum Command {
     },
     /// Solve a problem with one of the paper's methods.
     Solve(Box<SolveArgs>),
+    /// Run model predictive control in closed loop on a built-in problem: every control step
+    /// the horizon moves, the solver restarts warm from the measured state, the first control
+    /// is applied to the plant (exit code 1 if a swing-up misses its target).
+    Mpc(Box<MpcArgs>),
     /// Time the fixed benchmark suite (LQR phases vs the dgemm peak, solves, scaling, threads).
     Bench {
         /// quick (small, for the tests) or full.
@@ -135,4 +139,59 @@ pub struct SolveArgs {
     /// Constrained problems: the limit on augmented-Lagrangian outer iterations (default 50).
     #[arg(long)]
     pub max_outer: Option<usize>,
+}
+
+/// The arguments of `mpc`.
+#[derive(Debug, Args)]
+pub struct MpcArgs {
+    /// Problem name (see `stagewise problems`).
+    pub problem: String,
+    /// Override a parameter of the controller and the plant, e.g. `--set u_max=4`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Override a parameter of the plant only (a model mismatch), e.g. `--plant-set m=1.1`.
+    #[arg(long = "plant-set", value_name = "KEY=VALUE")]
+    pub plant_set: Vec<String>,
+    /// The controller's horizon N (default: the problem's T).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// Control steps to simulate (default: the problem's T, the paper's task).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// ilqr, ddp, sn, mixed, sqp or hybrid.
+    #[arg(long, default_value = "ddp")]
+    pub method: String,
+    /// Iteration limit of each tick's solve.
+    #[arg(long, default_value_t = 10, conflicts_with = "rti")]
+    pub max_iter: usize,
+    /// One real-time iteration per tick (acados' SQP-RTI): one sweep, one forward pass.
+    #[arg(long)]
+    pub rti: bool,
+    /// With --rti: a fixed step size instead of the line search.
+    #[arg(long, value_name = "A")]
+    pub rti_step: Option<f64>,
+    /// Wall-clock budget of each tick's solve in milliseconds.
+    #[arg(long, value_name = "B")]
+    pub budget_ms: Option<f64>,
+    /// Standard deviation of the Gaussian state noise added after every step.
+    #[arg(long, default_value_t = 0.0, value_name = "SIGMA")]
+    pub noise: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1, value_name = "S")]
+    pub seed: u64,
+    /// Shrinking horizon: each tick plans to the task's end (the stages k..T left), as the
+    /// paper's feedback policies do; runs T steps (default: receding, N stages ahead).
+    #[arg(long)]
+    pub shrinking: bool,
+    /// Cold start every tick (the initial controls) instead of the shifted last solution.
+    #[arg(long)]
+    pub cold: bool,
+    /// How the warm start meets the measured state: gap (keep the states, the initial gap
+    /// closes in the first step; multiple shooting), feedback (roll out with the last gains)
+    /// or open-loop (roll out the controls).
+    #[arg(long, default_value = "gap")]
+    pub warm: String,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }

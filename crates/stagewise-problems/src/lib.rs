@@ -366,6 +366,11 @@ impl Builtin {
         })
     }
 
+    /// The problem as `Problem<M>`, if its model type is `M` (a second instance of the same
+    /// problem with other parameters, as generic code over the first one needs it).
+    pub fn problem<M: 'static>(&self) -> Option<&Problem<M>> {
+        with_problem!(self, p => (p as &dyn std::any::Any).downcast_ref::<Problem<M>>())
+    }
     /// The problem's name.
     pub fn name(&self) -> &'static str {
         self.info.name

@@ -12,6 +12,7 @@ pub mod plot;
 pub mod write;
 
 pub use experiments::feedback::{optimum, success_rates, Optimum};
+pub use experiments::mpc::{run_case, swing_up_target, MpcCase, MpcOutcome};
 pub use item::{Item, Table};
 
 use std::path::{Path, PathBuf};

@@ -52,6 +52,32 @@ pub enum ModelError {
         /// the offending value
         value: f64,
     },
+    /// A state trajectory has the wrong length.
+    #[error("states have {got} entries, expected (T+1)*nx = {expected}")]
+    StatesLength {
+        /// `(T + 1) * nx`
+        expected: usize,
+        /// the length given
+        got: usize,
+    },
+    /// A state trajectory has a NaN or an infinite entry.
+    #[error("state x_{stage}[{index}] = {value} is not finite")]
+    NonFiniteState {
+        /// stage t
+        stage: usize,
+        /// component
+        index: usize,
+        /// the offending value
+        value: f64,
+    },
+    /// A stage index beyond the horizon.
+    #[error("stage {stage} is out of range: the horizon has stages 0..{horizon}")]
+    StageOutOfRange {
+        /// the stage given
+        stage: usize,
+        /// T
+        horizon: usize,
+    },
     /// A user function returned a NaN or an infinite value.
     #[error("the model returned a non-finite {what} at stage {stage}")]
     NonFinite {

@@ -6,8 +6,8 @@ use faer::Mat;
 use proptest::prelude::*;
 use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
 use stagewise::{
-    solve, Curvature, Method, NoObserver, Options, Problem, Propagation, Regularization, Solver,
-    Status, StepSolver,
+    solve, Curvature, Method, Model, NoObserver, Options, Problem, Propagation, Regularization,
+    Solver, Status, StepSolver,
 };
 
 /// Deterministic pseudo-random numbers in [-1, 1] (a hash of the index), for test data.
@@ -848,6 +848,66 @@ fn a_cost_unbounded_below_ends_diverged_within_the_bounds() {
                 .chain(&r.states)
                 .fold(0.0f64, |m, v| m.max(v.abs()));
             assert!(big <= 1e15, "{method:?} {reg:?}: {big:e}");
+        }
+    }
+}
+
+// Multiple shooting (issue 16): from states that are not the rollout (gaps at every stage and
+// at x_0), one full step of every method closes every gap and lands on the LQ optimum of the
+// dense KKT solve above (the gapped QP's solution is that optimum: the QP is the problem),
+// and the merit's predicted change at a = 1 equals its actual change (exact for LQ).
+#[test]
+fn lq_with_gaps_one_full_step_closes_them_on_the_dense_kkt_solution() {
+    let (nx, nu, horizon) = (4, 2, 12);
+    let p = problem(nx, nu, horizon, 3, 0.0);
+    let reference = dense_kkt_lq(&p.model().0, p.x0(), horizon);
+    let u0 = vec![0.3; horizon * nu];
+    let rollout = p.rollout(&u0).unwrap().states;
+    let states: Vec<f64> = rollout
+        .iter()
+        .enumerate()
+        .map(|(k, x)| x + 0.3 * (1.3 * k as f64).cos())
+        .collect();
+    for method in Method::ALL {
+        for reg in [Regularization::None, Regularization::levenberg_marquardt()] {
+            let mut o = method.options();
+            o.regularization = reg;
+            let mut s = Solver::new(&p, o, &u0).unwrap();
+            s.set_trajectory(&states, &u0).unwrap();
+            assert!(s.max_gap() > 0.1);
+            // J at the gapped trajectory: the stage costs at the given states
+            let mut ws = p.model().workspace();
+            let direct: f64 = (0..horizon)
+                .map(|t| {
+                    let mut next = vec![0.0; nx];
+                    p.model().step(
+                        t,
+                        &states[t * nx..(t + 1) * nx],
+                        &u0[t * nu..(t + 1) * nu],
+                        &mut next,
+                        &mut ws,
+                    )
+                })
+                .sum::<f64>()
+                + p.model().terminal_cost(&states[horizon * nx..], &mut ws);
+            assert_eq!(s.cost(), direct);
+            s.set_budget(Some(1), None).unwrap();
+            assert_eq!(s.solve(&mut NoObserver).unwrap(), Status::MaxIterations);
+            let rec = s.trace()[0];
+            let what = format!("{method:?} {reg:?}");
+            assert_eq!(rec.alpha, 1.0, "{what}");
+            assert!(rec.max_gap > 0.1, "{what}");
+            assert_eq!(s.max_gap(), 0.0, "{what}: a = 1 closes every gap");
+            let err = max_diff(s.controls(), &reference);
+            assert!(err < 1e-9, "{what}: {err:e}");
+            let rel = (rec.actual_reduction - rec.predicted_reduction_accepted).abs()
+                / rec.actual_reduction.abs();
+            assert!(rel < 1e-9, "{what}: merit change {rec:?}");
+            // the iterate is the rollout of its controls now
+            let roll = p.rollout(s.controls()).unwrap();
+            assert!(max_diff(&roll.states, s.states()) < 1e-12, "{what}");
+            s.set_budget(Some(10), None).unwrap();
+            assert_eq!(s.solve(&mut NoObserver).unwrap(), Status::Converged);
         }
     }
 }

@@ -2,6 +2,7 @@
 
 mod bench;
 mod check;
+mod mpc;
 mod problems;
 mod reproduce;
 mod solve;
@@ -30,5 +31,6 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
         } => bench::run(output, &suite, json, threads),
         Command::Reproduce { out, only, quick } => reproduce::run(out, only, quick, output),
         Command::Solve(args) => solve::run(output, &args),
+        Command::Mpc(args) => mpc::run(output, &args),
     }
 }

@@ -5,6 +5,7 @@ mod convergence;
 mod cooling;
 pub(crate) mod feedback;
 mod forward_pass;
+pub(crate) mod mpc;
 mod near_optimum;
 mod quu;
 mod tables;

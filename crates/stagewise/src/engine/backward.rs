@@ -138,19 +138,41 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.s.get_mut(t_end).copy_from(self.term.xx());
         self.d1 = 0.0;
         self.d2 = 0.0;
+        self.gap_const = 0.0;
+        let gapped = !self.gaps.is_zero();
         self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
         self.not_pd = 0;
         self.clamped = 0;
-        let bounds = self.problem.bounds();
+        let bounds = self.bounds.as_ref();
         self.reg_used = match self.opts.regularization {
             Regularization::LevenbergMarquardt { .. } => self.mu,
             _ => 0.0,
         };
         for t in (0..t_end).rev() {
+            if gapped {
+                // multiple shooting: the value function of stage t+1 expanded at f(x̄_t, ū_t)
+                // = x̄_{t+1} + d_t, v_{t+1} + S_{t+1} d_t, and its change there
+                // v' d + d' S d / 2 = d' (v + (v + S d)) / 2
+                let g = self.gaps.stage(t);
+                let vn = &self.v[(t + 1) * nx..(t + 2) * nx];
+                self.v_gap.copy_from_slice(vn);
+                mm(
+                    col_mut(&mut self.v_gap),
+                    Accum::Add,
+                    self.s.get(t + 1),
+                    col(g),
+                    1.0,
+                );
+                self.gap_const += 0.5
+                    * g.iter()
+                        .zip(vn.iter().zip(&self.v_gap))
+                        .map(|(d, (a, b))| d * (a + b))
+                        .sum::<f64>();
+            }
             let d = &self.derivs[t];
             let sw = &mut self.sweep;
             let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
-            let v_next = &v_hi[..nx];
+            let v_next = if gapped { &self.v_gap[..] } else { &v_hi[..nx] };
             let (mut st, s_next) = self.s.split_next_cols(t);
             if let (Some(b), Some(qp)) = (bounds, sw.boxqp.as_mut()) {
                 // the box of the step k (u_lo - ū, u_hi - ū) and the warm start: this
@@ -491,22 +513,38 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
         // the QP multipliers are needed every iteration only by Newton-SQP; otherwise on demand
         self.qp_fresh = false;
-        if self.opts.curvature == Curvature::Multipliers {
-            self.compute_qp_multipliers();
+        if self.opts.curvature == Curvature::Multipliers || gapped {
+            let d1 = self.compute_qp_multipliers();
+            if gapped {
+                self.merit_model(d1);
+            }
         }
         Ok(SweepOutcome::Done)
     }
 
-    /// `λ_t = v_t + S_t δx_t` along the linear propagation of the full step.
-    pub(super) fn compute_qp_multipliers(&mut self) {
+    /// `λ_t = v_t + S_t δx_t` along the linear propagation of the full step (with gaps,
+    /// `δx_0 = x_0 - x̄_0` and `+ d_t` in each step); returns, with gaps, the directional
+    /// derivative of `J` along the step, `sum_t (c_x' δx_t + c_u' δu_t) + C_T,x' δx_T` (0
+    /// without).
+    pub(super) fn compute_qp_multipliers(&mut self) -> f64 {
         self.qp_fresh = true;
         let (nx, nu) = (self.nx, self.nu);
-        self.dx.fill(0.0);
+        let gapped = !self.gaps.is_zero();
+        if gapped {
+            self.dx.copy_from_slice(self.gaps.initial());
+        } else {
+            self.dx.fill(0.0);
+        }
+        let dot = super::linalg::dot;
+        let mut slope = 0.0;
         for t in 0..=self.horizon {
             let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
             lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
             mm(col_mut(lam), Accum::Add, self.s.get(t), col(&self.dx), 1.0);
             if t == self.horizon {
+                if gapped {
+                    slope += dot(self.term.x(), &self.dx);
+                }
                 break;
             }
             // δu = k + K δx ; δx' = f_x δx + f_u δu
@@ -519,8 +557,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 1.0,
             );
             self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
-            linear_step(&self.derivs[t], &mut self.dx, &self.du, &mut self.dxn);
+            let d = &self.derivs[t];
+            if gapped {
+                slope += dot(d.cx(), &self.dx) + dot(d.cu(), &self.du);
+            }
+            linear_step(d, &mut self.dx, &self.du, &mut self.dxn);
+            if gapped {
+                for (x, g) in self.dx.iter_mut().zip(self.gaps.stage(t)) {
+                    *x += g;
+                }
+            }
         }
+        slope
     }
 
     fn kkt_step(&mut self) -> Result<(), SolverError> {

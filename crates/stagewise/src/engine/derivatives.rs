@@ -92,7 +92,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     &mut self.costate,
                     &mut self.du,
                     &self.derivs,
-                    (nx, self.problem.bounds(), &self.us),
+                    (nx, self.bounds.as_ref(), &self.us),
                     (lo, hi),
                     gmax,
                 );
@@ -108,7 +108,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 &mut self.costate,
                 &mut self.du,
                 &self.derivs,
-                (nx, self.problem.bounds(), &self.us),
+                (nx, self.bounds.as_ref(), &self.us),
                 (0, t_end),
                 gmax,
             );

@@ -23,7 +23,11 @@ fn numerical_status(e: SolverError) -> Status {
 
 impl<'p, M: Differentiable> Solver<'p, M> {
     /// Records the iteration and tells the observer; `Some(status)` if the observer stops.
-    fn record(&mut self, rec: IterationRecord, observer: &mut dyn Observer) -> Option<Status> {
+    pub(super) fn record(
+        &mut self,
+        rec: IterationRecord,
+        observer: &mut dyn Observer,
+    ) -> Option<Status> {
         self.trace.push(rec);
         let stop = observer.on_iteration(&rec).is_break();
         observer.on_iterate(&self.xs, &self.us);
@@ -46,7 +50,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// The line search along the step of the last sweep: `Some((a, J(a) - J, dJ(a)))` for the
     /// accepted step, `None` if no trial was accepted. A candidate beyond the divergence
     /// bounds ends it with `Err(())`.
-    fn line_search(&mut self, rec: &mut IterationRecord) -> Result<Option<(f64, f64, f64)>, ()> {
+    pub(super) fn line_search(
+        &mut self,
+        rec: &mut IterationRecord,
+    ) -> Result<Option<(f64, f64, f64)>, ()> {
         let ls = self.opts.line_search;
         let stop = self.opts.stopping;
         let mut alpha = match ls.start {
@@ -67,7 +74,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             {
                 return Err(());
             }
-            let actual = j - self.cost;
+            // with gaps, the change of the merit J + ν ||d||_1, whose gap part is exact
+            let actual = if self.gaps.is_zero() {
+                j - self.cost
+            } else {
+                j - self.cost - alpha * self.merit_weight * self.gaps.sum
+            };
             let pred = self.expected_change(alpha);
             let ok = if unresolvable {
                 // the cost cannot judge a step this small: anything within its rounding
@@ -213,8 +225,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 // difference D_i J - g_i
                 let nu = self.nu;
                 let at_limit = self
-                    .problem
-                    .bounds()
+                    .bounds
+                    .as_ref()
                     .is_some_and(|b| b.at_limit(i / nu, i % nu, self.us[i]));
                 let model = if at_limit { g[i] } else { 0.0 };
                 if mismatch(self, self.us[i].abs().max(1.0), model, FD_BOUND * tol) {
@@ -264,7 +276,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
 
     /// Derivatives and sweep at the current iterate, as a status on failure.
-    fn linearize(&mut self, rec: &mut IterationRecord) -> Option<Status> {
+    pub(super) fn linearize(&mut self, rec: &mut IterationRecord) -> Option<Status> {
         self.linearized_here = true;
         let t0 = Instant::now();
         if !self.derivatives_fresh {
@@ -313,6 +325,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.cost_best = self.cost;
         self.xs_best.copy_from_slice(&self.xs);
         self.us_best.copy_from_slice(&self.us);
+        self.gaps_best.copy_from(&self.gaps);
+        self.merit_weight = 0.0;
         // progress: the smallest gradient seen and whether the last step changed the cost
         let mut best_gradient = f64::INFINITY;
         let mut measurable = true;
@@ -328,13 +342,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             let mut rec = IterationRecord::new(self.iteration, self.cost);
             rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
+            rec.max_gap = self.gaps.max;
             if let Some(status) = self.linearize(&mut rec) {
                 if let Some(s) = self.record(rec, observer) {
                     break s;
                 }
                 break status;
             }
-            if self.gradient_norm <= self.gradient_tolerance() {
+            if self.gradient_norm <= self.gradient_tolerance() && self.gaps.max <= stop.gap_tol {
                 let _ = self.record(rec, observer);
                 if stop.check_gradient && !self.gradient_agrees_with_finite_differences() {
                     break Status::DerivativeMismatch;
@@ -421,11 +436,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// derivatives and sweep (recorded as one more trace row without a step) so that the
     /// gradient, the gains and the trace's last record describe it.
     fn return_best(&mut self, observer: &mut dyn Observer) {
-        if self.cost_best < self.cost {
+        let best_is_better = self.gaps_best.sum < self.gaps.sum
+            || (self.gaps_best.sum == self.gaps.sum && self.cost_best < self.cost);
+        if best_is_better {
             std::mem::swap(&mut self.xs, &mut self.xs_best);
             std::mem::swap(&mut self.us, &mut self.us_best);
+            std::mem::swap(&mut self.gaps, &mut self.gaps_best);
             self.xs_best.copy_from_slice(&self.xs);
             self.us_best.copy_from_slice(&self.us);
+            self.gaps_best.copy_from(&self.gaps);
             self.cost = self.cost_best;
             self.derivatives_fresh = false;
             self.linearized_here = false;
@@ -436,6 +455,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
         let mut rec = IterationRecord::new(self.iteration, self.cost);
         rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
+        rec.max_gap = self.gaps.max;
         let _ = self.linearize(&mut rec);
         let _ = self.record(rec, observer);
     }
@@ -466,6 +486,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             status: self.status.unwrap_or(Status::MaxIterations),
             iterations: self.iteration,
             cost: self.cost,
+            max_gap: self.gaps.max,
             gradient_norm: self.gradient_norm,
             gradient,
             quu_not_pd: self.not_pd,

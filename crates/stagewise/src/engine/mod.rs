@@ -43,6 +43,7 @@ pub(crate) mod linalg;
 pub mod mpc;
 pub mod options;
 mod parallel;
+pub mod shooting;
 pub mod trace;
 
 pub use iteration::solve;
@@ -161,6 +162,10 @@ pub struct Solver<'p, M: Differentiable> {
     problem: &'p Problem<M>,
     /// the initial state (the problem's, until [`Solver::set_initial_state`])
     x0: Vec<f64>,
+    /// how a new `x_0` or a shift makes the next iterate
+    warm: mpc::WarmStart,
+    /// the control limits (the problem's, until [`Solver::set_control_bounds`])
+    bounds: Option<crate::model::ControlBounds>,
     opts: Options,
     nx: usize,
     nu: usize,
@@ -192,6 +197,19 @@ pub struct Solver<'p, M: Differentiable> {
     xs_best: Vec<f64>,
     us_best: Vec<f64>,
     cost_best: f64,
+    /// multiple shooting: the gaps of the iterate, `x_0 - x̄_0` and `d_t = f(x̄_t, ū_t) -
+    /// x̄_{t+1}` (`(T+1)*nx`), of the candidate and of the best iterate; all zero in single
+    /// shooting
+    gaps: shooting::Gaps,
+    gaps_new: shooting::Gaps,
+    gaps_best: shooting::Gaps,
+    /// the weight ν of the gaps in the merit `J + ν ||d||_1` (nondecreasing over a solve)
+    merit_weight: f64,
+    /// `v_{t+1} + S_{t+1} d_t` of the stage being swept (nx)
+    v_gap: Vec<f64>,
+    /// the sweep's gap terms of the predicted change: `sum_t (v_{t+1}' d_t + d_t' S_{t+1} d_t / 2)
+    /// + v_0' δx_0 + δx_0' S_0 δx_0 / 2`
+    gap_const: f64,
     // derivatives at the iterate
     derivs: Vec<StageDerivatives>,
     /// per stage: the first non-finite derivative block of the last evaluation, if any
@@ -312,6 +330,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         Ok(Self {
             problem,
             x0: problem.x0().to_vec(),
+            warm: mpc::WarmStart::OpenLoop,
+            bounds: problem.bounds().cloned(),
+            gaps: shooting::Gaps::zeros(horizon, nx),
+            gaps_new: shooting::Gaps::zeros(horizon, nx),
+            gaps_best: shooting::Gaps::zeros(horizon, nx),
+            merit_weight: 0.0,
+            v_gap: vec![0.0; nx],
+            gap_const: 0.0,
             opts: options,
             nx,
             nu,

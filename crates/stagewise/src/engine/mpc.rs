@@ -33,9 +33,42 @@
 //! }
 //! ```
 
+use super::trace::{IterationRecord, Status};
 use super::Solver;
 use crate::error::{ModelError, SolverError};
+use crate::observer::Observer;
 use crate::Differentiable;
+use std::time::Instant;
+
+/// How [`Solver::set_initial_state`] and [`Solver::shift`] make the new iterate from the
+/// warm start (the controls, gains and states of the last solve) and the new `x_0`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WarmStart {
+    /// roll the controls out open loop from `x_0` (single shooting; the default). On an
+    /// unstable system a small change of `x_0` can make this rollout diverge (a rollout that
+    /// leaves the finite numbers keeps the states instead, as [`WarmStart::Gap`] does)
+    #[default]
+    OpenLoop,
+    /// roll out from `x_0` with the last sweep's feedback, `u_t = ū_t + K_t (x_t - x̄_t)`
+    /// (clamped into the control limits): the neighbouring-extremal correction of the warm
+    /// start (single shooting; a rollout that leaves the finite numbers keeps the states)
+    Feedback,
+    /// keep the states: the new `x_0` opens the initial gap `x_0 - x̄_0`, which the next
+    /// step closes (multiple shooting, see [`shooting`](super::shooting); Crocoddyl's FDDP
+    /// warm start). No rollout: the derivatives of a real-time iteration are taken at the
+    /// shifted trajectory
+    Gap,
+}
+
+/// The step of a real-time iteration ([`Solver::solve_rti`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RtiStep {
+    /// the line search of the options (the first accepted trial of `a = 1, a·factor, ...`)
+    LineSearch,
+    /// this step size, taken whatever the cost does (acados' SQP-RTI takes `a = 1`); a
+    /// non-finite candidate is not taken
+    Fixed(f64),
+}
 
 /// How [`Solver::shift`] fills the last stage's control after dropping the first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -68,7 +101,48 @@ impl<M: Differentiable> Solver<'_, M> {
             return Err(ModelError::NonFiniteX0 { index, value }.into());
         }
         self.x0.copy_from_slice(x0);
+        self.reinit()
+    }
+
+    /// How [`set_initial_state`](Self::set_initial_state) and [`shift`](Self::shift) make the
+    /// new iterate (default [`WarmStart::OpenLoop`]).
+    /// Errors for [`WarmStart::Gap`] with the sparse KKT step, which has no gaps.
+    pub fn set_warm_start(&mut self, warm: WarmStart) -> Result<(), SolverError> {
+        if warm == WarmStart::Gap && self.opts.step == super::options::StepSolver::Kkt {
+            return Err(SolverError::InvalidOption {
+                field: "step",
+                reason: "the sparse KKT step has no gaps (WarmStart::Gap); use the Riccati \
+                         sweep"
+                    .into(),
+            });
+        }
+        self.warm = warm;
+        Ok(())
+    }
+
+    /// Whether a solve that converges checks its gradient against finite differences first
+    /// ([`Stopping::check_gradient`](super::options::Stopping::check_gradient), `6 T nu`
+    /// rollouts at most): worth it once, not every control tick.
+    pub fn set_gradient_check(&mut self, check: bool) {
+        self.opts.stopping.check_gradient = check;
+    }
+
+    /// Replaces the controls (`T*nu`, clamped into the control limits) and rolls them out
+    /// from the current initial state: a cold start on a reused solver. Does not allocate.
+    pub fn set_controls(&mut self, controls: &[f64]) -> Result<(), SolverError> {
+        self.problem.check_controls(controls)?;
+        self.us.copy_from_slice(controls);
+        if let Some(b) = self.bounds.as_ref() {
+            for t in 0..self.horizon {
+                b.clamp(t, &mut self.us[t * self.nu..(t + 1) * self.nu]);
+            }
+        }
         self.reroll()
+    }
+
+    /// The iterations of the last solve.
+    pub fn iterations(&self) -> usize {
+        self.iteration
     }
 
     /// Shifts the horizon by one stage: drops `u_0`, moves `u_1..u_{T-1}` (and the gains,
@@ -100,12 +174,25 @@ impl<M: Differentiable> Solver<'_, M> {
         self.multipliers.copy_within(nx.., 0);
         self.costate.copy_within(nx.., 0);
         self.x0.copy_from_slice(&self.xs[nx..2 * nx]);
-        if let Some(b) = self.problem.bounds() {
+        if let Some(b) = self.bounds.as_ref() {
             for t in 0..t_end {
                 b.clamp(t, &mut self.us[t * nu..(t + 1) * nu]);
             }
         }
-        self.reroll()
+        if self.warm == WarmStart::Gap {
+            // the states move with the controls; the new last state is the step of the new
+            // last control from the old terminal state
+            self.xs.copy_within(nx.., 0);
+            let (head, tail) = self.xs.split_at_mut(t_end * nx);
+            self.problem.model().step(
+                t_end - 1,
+                &head[(t_end - 1) * nx..],
+                &self.us[(t_end - 1) * nu..],
+                tail,
+                &mut self.ws,
+            );
+        }
+        self.reinit()
     }
 
     /// The budget of the next solves: an iteration limit and a wall-clock limit in seconds
@@ -123,15 +210,207 @@ impl<M: Differentiable> Solver<'_, M> {
         Ok(())
     }
 
+    /// Replaces the control limits of stage `t` for the next solves (time-varying limits);
+    /// the current controls of that stage are clamped into them and the iterate rolled out
+    /// again if they moved. The problem must have been built with limits
+    /// ([`Problem::with_control_bounds`](crate::Problem::with_control_bounds), infinite ones
+    /// allowed), which allocates the box QP. Does not allocate.
+    pub fn set_control_bounds(
+        &mut self,
+        t: usize,
+        lo: &[f64],
+        hi: &[f64],
+    ) -> Result<(), SolverError> {
+        let nu = self.nu;
+        let Some(b) = self.bounds.as_mut() else {
+            return Err(SolverError::InvalidOption {
+                field: "bounds",
+                reason: "the problem has no control limits; build it with \
+                         Problem::with_control_bounds (infinite limits allowed) to change them \
+                         between solves"
+                    .into(),
+            });
+        };
+        b.set_stage(t, lo, hi)?;
+        let u = &mut self.us[t * nu..(t + 1) * nu];
+        self.du.copy_from_slice(u);
+        b.clamp(t, u);
+        if *u != *self.du {
+            return self.reroll();
+        }
+        Ok(())
+    }
+
+    /// One real-time iteration (the scheme of acados' SQP-RTI): derivatives and one backward
+    /// sweep at the current iterate, one forward pass with `step`, and nothing more, so that
+    /// the tick's time is one iteration's. It starts its own trace (one record) and returns
+    /// [`Status::Converged`] when the iterate is already first-order optimal (no step taken;
+    /// the finite-difference check of a full solve is skipped), else
+    /// [`Status::MaxIterations`] (its budget of one iteration) with the stepped iterate, or
+    /// the status of a numerical failure with the iterate unchanged. The gains
+    /// ([`feedback`](Self::feedback)) are those of the sweep the step came from; the
+    /// derivatives at the new iterate are not evaluated (the next tick does that after
+    /// [`shift`](Self::shift) and [`set_initial_state`](Self::set_initial_state)). Does not
+    /// allocate.
+    pub fn solve_rti(
+        &mut self,
+        step: RtiStep,
+        observer: &mut dyn Observer,
+    ) -> Result<Status, SolverError> {
+        if let RtiStep::Fixed(a) = step {
+            if !(a > 0.0 && a <= 1.0) {
+                return Err(SolverError::InvalidOption {
+                    field: "rti step",
+                    reason: format!("a fixed step size must be in (0, 1], got {a}"),
+                });
+            }
+        }
+        self.start_cost = self.cost;
+        self.trace.clear();
+        self.iteration = 0;
+        self.cost_best = self.cost;
+        self.xs_best.copy_from_slice(&self.xs);
+        self.us_best.copy_from_slice(&self.us);
+        self.gaps_best.copy_from(&self.gaps);
+        self.merit_weight = 0.0;
+        let mut rec = IterationRecord::new(0, self.cost);
+        rec.gauss_newton = self.curvature_now() == super::options::Curvature::GaussNewton;
+        rec.max_gap = self.gaps.max;
+        let status = if let Some(failed) = self.linearize(&mut rec) {
+            failed
+        } else if self.gradient_norm <= self.gradient_tolerance()
+            && self.gaps.max <= self.opts.stopping.gap_tol
+        {
+            Status::Converged
+        } else {
+            let t2 = Instant::now();
+            let accepted = match step {
+                RtiStep::LineSearch => match self.line_search(&mut rec) {
+                    Ok(a) => a.ok_or(Status::LineSearchFailed),
+                    Err(()) => Err(Status::Diverged),
+                },
+                RtiStep::Fixed(a) => {
+                    rec.line_search_trials = 1;
+                    let j = self.try_step(a);
+                    if j.is_finite() {
+                        let gap = if self.gaps.is_zero() {
+                            0.0
+                        } else {
+                            a * self.merit_weight * self.gaps.sum
+                        };
+                        Ok((a, j - self.cost - gap, self.expected_change(a)))
+                    } else {
+                        Err(Status::Diverged)
+                    }
+                }
+            };
+            rec.timings.forward = t2.elapsed().as_secs_f64();
+            match accepted {
+                Ok((alpha, actual, pred)) => {
+                    self.accept_step(alpha);
+                    self.decrease_mu();
+                    self.alpha_last = alpha;
+                    rec.alpha = alpha;
+                    rec.actual_reduction = actual;
+                    rec.predicted_reduction_accepted = pred;
+                    rec.new_cost = self.cost;
+                    self.iteration = 1;
+                    // the derivatives describe the iterate the step left
+                    self.gradient_norm = f64::NAN;
+                    Status::MaxIterations
+                }
+                Err(status) => {
+                    self.increase_mu();
+                    status
+                }
+            }
+        };
+        let _ = self.record(rec, observer);
+        self.status = Some(status);
+        Ok(status)
+    }
+
+    /// The iterate from the warm start and `x0` by the [`WarmStart`] rule.
+    fn reinit(&mut self) -> Result<(), SolverError> {
+        let rolled = match self.warm {
+            WarmStart::OpenLoop => self.reroll(),
+            WarmStart::Feedback => self.feedback_rollout(),
+            WarmStart::Gap => return self.reevaluate(),
+        };
+        match rolled {
+            // a rollout that left the finite numbers: the states are kept (the gap rule)
+            Err(SolverError::Model(ModelError::NonFinite { .. })) => self.reevaluate(),
+            r => r,
+        }
+    }
+
+    /// `u_t = ū_t + K_t (x_t - x̄_t)` from `x0`, into the iterate (no allocation); an error
+    /// leaves the iterate as it was.
+    fn feedback_rollout(&mut self) -> Result<(), SolverError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let model = self.problem.model();
+        self.xs_new[..nx].copy_from_slice(&self.x0);
+        let mut total = 0.0;
+        for t in 0..self.horizon {
+            for i in 0..nx {
+                self.dx[i] = self.xs_new[t * nx + i] - self.xs[t * nx + i];
+            }
+            let u = &mut self.us_new[t * nu..(t + 1) * nu];
+            u.copy_from_slice(&self.us[t * nu..(t + 1) * nu]);
+            let gain = self.gains.get(t);
+            for (i, u) in u.iter_mut().enumerate() {
+                for j in 0..nx {
+                    *u += gain[(i, j)] * self.dx[j];
+                }
+            }
+            if let Some(b) = self.bounds.as_ref() {
+                b.clamp(t, u);
+            }
+            let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
+            let c = model.step(t, &head[t * nx..], u, &mut tail[..nx], &mut self.ws);
+            if !c.is_finite() || tail[..nx].iter().any(|v| !v.is_finite()) {
+                return Err(ModelError::NonFinite {
+                    what: "feedback rollout of the warm start",
+                    stage: t,
+                }
+                .into());
+            }
+            self.stage_costs_new[t] = c;
+            total += c;
+        }
+        let ct = model.terminal_cost(&self.xs_new[self.horizon * nx..], &mut self.ws);
+        if !ct.is_finite() {
+            return Err(ModelError::NonFinite {
+                what: "terminal cost",
+                stage: self.horizon,
+            }
+            .into());
+        }
+        self.stage_costs_new[self.horizon] = ct;
+        std::mem::swap(&mut self.xs, &mut self.xs_new);
+        std::mem::swap(&mut self.us, &mut self.us_new);
+        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
+        self.cost = total + ct;
+        self.gaps.clear();
+        self.derivatives_fresh = false;
+        self.linearized_here = false;
+        self.qp_fresh = false;
+        Ok(())
+    }
+
     /// Rolls the current controls out from `x0` into the iterate (no allocation).
-    fn reroll(&mut self) -> Result<(), SolverError> {
+    pub(super) fn reroll(&mut self) -> Result<(), SolverError> {
+        // into the candidate's buffers: an error leaves the iterate as it was
         self.cost = self.problem.rollout_from(
             &self.x0,
             &self.us,
-            &mut self.xs,
-            &mut self.stage_costs,
+            &mut self.xs_new,
+            &mut self.stage_costs_new,
             &mut self.ws,
         )?;
+        std::mem::swap(&mut self.xs, &mut self.xs_new);
+        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
+        self.gaps.clear();
         self.derivatives_fresh = false;
         self.linearized_here = false;
         self.qp_fresh = false;

@@ -195,6 +195,10 @@ pub struct Stopping {
     /// at its optimum) that error is large and the check can only see large mismatches.
     /// Default true; it costs `6 T nu` rollouts (at most 1536) or 18, once per solve.
     pub check_gradient: bool,
+    /// multiple shooting: converged only when also every gap `|d_t|` (and the initial gap
+    /// `x_0 - x̄_0`) is at most this, entry by entry (default 1e-9; a full step `a = 1`
+    /// closes every gap exactly, see [`Solver::set_trajectory`](crate::Solver::set_trajectory))
+    pub gap_tol: f64,
 }
 
 impl Default for Stopping {
@@ -209,6 +213,7 @@ impl Default for Stopping {
             max_magnitude: 1e15,
             time_limit: None,
             check_gradient: true,
+            gap_tol: 1e-9,
         }
     }
 }
@@ -317,6 +322,7 @@ impl Options {
             ("stopping.gradient_tol", st.gradient_tol),
             ("stopping.predicted_tol", st.predicted_tol),
             ("stopping.cost_change_tol", st.cost_change_tol),
+            ("stopping.gap_tol", st.gap_tol),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(field, format!("must be finite and >= 0, got {v}"));

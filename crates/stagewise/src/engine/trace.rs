@@ -124,6 +124,9 @@ pub struct IterationRecord {
     pub clamped_controls: usize,
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at iterate k (projected onto the control limits, if any)
     pub gradient_norm: f64,
+    /// multiple shooting: the largest |gap| of iterate k (0 in single shooting; see
+    /// [`Solver::set_trajectory`](crate::Solver::set_trajectory))
+    pub max_gap: f64,
     /// the curvature in force (Hybrid switches)
     pub gauss_newton: bool,
     /// the step taken was the Gauss-Newton fallback's ([`Options::gauss_newton_fallback`](crate::Options::gauss_newton_fallback))
@@ -149,6 +152,7 @@ impl IterationRecord {
             quu_not_pd: 0,
             clamped_controls: 0,
             gradient_norm: f64::NAN,
+            max_gap: 0.0,
             gauss_newton: true,
             gauss_newton_fallback: false,
             timings: Timings::default(),
@@ -166,6 +170,8 @@ pub struct SolveResult {
     pub iterations: usize,
     /// `J` of the returned iterate
     pub cost: f64,
+    /// the largest |gap| of the returned iterate (multiple shooting; 0 in single shooting)
+    pub max_gap: f64,
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at the returned iterate (NaN if its derivatives could
     /// not be evaluated)
     pub gradient_norm: f64,

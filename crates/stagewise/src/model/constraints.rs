@@ -329,6 +329,32 @@ impl ConstraintJacobians {
     }
 }
 
+/// `Err` for the first entry of `lo`, `hi` (stage-major from stage `first`) that is NaN, or
+/// whose box is reversed or empty.
+fn check_box(nu: usize, first: usize, lo: &[f64], hi: &[f64]) -> Result<(), ModelError> {
+    for (i, (&l, &h)) in lo.iter().zip(hi).enumerate() {
+        let reason = if l.is_nan() || h.is_nan() {
+            Some("a bound is NaN")
+        } else if l > h {
+            Some("lower bound above upper bound")
+        } else if l == f64::INFINITY || h == f64::NEG_INFINITY {
+            Some("the box is empty")
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            return Err(ModelError::InvalidBound {
+                stage: first + i / nu,
+                index: i % nu,
+                lo: l,
+                hi: h,
+                reason,
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Box limits `u_lo,t <= u_t <= u_hi,t` on the controls, per stage (`T*nu` each, stage-major);
 /// an infinite side is no limit.
 #[derive(Debug, Clone, PartialEq)]
@@ -357,27 +383,32 @@ impl ControlBounds {
             }
         };
         let (lo, hi) = (expand(lo, "lower")?, expand(hi, "upper")?);
-        for (i, (&l, &h)) in lo.iter().zip(&hi).enumerate() {
-            let reason = if l.is_nan() || h.is_nan() {
-                Some("a bound is NaN")
-            } else if l > h {
-                Some("lower bound above upper bound")
-            } else if l == f64::INFINITY || h == f64::NEG_INFINITY {
-                Some("the box is empty")
-            } else {
-                None
-            };
-            if let Some(reason) = reason {
-                return Err(ModelError::InvalidBound {
-                    stage: i / nu,
-                    index: i % nu,
-                    lo: l,
-                    hi: h,
-                    reason,
+        check_box(nu, 0, &lo, &hi)?;
+        Ok(Self { nu, lo, hi })
+    }
+
+    /// Replaces the limits of stage `t` (`nu` entries each; the checks of [`new`](Self::new)):
+    /// time-varying limits, as model predictive control changes them between solves. Does
+    /// not allocate.
+    pub fn set_stage(&mut self, t: usize, lo: &[f64], hi: &[f64]) -> Result<(), ModelError> {
+        let (nu, horizon) = (self.nu, self.lo.len() / self.nu.max(1));
+        if t >= horizon {
+            return Err(ModelError::StageOutOfRange { stage: t, horizon });
+        }
+        for (v, which) in [(lo, "lower"), (hi, "upper")] {
+            if v.len() != nu {
+                return Err(ModelError::BoundsLength {
+                    which,
+                    nu,
+                    horizon: 1,
+                    got: v.len(),
                 });
             }
         }
-        Ok(Self { nu, lo, hi })
+        check_box(nu, t, lo, hi)?;
+        self.lo[t * nu..(t + 1) * nu].copy_from_slice(lo);
+        self.hi[t * nu..(t + 1) * nu].copy_from_slice(hi);
+        Ok(())
     }
 
     /// `u_lo,t`.

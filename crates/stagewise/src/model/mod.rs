@@ -29,6 +29,8 @@ pub mod constraints;
 pub mod continuous;
 mod problem;
 pub(crate) mod small;
+pub mod stage_data;
+pub mod window;
 
 pub use constraints::{
     AdConstraints, At, ConstraintDims, ConstraintJacobians, ConstraintJacobiansMut, ConstraintSet,
@@ -38,6 +40,8 @@ pub use continuous::{
     ContinuousDynamics, CostRule, Discretized, QuadraticCost, RunningCost, Scheme,
 };
 pub use problem::{Problem, Rollout};
+pub use stage_data::StageData;
+pub use window::Window;
 
 use blocks::BlockBuffer;
 use faer::{Mat, MatMut, MatRef};

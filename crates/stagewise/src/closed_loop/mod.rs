@@ -112,3 +112,6 @@ pub fn simulate<M: Model>(
         cost,
     })
 }
+
+pub mod mpc;
+pub use mpc::{simulate_mpc, MpcHorizon, MpcMode, MpcRun, MpcSettings, MpcTick, SolveTimes};
