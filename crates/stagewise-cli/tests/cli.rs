@@ -473,3 +473,71 @@ fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
     assert_eq!(code, 2);
     assert!(err.contains("violation_tol"), "{err}");
 }
+
+// `stagewise mpc`: the documented JSON fields; the closed loop's cost is the plant's cost of
+// the printed states and controls (recomputed here from the noise-free shrinking-horizon run,
+// which replays the open-loop optimum: its cost is `solve`'s J* to 1e-8).
+#[test]
+fn mpc_json_has_the_documented_fields_and_the_table_answers_first() {
+    let (code, out, err) = stagewise(&["mpc", "pendulum", "--shrinking", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    for key in [
+        "success",
+        "closed_loop_cost",
+        "solve_time",
+        "ticks",
+        "final_error",
+    ] {
+        assert!(v.get(key).is_some(), "mpc --json lacks {key}");
+    }
+    for key in ["median", "p99", "max"] {
+        let t = v["solve_time"][key].as_f64().unwrap();
+        assert!(t > 0.0 && t < 60.0, "{key} = {t}");
+    }
+    assert_eq!(v["success"], true);
+    let ticks = v["ticks"].as_array().unwrap();
+    assert_eq!(ticks.len(), 50);
+    for key in ["iterations", "solve_time", "cost", "status"] {
+        assert!(ticks[0].get(key).is_some(), "tick lacks {key}");
+    }
+    let (_, solved, _) = stagewise(&["solve", "pendulum", "--method", "ddp", "--json"]);
+    let s: serde_json::Value = serde_json::from_str(solved.trim()).unwrap();
+    let (j, jc) = (
+        s["cost"].as_f64().unwrap(),
+        v["closed_loop_cost"].as_f64().unwrap(),
+    );
+    assert!((jc - j).abs() < 1e-8 * j, "{jc} vs {j}");
+    // the table: the verdict first, then the distribution, then the ticks
+    let (code, out, _) = stagewise(&[
+        "mpc", "pendulum", "--rti", "--steps", "60", "--noise", "0.01",
+    ]);
+    assert_eq!(code, 0);
+    let first = out.lines().next().unwrap();
+    assert!(
+        first.starts_with("pendulum MPC with ddp: success"),
+        "{first}"
+    );
+    assert!(out.contains("median") && out.contains("p99"), "{out}");
+    assert_eq!(
+        out.lines().filter(|l| l.contains("max iterations")).count(),
+        59
+    );
+    // a missed target is exit code 1; bad input exit code 2, naming the argument
+    let (code, _, err) = stagewise(&["mpc", "cartpole", "--steps", "5"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("missed the target"), "{err}");
+    for (args, what) in [
+        (&["mpc", "pendulum", "--noise=-1"][..], "--noise"),
+        (&["mpc", "pendulum", "--budget-ms", "0"][..], "--budget-ms"),
+        (&["mpc", "pendulum", "--steps", "0"][..], "--steps"),
+        (&["mpc", "pendulum", "--rti-step", "0.5"][..], "--rti"),
+        (&["mpc", "pendulum", "--warm", "hot"][..], "warm start"),
+        (&["mpc", "pendulum", "--method", "x"][..], "method"),
+        (&["mpc", "nope"][..], "nope"),
+    ] {
+        let (code, _, err) = stagewise(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(what), "{args:?}: {err}");
+    }
+}

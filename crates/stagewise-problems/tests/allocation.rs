@@ -109,7 +109,7 @@ impl Visitor for Ticks {
         self,
         p: &Problem<M>,
     ) -> (usize, usize) {
-        use stagewise::engine::mpc::ShiftTail;
+        use stagewise::engine::mpc::{RtiStep, ShiftTail, WarmStart};
         let mut o = self.0.options();
         o.threads = Some(1);
         o.stopping.max_iterations = 20;
@@ -117,21 +117,47 @@ impl Visitor for Ticks {
         let mut solver = Solver::new(p, o, &u0).unwrap();
         solver.solve(&mut NoObserver).unwrap();
         let mut x = vec![0.0; p.nx()];
+        let (lo, hi) = (vec![-25.0; p.nu()], vec![25.0; p.nu()]);
+        let (mut xs, mut us) = (solver.states().to_vec(), solver.controls().to_vec());
         let before = allocations();
         let mut iterations = 0;
-        for tick in 0..5 {
-            // the predicted next state, slightly perturbed, as the measurement
+        for tick in 0..100 {
+            // the predicted next state, slightly perturbed, as the measurement; every warm
+            // start rule, both tails, full solves and real-time iterations
             x.copy_from_slice(&solver.states()[p.nx()..2 * p.nx()]);
-            x[0] += 1e-3 * tick as f64;
+            x[0] += 1e-3 * (tick % 5) as f64;
             let tail = if tick % 2 == 0 {
                 ShiftTail::RepeatLast
             } else {
                 ShiftTail::LastGain
             };
+            let warm = [WarmStart::OpenLoop, WarmStart::Feedback, WarmStart::Gap][tick % 3];
+            solver.set_warm_start(warm).unwrap();
             solver.shift(tail).unwrap();
             solver.set_initial_state(&x).unwrap();
-            solver.set_budget(Some(3), None).unwrap();
-            solver.solve(&mut NoObserver).unwrap();
+            if p.bounds().is_some() {
+                solver
+                    .set_control_bounds(p.horizon() - 1, &lo, &hi)
+                    .unwrap();
+            }
+            if tick % 10 == 9 {
+                // multiple shooting: states off the dynamics
+                xs.copy_from_slice(solver.states());
+                us.copy_from_slice(solver.controls());
+                for (k, v) in xs.iter_mut().enumerate() {
+                    *v += 1e-3 * (k % 3) as f64;
+                }
+                solver.set_trajectory(&xs, &us).unwrap();
+            }
+            if tick % 4 == 3 {
+                solver
+                    .solve_rti(RtiStep::LineSearch, &mut NoObserver)
+                    .unwrap();
+            } else {
+                solver.set_budget(Some(3), None).unwrap();
+                solver.set_gradient_check(tick % 2 == 0);
+                solver.solve(&mut NoObserver).unwrap();
+            }
             iterations += solver.trace().len();
         }
         (allocations() - before, iterations)
@@ -149,10 +175,10 @@ fn no_allocation_in_model_predictive_control_ticks() {
         for m in Method::ALL {
             let (n, iterations) = b.visit(Ticks(m));
             assert!(
-                iterations >= 5,
-                "{name} {m:?}: {iterations} iterations in 5 ticks"
+                iterations >= 100,
+                "{name} {m:?}: {iterations} iterations in 100 ticks"
             );
-            assert_eq!(n, 0, "{name} {m:?}: {n} allocations in 5 ticks");
+            assert_eq!(n, 0, "{name} {m:?}: {n} allocations in 100 ticks");
         }
     }
 }

@@ -209,7 +209,8 @@ pub enum MpcHorizon {
 /// before) and `on_tick(k, tick)` sees every tick as it ends (a progress bar).
 ///
 /// A solve's numerical trouble is its tick's status (the best iterate's first control is
-/// applied); a plant state that leaves the finite numbers is [`ModelError::NonFinite`]
+/// applied; a tick whose start the model cannot evaluate applies the last plan's next control,
+/// with [`Status::Diverged`]); a plant state that leaves the finite numbers is [`ModelError::NonFinite`]
 /// naming the step.
 pub fn simulate_mpc<M: Differentiable, P: Model>(
     controller: &Problem<M>,
@@ -266,12 +267,28 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
                 |k, x, u| {
                     let start = Instant::now();
                     if k > 0 {
-                        if settings.warm_start {
-                            solver.shift(settings.tail)?;
+                        let moved = if settings.warm_start {
+                            solver.shift(settings.tail)
                         } else {
-                            solver.set_controls(initial_controls)?;
+                            solver.set_controls(initial_controls)
                         }
-                        solver.set_initial_state(x)?;
+                        .and_then(|()| solver.set_initial_state(x));
+                        match moved {
+                            Ok(()) => {}
+                            // the model left the finite numbers at the new start: the plan's
+                            // next control, and the tick says so
+                            Err(SolverError::Model(ModelError::NonFinite { .. })) => {
+                                u.copy_from_slice(&solver.controls()[..nu]);
+                                return Ok(MpcTick {
+                                    status: Status::Diverged,
+                                    iterations: 0,
+                                    solve_time: start.elapsed().as_secs_f64(),
+                                    cost: f64::NAN,
+                                    gradient_norm: f64::NAN,
+                                });
+                            }
+                            Err(e) => return Err(e),
+                        }
                     }
                     let status = solve_tick(&mut solver, mode)?;
                     u.copy_from_slice(&solver.controls()[..nu]);
@@ -310,7 +327,24 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
                     } else {
                         &initial_controls[k * nu..]
                     };
-                    let mut s = Solver::new(&window, tick_options, warm)?;
+                    let mut s = match Solver::new(&window, tick_options, warm) {
+                        Ok(s) => s,
+                        // a start whose rollout leaves the finite numbers (a cold start on an
+                        // unstable system): the last plan's next control, and the tick says so
+                        Err(SolverError::Model(ModelError::NonFinite { .. })) => {
+                            u.copy_from_slice(&us[nu..2 * nu]);
+                            xs.drain(..nx);
+                            us.drain(..nu);
+                            return Ok(MpcTick {
+                                status: Status::Diverged,
+                                iterations: 0,
+                                solve_time: start.elapsed().as_secs_f64(),
+                                cost: f64::NAN,
+                                gradient_norm: f64::NAN,
+                            });
+                        }
+                        Err(e) => return Err(e),
+                    };
                     if settings.warm_start && settings.warm == WarmStart::Gap {
                         s.set_trajectory(&xs[nx..], &us[nu..])?;
                     }

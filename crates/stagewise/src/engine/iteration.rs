@@ -34,6 +34,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         stop.then_some(Status::StoppedByObserver)
     }
 
+    /// A solve that starts with the Levenberg-Marquardt μ beyond its limit (the last solve
+    /// ended at [`Status::RegularizationLimit`]) starts from the initial μ instead: a μ below
+    /// the limit is kept as a warm start.
+    pub(super) fn restart_regularization(&mut self) {
+        if let Regularization::LevenbergMarquardt { initial, max, .. } = self.opts.regularization {
+            if !(self.mu <= max) {
+                self.mu = initial;
+                self.mu_delta = 1.0;
+            }
+        }
+    }
+
     /// The convergence bound on the gradient's largest |entry|: `gradient_tol · max(1,
     /// min(|J|, |J_0|))`, relative to the cost's scale, which is taken as at most the
     /// scale of the solve's starting cost `J_0` (a cost running off to -1e14 would otherwise
@@ -327,6 +339,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.us_best.copy_from_slice(&self.us);
         self.gaps_best.copy_from(&self.gaps);
         self.merit_weight = 0.0;
+        self.restart_regularization();
         // progress: the smallest gradient seen and whether the last step changed the cost
         let mut best_gradient = f64::INFINITY;
         let mut measurable = true;

@@ -179,9 +179,10 @@ impl<M: Differentiable> Solver<'_, M> {
                 b.clamp(t, &mut self.us[t * nu..(t + 1) * nu]);
             }
         }
-        if self.warm == WarmStart::Gap {
-            // the states move with the controls; the new last state is the step of the new
-            // last control from the old terminal state
+        {
+            // the states move with the controls (the reference of the feedback rule, the
+            // trajectory of the gap rule); the new last state is the step of the new last
+            // control from the old terminal state
             self.xs.copy_within(nx.., 0);
             let (head, tail) = self.xs.split_at_mut(t_end * nx);
             self.problem.model().step(
@@ -273,6 +274,7 @@ impl<M: Differentiable> Solver<'_, M> {
         self.us_best.copy_from_slice(&self.us);
         self.gaps_best.copy_from(&self.gaps);
         self.merit_weight = 0.0;
+        self.restart_regularization();
         let mut rec = IterationRecord::new(0, self.cost);
         rec.gauss_newton = self.curvature_now() == super::options::Curvature::GaussNewton;
         rec.max_gap = self.gaps.max;
