@@ -43,7 +43,7 @@ pub enum ReportError {
 
 /// The items, in the paper's order; each comment names the experiment group that produces the
 /// items below it (`experiments::run` takes the groups as ranges of this list).
-pub const ITEMS: [&str; 19] = [
+pub const ITEMS: [&str; 21] = [
     // 0..3: tables
     "tab:iterations",
     "tab:iterations_to_optimal",
@@ -71,6 +71,9 @@ pub const ITEMS: [&str; 19] = [
     // 17..19: constrained problems (beyond the paper)
     "tab:constrained",
     "fig:constrained",
+    // 19..21: model predictive control (beyond the paper)
+    "tab:mpc",
+    "fig:mpc_times",
 ];
 
 /// What to reproduce and where.

@@ -169,6 +169,7 @@ pub fn run(out: &mut dyn Write, a: &MpcArgs) -> Result<(), CliError> {
         sigma: a.noise,
         seed: a.seed,
         warm_start: !a.cold,
+        initial_controls: None,
         horizon_rule: if a.shrinking {
             MpcHorizon::Shrinking
         } else {

@@ -170,6 +170,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
     let sigmas = [0.0, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.075, 0.1];
     let runs = if ctx.quick { 100 } else { 1000 };
     let band_runs = if ctx.quick { 20 } else { 100 };
+    // a closed loop of MPC solves at every step: fewer runs
+    let mpc_runs = if ctx.quick { 20 } else { 100 };
     let base = 2026;
     let mut panels = Vec::new();
     let mut t = Table::new(
@@ -180,6 +182,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             "DDP feedback",
             "iLQR feedback",
             "open loop",
+            "MPC (RTI)",
         ],
     );
     let mut optima = Vec::new();
@@ -193,6 +196,9 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         let ddp = success_rates(name, &opt, &opt.ddp_gains, &sigmas, runs, base)?;
         let ilqr = success_rates(name, &opt, &opt.ilqr_gains, &sigmas, runs, base)?;
         let open = success_rates(name, &opt, &zero, &sigmas, runs, base)?;
+        let mpc = super::mpc::success_rates(name, &opt.controls, &sigmas, mpc_runs, |l, i| {
+            seed(base, l, i)
+        })?;
         for (k, s) in sigmas.iter().enumerate() {
             t.row(vec![
                 name.into(),
@@ -200,6 +206,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                 num(ddp[k]),
                 num(ilqr[k]),
                 num(open[k]),
+                num(mpc[k]),
             ]);
         }
         let last_perfect = sigmas
@@ -221,6 +228,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                 .with(Series::marked("DDP feedback", pts(&ddp)))
                 .with(Series::marked("iLQR feedback", pts(&ilqr)))
                 .with(Series::marked("open loop", pts(&open)))
+                .with(Series::marked("MPC (RTI)", pts(&mpc)))
                 .with_paper_mark("perfect to 0.01", 0.01),
         );
         optima.push((name, opt));
@@ -231,6 +239,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         settings: vec![
             format!("optimum: DDP from start 1 ({}), gradient <= 1e-10; K of a DDP (and an iLQR) backward sweep at the optimum, unregularized", describe(&robust(Method::Ddp))),
             format!("plant x_(t+1) = f(x_t, u_t) + w_t, w_t ~ N(0, sigma^2 I) each control step; {runs} simulations per level, seeds derived from {base}"),
+            format!("beyond the paper, MPC (RTI): DDP re-solved at every step over the stages left (shrinking horizon), one real-time iteration per tick from the last solution shifted, the measured state as its initial gap; {mpc_runs} simulations per level, the first {mpc_runs} seeds of each level"),
         ],
         tables: vec![t],
         figures: vec![Figure { suffix: String::new(), panels, cols: 2 }],

@@ -31,7 +31,7 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
     );
     // contiguous ranges of ITEMS (the paper's order), so that every id is written once
     let ids = &crate::ITEMS;
-    let groups: [Group; 8] = [
+    let groups: [Group; 9] = [
         (&ids[0..3], tables::run, 3),
         (&ids[3..4], quu::run, 1),
         (&ids[4..11], cooling::run, 4),
@@ -40,6 +40,7 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
         (&ids[13..16], feedback::run, 2),
         (&ids[16..17], convergence::run, 2),
         (&ids[17..19], constrained::run, 2),
+        (&ids[19..21], mpc::run, 1),
     ];
     let needed: Vec<&Group> = groups
         .iter()

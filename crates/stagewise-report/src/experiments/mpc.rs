@@ -42,6 +42,8 @@ pub struct MpcCase {
     pub warm: WarmStart,
     /// receding (`N` stages ahead) or shrinking (to the task's end) horizon
     pub horizon_rule: MpcHorizon,
+    /// the controls the solve before the first tick starts from (default: start 1)
+    pub initial_controls: Option<Vec<f64>>,
 }
 
 impl MpcCase {
@@ -62,6 +64,7 @@ impl MpcCase {
             warm_start: true,
             warm: WarmStart::Gap,
             horizon_rule: MpcHorizon::Receding,
+            initial_controls: None,
         }
     }
 }
@@ -129,7 +132,10 @@ pub fn run_case(
         plant_set = with(&plant_set, &[(k.as_str(), v.clone())]);
     }
     let plant = Builtin::build(&case.problem, &plant_set)?;
-    let u0 = controller.start(1)?;
+    let u0 = match &case.initial_controls {
+        Some(u) => u.clone(),
+        None => controller.start(1)?,
+    };
     let mut settings = MpcSettings::new(case.mode);
     settings.steps = steps;
     settings.time_budget = case.budget;
@@ -189,4 +195,165 @@ fn typed<M: Differentiable + 'static>(
         on_tick,
     )
     .map_err(|e| ReportError::Solver("mpc".into(), e))
+}
+
+/// Success rates of shrinking-horizon MPC with one real-time iteration per tick, `runs`
+/// seeded closed loops per noise level (the seeds of `fig:feedback_comp`'s runs), in
+/// parallel: the MPC curve of `fig:feedback_comp`.
+pub(crate) fn success_rates(
+    name: &str,
+    optimum: &[f64],
+    sigmas: &[f64],
+    runs: usize,
+    seed: impl Fn(usize, usize) -> u64 + Sync,
+) -> Result<Vec<f64>, ReportError> {
+    use rayon::prelude::*;
+    let mut rates = Vec::new();
+    for (l, &sigma) in sigmas.iter().enumerate() {
+        let ok: Result<Vec<bool>, ReportError> = (0..runs)
+            .into_par_iter()
+            .map(|i| {
+                let case = MpcCase {
+                    mode: MpcMode::RealTime(stagewise::engine::mpc::RtiStep::LineSearch),
+                    horizon_rule: MpcHorizon::Shrinking,
+                    sigma,
+                    seed: seed(l, i),
+                    // the solve before the first tick is the same in every run: from the
+                    // optimum it only confirms it
+                    initial_controls: Some(optimum.to_vec()),
+                    ..MpcCase::new(name)
+                };
+                match run_case(&case, |_, _| {}) {
+                    Ok(o) => Ok(o.success == Some(true)),
+                    // a plant that left the finite numbers has failed
+                    Err(ReportError::Solver(_, stagewise::SolverError::Model(_))) => Ok(false),
+                    Err(e) => Err(e),
+                }
+            })
+            .collect();
+        let ok = ok?;
+        rates.push(ok.iter().filter(|s| **s).count() as f64 / runs as f64);
+    }
+    Ok(rates)
+}
+
+/// `tab:mpc` and `fig:mpc_times`: the closed loop's time per tick, receding horizon, 100
+/// steps at sigma = 0.01, for the pendulum and the cart-pole at N = 30 and 50: at most 10
+/// iterations per tick from the warm start, one real-time iteration, and cold starts.
+pub(crate) fn run(ctx: &super::Context<'_>) -> Result<Vec<crate::Item>, ReportError> {
+    use crate::item::num;
+    use crate::plot::{Figure, Panel, Series};
+    use crate::{Item, Table};
+    ctx.progress.step("tab:mpc (closed loops, timed serially)");
+    let steps = 100;
+    // the quick report runs the shorter horizon only
+    let horizons: &[usize] = if ctx.quick { &[30] } else { &[30, 50] };
+    let shown = *horizons.last().expect("a horizon");
+    let mut t = Table::new(
+        "",
+        &[
+            "problem",
+            "N",
+            "tick solve",
+            "success",
+            "iterations per tick",
+            "median [ms]",
+            "p99 [ms]",
+            "max [ms]",
+        ],
+    );
+    let mut panels = Vec::new();
+    let mut rti_speedup = Vec::new();
+    for (name, title) in [("pendulum", "Pendulum"), ("cartpole", "Cart-pole")] {
+        let mut panel = Panel::new(
+            format!("{title}, N = {shown}, sigma = 0.01"),
+            "tick",
+            "solve time [ms]",
+            true,
+        );
+        for &n in horizons {
+            let mut medians = Vec::new();
+            for (label, mode, warm) in [
+                ("warm, <= 10 iterations", MpcMode::Iterations(10), true),
+                (
+                    "warm, one RTI",
+                    MpcMode::RealTime(stagewise::engine::mpc::RtiStep::LineSearch),
+                    true,
+                ),
+                ("cold, <= 10 iterations", MpcMode::Iterations(10), false),
+            ] {
+                let case = MpcCase {
+                    horizon: Some(n),
+                    steps: Some(steps),
+                    mode,
+                    warm_start: warm,
+                    sigma: 0.01,
+                    seed: 1,
+                    ..MpcCase::new(name)
+                };
+                let o = run_case(&case, |_, _| {})?;
+                let times = o.run.solve_times();
+                let iters: usize = o.run.ticks.iter().map(|k| k.iterations).sum();
+                t.row(vec![
+                    name.into(),
+                    n.to_string(),
+                    label.into(),
+                    match o.success {
+                        Some(true) => "yes".into(),
+                        _ => format!("no ({})", num(o.final_error.unwrap_or(f64::NAN))),
+                    },
+                    num(iters as f64 / steps as f64),
+                    num(times.median * 1e3),
+                    num(times.p99 * 1e3),
+                    num(times.max * 1e3),
+                ]);
+                medians.push(times.median);
+                if n == shown {
+                    let pts = o
+                        .run
+                        .ticks
+                        .iter()
+                        .enumerate()
+                        .map(|(k, tk)| (k as f64, tk.solve_time * 1e3))
+                        .collect();
+                    panel = panel.with(Series::line(label, pts));
+                }
+            }
+            rti_speedup.push(format!(
+                "{name} N = {n}: {}x",
+                num((medians[0] / medians[1] * 10.0).round() / 10.0)
+            ));
+        }
+        panels.push(panel);
+    }
+    let tab = Item {
+        id: "tab:mpc",
+        title: "Model predictive control in closed loop: iterations and solve time per tick".into(),
+        settings: vec![
+            format!("receding horizon of N stages, {steps} control steps, plant = the problem itself plus w_t ~ N(0, 0.01^2 I) after every step (seed 1), DDP"),
+            "warm start: the last solution shifted (tail by the last gain) with the measured state as the initial gap (multiple shooting, WarmStart::Gap); cold: the zero controls rolled out from the measured state".into(),
+            "a solve before the first tick (untimed, to convergence); per tick at most 10 iterations or one real-time iteration (one sweep, one line search), no finite-difference gradient check; times on this machine, serially".into(),
+        ],
+        tables: vec![t],
+        figures: vec![],
+        paper: "beyond the paper (its feedback experiments apply the gains of one solve; issue 16 asks for the MPC the paper's methods are used for).".into(),
+        agreement: format!(
+            "the success column applies the paper's criterion ||x_K - x_f|| < 0.1 at the last step; a real-time iteration is faster than a warm solve by (median) {}.",
+            rti_speedup.join(", ")
+        ),
+    };
+    let fig = Item {
+        id: "fig:mpc_times",
+        title: format!("Solve time of every tick, N = {shown}, sigma = 0.01"),
+        settings: vec!["as tab:mpc".into()],
+        tables: vec![],
+        figures: vec![Figure {
+            suffix: String::new(),
+            panels,
+            cols: 2,
+        }],
+        paper: "beyond the paper.".into(),
+        agreement: "a warm start needs a few iterations in the swing-up and about one once the system is upright; a cold start pays the whole solve every tick.".into(),
+    };
+    Ok(vec![tab, fig])
 }
