@@ -92,8 +92,10 @@ fn quick_run_writes_every_item_and_is_deterministic() {
     assert_eq!(fa.len(), fb.len());
     assert!(fa.len() >= 20);
     for (x, y) in fa.iter().zip(&fb) {
-        // wall-clock times (tab:constrained) are the only non-reproducible output
-        if x.to_string_lossy().ends_with("-times.csv") {
+        // wall-clock times (tab_constrained-times.csv, tab_mpc-times.csv and the solve
+        // times per tick of fig_mpc_times-data.csv) are the only non-reproducible output
+        let name = x.file_name().unwrap().to_string_lossy().into_owned();
+        if name.ends_with("-times.csv") || name == "fig_mpc_times-data.csv" {
             continue;
         }
         assert_eq!(

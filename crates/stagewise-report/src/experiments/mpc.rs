@@ -257,6 +257,15 @@ pub(crate) fn run(ctx: &super::Context<'_>) -> Result<Vec<crate::Item>, ReportEr
             "tick solve",
             "success",
             "iterations per tick",
+        ],
+    );
+    // wall-clock times are not reproducible: their own table (not compared across runs)
+    let mut times_table = Table::new(
+        "times",
+        &[
+            "problem",
+            "N",
+            "tick solve",
             "median [ms]",
             "p99 [ms]",
             "max [ms]",
@@ -303,6 +312,11 @@ pub(crate) fn run(ctx: &super::Context<'_>) -> Result<Vec<crate::Item>, ReportEr
                         _ => format!("no ({})", num(o.final_error.unwrap_or(f64::NAN))),
                     },
                     num(iters as f64 / steps as f64),
+                ]);
+                times_table.row(vec![
+                    name.into(),
+                    n.to_string(),
+                    label.into(),
                     num(times.median * 1e3),
                     num(times.p99 * 1e3),
                     num(times.max * 1e3),
@@ -334,7 +348,7 @@ pub(crate) fn run(ctx: &super::Context<'_>) -> Result<Vec<crate::Item>, ReportEr
             "warm start: the last solution shifted (tail by the last gain) with the measured state as the initial gap (multiple shooting, WarmStart::Gap); cold: the zero controls rolled out from the measured state".into(),
             "a solve before the first tick (untimed, to convergence); per tick at most 10 iterations or one real-time iteration (one sweep, one line search), no finite-difference gradient check; times on this machine, serially".into(),
         ],
-        tables: vec![t],
+        tables: vec![t, times_table],
         figures: vec![],
         paper: "beyond the paper (its feedback experiments apply the gains of one solve; issue 16 asks for the MPC the paper's methods are used for).".into(),
         agreement: format!(
