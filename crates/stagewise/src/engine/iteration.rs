@@ -46,6 +46,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
     }
 
+    /// `ν ||d||_1`: the merit's gap term at the iterate (0 in single shooting); a step `a`
+    /// leaves `(1 - a)` of it.
+    pub(super) fn gap_penalty(&self) -> f64 {
+        if self.gaps.is_zero() {
+            0.0
+        } else {
+            self.merit_weight * self.gaps.sum
+        }
+    }
+
     /// The convergence bound on the gradient's largest |entry|: `gradient_tol · max(1,
     /// min(|J|, |J_0|))`, relative to the cost's scale, which is taken as at most the
     /// scale of the solve's starting cost `J_0` (a cost running off to -1e14 would otherwise
@@ -90,7 +100,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let actual = if self.gaps.is_zero() {
                 j - self.cost
             } else {
-                j - self.cost - alpha * self.merit_weight * self.gaps.sum
+                j - self.cost - alpha * self.gap_penalty()
             };
             let pred = self.expected_change(alpha);
             let ok = if unresolvable {
@@ -151,7 +161,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         std::mem::swap(&mut self.mu_delta, &mut self.mu_fallback.1);
         rec.backward_sweeps += sweeps;
         match (exact, gn) {
-            (_, Some(g)) if exact.is_none() || self.cost_new < exact_cost => {
+            // with gaps, by the merit J + ν ||d||_1 after each step (ν of the last sweep)
+            (_, Some(g))
+                if exact.is_none_or(|e| {
+                    self.cost_new - g.0 * self.gap_penalty() < exact_cost - e.0 * self.gap_penalty()
+                }) =>
+            {
                 rec.gauss_newton_fallback = true;
                 Some(g)
             }

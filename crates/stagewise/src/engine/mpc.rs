@@ -295,11 +295,7 @@ impl<M: Differentiable> Solver<'_, M> {
                     rec.line_search_trials = 1;
                     let j = self.try_step(a);
                     if j.is_finite() {
-                        let gap = if self.gaps.is_zero() {
-                            0.0
-                        } else {
-                            a * self.merit_weight * self.gaps.sum
-                        };
+                        let gap = a * self.gap_penalty();
                         Ok((a, j - self.cost - gap, self.expected_change(a)))
                     } else {
                         Err(Status::Diverged)
