@@ -1,0 +1,48 @@
+"""stagewise: iLQR, DDP, Stagewise Newton, Mixed, Newton-SQP and Hybrid as one Riccati engine,
+written in Rust, from Python (numpy arrays in and out).
+
+After "A Sequential Quadratic Programming Perspective on Optimal Control" by Abhijeet and
+Suman Chakravorty. The functions mirror the Rust API:
+
+* ``problems()``: the built-in problems (name, summary, constraints, parameters and defaults);
+* ``problem(name, **params)``: one of them, e.g. ``problem("pendulum", u_max=4)``;
+* ``Problem(model, x0, horizon, u_min=None, u_max=None)``: a model written in Python;
+* ``solve(problem, method="ddp", start=None, controls=None, **options)``: a ``SolveResult``;
+* ``reproduce(out="results", quick=False, only=None)``: the report of ``stagewise reproduce``.
+
+A model written in Python is an object with integer attributes ``nx`` and ``nu`` and methods
+
+* ``step(t, x, u) -> (x_next, cost)`` (``x``, ``u``: 1-D float arrays; stage ``t``),
+* ``terminal(x) -> cost``,
+
+and optionally ``derivatives(t, x, u)`` returning a dict with ``fx`` (nx, nx), ``fu`` (nx,
+nu), ``cx`` (nx,), ``cu`` (nu,), ``cxx`` (nx, nx), ``cux`` (nu, nx), ``cuu`` (nu, nu),
+``terminal_derivatives(x) -> (cx, cxx)`` and ``dynamics_hessian(t, x, u, w)`` returning a dict
+with ``xx``, ``ux``, ``uu`` (the Hessian of ``w' f``, for DDP, SN, SQP). Missing derivatives
+are central finite differences: ``2 (nx + nu)`` calls of ``step`` per stage and iteration,
+each a Python call (see the docs on what that costs). An exception raised in the model ends
+the solve and reaches the caller with its traceback and a note naming the stage.
+
+Options are the Rust ``Options`` by keyword with the same names and defaults:
+``curvature``, ``propagation``, ``regularization`` (``"none"``, ``"shift"``, ``"eigen-shift"``,
+``"lm"``), ``step``, ``threads``, ``fixed_size_kernels``, ``gauss_newton_fallback``,
+``switch_to_gauss_newton_below``, ``quu_eigenvalues``, ``quu_profile_iteration``; the
+stopping rules by their names (``max_iterations``, ``gradient_tol``, ``predicted_tol``,
+``cost_change_tol``, ``stall_iterations``, ``min_cost``, ``max_magnitude``, ``time_limit``,
+``check_gradient``, ``gap_tol``) or as ``stopping={...}``; the line search as
+``line_search={"factor": ..., "min_alpha": ..., "accept_ratio": ..., "require_decrease": ...,
+"start": "one" | "last", "max_trials": ...}`` or ``"paper"``. A bad option raises
+``ValueError`` naming it. The interpreter's lock is released while Rust runs.
+"""
+
+from ._stagewise import (  # noqa: F401
+    METHODS,
+    Problem,
+    SolveResult,
+    problem,
+    problems,
+    reproduce,
+    solve,
+)
+
+__all__ = ["METHODS", "Problem", "SolveResult", "problem", "problems", "reproduce", "solve"]

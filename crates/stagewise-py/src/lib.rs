@@ -1,0 +1,531 @@
+//! Python bindings of stagewise: `import stagewise`. The functions mirror the Rust API
+//! (`stagewise::solve`, `stagewise::Options`, the built-in problems of `stagewise-problems`,
+//! `stagewise reproduce`); the Python package (`python/stagewise/`) re-exports them with
+//! docstrings and type stubs. The interpreter is released while Rust runs; a model written in
+//! Python re-attaches for each of its calls ([`model`]).
+
+mod model;
+mod options;
+
+use model::{PyModel, WithDerivatives};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use stagewise::constrained::{self, AlOptions};
+use stagewise::derivatives::FiniteDiff;
+use stagewise::observer::Observer;
+use stagewise::{Differentiable, IterationRecord, Method, Options};
+use stagewise_problems::{params::parse_overrides, Builtin};
+use std::ops::ControlFlow;
+
+/// A problem: a built-in one (`stagewise.problem(name, **params)`) or a model written in
+/// Python (`stagewise.Problem(model, x0, horizon)`).
+#[pyclass(name = "Problem", module = "stagewise", frozen)]
+pub struct PyProblem {
+    kind: Kind,
+}
+
+enum Kind {
+    Builtin(Box<Builtin>),
+    User {
+        model: Py<PyAny>,
+        x0: Vec<f64>,
+        horizon: usize,
+        bounds: Option<(Vec<f64>, Vec<f64>)>,
+    },
+}
+
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+#[pymethods]
+impl PyProblem {
+    /// `Problem(model, x0, horizon, u_min=None, u_max=None)`: a model written in Python (see
+    /// the package docstring) from `x0` over `horizon` stages, with optional control limits
+    /// (`nu` entries, the same at every stage, or `horizon * nu`).
+    #[new]
+    #[pyo3(signature = (model, x0, horizon, u_min=None, u_max=None))]
+    fn new(
+        py: Python<'_>,
+        model: Py<PyAny>,
+        x0: Vec<f64>,
+        horizon: usize,
+        u_min: Option<Vec<f64>>,
+        u_max: Option<Vec<f64>>,
+    ) -> PyResult<Self> {
+        let m = PyModel::new(py, model.clone_ref(py))?;
+        // the checks of the Rust constructor
+        stagewise::Problem::new(FiniteDiff(&m), x0.clone(), horizon).map_err(value_error)?;
+        let bounds = match (u_min, u_max) {
+            (None, None) => None,
+            (lo, hi) => {
+                let lo = lo.unwrap_or_else(|| vec![f64::NEG_INFINITY; m.nu]);
+                let hi = hi.unwrap_or_else(|| vec![f64::INFINITY; m.nu]);
+                stagewise::model::ControlBounds::new(m.nu, horizon, &lo, &hi)
+                    .map_err(value_error)?;
+                Some((lo, hi))
+            }
+        };
+        Ok(Self {
+            kind: Kind::User {
+                model,
+                x0,
+                horizon,
+                bounds,
+            },
+        })
+    }
+    /// States per stage.
+    #[getter]
+    fn nx(&self, py: Python<'_>) -> PyResult<usize> {
+        Ok(match &self.kind {
+            Kind::Builtin(b) => b.nx(),
+            Kind::User { model, .. } => PyModel::new(py, model.clone_ref(py))?.nx,
+        })
+    }
+    /// Controls per stage.
+    #[getter]
+    fn nu(&self, py: Python<'_>) -> PyResult<usize> {
+        Ok(match &self.kind {
+            Kind::Builtin(b) => b.nu(),
+            Kind::User { model, .. } => PyModel::new(py, model.clone_ref(py))?.nu,
+        })
+    }
+    /// Stages T.
+    #[getter]
+    fn horizon(&self) -> usize {
+        match &self.kind {
+            Kind::Builtin(b) => b.horizon(),
+            Kind::User { horizon, .. } => *horizon,
+        }
+    }
+    /// The built-in problem's name (None for a Python model).
+    #[getter]
+    fn name(&self) -> Option<&'static str> {
+        match &self.kind {
+            Kind::Builtin(b) => Some(b.name()),
+            Kind::User { .. } => None,
+        }
+    }
+    fn __repr__(&self) -> String {
+        match &self.kind {
+            Kind::Builtin(b) => format!(
+                "stagewise.problem({:?}) (nx = {}, nu = {}, T = {})",
+                b.name(),
+                b.nx(),
+                b.nu(),
+                b.horizon()
+            ),
+            Kind::User { horizon, .. } => {
+                format!("stagewise.Problem(<python model>, T = {horizon})")
+            }
+        }
+    }
+}
+
+/// The result of `solve`: the returned iterate (the last one if converged, else the best),
+/// its gradient and the gains of the sweep at it, and the trace.
+#[pyclass(name = "SolveResult", module = "stagewise", frozen)]
+pub struct PyResult_ {
+    r: stagewise::SolveResult,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    /// constrained problems: status name, max violation, stationarity, multipliers
+    constrained: Option<(String, f64, f64, stagewise::constrained::Multipliers)>,
+}
+
+fn record_dict<'py>(py: Python<'py>, r: &IterationRecord) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("iteration", r.iteration)?;
+    d.set_item("cost", r.cost)?;
+    d.set_item("new_cost", r.new_cost)?;
+    d.set_item("alpha", r.alpha)?;
+    d.set_item("predicted_reduction", r.predicted_reduction)?;
+    d.set_item(
+        "predicted_reduction_accepted",
+        r.predicted_reduction_accepted,
+    )?;
+    d.set_item("actual_reduction", r.actual_reduction)?;
+    d.set_item("line_search_trials", r.line_search_trials)?;
+    d.set_item("regularization", r.regularization)?;
+    d.set_item("backward_sweeps", r.backward_sweeps)?;
+    d.set_item("min_quu_eigenvalue", r.min_quu_eigenvalue)?;
+    d.set_item("quu_not_pd", r.quu_not_pd)?;
+    d.set_item("clamped_controls", r.clamped_controls)?;
+    d.set_item("gradient_norm", r.gradient_norm)?;
+    d.set_item("max_gap", r.max_gap)?;
+    d.set_item("gauss_newton", r.gauss_newton)?;
+    d.set_item("gauss_newton_fallback", r.gauss_newton_fallback)?;
+    d.set_item("time_derivatives", r.timings.derivatives)?;
+    d.set_item("time_backward", r.timings.backward)?;
+    d.set_item("time_forward", r.timings.forward)?;
+    Ok(d)
+}
+
+fn matrix<'py>(
+    py: Python<'py>,
+    v: &[f64],
+    rows: usize,
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    PyArray1::from_slice(py, v).reshape([rows, cols])
+}
+
+#[pymethods]
+impl PyResult_ {
+    /// How the solve ended (`"converged"`, `"max iterations"`, ...).
+    #[getter]
+    fn status(&self) -> String {
+        match &self.constrained {
+            Some((s, ..)) => s.clone(),
+            None => self.r.status.name().to_string(),
+        }
+    }
+    /// Whether first-order optimality (and, with constraints, feasibility) holds at the
+    /// returned iterate.
+    #[getter]
+    fn converged(&self) -> bool {
+        match &self.constrained {
+            Some((s, ..)) => s == "converged",
+            None => self.r.status.converged(),
+        }
+    }
+    /// J of the returned iterate.
+    #[getter]
+    fn cost(&self) -> f64 {
+        self.r.cost
+    }
+    /// Iterations run (inner iterations with constraints).
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.r.iterations
+    }
+    /// max_t |dJ/du_t|_inf at the returned iterate.
+    #[getter]
+    fn gradient_norm(&self) -> f64 {
+        self.r.gradient_norm
+    }
+    /// The largest |gap| of the returned iterate (multiple shooting; 0 in single shooting).
+    #[getter]
+    fn max_gap(&self) -> f64 {
+        self.r.max_gap
+    }
+    /// Controls, shape (T, nu).
+    #[getter]
+    fn controls<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix(py, &self.r.controls, self.horizon, self.nu)
+    }
+    /// States, shape (T+1, nx).
+    #[getter]
+    fn states<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix(py, &self.r.states, self.horizon + 1, self.nx)
+    }
+    /// The gradient dJ/du, shape (T, nu).
+    #[getter]
+    fn gradient<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix(py, &self.r.gradient, self.horizon, self.nu)
+    }
+    /// Feedforward terms k_t, shape (T, nu).
+    #[getter]
+    fn feedforward<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix(py, &self.r.feedforward, self.horizon, self.nu)
+    }
+    /// Feedback gains K_t, shape (T, nu, nx): u = u* + K_t (x - x*).
+    #[getter]
+    fn feedback<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let (t, m, n) = (self.horizon, self.nu, self.nx);
+        // stored column-major per stage (K_t[:, j] contiguous)
+        let mut v = vec![0.0; t * m * n];
+        for s in 0..t {
+            for j in 0..n {
+                for i in 0..m {
+                    v[s * m * n + i * n + j] = self.r.feedback[s * m * n + j * m + i];
+                }
+            }
+        }
+        PyArray1::from_vec(py, v).reshape([t, m, n])
+    }
+    /// One dict per iteration (the fields of the Rust `IterationRecord`).
+    #[getter]
+    fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let l = PyList::empty(py);
+        for r in &self.r.trace {
+            l.append(record_dict(py, r)?)?;
+        }
+        Ok(l)
+    }
+    /// Constrained problems: the largest constraint violation (None without constraints).
+    #[getter]
+    fn max_violation(&self) -> Option<f64> {
+        self.constrained.as_ref().map(|c| c.1)
+    }
+    /// Constrained problems: the Lagrangian's stationarity (None without constraints).
+    #[getter]
+    fn stationarity(&self) -> Option<f64> {
+        self.constrained.as_ref().map(|c| c.2)
+    }
+    /// Constrained problems: the multipliers `{"eq", "ineq", "bounds"}` (None without).
+    #[getter]
+    fn multipliers<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some((.., m)) = &self.constrained else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("eq", PyArray1::from_slice(py, &m.eq))?;
+        d.set_item("ineq", PyArray1::from_slice(py, &m.ineq))?;
+        d.set_item("bounds", PyArray1::from_slice(py, &m.bounds))?;
+        Ok(Some(d))
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "SolveResult(status={:?}, cost={}, iterations={})",
+            self.status(),
+            self.r.cost,
+            self.r.iterations
+        )
+    }
+}
+
+/// Stops a solve whose Python model raised.
+struct StopOnError<'a>(Option<&'a PyModel>);
+impl Observer for StopOnError<'_> {
+    fn on_iteration(&mut self, _: &IterationRecord) -> ControlFlow<()> {
+        match self.0 {
+            Some(m) if m.failed() => ControlFlow::Break(()),
+            _ => ControlFlow::Continue(()),
+        }
+    }
+}
+
+type Outcome = Result<PyResult_, stagewise::SolverError>;
+
+fn run<M: Differentiable>(
+    p: &stagewise::Problem<M>,
+    options: Options,
+    controls: &[f64],
+    model: Option<&PyModel>,
+) -> Outcome {
+    let (nx, nu, horizon) = (p.nx(), p.nu(), p.horizon());
+    let mut stop = StopOnError(model);
+    if p.bounds().is_some() || p.constraints().is_some() {
+        let c = constrained::solve(p, AlOptions::new(options), controls, &mut stop)?;
+        let status = c.status.name().to_string();
+        // as the CLI reports it: the inner iterations of every outer one, the whole trace,
+        // the true cost
+        let mut r = c.inner.clone();
+        r.trace = c.trace.clone();
+        r.iterations = c.outer.iter().map(|o| o.inner_iterations).sum();
+        r.cost = c.cost;
+        return Ok(PyResult_ {
+            constrained: Some((
+                status,
+                c.max_violation,
+                c.stationarity,
+                c.multipliers.clone(),
+            )),
+            r,
+            nx,
+            nu,
+            horizon,
+        });
+    }
+    let r = stagewise::solve(p, options, controls, &mut stop)?;
+    Ok(PyResult_ {
+        r,
+        nx,
+        nu,
+        horizon,
+        constrained: None,
+    })
+}
+
+fn solver_error(e: stagewise::SolverError) -> PyErr {
+    match e {
+        stagewise::SolverError::InvalidOption { .. } | stagewise::SolverError::Model(_) => {
+            value_error(e)
+        }
+        e => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
+/// `solve(problem, method="ddp", start=None, controls=None, **options)`.
+#[pyfunction]
+#[pyo3(signature = (problem, method="ddp", start=None, controls=None, **options))]
+fn solve(
+    py: Python<'_>,
+    problem: &PyProblem,
+    method: &str,
+    start: Option<usize>,
+    controls: Option<Bound<'_, PyAny>>,
+    options: Option<&Bound<'_, PyDict>>,
+) -> PyResult<PyResult_> {
+    let m = Method::from_name(method).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "invalid option `method`: `{method}`; methods: ilqr, ddp, sn, mixed, sqp, hybrid"
+        ))
+    })?;
+    let mut o = options::options(m, options)?;
+    let controls: Option<Vec<f64>> = match controls {
+        None => None,
+        Some(c) => {
+            let a = numpy::PyReadonlyArrayDyn::<f64>::extract(c.as_borrowed()).map_err(|_| {
+                PyValueError::new_err("invalid option `controls`: a float array of shape (T, nu)")
+            })?;
+            Some(a.as_array().iter().copied().collect())
+        }
+    };
+    if controls.is_some() && start.is_some() {
+        return Err(PyValueError::new_err(
+            "invalid option `start`: give start or controls, not both",
+        ));
+    }
+    match &problem.kind {
+        Kind::Builtin(b) => {
+            let u0 = match controls {
+                Some(u) => u,
+                None => b.start(start.unwrap_or(1)).map_err(value_error)?,
+            };
+            let b: &Builtin = b;
+            py.detach(|| stagewise_problems::with_problem!(b, p => run(p, o, &u0, None)))
+                .map_err(solver_error)
+        }
+        Kind::User {
+            model,
+            x0,
+            horizon,
+            bounds,
+        } => {
+            let pm = PyModel::new(py, model.clone_ref(py))?;
+            // a Python model is called under the interpreter's lock: one thread
+            o.threads = Some(1);
+            let u0 = match (controls, start) {
+                (Some(u), _) => u,
+                (None, None | Some(1)) => vec![0.0; horizon * pm.nu],
+                (None, Some(k)) => {
+                    return Err(PyValueError::new_err(format!(
+                        "invalid option `start`: a Python model has start 1 (u = 0) only, got {k}"
+                    )))
+                }
+            };
+            fn with_bounds<M: stagewise::Model>(
+                p: stagewise::Problem<M>,
+                bounds: &Option<(Vec<f64>, Vec<f64>)>,
+            ) -> Result<stagewise::Problem<M>, stagewise::ModelError> {
+                match bounds {
+                    Some((lo, hi)) => p.with_control_bounds(lo, hi),
+                    None => Ok(p),
+                }
+            }
+            let out = if pm.has_derivatives {
+                let err = pm.error.clone();
+                let p = with_bounds(
+                    stagewise::Problem::new(WithDerivatives(pm), x0.clone(), *horizon)
+                        .map_err(value_error)?,
+                    bounds,
+                )
+                .map_err(value_error)?;
+                let r = py.detach(|| run(&p, o, &u0, Some(&p.model().0)));
+                (r, err, p.model().0.take_error(py))
+            } else {
+                let err = pm.error.clone();
+                let p = with_bounds(
+                    stagewise::Problem::new(FiniteDiff(pm), x0.clone(), *horizon)
+                        .map_err(value_error)?,
+                    bounds,
+                )
+                .map_err(value_error)?;
+                let r = py.detach(|| run(&p, o, &u0, Some(&p.model().0)));
+                (r, err, p.model().0.take_error(py))
+            };
+            let (r, _slot, raised) = out;
+            // the model's own exception first: it says what went wrong, and where
+            if let Some(e) = raised {
+                return Err(e);
+            }
+            r.map_err(solver_error)
+        }
+    }
+}
+
+/// `problems()`: every built-in problem as a dict (name, summary, constraints, params).
+#[pyfunction]
+fn problems(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let l = PyList::empty(py);
+    for p in stagewise_problems::PROBLEMS {
+        let d = PyDict::new(py);
+        d.set_item("name", p.name)?;
+        d.set_item("summary", p.summary)?;
+        d.set_item("constraints", p.constraints)?;
+        let params = PyDict::new(py);
+        for s in p.params {
+            params.set_item(s.key, (s.default, s.doc))?;
+        }
+        d.set_item("params", params)?;
+        l.append(d)?;
+    }
+    Ok(l)
+}
+
+/// `problem(name, **params)`: a built-in problem, parameters as in `stagewise solve --set`.
+#[pyfunction]
+#[pyo3(signature = (name, **params))]
+fn problem(name: &str, params: Option<&Bound<'_, PyDict>>) -> PyResult<PyProblem> {
+    let mut set = Vec::new();
+    if let Some(d) = params {
+        for (k, v) in d.iter() {
+            let v = if let Ok(b) = v.extract::<bool>() {
+                b.to_string()
+            } else {
+                v.str()?.to_string()
+            };
+            set.push(format!("{}={v}", k.extract::<String>()?));
+        }
+    }
+    let b =
+        Builtin::build(name, &parse_overrides(&set).map_err(value_error)?).map_err(value_error)?;
+    Ok(PyProblem {
+        kind: Kind::Builtin(Box::new(b)),
+    })
+}
+
+/// `reproduce(out="results", quick=False, only=None)`: the report of `stagewise reproduce`;
+/// returns the ids written.
+#[pyfunction]
+#[pyo3(signature = (out="results", quick=false, only=None))]
+fn reproduce(
+    py: Python<'_>,
+    out: &str,
+    quick: bool,
+    only: Option<Vec<String>>,
+) -> PyResult<Vec<String>> {
+    let opts = stagewise_report::ReproduceOptions {
+        out: out.into(),
+        only,
+        quick,
+    };
+    py.detach(|| {
+        stagewise_report::reproduce(&opts, &stagewise_report::Silent)
+            .map(|items| items.iter().map(|i| i.id.to_string()).collect())
+            .map_err(|e| e.to_string())
+    })
+    .map_err(PyRuntimeError::new_err)
+}
+
+/// The native module `stagewise._stagewise` (the package `stagewise` re-exports it).
+#[pymodule]
+fn _stagewise(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyProblem>()?;
+    m.add_class::<PyResult_>()?;
+    m.add_function(wrap_pyfunction!(solve, m)?)?;
+    m.add_function(wrap_pyfunction!(problems, m)?)?;
+    m.add_function(wrap_pyfunction!(problem, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce, m)?)?;
+    m.add(
+        "METHODS",
+        Method::ALL.iter().map(|m| m.name()).collect::<Vec<_>>(),
+    )?;
+    Ok(())
+}

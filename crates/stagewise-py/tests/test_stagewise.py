@@ -1,0 +1,220 @@
+"""The Python bindings against independent references: the Rust CLI's own result (the
+`stagewise` binary, `solve --json --no-timings`), a pendulum written here in Python against the
+built-in one, and the sweep example run with one and two worker processes.
+
+Run by .ci/run after `pip install ./crates/stagewise-py` in a fresh virtual environment; the
+CLI binary is `target/release/stagewise` of the workspace (or $STAGEWISE_CLI).
+"""
+
+import json
+import math
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import stagewise
+
+ROOT = pathlib.Path(__file__).resolve().parents[3]
+CLI = os.environ.get("STAGEWISE_CLI", str(ROOT / "target" / "release" / "stagewise"))
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+
+# every built-in problem; Test Problem 1 with 100 substeps per step instead of 1000 (the Rust
+# convergence test does the same to stay fast)
+PROBLEMS = [
+    (p["name"], {"dt": "1e-4"} if p["name"] == "tp1" else {})
+    for p in stagewise.problems()
+]
+
+
+def cli_solve(name, method, params):
+    args = [CLI, "solve", name, "--method", method, "--json", "--no-timings"]
+    for k, v in params.items():
+        args += ["--set", f"{k}={v}"]
+    out = subprocess.run(args, capture_output=True, text=True)
+    assert out.returncode in (0, 1), out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.mark.parametrize("name,params", PROBLEMS, ids=[p[0] for p in PROBLEMS])
+def test_every_builtin_problem_and_method_equals_the_cli_bit_for_bit(name, params):
+    p = stagewise.problem(name, **params)
+    for method in stagewise.METHODS:
+        ref = cli_solve(name, method, params)
+        # the CLI records the Q_uu eigenvalues for its table; the same options here
+        r = stagewise.solve(p, method, quu_eigenvalues=True)
+        assert r.status == ref["status"], (name, method)
+        assert r.iterations == ref["iterations"], (name, method)
+        assert r.cost == ref["cost"], (name, method, r.cost, ref["cost"])
+        assert r.controls.ravel().tolist() == ref["controls"], (name, method)
+        assert r.states.shape == (p.horizon + 1, p.nx)
+        assert r.feedback.shape == (p.horizon, p.nu, p.nx)
+
+
+M, L, G, Q, R, QF, DT = 1.0, 1.0, 9.81, 3.0, 3.0, 30.0, 0.1
+XF = np.array([math.pi, 0.0])
+
+
+class Pendulum:
+    """The built-in pendulum with one Euler step per control interval and the cost on the
+    control step (`problem("pendulum", dt=0.1, cost_rule="control")`), with exact
+    derivatives."""
+
+    nx, nu = 2, 1
+
+    def step(self, t, x, u):
+        acc = (u[0] - M * G * L * math.sin(x[0])) / (M * L * L)
+        e = x - XF
+        return np.array([x[0] + DT * x[1], x[1] + DT * acc]), DT * (
+            0.5 * Q * float(e @ e) + 0.5 * R * u[0] * u[0]
+        )
+
+    def terminal(self, x):
+        e = x - XF
+        return 0.5 * QF * float(e @ e)
+
+    def derivatives(self, t, x, u):
+        e = x - XF
+        return {
+            "fx": np.array([[1.0, DT], [-DT * G / L * math.cos(x[0]), 1.0]]),
+            "fu": np.array([[0.0], [DT / (M * L * L)]]),
+            "cx": DT * Q * e,
+            "cu": np.array([DT * R * u[0]]),
+            "cxx": DT * Q * np.eye(2),
+            "cux": np.zeros((1, 2)),
+            "cuu": np.array([[DT * R]]),
+        }
+
+    def terminal_derivatives(self, x):
+        return QF * (x - XF), QF * np.eye(2)
+
+    def dynamics_hessian(self, t, x, u, w):
+        # w' f: only f_1 depends nonlinearly on theta, d2/dtheta2 = DT g/l sin(theta)
+        return {
+            "xx": np.array([[w[1] * DT * G / L * math.sin(x[0]), 0.0], [0.0, 0.0]]),
+            "ux": np.zeros((1, 2)),
+            "uu": np.zeros((1, 1)),
+        }
+
+
+class PendulumFd(Pendulum):
+    """The same without derivatives: finite differences."""
+
+    derivatives = None
+    terminal_derivatives = None
+    dynamics_hessian = None
+
+
+def plain(cls):
+    """A class with only nx, nu, step and terminal."""
+
+    class Plain:
+        nx, nu = cls.nx, cls.nu
+        step = cls.step
+        terminal = cls.terminal
+
+    return Plain()
+
+
+@pytest.mark.parametrize("method", ["ilqr", "ddp", "sqp"])
+def test_a_python_pendulum_equals_the_builtin_one(method):
+    builtin = stagewise.solve(stagewise.problem("pendulum", dt=0.1, cost_rule="control"), method)
+    mine = stagewise.solve(stagewise.Problem(Pendulum(), [0.0, 0.0], 50), method)
+    assert builtin.converged and mine.converged
+    assert abs(mine.cost - builtin.cost) <= 1e-10 * builtin.cost
+    assert np.max(np.abs(mine.controls - builtin.controls)) < 1e-8
+    # finite differences of the model's values only: the same optimum, looser
+    fd = stagewise.solve(stagewise.Problem(plain(Pendulum), [0.0, 0.0], 50), method)
+    assert fd.converged, fd.status
+    assert abs(fd.cost - builtin.cost) <= 1e-7 * builtin.cost
+
+
+class Raising(Pendulum):
+    """Raises at stage 7 once the controls have moved away from zero."""
+
+    def step(self, t, x, u):
+        if t == 7 and abs(u[0]) > 1e-3:
+            raise ArithmeticError("the model failed")
+        return Pendulum.step(self, t, x, u)
+
+
+def test_an_exception_in_the_model_reaches_the_caller_naming_the_stage():
+    p = stagewise.Problem(Raising(), [0.0, 0.0], 50)
+    with pytest.raises(ArithmeticError, match="the model failed") as info:
+        stagewise.solve(p, "ddp")
+    notes = getattr(info.value, "__notes__", [])
+    assert any("stage 7" in n for n in notes), notes
+    # the traceback reaches into the model
+    assert any(f.name == "step" for f in __import__("traceback").extract_tb(info.tb))
+    # the problem and the module stay usable
+    r = stagewise.solve(stagewise.Problem(Pendulum(), [0.0, 0.0], 50), "ddp")
+    assert r.converged
+
+
+def test_bad_options_raise_value_error_naming_the_option():
+    p = stagewise.problem("tp3-t20")
+    for kwargs, name in [
+        ({"max_iterations": "ten"}, "max_iterations"),
+        ({"gradient_tol": -1.0}, "gradient_tol"),
+        ({"regularization": "magic"}, "regularization"),
+        ({"line_search": {"factor": 2.0}}, "line_search.factor"),
+        ({"line_search": {"speed": 1}}, "line_search.speed"),
+        ({"stopping": {"max_iters": 3}}, "stopping.max_iters"),
+        ({"threads": 0}, "threads"),
+        ({"no_such_option": 1}, "no_such_option"),
+    ]:
+        with pytest.raises(ValueError, match=name.replace(".", r"\.")):
+            stagewise.solve(p, "ilqr", **kwargs)
+    with pytest.raises(ValueError, match="method"):
+        stagewise.solve(p, "newton")
+    with pytest.raises(ValueError, match="T"):
+        stagewise.problem("pendulum", T=0)
+    with pytest.raises(ValueError, match="controls"):
+        stagewise.solve(p, "ilqr", controls=np.zeros(3))
+    # the same options work and change the solve
+    r = stagewise.solve(p, "ilqr", max_iterations=2, check_gradient=False)
+    assert r.status == "max iterations" and r.iterations == 2
+    r = stagewise.solve(p, "ilqr", stopping={"max_iterations": 3}, line_search="paper")
+    assert r.iterations <= 3
+
+
+def test_constrained_problems_report_violation_and_multipliers():
+    r = stagewise.solve(stagewise.problem("pendulum-reach"), "ddp")
+    assert r.converged
+    # IPOPT's optimum (tools/reference_ipopt.py)
+    assert abs(r.cost - 106.336985356120) < 1e-5
+    assert r.max_violation <= 1e-6
+    assert r.multipliers["eq"].size > 0
+    assert stagewise.solve(stagewise.problem("pendulum"), "ddp").max_violation is None
+
+
+def run_example(name, *args):
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True, cwd="/tmp"
+    )
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_the_examples_run_and_reach_their_goals():
+    out = run_example("pendulum_methods.py")
+    assert out.count("converged") == 6, out
+    out = run_example("unicycle.py")
+    assert out.startswith("converged"), out
+    err = float(out.rsplit("=", 1)[1])
+    assert err < 1e-2, out
+
+
+def test_the_sweep_gives_identical_results_with_one_and_two_workers():
+    sys.path.insert(0, str(EXAMPLES))
+    import sweep
+
+    one = sweep.sweep(range(6), workers=1)
+    two = sweep.sweep(range(6), workers=2)
+    assert one == two
+    assert all(r[1] == "converged" for r in one)
+    out = run_example("sweep.py", "--workers", "2", "--seeds", "4")
+    assert "4 of 4 converged" in out
