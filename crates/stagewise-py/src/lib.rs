@@ -514,6 +514,126 @@ fn reproduce(
     .map_err(PyRuntimeError::new_err)
 }
 
+fn report_dict<'py>(
+    py: Python<'py>,
+    r: &stagewise::derivatives::DerivativeReport,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, err) in r.blocks() {
+        d.set_item(name, err)?;
+    }
+    Ok(d)
+}
+
+/// `check_derivatives(problem, t, x, u, w=None)`: the model's derivatives at stage `t`, point
+/// `(x, u)` and weight `w` (of `w·f_zz`; default ones) against central finite differences of
+/// its values: the relative error of every block, `{"f_x": ..., ...}`. A Python model without
+/// `derivatives` has finite differences on both sides (errors 0).
+#[pyfunction]
+#[pyo3(signature = (problem, t, x, u, w=None))]
+fn check_derivatives<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    t: usize,
+    x: Vec<f64>,
+    u: Vec<f64>,
+    w: Option<Vec<f64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use stagewise::derivatives::check_derivatives as check;
+    let w = w.unwrap_or_else(|| vec![1.0; x.len()]);
+    let r = match &problem.kind {
+        Kind::Builtin(b) => {
+            let b: &Builtin = b;
+            stagewise_problems::with_problem!(b, p => check(p.model(), t, &x, &u, &w))
+                .map_err(value_error)?
+        }
+        Kind::User { model, .. } => {
+            let pm = PyModel::new(py, model.clone_ref(py))?;
+            let r = if pm.has_derivatives {
+                let m = WithDerivatives(pm);
+                let r = check(&m, t, &x, &u, &w);
+                if let Some(e) = m.0.take_error(py) {
+                    return Err(e);
+                }
+                r
+            } else {
+                let m = FiniteDiff(pm);
+                let r = check(&m, t, &x, &u, &w);
+                if let Some(e) = m.0.take_error(py) {
+                    return Err(e);
+                }
+                r
+            };
+            r.map_err(value_error)?
+        }
+    };
+    report_dict(py, &r)
+}
+
+/// `closed_loop(problem, result, noise=None)`: the feedback `u_t = u*_t + K_t (x_t - x*_t)` of
+/// `result` (its controls, states and gains) on `problem` from its `x_0`, with the state noise
+/// `noise` (T, nx) added after every step (None: none): a dict with `states` (T+1, nx),
+/// `controls` (T, nu) and `cost`.
+#[pyfunction]
+#[pyo3(signature = (problem, result, noise=None))]
+fn closed_loop<'py>(
+    py: Python<'py>,
+    problem: &PyProblem,
+    result: &PyResult_,
+    noise: Option<Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use stagewise::closed_loop::{simulate, FeedbackPolicy};
+    let (n, t_end) = (result.nx, result.horizon);
+    let w: Vec<f64> = match noise {
+        None => vec![0.0; t_end * n],
+        Some(a) => {
+            let a = numpy::PyReadonlyArrayDyn::<f64>::extract(a.as_borrowed())
+                .map_err(|_| value_error("noise must be a float array of shape (T, nx)"))?;
+            let v: Vec<f64> = a.as_array().iter().copied().collect();
+            if v.len() != t_end * n {
+                return Err(value_error(format!(
+                    "noise has {} entries, expected T*nx = {}",
+                    v.len(),
+                    t_end * n
+                )));
+            }
+            v
+        }
+    };
+    let policy = FeedbackPolicy {
+        states: &result.r.states,
+        controls: &result.r.controls,
+        gains: &result.r.feedback,
+    };
+    let noise = |t: usize, out: &mut [f64]| out.copy_from_slice(&w[t * n..(t + 1) * n]);
+    let run = match &problem.kind {
+        Kind::Builtin(b) => {
+            let b: &Builtin = b;
+            stagewise_problems::with_problem!(b, p => {
+                let mut ws = stagewise::Model::workspace(p.model());
+                simulate(p, policy, noise, &mut ws)
+            })
+            .map_err(value_error)?
+        }
+        Kind::User {
+            model, x0, horizon, ..
+        } => {
+            let pm = PyModel::new(py, model.clone_ref(py))?;
+            let p = stagewise::Problem::new(pm, x0.clone(), *horizon).map_err(value_error)?;
+            let r = simulate(&p, policy, noise, &mut ());
+            if let Some(e) = p.model().take_error(py) {
+                return Err(e);
+            }
+            r.map_err(value_error)?
+        }
+    };
+    let d = PyDict::new(py);
+    d.set_item("states", matrix(py, &run.states, t_end + 1, n)?)?;
+    d.set_item("controls", matrix(py, &run.controls, t_end, result.nu)?)?;
+    d.set_item("cost", run.cost)?;
+    Ok(d)
+}
+
 /// The native module `stagewise._stagewise` (the package `stagewise` re-exports it).
 #[pymodule]
 fn _stagewise(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -523,6 +643,8 @@ fn _stagewise(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(problems, m)?)?;
     m.add_function(wrap_pyfunction!(problem, m)?)?;
     m.add_function(wrap_pyfunction!(reproduce, m)?)?;
+    m.add_function(wrap_pyfunction!(check_derivatives, m)?)?;
+    m.add_function(wrap_pyfunction!(closed_loop, m)?)?;
     m.add(
         "METHODS",
         Method::ALL.iter().map(|m| m.name()).collect::<Vec<_>>(),

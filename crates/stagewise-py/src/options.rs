@@ -115,18 +115,22 @@ pub fn options(method: stagewise::Method, kwargs: Option<&Bound<'_, PyDict>>) ->
                     }
                 }
                 "line_search" => line_search(&mut o, &v)?,
-                "curvature" => o.curvature = match get::<String>(key, &v)?.as_str() {
-                    "gauss-newton" => Curvature::GaussNewton,
-                    "value-gradient" => Curvature::ValueGradient,
-                    "costate" => Curvature::Costate,
-                    "multipliers" => Curvature::Multipliers,
-                    s => return Err(bad(
-                        key,
-                        format!(
+                "curvature" => {
+                    o.curvature = match get::<String>(key, &v)?.as_str() {
+                        "gauss-newton" => Curvature::GaussNewton,
+                        "value-gradient" => Curvature::ValueGradient,
+                        "costate" => Curvature::Costate,
+                        "multipliers" => Curvature::Multipliers,
+                        s => {
+                            return Err(bad(
+                                key,
+                                format!(
                             "`{s}`: choose gauss-newton, value-gradient, costate or multipliers"
                         ),
-                    )),
-                },
+                            ))
+                        }
+                    }
+                }
                 "propagation" => {
                     o.propagation = match get::<String>(key, &v)?.as_str() {
                         "nonlinear" => Propagation::Nonlinear,

@@ -218,3 +218,35 @@ def test_the_sweep_gives_identical_results_with_one_and_two_workers():
     assert all(r[1] == "converged" for r in one)
     out = run_example("sweep.py", "--workers", "2", "--seeds", "4")
     assert "4 of 4 converged" in out
+
+
+class WrongJacobian(Pendulum):
+    def derivatives(self, t, x, u):
+        d = Pendulum.derivatives(self, t, x, u)
+        d["fu"] = 2.0 * d["fu"]
+        return d
+
+
+def test_check_derivatives_finds_a_wrong_jacobian():
+    x, u = [0.3, -0.2], [0.5]
+    for p in [stagewise.problem("pendulum"), stagewise.Problem(Pendulum(), [0.0, 0.0], 50)]:
+        errors = stagewise.check_derivatives(p, 3, x, u)
+        assert set(errors) >= {"f_x", "f_u", "c_x", "c_uu"}
+        assert max(errors.values()) < 1e-5, errors
+    bad = stagewise.check_derivatives(stagewise.Problem(WrongJacobian(), [0.0, 0.0], 50), 3, x, u)
+    # f_u = 0.1 doubled: an error of 0.1 (relative to max(1, |f_u|))
+    assert bad["f_u"] > 0.05 and bad["f_x"] < 1e-5, bad
+    with pytest.raises(ValueError, match="x"):
+        stagewise.check_derivatives(stagewise.problem("pendulum"), 0, [0.0], u)
+
+
+def test_closed_loop_without_noise_replays_the_optimum():
+    for p in [stagewise.problem("pendulum"), stagewise.Problem(Pendulum(), [0.0, 0.0], 50)]:
+        r = stagewise.solve(p, "ddp")
+        run = stagewise.closed_loop(p, r)
+        assert np.max(np.abs(run["states"] - r.states)) < 1e-12
+        assert abs(run["cost"] - r.cost) < 1e-12 * r.cost
+        noisy = stagewise.closed_loop(p, r, noise=np.random.default_rng(1).normal(0, 0.01, (50, 2)))
+        assert np.linalg.norm(noisy["states"][-1] - XF) < 0.1, "the feedback holds"
+    with pytest.raises(ValueError, match="noise"):
+        stagewise.closed_loop(p, r, noise=np.zeros(3))

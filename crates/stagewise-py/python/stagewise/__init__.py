@@ -8,6 +8,10 @@ Suman Chakravorty. The functions mirror the Rust API:
 * ``problem(name, **params)``: one of them, e.g. ``problem("pendulum", u_max=4)``;
 * ``Problem(model, x0, horizon, u_min=None, u_max=None)``: a model written in Python;
 * ``solve(problem, method="ddp", start=None, controls=None, **options)``: a ``SolveResult``;
+* ``check_derivatives(problem, t, x, u, w=None)``: the model's derivatives against finite
+  differences, the relative error of every block;
+* ``closed_loop(problem, result, noise=None)``: the feedback ``u = u* + K (x - x*)`` of a
+  result simulated with state noise (T, nx);
 * ``reproduce(out="results", quick=False, only=None)``: the report of ``stagewise reproduce``.
 
 A model written in Python is an object with integer attributes ``nx`` and ``nu`` and methods
@@ -39,10 +43,22 @@ from ._stagewise import (  # noqa: F401
     METHODS,
     Problem,
     SolveResult,
+    check_derivatives,
+    closed_loop,
     problem,
     problems,
     reproduce,
     solve,
 )
 
-__all__ = ["METHODS", "Problem", "SolveResult", "problem", "problems", "reproduce", "solve"]
+__all__ = [
+    "METHODS",
+    "Problem",
+    "SolveResult",
+    "check_derivatives",
+    "closed_loop",
+    "problem",
+    "problems",
+    "reproduce",
+    "solve",
+]

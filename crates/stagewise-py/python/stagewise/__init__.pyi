@@ -93,3 +93,18 @@ def solve(
 
 def reproduce(out: str = "results", quick: bool = False, only: Optional[List[str]] = None) -> List[str]:
     """Writes the report of ``stagewise reproduce`` into ``out``; returns the item ids."""
+
+def check_derivatives(
+    problem: Problem,
+    t: int,
+    x: Sequence[float],
+    u: Sequence[float],
+    w: Optional[Sequence[float]] = None,
+) -> Dict[str, float]:
+    """The relative error of every derivative block against central finite differences."""
+
+def closed_loop(
+    problem: Problem, result: SolveResult, noise: Optional[npt.ArrayLike] = None
+) -> Dict[str, Any]:
+    """The feedback u = u* + K (x - x*) of ``result`` simulated with state noise (T, nx):
+    states (T+1, nx), controls (T, nu), cost."""
