@@ -570,6 +570,15 @@ fn check_derivatives<'py>(
     report_dict(py, &r)
 }
 
+fn simulate_with_workspace<M: stagewise::Model>(
+    p: &stagewise::Problem<M>,
+    policy: stagewise::closed_loop::FeedbackPolicy<'_>,
+    noise: impl FnMut(usize, &mut [f64]),
+) -> Result<stagewise::closed_loop::ClosedLoopRun, stagewise::ModelError> {
+    let mut ws = p.model().workspace();
+    stagewise::closed_loop::simulate(p, policy, noise, &mut ws)
+}
+
 /// `closed_loop(problem, result, noise=None)`: the feedback `u_t = u*_t + K_t (x_t - x*_t)` of
 /// `result` (its controls, states and gains) on `problem` from its `x_0`, with the state noise
 /// `noise` (T, nx) added after every step (None: none): a dict with `states` (T+1, nx),
@@ -609,11 +618,8 @@ fn closed_loop<'py>(
     let run = match &problem.kind {
         Kind::Builtin(b) => {
             let b: &Builtin = b;
-            stagewise_problems::with_problem!(b, p => {
-                let mut ws = stagewise::Model::workspace(p.model());
-                simulate(p, policy, noise, &mut ws)
-            })
-            .map_err(value_error)?
+            stagewise_problems::with_problem!(b, p => simulate_with_workspace(p, policy, noise))
+                .map_err(value_error)?
         }
         Kind::User {
             model, x0, horizon, ..
