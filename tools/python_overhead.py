@@ -67,8 +67,23 @@ def main():
         def terminal(self, x):
             return t.Pendulum.terminal(self, x)
 
+    class CountedVec(t.PendulumVectorized):
+        calls = {"step": 0, "derivatives_all": 0}
+
+        def step(self, k, x, u):
+            CountedVec.calls["step"] += 1
+            return t.Pendulum.step(self, k, x, u)
+
+        def derivatives_all(self, ts, xs, us):
+            CountedVec.calls["derivatives_all"] += 1
+            return t.PendulumVectorized.derivatives_all(self, ts, xs, us)
+
     print("a pendulum written in Python (one Euler step per control interval), iLQR, T = 50:")
-    for label, model in [("exact derivatives", Counted()), ("finite differences", CountedFd())]:
+    for label, model in [
+        ("exact derivatives", Counted()),
+        ("vectorized", CountedVec()),
+        ("finite differences", CountedFd()),
+    ]:
         for k in model.calls:
             model.calls[k] = 0
         best = float("inf")

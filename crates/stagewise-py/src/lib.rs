@@ -410,44 +410,40 @@ fn solve(
                     )))
                 }
             };
-            fn with_bounds<M: stagewise::Model>(
-                p: stagewise::Problem<M>,
-                bounds: &Option<(Vec<f64>, Vec<f64>)>,
-            ) -> Result<stagewise::Problem<M>, stagewise::ModelError> {
-                match bounds {
-                    Some((lo, hi)) => p.with_control_bounds(lo, hi),
-                    None => Ok(p),
-                }
-            }
-            let out = if pm.has_derivatives {
-                let err = pm.error.clone();
-                let p = with_bounds(
-                    stagewise::Problem::new(WithDerivatives(pm), x0.clone(), *horizon)
-                        .map_err(value_error)?,
-                    bounds,
-                )
-                .map_err(value_error)?;
-                let r = py.detach(|| run(&p, o, &u0, Some(&p.model().0)));
-                (r, err, p.model().0.take_error(py))
+            let horizon = *horizon;
+            if pm.has_vectorized {
+                let m = model::Vectorized::new(pm, horizon);
+                solve_user(py, m, x0, horizon, bounds, o, &u0)
+            } else if pm.has_derivatives {
+                solve_user(py, WithDerivatives(pm), x0, horizon, bounds, o, &u0)
             } else {
-                let err = pm.error.clone();
-                let p = with_bounds(
-                    stagewise::Problem::new(FiniteDiff(pm), x0.clone(), *horizon)
-                        .map_err(value_error)?,
-                    bounds,
-                )
-                .map_err(value_error)?;
-                let r = py.detach(|| run(&p, o, &u0, Some(&p.model().0)));
-                (r, err, p.model().0.take_error(py))
-            };
-            let (r, _slot, raised) = out;
-            // the model's own exception first: it says what went wrong, and where
-            if let Some(e) = raised {
-                return Err(e);
+                solve_user(py, FiniteDiff(pm), x0, horizon, bounds, o, &u0)
             }
-            r.map_err(solver_error)
         }
     }
+}
+
+/// A solve of a Python model in one of its forms; its own exception first (it says what went
+/// wrong, and where), then the solver's error.
+fn solve_user<M: model::HasPyModel>(
+    py: Python<'_>,
+    m: M,
+    x0: &[f64],
+    horizon: usize,
+    bounds: &Option<(Vec<f64>, Vec<f64>)>,
+    o: Options,
+    u0: &[f64],
+) -> PyResult<PyResult_> {
+    let p = stagewise::Problem::new(m, x0.to_vec(), horizon).map_err(value_error)?;
+    let p = match bounds {
+        Some((lo, hi)) => p.with_control_bounds(lo, hi).map_err(value_error)?,
+        None => p,
+    };
+    let r = py.detach(|| run(&p, o, u0, Some(p.model().py_model())));
+    if let Some(e) = p.model().py_model().take_error(py) {
+        return Err(e);
+    }
+    r.map_err(solver_error)
 }
 
 /// `problems()`: every built-in problem as a dict (name, summary, constraints, params).

@@ -250,3 +250,44 @@ def test_closed_loop_without_noise_replays_the_optimum():
         assert np.linalg.norm(noisy["states"][-1] - XF) < 0.1, "the feedback holds"
     with pytest.raises(ValueError, match="noise"):
         stagewise.closed_loop(p, r, noise=np.zeros(3))
+
+
+class PendulumVectorized:
+    """The same pendulum, its derivatives for all stages in one call."""
+
+    nx, nu = 2, 1
+    step = Pendulum.step
+    terminal = Pendulum.terminal
+    calls = 0
+
+    def derivatives_all(self, ts, xs, us):
+        PendulumVectorized.calls += 1
+        k = len(ts)
+        fx = np.zeros((k, 2, 2))
+        fx[:, 0, 0] = 1.0
+        fx[:, 0, 1] = DT
+        fx[:, 1, 0] = -DT * G / L * np.cos(xs[:, 0])
+        fx[:, 1, 1] = 1.0
+        fu = np.zeros((k, 2, 1))
+        fu[:, 1, 0] = DT / (M * L * L)
+        return {
+            "fx": fx,
+            "fu": fu,
+            "cx": DT * Q * (xs - XF),
+            "cu": DT * R * us,
+            "cxx": np.broadcast_to(DT * Q * np.eye(2), (k, 2, 2)).copy(),
+            "cux": np.zeros((k, 1, 2)),
+            "cuu": np.full((k, 1, 1), DT * R),
+        }
+
+
+@pytest.mark.parametrize("method", ["ilqr", "ddp"])
+def test_a_vectorized_model_is_called_once_per_iteration(method):
+    builtin = stagewise.solve(stagewise.problem("pendulum", dt=0.1, cost_rule="control"), method)
+    PendulumVectorized.calls = 0
+    r = stagewise.solve(stagewise.Problem(PendulumVectorized(), [0.0, 0.0], 50), method)
+    assert r.converged
+    assert abs(r.cost - builtin.cost) <= 1e-10 * builtin.cost
+    if method == "ilqr":
+        # one batch per evaluation of the derivatives (the iterations and the returned iterate)
+        assert PendulumVectorized.calls == r.iterations + 1, (PendulumVectorized.calls, r.iterations)

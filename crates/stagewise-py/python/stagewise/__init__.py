@@ -22,7 +22,9 @@ A model written in Python is an object with integer attributes ``nx`` and ``nu``
 and optionally ``derivatives(t, x, u)`` returning a dict with ``fx`` (nx, nx), ``fu`` (nx,
 nu), ``cx`` (nx,), ``cu`` (nu,), ``cxx`` (nx, nx), ``cux`` (nu, nx), ``cuu`` (nu, nu),
 ``terminal_derivatives(x) -> (cx, cxx)`` and ``dynamics_hessian(t, x, u, w)`` returning a dict
-with ``xx``, ``ux``, ``uu`` (the Hessian of ``w' f``, for DDP, SN, SQP). Missing derivatives
+with ``xx``, ``ux``, ``uu`` (the Hessian of ``w' f``, for DDP, SN, SQP); or, vectorized,
+``derivatives_all(ts, xs, us)`` for K stages at once (``ts`` (K,), ``xs`` (K, nx), ``us`` (K,
+nu); the same keys stacked along a first axis of K), called once per iteration. Missing derivatives
 are central finite differences: ``2 (nx + nu)`` calls of ``step`` per stage and iteration,
 each a Python call (see the docs on what that costs). An exception raised in the model ends
 the solve and reaches the caller with its traceback and a note naming the stage.

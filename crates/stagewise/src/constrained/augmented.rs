@@ -272,6 +272,9 @@ impl PenaltyBlocks<'_> {
 }
 
 impl<M: Differentiable> Differentiable for Augmented<'_, M> {
+    fn prepare_derivatives(&self, xs: &[f64], us: &[f64]) {
+        self.inner.prepare_derivatives(xs, us)
+    }
     fn derivatives(
         &self,
         t: usize,

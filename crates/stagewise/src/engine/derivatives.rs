@@ -52,6 +52,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let model = self.problem.model();
         let it = self.iteration;
         let t_end = self.horizon;
+        model.prepare_derivatives(&self.xs, &self.us);
         self.term.clear();
         model.terminal_derivatives(&self.xs[t_end * nx..], &mut self.term, &mut self.ws);
         self.costate[t_end * nx..].copy_from_slice(self.term.x());

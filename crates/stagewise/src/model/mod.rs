@@ -531,6 +531,14 @@ pub trait Differentiable: Model {
         out: &mut TerminalDerivatives,
         ws: &mut Self::Workspace,
     );
+
+    /// Called by the solver right before it evaluates [`derivatives`](Self::derivatives) at
+    /// every stage of the trajectory `xs` (`(T+1)*nx`), `us` (`T*nu`): a model that evaluates
+    /// all stages at once (a vectorized model in another language, a batch on an accelerator)
+    /// does it here and answers the per-stage calls from it. The default does nothing.
+    fn prepare_derivatives(&self, xs: &[f64], us: &[f64]) {
+        let _ = (xs, us);
+    }
 }
 
 impl<M: Model> Model for &M {
@@ -588,5 +596,8 @@ impl<M: Differentiable> Differentiable for &M {
         ws: &mut Self::Workspace,
     ) {
         (**self).terminal_derivatives(x, out, ws)
+    }
+    fn prepare_derivatives(&self, xs: &[f64], us: &[f64]) {
+        (**self).prepare_derivatives(xs, us)
     }
 }
