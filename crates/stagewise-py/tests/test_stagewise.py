@@ -291,3 +291,43 @@ def test_a_vectorized_model_is_called_once_per_iteration(method):
     if method == "ilqr":
         # one batch per evaluation of the derivatives (the iterations and the returned iterate)
         assert PendulumVectorized.calls == r.iterations + 1, (PendulumVectorized.calls, r.iterations)
+
+
+def test_the_interpreter_lock_is_released_while_rust_solves():
+    # counted, not timed: a second thread runs Python while the solve runs; if the solve held
+    # the lock, the counter could not move until it returned
+    import threading
+
+    p = stagewise.problem("cartpole")
+    done = threading.Event()
+    during = []
+
+    def work():
+        stagewise.solve(p, "ddp")
+        done.set()
+
+    t = threading.Thread(target=work)
+    count = 0
+    t.start()
+    while not done.is_set():
+        count += 1
+        if count % 1000 == 0:
+            during.append(count)
+    t.join()
+    assert count > 10_000, count
+
+
+def test_reproduce_writes_the_requested_items(tmp_path):
+    ids = stagewise.reproduce(out=str(tmp_path), quick=True, only=["tab:test_problem_3_results_alt"])
+    assert ids == ["tab:test_problem_3_results_alt"]
+    assert (tmp_path / "tab_test_problem_3_results_alt.csv").is_file()
+    with pytest.raises(RuntimeError, match="unknown item"):
+        stagewise.reproduce(out=str(tmp_path), only=["tab:nope"])
+
+
+def test_the_sweep_on_dask_equals_the_process_pool():
+    pytest.importorskip("dask.distributed")
+    sys.path.insert(0, str(EXAMPLES))
+    import sweep
+
+    assert sweep.sweep(range(4), workers=2, executor="dask") == sweep.sweep(range(4), workers=1)
