@@ -86,9 +86,10 @@ impl<M: Differentiable> Solver<'_, M> {
         &self.x0
     }
 
-    /// Sets a new initial state `x_0` (a measured state) and rolls the current controls out
-    /// from it; the controls, gains, multipliers and regularization state are kept as the
-    /// warm start. Does not allocate.
+    /// Sets a new initial state `x_0` (a measured state) and makes the iterate from it by the
+    /// [`WarmStart`] rule ([`set_warm_start`](Self::set_warm_start); by default the current
+    /// controls rolled out from it); the controls, gains, multipliers and regularization state
+    /// are kept as the warm start. Does not allocate.
     pub fn set_initial_state(&mut self, x0: &[f64]) -> Result<(), SolverError> {
         if x0.len() != self.nx {
             return Err(ModelError::X0Length {
@@ -145,9 +146,10 @@ impl<M: Differentiable> Solver<'_, M> {
         self.iteration
     }
 
-    /// Shifts the horizon by one stage: drops `u_0`, moves `u_1..u_{T-1}` (and the gains,
-    /// feedforward terms and multipliers of the last sweep) one stage earlier, fills the last
-    /// stage by `tail`, takes the old `x̄_1` as the new initial state and rolls out. Call
+    /// Shifts the horizon by one stage: drops `u_0`, moves `u_1..u_{T-1}` and the states (and
+    /// the gains, feedforward terms and multipliers of the last sweep) one stage earlier, fills
+    /// the last stage by `tail`, takes the old `x̄_1` as the new initial state and makes the
+    /// iterate by the [`WarmStart`] rule. Call
     /// [`set_initial_state`](Self::set_initial_state) with the measured state next. Does not
     /// allocate.
     pub fn shift(&mut self, tail: ShiftTail) -> Result<(), SolverError> {
