@@ -92,6 +92,53 @@ fn line_search(o: &mut Options, v: &Bound<'_, PyAny>) -> PyResult<()> {
     Ok(())
 }
 
+/// `"none" | "shift" | "eigen-shift" | "lm"`, or a dict `{"kind": name, ...}` with the
+/// variant's parameters (`margin`; `delta`; `initial`, `min`, `max`, `factor`), the others at
+/// their defaults.
+fn regularization(v: &Bound<'_, PyAny>) -> PyResult<Regularization> {
+    let key = "regularization";
+    let by_name = |name: &str| {
+        Regularization::from_name(name).ok_or_else(|| {
+            bad(
+                key,
+                format!("`{name}`: choose none, shift, eigen-shift or lm"),
+            )
+        })
+    };
+    if let Ok(name) = v.extract::<String>() {
+        return by_name(&name);
+    }
+    let d = v
+        .cast::<PyDict>()
+        .map_err(|_| bad(key, "a name or a dict {\"kind\": name, ...}"))?;
+    let kind: String = match d.get_item("kind")? {
+        Some(k) => get("regularization.kind", &k)?,
+        None => return Err(bad("regularization.kind", "missing")),
+    };
+    let mut r = by_name(&kind)?;
+    for (k, v) in d.iter() {
+        let k: String = get(key, &k)?;
+        if k == "kind" {
+            continue;
+        }
+        let name = format!("regularization.{k}");
+        match (&mut r, k.as_str()) {
+            (Regularization::ShiftIfIndefinite { margin }, "margin") => *margin = get(&name, &v)?,
+            (Regularization::EigenShift { delta }, "delta") => *delta = get(&name, &v)?,
+            (Regularization::LevenbergMarquardt { initial, .. }, "initial") => {
+                *initial = get(&name, &v)?
+            }
+            (Regularization::LevenbergMarquardt { min, .. }, "min") => *min = get(&name, &v)?,
+            (Regularization::LevenbergMarquardt { max, .. }, "max") => *max = get(&name, &v)?,
+            (Regularization::LevenbergMarquardt { factor, .. }, "factor") => {
+                *factor = get(&name, &v)?
+            }
+            _ => return Err(bad(&name, format!("not a parameter of `{kind}`"))),
+        }
+    }
+    Ok(r)
+}
+
 /// The method's options with `kwargs` applied, validated (a `ValueError` names the option).
 pub fn options(method: stagewise::Method, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Options> {
     let mut o = method.options();
@@ -138,15 +185,7 @@ pub fn options(method: stagewise::Method, kwargs: Option<&Bound<'_, PyDict>>) ->
                         s => return Err(bad(key, format!("`{s}`: choose nonlinear or linear"))),
                     }
                 }
-                "regularization" => {
-                    let name: String = get(key, &v)?;
-                    o.regularization = Regularization::from_name(&name).ok_or_else(|| {
-                        bad(
-                            key,
-                            format!("`{name}`: choose none, shift, eigen-shift or lm"),
-                        )
-                    })?;
-                }
+                "regularization" => o.regularization = regularization(&v)?,
                 "step" => {
                     o.step = match get::<String>(key, &v)?.as_str() {
                         "riccati" => StepSolver::Riccati,

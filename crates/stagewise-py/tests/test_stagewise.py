@@ -164,6 +164,9 @@ def test_bad_options_raise_value_error_naming_the_option():
         ({"line_search": {"speed": 1}}, "line_search.speed"),
         ({"stopping": {"max_iters": 3}}, "stopping.max_iters"),
         ({"threads": 0}, "threads"),
+        ({"regularization": {"kind": "lm", "factor": 0.5}}, "regularization"),
+        ({"regularization": {"kind": "shift", "delta": 1.0}}, "regularization.delta"),
+        ({"regularization": {"margin": 1.0}}, "regularization.kind"),
         ({"no_such_option": 1}, "no_such_option"),
     ]:
         with pytest.raises(ValueError, match=name.replace(".", r"\.")):
@@ -179,6 +182,10 @@ def test_bad_options_raise_value_error_naming_the_option():
     assert r.status == "max iterations" and r.iterations == 2
     r = stagewise.solve(p, "ilqr", stopping={"max_iterations": 3}, line_search="paper")
     assert r.iterations <= 3
+    a = stagewise.solve(p, "ddp", regularization={"kind": "lm", "initial": 1.0})
+    b = stagewise.solve(p, "ddp", regularization="lm")
+    assert a.converged and b.converged
+    assert a.trace[0]["regularization"] != b.trace[0]["regularization"]
 
 
 def test_constrained_problems_report_violation_and_multipliers():
