@@ -65,7 +65,7 @@ pub enum Command {
         /// Only these items (the paper's labels, comma-separated), e.g. `tab:iterations,fig:Quu_pd`.
         #[arg(long, value_delimiter = ',')]
         only: Option<Vec<String>>,
-        /// Fewer Monte Carlo runs and iterations (about 46 s here; the full run about 261 s).
+        /// Fewer Monte Carlo runs and iterations (about 72 s here; the full run 5-8 minutes).
         #[arg(long)]
         quick: bool,
     },
