@@ -32,22 +32,55 @@ pub struct ClosedLoopRun {
     pub cost: f64,
 }
 
+/// `||x_last - target||_2` of a state trajectory (stage-major, the last `target.len()`
+/// entries are the final state): the paper's success measure.
+pub(crate) fn final_error(states: &[f64], target: &[f64]) -> f64 {
+    let last = &states[states.len() - target.len()..];
+    last.iter()
+        .zip(target)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 impl ClosedLoopRun {
     /// `||x_T - target||_2`.
     pub fn final_error(&self, target: &[f64]) -> f64 {
-        let nx = target.len();
-        let last = &self.states[self.states.len() - nx..];
-        last.iter()
-            .zip(target)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt()
+        final_error(&self.states, target)
     }
 
     /// `||x_T - target||_2 < tolerance`.
     pub fn succeeded(&self, target: &[f64], tolerance: f64) -> bool {
         self.final_error(target) < tolerance
     }
+}
+
+/// One plant transition `x_{t+1} = f_t(x, u) + w_t` into `next` (`noise(t, w)` fills `w`,
+/// zeroed first); returns the stage cost, or an error naming the stage if the state leaves
+/// the finite numbers.
+pub(crate) fn plant_step<P: Model>(
+    plant: &P,
+    t: usize,
+    x: &[f64],
+    u: &[f64],
+    next: &mut [f64],
+    w: &mut [f64],
+    noise: &mut impl FnMut(usize, &mut [f64]),
+    ws: &mut P::Workspace,
+) -> Result<f64, ModelError> {
+    let cost = plant.step(t, x, u, next, ws);
+    w.fill(0.0);
+    noise(t, w);
+    for (n, wi) in next.iter_mut().zip(w.iter()) {
+        *n += wi;
+    }
+    if next.iter().any(|v| !v.is_finite()) {
+        return Err(ModelError::NonFinite {
+            what: "closed-loop state",
+            stage: t,
+        });
+    }
+    Ok(cost)
 }
 
 /// Simulates `policy` on `problem` from its `x_0`; `noise(t, w)` fills `w_t` (nx entries)
@@ -91,19 +124,16 @@ pub fn simulate<M: Model>(
             }
             u[i] = v;
         }
-        let next = &mut tail[..nx];
-        cost += problem.model().step(t, x, u, next, ws);
-        w.fill(0.0);
-        noise(t, &mut w);
-        for (n, wi) in next.iter_mut().zip(&w) {
-            *n += wi;
-        }
-        if next.iter().any(|v| !v.is_finite()) {
-            return Err(ModelError::NonFinite {
-                what: "closed-loop state",
-                stage: t,
-            });
-        }
+        cost += plant_step(
+            problem.model(),
+            t,
+            x,
+            u,
+            &mut tail[..nx],
+            &mut w,
+            &mut noise,
+            ws,
+        )?;
     }
     cost += problem.model().terminal_cost(&states[horizon * nx..], ws);
     Ok(ClosedLoopRun {

@@ -143,13 +143,7 @@ pub struct MpcRun {
 impl MpcRun {
     /// `||x_K - target||_2`.
     pub fn final_error(&self, target: &[f64]) -> f64 {
-        let nx = target.len();
-        let last = &self.states[self.states.len() - nx..];
-        last.iter()
-            .zip(target)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt()
+        super::final_error(&self.states, target)
     }
     /// `||x_K - target||_2 < tolerance` (the success criterion of the paper's feedback
     /// experiments, with tolerance 0.1).
@@ -404,20 +398,7 @@ fn drive<P: Model>(
         let t = tick(k, x, u)?;
         on_tick(k, &t);
         ticks.push(t);
-        let next = &mut tail[..nx];
-        cost += plant.step(k, x, u, next, &mut ws);
-        w.fill(0.0);
-        noise(k, &mut w);
-        for (n, wi) in next.iter_mut().zip(&w) {
-            *n += wi;
-        }
-        if next.iter().any(|v| !v.is_finite()) {
-            return Err(ModelError::NonFinite {
-                what: "closed-loop state",
-                stage: k,
-            }
-            .into());
-        }
+        cost += super::plant_step(plant, k, x, u, &mut tail[..nx], &mut w, &mut noise, &mut ws)?;
     }
     cost += plant.terminal_cost(&states[steps * nx..], &mut ws);
     Ok((states, controls, cost, ticks))
