@@ -88,15 +88,51 @@ pub fn backward_flops(n: usize, m: usize, horizon: usize) -> f64 {
     stage * horizon as f64
 }
 
+/// Flops of one backward sweep in square-root form (`Options::square_root`), per stage with
+/// `p = n + m`: `L' [f_u f_x]` (`n² p`, triangular), the rank-n update of the stacked `Q`
+/// (`p² n`, one triangle), its Cholesky factorization (`p³/3`), `K` (`m² n`) and the vector
+/// terms (`Q_x`, `Q_u`, `y`, `k`, `v`: `2np + 2m² + 2nm`). At m = n/2 about 1.65x fewer than
+/// [`backward_flops`].
+pub fn square_root_flops(n: usize, m: usize, horizon: usize) -> f64 {
+    let (n, m) = (n as f64, m as f64);
+    let p = n + m;
+    let stage = n * n * p
+        + p * p * n
+        + p * p * p / 3.0
+        + m * m * n
+        + 2.0 * n * p
+        + 2.0 * m * m
+        + 2.0 * n * m;
+    stage * horizon as f64
+}
+
+/// HPIPM 0.1 on BLASFEO (target SKYLAKE_X, square-root Riccati, the unconstrained OCP QP of the
+/// same LQR with `x_0` eliminated): one factorization + solve, the best of the measured range,
+/// built from source on this project's machine type (2-core Intel Xeon with AVX-512, one
+/// core; issue 18). The bench does not build HPIPM; these are the reference column.
+pub const HPIPM: [(usize, usize, f64); 4] = [
+    (4, 1, 18.7e-6),
+    (12, 4, 53.5e-6),
+    (50, 25, 1.44e-3),
+    (100, 50, 8.3e-3),
+];
+
 /// The dgemm peak: the largest of several measurements spread through the run (before each
 /// LQR size and after them), so that a measurement taken while the shared machine was busy
-/// does not inflate the fractions of peak.
+/// does not inflate the fractions of peak; each measurement is the better of faer's dgemm and
+/// stagewise's own kernel (`stagewise::kernels::gemm`) at the same size.
 #[derive(Serialize)]
 struct Peak {
     size: usize,
     gflops: f64,
-    /// each measurement (the median of its repetitions), GFLOP/s, in run order
+    /// each measurement (the median of its repetitions, the better of the two), GFLOP/s, in
+    /// run order
     measurements: Vec<f64>,
+    /// the best of faer's dgemm and of stagewise's kernel over the run
+    faer_gflops: f64,
+    kernel_gflops: f64,
+    /// the instruction set the kernels run (`avx512`, `avx2`, `baseline`)
+    kernel_isa: String,
 }
 
 #[derive(Serialize)]
@@ -115,6 +151,16 @@ struct PhaseCase {
     /// the whole iteration: derivatives, backward and forward pass of the same run, summed
     iteration: Timing,
     backward_gflops: f64,
+    /// the same time by the square-root count ([`square_root_flops`])
+    backward_gflops_square_root: f64,
+    /// stages of the timed sweep done in square-root form (the fixed-size kernels take the
+    /// small sizes)
+    square_root_stages: usize,
+    /// backward plus forward pass (medians): what HPIPM's factorization + solve does
+    backward_forward: f64,
+    /// HPIPM's factorization + solve ([`HPIPM`]) and it over `backward_forward`
+    hpipm: Option<f64>,
+    hpipm_ratio: Option<f64>,
     fraction_of_peak: f64,
     /// the backward pass per stage over T = 2 stages (the data stays in cache), seconds: the
     /// best of the solver instances below
@@ -236,7 +282,32 @@ impl Visitor for LimitsCost {
     }
 }
 
-/// One peak measurement: the median GFLOP/s of `reps` products of size `size`.
+/// One measurement of stagewise's own product kernel: the median GFLOP/s of `reps` products
+/// of size `size`.
+fn kernel_peak(size: usize, reps: usize) -> f64 {
+    use stagewise::kernels;
+    let a: Vec<f64> = (0..size * size)
+        .map(|k| ((k % size * 7 + k / size * 3) % 11) as f64 / 11.0)
+        .collect();
+    let mut c = vec![0.0; size * size];
+    let mut samples = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        kernels::gemm(
+            kernels::isa(),
+            (size, size, size),
+            1.0,
+            (&a, size),
+            (&a, size),
+            (&mut c, size),
+        );
+        samples.push(t.elapsed().as_secs_f64());
+    }
+    let s = timing(samples);
+    2.0 * (size as f64).powi(3) / s.median / 1e9
+}
+
+/// One peak measurement: the median GFLOP/s of `reps` products of size `size` by faer.
 fn peak(size: usize, reps: usize) -> f64 {
     use faer::{linalg::matmul::matmul, Accum, Mat, Par};
     let a = Mat::<f64>::from_fn(size, size, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0);
@@ -285,6 +356,18 @@ fn time_phases<M: Differentiable>(s: &mut Solver<'_, M>) -> Result<[f64; 3], Ben
         (t2 - t1).as_secs_f64(),
         (t3 - t2).as_secs_f64(),
     ])
+}
+
+/// The square-root stages of one sweep at u = 0 with the default options.
+struct SquareRootStages;
+impl Visitor for SquareRootStages {
+    type Output = Result<usize, BenchError>;
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let mut s = from_zero(p, serial(Method::Ilqr))?;
+        s.compute_derivatives()?;
+        s.backward_pass()?;
+        Ok(s.square_root_stages())
+    }
 }
 
 /// Times the three phases of one iteration at the start (repeated `reps` times).
@@ -572,8 +655,18 @@ pub fn run(
     if threads == Some(0) {
         return Err(BenchError::Usage("--threads must be at least 1".into()));
     }
-    let (peak_size, peak_reps) = if quick { (256, 3) } else { (1024, 7) };
+    let (peak_size, peak_reps) = if quick { (256, 3) } else { (256, 15) };
     let mut peaks = Vec::new();
+    let (mut faer_best, mut kernel_best) = (0.0f64, 0.0f64);
+    let mut measure_peak = |peaks: &mut Vec<f64>| {
+        let (f, k) = (
+            peak(peak_size, peak_reps),
+            kernel_peak(peak_size, peak_reps),
+        );
+        faer_best = faer_best.max(f);
+        kernel_best = kernel_best.max(k);
+        peaks.push(f.max(k));
+    };
     let crocoddyl = [
         (4, 1, 33e-6),
         (12, 4, 200e-6),
@@ -583,7 +676,7 @@ pub fn run(
     let sizes: &[(usize, usize, f64)] = if quick { &crocoddyl[..2] } else { &crocoddyl };
     let mut phases = Vec::new();
     for &(nx, nu, croc) in sizes {
-        peaks.push(peak(peak_size, peak_reps));
+        measure_peak(&mut peaks);
         let b = build(
             "lqr",
             &[
@@ -616,6 +709,8 @@ pub fn run(
         };
         let one = b.visit(LqrOneStep)?;
         let gflops = backward_flops(nx, nu, 100) / bw.median / 1e9;
+        let sqrt_stages = b.visit(SquareRootStages)?;
+        let hpipm = HPIPM.iter().find(|h| (h.0, h.1) == (nx, nu)).map(|h| h.2);
         let hot = build(
             "lqr",
             &[
@@ -639,6 +734,11 @@ pub fn run(
             forward: f,
             iteration: it,
             backward_gflops: gflops,
+            backward_gflops_square_root: square_root_flops(nx, nu, 100) / bw.median / 1e9,
+            square_root_stages: sqrt_stages,
+            backward_forward: bw.median + f.median,
+            hpipm,
+            hpipm_ratio: hpipm.map(|h| h / (bw.median + f.median)),
             fraction_of_peak: f64::NAN,
             in_cache_backward_per_stage: hot_best / 2.0,
             in_cache_instances_per_stage: hot.iter().map(|h| h / 2.0).collect(),
@@ -650,11 +750,14 @@ pub fn run(
             converged_in_one_iteration: Some(one),
         });
     }
-    peaks.push(peak(peak_size, peak_reps));
+    measure_peak(&mut peaks);
     let pk = Peak {
         size: peak_size,
         gflops: peaks.iter().copied().fold(0.0, f64::max),
         measurements: peaks,
+        faer_gflops: faer_best,
+        kernel_gflops: kernel_best,
+        kernel_isa: stagewise::kernels::isa().name().into(),
     };
     for p in &mut phases {
         p.fraction_of_peak = p.backward_gflops / pk.gflops;
@@ -845,9 +948,12 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
     )?;
     writeln!(
         out,
-        "dgemm peak (faer, {}x{}): {:.1} GFLOP/s, the largest of {} measurements through the run ({})",
+        "dgemm peak ({}x{}, the better of faer {:.1} and stagewise's kernel [{}] {:.1}): {:.1} GFLOP/s, the largest of {} measurements through the run ({})",
         r.peak.size,
         r.peak.size,
+        r.peak.faer_gflops,
+        r.peak.kernel_isa,
+        r.peak.kernel_gflops,
         r.peak.gflops,
         r.peak.measurements.len(),
         r.peak
@@ -889,6 +995,36 @@ fn print_report(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
         ]);
     }
     aligned(out, &times)?;
+    writeln!(
+        out,
+        "\nLQR, backward + forward pass against HPIPM's factorization + solve (HPIPM on BLASFEO \
+         SKYLAKE_X, measured on this project's machine type, a 2-core Intel Xeon with AVX-512, \
+         one core; not built by the bench); GFLOP/s of the backward pass by the classical and by \
+         the square-root flop count, and the stages it ran in square-root form:"
+    )?;
+    let mut hp = vec![vec![
+        "case".to_string(),
+        "backward".into(),
+        "backward + forward".into(),
+        "HPIPM".into(),
+        "HPIPM / ours".into(),
+        "GFLOP/s classical".into(),
+        "GFLOP/s square-root".into(),
+        "square-root stages".into(),
+    ]];
+    for p in &r.phases {
+        hp.push(vec![
+            p.case.clone(),
+            us(p.backward.median),
+            us(p.backward_forward),
+            p.hpipm.map_or("-".into(), us),
+            p.hpipm_ratio.map_or("-".into(), |x| format!("{x:.2}x")),
+            format!("{:.1}", p.backward_gflops),
+            format!("{:.1}", p.backward_gflops_square_root),
+            format!("{}/{}", p.square_root_stages, p.horizon),
+        ]);
+    }
+    aligned(out, &hp)?;
     writeln!(
         out,
         "\nLQR, the backward pass against the peak and Crocoddyl (in cache: the same sweep over T = 2 \

@@ -155,6 +155,7 @@ fn record_dict<'py>(py: Python<'py>, r: &IterationRecord) -> PyResult<Bound<'py,
     d.set_item("min_quu_eigenvalue", r.min_quu_eigenvalue)?;
     d.set_item("quu_not_pd", r.quu_not_pd)?;
     d.set_item("clamped_controls", r.clamped_controls)?;
+    d.set_item("square_root_stages", r.square_root_stages)?;
     d.set_item("gradient_norm", r.gradient_norm)?;
     d.set_item("max_gap", r.max_gap)?;
     d.set_item("gauss_newton", r.gauss_newton)?;

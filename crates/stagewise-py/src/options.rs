@@ -200,6 +200,7 @@ pub fn options(method: stagewise::Method, kwargs: Option<&Bound<'_, PyDict>>) ->
                 "quu_eigenvalues" => o.quu_eigenvalues = get(key, &v)?,
                 "quu_profile_iteration" => o.quu_profile_iteration = get_opt(key, &v)?,
                 "fixed_size_kernels" => o.fixed_size_kernels = get(key, &v)?,
+                "square_root" => o.square_root = get(key, &v)?,
                 "threads" => o.threads = get_opt(key, &v)?,
                 _ => return Err(bad(key, "unknown option (see help(stagewise.solve))")),
             }

@@ -48,6 +48,7 @@ pub mod constrained;
 pub mod derivatives;
 pub mod engine;
 pub mod error;
+pub mod kernels;
 pub mod methods;
 pub mod model;
 pub mod observer;

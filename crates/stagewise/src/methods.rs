@@ -85,6 +85,7 @@ impl Method {
             quu_eigenvalues: false,
             quu_profile_iteration: None,
             fixed_size_kernels: true,
+            square_root: true,
             threads: None,
         }
     }

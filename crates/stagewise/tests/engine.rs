@@ -304,15 +304,14 @@ fn sweep_outputs(p: &Problem<AutoDiff<Test>>, u0: &[f64], o: Options) -> (Vec<f6
     let mut out = Vec::new();
     for t in 0..p.horizon() {
         out.extend_from_slice(s.feedforward(t));
-        let (g, h) = (s.feedback(t), s.value_hessian(t));
-        let (gv, hv): (Vec<f64>, Vec<f64>) = (
-            (0..nx)
-                .flat_map(|j| (0..nu).map(move |i| g[(i, j)]))
-                .collect(),
-            (0..nx)
-                .flat_map(|j| (0..nx).map(move |i| h[(i, j)]))
-                .collect(),
-        );
+        let h = s.value_hessian(t);
+        let hv: Vec<f64> = (0..nx)
+            .flat_map(|j| (0..nx).map(move |i| h[(i, j)]))
+            .collect();
+        let g = s.feedback(t);
+        let gv: Vec<f64> = (0..nx)
+            .flat_map(|j| (0..nu).map(move |i| g[(i, j)]))
+            .collect();
         // the slice accessors give the same entries, column-major
         let (mut gs, mut hs) = (vec![0.0; nu * nx], vec![0.0; nx * nx]);
         s.feedback_into(t, &mut gs);

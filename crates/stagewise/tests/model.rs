@@ -356,8 +356,10 @@ fn solver_matrices_keep_zero_padding() {
                 assert!(pad.iter().all(|&x| x.to_bits() == 0), "stage {t}: {pad:?}");
                 checked += pad.len();
             }
-            for m in [s.value_hessian(t), s.feedback(t)] {
-                let pad = column_padding(m);
+            for pad in [
+                column_padding(s.value_hessian(t)),
+                column_padding(s.feedback(t)),
+            ] {
                 assert!(pad.iter().all(|&x| x.to_bits() == 0), "stage {t}: {pad:?}");
                 checked += pad.len();
             }

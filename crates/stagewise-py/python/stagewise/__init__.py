@@ -32,7 +32,7 @@ the solve and reaches the caller with its traceback and a note naming the stage.
 Options are the Rust ``Options`` by keyword with the same names and defaults:
 ``curvature``, ``propagation``, ``regularization`` (``"none"``, ``"shift"``, ``"eigen-shift"``,
 ``"lm"``, or ``{"kind": name, ...}`` with the variant's ``margin``, ``delta`` or ``initial``,
-``min``, ``max``, ``factor``), ``step``, ``threads``, ``fixed_size_kernels``, ``gauss_newton_fallback``,
+``min``, ``max``, ``factor``), ``step``, ``threads``, ``fixed_size_kernels``, ``square_root``, ``gauss_newton_fallback``,
 ``switch_to_gauss_newton_below``, ``quu_eigenvalues``, ``quu_profile_iteration``; the
 stopping rules by their names (``max_iterations``, ``gradient_tol``, ``predicted_tol``,
 ``cost_change_tol``, ``stall_iterations``, ``min_cost``, ``max_magnitude``, ``time_limit``,

@@ -5,11 +5,13 @@
 use super::box_qp::{BoxQp, BoxQpOutcome};
 use super::linalg::{mm, Inverse, QuuFactor};
 use super::options::{Curvature, Regularization, StepSolver};
+use super::square_root;
 use super::trace::Status;
 use super::{
     col, col_mut, copy, finite, first_order, fixed, forward::linear_step, symmetrize, Solver,
 };
 use crate::error::SolverError;
+use crate::model::blocks::MatStack;
 use crate::model::zeros;
 use crate::Differentiable;
 use faer::reborrow::ReborrowMut;
@@ -69,6 +71,72 @@ impl Sweep {
             k_hi: vec![0.0; if bounded { nu } else { 0 }],
             hbox: zeros(if bounded { nu } else { 0 }, if bounded { nu } else { 0 }),
         }
+    }
+}
+
+/// How stage `t`'s value Hessian is held: `S_t` as the matrix (in `Solver::s`), as its
+/// factor `L_t` (in `Solver::lfac`, `S_t = L_t L_t'`), or both; `FACTOR_FAILED`: `S_t` is
+/// not positive definite enough to factor (tried once a sweep).
+pub(super) const S_MATRIX: u8 = 1;
+pub(super) const S_FACTOR: u8 = 2;
+const FACTOR_FAILED: u8 = 4;
+
+/// `out += S_t x` from whichever form stage `t` holds.
+pub(super) fn apply_s(
+    s: &MatStack,
+    lfac: &[f64],
+    form: u8,
+    t: usize,
+    x: &[f64],
+    tmp: &mut [f64],
+    out: &mut [f64],
+) {
+    let n = x.len();
+    if form & S_MATRIX != 0 {
+        mm(col_mut(out), Accum::Add, s.get(t), col(x), 1.0);
+    } else {
+        square_root::apply_factor(&lfac[t * n * n..(t + 1) * n * n], n, x, tmp, out);
+    }
+}
+
+/// Makes `S_t` available as a matrix (from its factor if that is all there is).
+fn ensure_matrix(
+    s: &mut MatStack,
+    lfac: &[f64],
+    form: &mut u8,
+    t: usize,
+    sc: &mut square_root::Scratch,
+) {
+    if *form & S_MATRIX == 0 {
+        let n = s.get(t).nrows();
+        sc.form(&lfac[t * n * n..(t + 1) * n * n], s.get_mut(t));
+        *form |= S_MATRIX;
+    }
+}
+
+/// Makes `S_t`'s factor available (factoring the matrix once a sweep); false if `S_t` is not
+/// positive definite enough ([`square_root::PIVOT_REL`]).
+fn ensure_factor(
+    s: &MatStack,
+    lfac: &mut [f64],
+    form: &mut u8,
+    t: usize,
+    sc: &mut square_root::Scratch,
+) -> bool {
+    if *form & S_FACTOR != 0 {
+        return true;
+    }
+    if *form & FACTOR_FAILED != 0 {
+        return false;
+    }
+    let st = s.get(t);
+    let n = st.nrows();
+    if sc.factor(st, &mut lfac[t * n * n..(t + 1) * n * n]) {
+        *form |= S_FACTOR;
+        true
+    } else {
+        *form |= FACTOR_FAILED;
+        false
     }
 }
 
@@ -136,6 +204,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let it = self.iteration;
         self.v[t_end * nx..].copy_from_slice(self.term.x());
         self.s.get_mut(t_end).copy_from(self.term.xx());
+        self.s_form[t_end] = S_MATRIX;
+        self.square_root_stages = 0;
         self.d1 = 0.0;
         self.d2 = 0.0;
         self.gap_const = 0.0;
@@ -144,6 +214,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.not_pd = 0;
         self.clamped = 0;
         let bounds = self.bounds.as_ref();
+        // the square-root stage: without a fixed-size kernel (small systems, where those win),
+        // the eigenvalue diagnostics or a Levenberg-Marquardt shift (whose Q̃_ux is not a
+        // product through S_{t+1})
+        let square_root_on =
+            self.opts.square_root && self.fixed.is_none() && !record_eigs && self.mu == 0.0;
         self.reg_used = match self.opts.regularization {
             Regularization::LevenbergMarquardt { .. } => self.mu,
             _ => 0.0,
@@ -156,12 +231,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 let g = self.gaps.stage(t);
                 let vn = &self.v[(t + 1) * nx..(t + 2) * nx];
                 self.v_gap.copy_from_slice(vn);
-                mm(
-                    col_mut(&mut self.v_gap),
-                    Accum::Add,
-                    self.s.get(t + 1),
-                    col(g),
-                    1.0,
+                apply_s(
+                    &self.s,
+                    &self.lfac,
+                    self.s_form[t + 1],
+                    t + 1,
+                    g,
+                    &mut self.tmp_n,
+                    &mut self.v_gap,
                 );
                 self.gap_const += 0.5
                     * g.iter()
@@ -173,7 +250,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let sw = &mut self.sweep;
             let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
             let v_next = if gapped { &self.v_gap[..] } else { &v_hi[..nx] };
-            let (mut st, s_next) = self.s.split_next_cols(t);
             if let (Some(b), Some(qp)) = (bounds, sw.boxqp.as_mut()) {
                 // the box of the step k (u_lo - ū, u_hi - ū) and the warm start: this
                 // stage's k of the previous sweep
@@ -198,6 +274,53 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 );
                 finite(h.first_non_finite(), t, it)?;
             }
+            if square_root_on
+                && ensure_factor(
+                    &self.s,
+                    &mut self.lfac,
+                    &mut self.s_form[t + 1],
+                    t + 1,
+                    &mut self.sqrt,
+                )
+            {
+                let nn = nx * nx;
+                let (l_lo, l_hi) = self.lfac.split_at_mut((t + 1) * nn);
+                let inp = square_root::StageIn {
+                    d,
+                    h: (curvature != Curvature::GaussNewton).then(|| &self.hess[t]),
+                    l_next: &l_hi[..nn],
+                    v_next,
+                };
+                let mut out = square_root::StageOut {
+                    k: &mut self.k[t * nu..(t + 1) * nu],
+                    gain: self.gains.get_mut(t),
+                    v: &mut v_lo[t * nx..(t + 1) * nx],
+                    l: &mut l_lo[t * nn..],
+                    s: self.s.get_mut(t),
+                };
+                if let square_root::Outcome::Done { d1, d2, factored } =
+                    square_root::stage(&mut self.sqrt, &inp, &mut out)
+                {
+                    // a step outside the control limits: the classical stage solves the box QP
+                    if bounds.is_none() || inside(out.k, &sw.k_lo, &sw.k_hi) {
+                        self.d1 += d1;
+                        self.d2 += d2;
+                        self.square_root_stages += 1;
+                        self.s_form[t] = if factored { S_FACTOR } else { S_MATRIX };
+                        continue;
+                    }
+                }
+            }
+            // the classical stage reads S_{t+1} as a matrix
+            ensure_matrix(
+                &mut self.s,
+                &self.lfac,
+                &mut self.s_form[t + 1],
+                t + 1,
+                &mut self.sqrt,
+            );
+            self.s_form[t] = S_MATRIX;
+            let (mut st, s_next) = self.s.split_next_cols(t);
             if let (Some(kernel), false) = (self.fixed, record_eigs) {
                 let inp = fixed::StageIn {
                     d,
@@ -540,7 +663,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         for t in 0..=self.horizon {
             let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
             lam.copy_from_slice(&self.v[t * nx..(t + 1) * nx]);
-            mm(col_mut(lam), Accum::Add, self.s.get(t), col(&self.dx), 1.0);
+            apply_s(
+                &self.s,
+                &self.lfac,
+                self.s_form[t],
+                t,
+                &self.dx,
+                &mut self.tmp_n,
+                lam,
+            );
             if t == self.horizon {
                 if gapped {
                     slope += dot(self.term.x(), &self.dx);
@@ -569,6 +700,17 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
         }
         slope
+    }
+
+    /// `S_t` as a matrix in `s` (formed from its factor if needed).
+    pub(super) fn value_hessian_formed(&mut self, t: usize) {
+        ensure_matrix(
+            &mut self.s,
+            &self.lfac,
+            &mut self.s_form[t],
+            t,
+            &mut self.sqrt,
+        );
     }
 
     fn kkt_step(&mut self) -> Result<(), SolverError> {

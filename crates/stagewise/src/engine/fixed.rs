@@ -66,16 +66,71 @@ pub(crate) enum Outcome {
 /// A stage kernel of some capacity.
 pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> Outcome;
 
-/// The kernel for a stage of `nx` states and `nu` controls, if one covers it.
+/// The stage compiled for an instruction set (the compiler vectorizes the fixed-size loops
+/// with its registers; no multiply-add is fused, so results equal the baseline's bit for bit),
+/// as a plain function for the kernel table.
+macro_rules! instance {
+    ($name:ident, $feat:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        fn $name<const N: usize, const M: usize, const E: bool>(
+            inp: &StageIn<'_>,
+            out: &mut StageOut<'_>,
+        ) -> Outcome {
+            #[target_feature(enable = $feat)]
+            unsafe fn inner<const N: usize, const M: usize, const E: bool>(
+                inp: &StageIn<'_>,
+                out: &mut StageOut<'_>,
+            ) -> Outcome {
+                stage::<N, M, E>(inp, out)
+            }
+            // SAFETY: `kernel` hands this out only when the CPU has the features
+            unsafe { inner::<N, M, E>(inp, out) }
+        }
+    };
+}
+instance!(stage_avx512, "avx512f,avx512vl,avx2,fma");
+instance!(stage_avx2, "avx2,fma");
+
+/// Which instance of the fixed-size kernels the CPU runs.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Level {
+    Avx512,
+    Avx2,
+    Baseline,
+}
+
+fn level() -> Level {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use crate::kernels::Isa;
+        if Isa::Avx512.runs() && std::arch::is_x86_feature_detected!("avx512vl") {
+            return Level::Avx512;
+        }
+        if Isa::Avx2.runs() {
+            return Level::Avx2;
+        }
+    }
+    Level::Baseline
+}
+
+/// The kernel for a stage of `nx` states and `nu` controls, if one covers it, compiled for
+/// the best instruction set the CPU has (chosen at run time, so that a crate built for the
+/// x86-64 baseline gets the vectorized kernels; 12x4 backward pass, 100 stages, out of tree:
+/// baseline 113 us, AVX2 95-98 us, AVX-512VL 78-82 us, the same as with `target-cpu=native`).
 pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
     let n = [2, 3, 4, 6, 8, 12, 16].into_iter().find(|&c| nx <= c)?;
     let m = [1, 2, 4, 8].into_iter().find(|&c| nu <= c)?;
     let exact = (n, m) == (nx, nu);
+    let lv = level();
     macro_rules! table {
         ($(($a:literal, $b:literal)),*) => {
-            match (n, m, exact) {
-                $(($a, $b, false) => Some(stage::<$a, $b, false> as Kernel),)*
-                $(($a, $b, true) => Some(stage::<$a, $b, true> as Kernel),)*
+            match (n, m, exact, lv) {
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, false, Level::Avx512) => Some(stage_avx512::<$a, $b, false> as Kernel),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, true, Level::Avx512) => Some(stage_avx512::<$a, $b, true> as Kernel),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, false, Level::Avx2) => Some(stage_avx2::<$a, $b, false> as Kernel),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, true, Level::Avx2) => Some(stage_avx2::<$a, $b, true> as Kernel),)*
+                $(($a, $b, false, _) => Some(stage::<$a, $b, false> as Kernel),)*
+                $(($a, $b, true, _) => Some(stage::<$a, $b, true> as Kernel),)*
                 _ => None,
             }
         };
@@ -282,6 +337,7 @@ fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
 }
 
 /// The stage in capacity `(N, M)`; `E`: the stage is of exactly that size (no padding).
+#[inline(always)]
 fn stage<const N: usize, const M: usize, const E: bool>(
     inp: &StageIn<'_>,
     out: &mut StageOut<'_>,

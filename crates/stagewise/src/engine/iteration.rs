@@ -322,6 +322,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         rec.min_quu_eigenvalue = self.min_eig;
         rec.quu_not_pd = self.not_pd;
         rec.clamped_controls = self.clamped;
+        rec.square_root_stages = self.square_root_stages;
         match swept {
             Ok(None) => {
                 rec.predicted_reduction = self.expected_change(1.0);

@@ -44,6 +44,7 @@ pub mod mpc;
 pub mod options;
 mod parallel;
 pub mod shooting;
+mod square_root;
 pub mod trace;
 
 pub use iteration::solve;
@@ -114,7 +115,8 @@ pub fn memory_estimate(nx: usize, nu: usize, horizon: usize) -> u128 {
     // saturating: sizes near usize::MAX must give a huge estimate, not an overflow
     let sq = |a: u128, b: u128| a.saturating_mul(b);
     let per_stage = [
-        sq(4, sq(n, n)),
+        // the n x n blocks of a stage (the square-root factor L_t among them)
+        sq(5, sq(n, n)),
         sq(4, sq(n, m)),
         sq(2, sq(m, m)),
         sq(16, n),
@@ -230,6 +232,15 @@ pub struct Solver<'p, M: Differentiable> {
     gains: MatStack,
     v: Vec<f64>,
     s: MatStack,
+    /// the factors `L_t` of the value Hessians the square-root stage produced (`(T+1)*nx*nx`)
+    lfac: Vec<f64>,
+    /// per stage: which of `s` and `lfac` hold `S_t` (`backward::S_MATRIX`, `S_FACTOR`)
+    s_form: Vec<u8>,
+    sqrt: square_root::Scratch,
+    /// stages of the last sweep done by the square-root stage
+    square_root_stages: usize,
+    /// nx scratch
+    tmp_n: Vec<f64>,
     d1: f64,
     d2: f64,
     dx: Vec<f64>,
@@ -388,6 +399,18 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             gains: MatStack::zeros(horizon, nu, nx),
             v: vec![0.0; (horizon + 1) * nx],
             s: MatStack::zeros(horizon + 1, nx, nx),
+            lfac: if options.square_root {
+                vec![0.0; (horizon + 1) * nx * nx]
+            } else {
+                Vec::new()
+            },
+            s_form: vec![backward::S_MATRIX; horizon + 1],
+            sqrt: square_root::Scratch::new(
+                if options.square_root { nx } else { 0 },
+                if options.square_root { nu } else { 0 },
+            ),
+            square_root_stages: 0,
+            tmp_n: vec![0.0; nx],
             d1: 0.0,
             d2: 0.0,
             dx: vec![0.0; nx],
@@ -499,22 +522,29 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     ///
     /// # Panics
     /// If `out` does not have `nx*nx` entries.
-    pub fn value_hessian_into(&self, t: usize, out: &mut [f64]) {
+    pub fn value_hessian_into(&mut self, t: usize, out: &mut [f64]) {
         assert_eq!(
             out.len(),
             self.nx * self.nx,
             "value_hessian_into needs nx*nx entries"
         );
-        let s = self.s.get(t);
-        for (j, o) in out.chunks_exact_mut(self.nx).enumerate() {
+        let nx = self.nx;
+        let s = self.value_hessian(t);
+        for (j, o) in out.chunks_exact_mut(nx).enumerate() {
             for (i, v) in o.iter_mut().enumerate() {
                 *v = s[(i, j)];
             }
         }
     }
-    /// Value Hessian `S_t` of the last sweep as a faer view.
-    pub fn value_hessian(&self, t: usize) -> MatRef<'_, f64> {
+    /// Value Hessian `S_t` of the last sweep as a faer view (formed as `L_t L_t'` here if
+    /// the square-root stage left only its factor).
+    pub fn value_hessian(&mut self, t: usize) -> MatRef<'_, f64> {
+        self.value_hessian_formed(t);
         self.s.get(t)
+    }
+    /// Which stages of the last sweep ran the square-root stage.
+    pub fn square_root_stages(&self) -> usize {
+        self.square_root_stages
     }
     /// `(d1, d2)` of the last sweep: `dJ(a) = a d1 + a²/2 d2`.
     pub fn expected_change_terms(&self) -> (f64, f64) {

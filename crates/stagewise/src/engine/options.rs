@@ -267,6 +267,14 @@ pub struct Options {
     /// the engine (default true). Same equations, same results to rounding; `false` forces the
     /// general dynamic-size stage, e.g. to measure the kernels against it.
     pub fixed_size_kernels: bool,
+    /// run the backward sweep's stages in square-root form where the value Hessian is
+    /// positive definite (default true): `S_{t+1} = L L'`, one rank-n update and one Cholesky
+    /// factorization of the stacked `[Q_uu Q_ux; Q_xu Q_xx]` (HPIPM's recursion, about 1.65x
+    /// fewer flops at nu = nx/2). The classical stage runs, per stage, where `Q_uu` or
+    /// `S_{t+1}` is not positive definite, under a Levenberg-Marquardt shift and on the sizes
+    /// the fixed-size kernels cover; the trace counts the square-root stages. Same QP
+    /// solution to rounding.
+    pub square_root: bool,
     /// threads for the per-stage derivatives: `Some(n)` = n (`Some(1)` = serial); `None`
     /// (default) = all available cores when that pays for the whole iteration, else one. The
     /// choice is made once, from the first evaluation, which runs serially and is timed: all

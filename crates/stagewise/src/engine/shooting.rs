@@ -263,17 +263,24 @@ impl<M: Differentiable> Solver<'_, M> {
     pub(super) fn merit_model(&mut self, d1: f64) {
         let nx = self.nx;
         // the initial gap's terms of the QP's change at the full step
+        let mut sd = std::mem::take(&mut self.dxn);
+        sd.fill(0.0);
+        super::backward::apply_s(
+            &self.s,
+            &self.lfac,
+            self.s_form[0],
+            0,
+            self.gaps.initial(),
+            &mut self.tmp_n,
+            &mut sd,
+        );
         let dx0 = self.gaps.initial();
         let v0 = &self.v[..nx];
-        let s0 = self.s.get(0);
         let mut c = 0.0;
         for i in 0..nx {
-            let mut sd = 0.0;
-            for j in 0..nx {
-                sd += s0[(i, j)] * dx0[j];
-            }
-            c += dx0[i] * (v0[i] + 0.5 * sd);
+            c += dx0[i] * (v0[i] + 0.5 * sd[i]);
         }
+        self.dxn = sd;
         let m1 = self.d1 + 0.5 * self.d2 + self.gap_const + c;
         let lam = self
             .qp_multipliers

@@ -122,6 +122,9 @@ pub struct IterationRecord {
     pub quu_not_pd: usize,
     /// controls the box QP clamped to a limit in the accepted sweep (0 without control limits)
     pub clamped_controls: usize,
+    /// stages of the accepted sweep done in square-root form
+    /// ([`Options::square_root`](crate::Options::square_root)); the others ran the classical stage
+    pub square_root_stages: usize,
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at iterate k (projected onto the control limits, if any)
     pub gradient_norm: f64,
     /// multiple shooting: the largest |gap| of iterate k (0 in single shooting; see
@@ -151,6 +154,7 @@ impl IterationRecord {
             min_quu_eigenvalue: f64::NAN,
             quu_not_pd: 0,
             clamped_controls: 0,
+            square_root_stages: 0,
             gradient_norm: f64::NAN,
             max_gap: 0.0,
             gauss_newton: true,

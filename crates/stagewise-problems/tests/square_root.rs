@@ -1,0 +1,147 @@
+//! The square-root Riccati stage (HPIPM's recursion, `Options::square_root`) against the
+//! classical stage, which forms `S_{t+1} f_x` and `f_x' S_{t+1} f_x` (an independent
+//! computation of the same QP solution): one backward sweep at the same iterate gives the same
+//! `k_t`, `K_t`, `v_t`, `S_t` and predicted change to 1e-12 relative on well-conditioned
+//! problems (the LQR sizes of the bench and Test Problems 3 and 4); and where DDP's curvature
+//! makes a stage indefinite (Test Problem 4, start 2) the classical stage takes over per stage
+//! and the whole solve matches the classical one.
+
+use stagewise::derivatives::AdModel;
+use stagewise::{solve, Differentiable, Method, NoObserver, Options, Problem, Solver};
+use stagewise_problems::{Builtin, Visitor};
+
+/// Every output of one sweep: per stage `k`, `K`, `v`, `S`, then `(d1, d2)`, and the number of
+/// square-root stages.
+struct Sweep {
+    opts: Options,
+    start: Vec<f64>,
+}
+
+impl Visitor for Sweep {
+    type Output = (Vec<f64>, (f64, f64), usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let mut s = Solver::new(p, self.opts, &self.start).unwrap();
+        s.compute_derivatives().unwrap();
+        assert!(s.backward_pass().unwrap().is_none());
+        let mut out = Vec::new();
+        for t in 0..p.horizon() {
+            out.extend_from_slice(s.feedforward(t));
+            let g = s.feedback(t);
+            for j in 0..p.nx() {
+                for i in 0..p.nu() {
+                    out.push(g[(i, j)]);
+                }
+            }
+            out.extend_from_slice(s.value_gradient(t));
+            let h = s.value_hessian(t);
+            for j in 0..p.nx() {
+                for i in 0..p.nx() {
+                    out.push(h[(i, j)]);
+                }
+            }
+        }
+        (out, s.expected_change_terms(), s.square_root_stages())
+    }
+}
+
+fn compare(name: &str, set: &[(&str, &str)], method: Method, start: usize) {
+    let over: Vec<(String, String)> = set
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    let b = Builtin::build(name, &over).unwrap();
+    let u0 = b.start(start).unwrap();
+    let mut o = method.options();
+    // the general stage (the fixed-size kernels would take the small sizes)
+    o.fixed_size_kernels = false;
+    let (sq, dsq, nsq) = b.visit(Sweep {
+        opts: o,
+        start: u0.clone(),
+    });
+    o.square_root = false;
+    let (cl, dcl, ncl) = b.visit(Sweep { opts: o, start: u0 });
+    assert_eq!(nsq, b.horizon(), "{name}: every stage in square-root form");
+    assert_eq!(ncl, 0);
+    let scale = cl.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let err = sq
+        .iter()
+        .zip(&cl)
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
+        / scale;
+    assert!(err < 1e-12, "{name} {set:?}: k, K, v, S differ by {err:e}");
+    for (a, b) in [(dsq.0, dcl.0), (dsq.1, dcl.1)] {
+        assert!(
+            (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+            "{name}: predicted change {dsq:?} vs {dcl:?}"
+        );
+    }
+}
+
+#[test]
+fn square_root_sweep_equals_the_classical_one_on_the_lqr_sizes() {
+    for (nx, nu) in [("4", "1"), ("12", "4"), ("50", "25"), ("100", "50")] {
+        compare("lqr", &[("nx", nx), ("nu", nu)], Method::Ilqr, 1);
+    }
+}
+
+#[test]
+fn square_root_sweep_equals_the_classical_one_on_test_problems_3_and_4() {
+    compare("tp3", &[], Method::Ilqr, 1);
+    compare("tp4", &[], Method::Ilqr, 1);
+    compare("tp4", &[], Method::Ilqr, 2);
+}
+
+/// DDP on Test Problem 4 from start 2: the value-gradient curvature makes `Q_uu` or `S_t`
+/// indefinite at some stages of some sweeps; those stages run the classical stage (counted in
+/// the trace), the others the square-root stage, and the solve takes the same steps as the
+/// classical sweep throughout.
+#[test]
+fn indefinite_ddp_stages_fall_back_to_the_classical_stage_per_stage() {
+    let b = Builtin::build("tp4", &[]).unwrap();
+    let u0 = b.start(2).unwrap();
+    struct Solve(Options, Vec<f64>);
+    impl Visitor for Solve {
+        type Output = stagewise::SolveResult;
+        fn visit<M: Differentiable + AdModel + Clone + 'static>(
+            self,
+            p: &Problem<M>,
+        ) -> Self::Output {
+            solve(p, self.0, &self.1, &mut NoObserver).unwrap()
+        }
+    }
+    let mut o = Method::Ddp.options();
+    o.regularization = stagewise::Regularization::None;
+    let sq = b.visit(Solve(o, u0.clone()));
+    o.square_root = false;
+    let cl = b.visit(Solve(o, u0));
+    let t = b.horizon();
+    let mixed = sq
+        .trace
+        .iter()
+        .filter(|r| r.square_root_stages > 0 && r.square_root_stages < t)
+        .count();
+    let fell_back: usize = sq
+        .trace
+        .iter()
+        .map(|r| t - r.square_root_stages.min(t))
+        .sum();
+    assert!(
+        mixed > 0 && sq.trace.iter().any(|r| r.quu_not_pd > 0),
+        "no sweep mixed the two stages: {:?}",
+        sq.trace
+            .iter()
+            .map(|r| (r.square_root_stages, r.quu_not_pd))
+            .collect::<Vec<_>>()
+    );
+    assert!(fell_back > 0);
+    assert!(cl.trace.iter().all(|r| r.square_root_stages == 0));
+    assert_eq!(sq.status, cl.status);
+    assert_eq!(sq.iterations, cl.iterations);
+    assert!((sq.cost - cl.cost).abs() <= 1e-10 * cl.cost.abs().max(1.0));
+    let du = sq
+        .controls
+        .iter()
+        .zip(&cl.controls)
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+    assert!(du < 1e-8, "controls differ by {du:e}");
+}

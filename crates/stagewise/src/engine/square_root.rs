@@ -1,0 +1,370 @@
+//! Phase 2, the square-root stage of the backward sweep (HPIPM's recursion, Frison & Diehl):
+//! with the value Hessian factored, `S_{t+1} = L L'`,
+//!
+//! ```text
+//! M = L' [f_u f_x]                                  (n x (m+n), a triangular product)
+//! [Q_uu  .  ]   [c_uu  .  ]         [w·f_uu  .    ]
+//! [Q_xu Q_xx] = [c_xu c_xx] + M'M + [w·f_xu w·f_xx]  (one symmetric rank-n update)
+//! [Q_uu  .  ]   [L_uu   .  ] [L_uu   .  ]'
+//! [Q_xu Q_xx] = [L_xu L_xx ] [L_xu L_xx ]           (one Cholesky of the stacked matrix)
+//! ```
+//!
+//! and the stage's results follow from the factor: `S_t = Q_xx - Q_xu Q_uu^{-1} Q_ux =
+//! L_xx L_xx'` is the next stage's `L` (never formed as a matrix), with `y = L_uu^{-1} Q_u`
+//! the step `k = -L_uu^{-T} y`, the gains `K = -L_uu^{-T} L_xu'`, `v_t = Q_x - L_xu y`, and
+//! the predicted-change terms `k' Q_u` and `k' Q_uu k = y'y`. At m = n/2 this takes about
+//! 1.65x fewer flops than the classical stage (`(n+m)² n + n²(n+m) + (n+m)³/3` against
+//! `4n³ + 6n²m + ...`).
+//!
+//! It needs `S_{t+1}` and the stacked matrix positive definite. Where `Q_uu` is not (DDP, SN
+//! and SQP curvature, or an indefinite model) the classical stage of `backward.rs` runs
+//! instead, with its regularizations; where `Q_uu` is but `S_t` is not, this stage's step and
+//! gains stand and `S_t` is kept as the matrix (the Schur complement). The sweep counts the
+//! stages done here ([`IterationRecord::square_root_stages`](crate::IterationRecord::square_root_stages)).
+
+use super::first_order;
+use crate::kernels::{self, Isa, Kernels, WithKernels};
+use crate::model::{col_slice, DynamicsHessian, StageDerivatives};
+use faer::{MatMut, MatRef};
+
+/// Smallest pivot of `S_t`'s factorization, relative to its diagonal entry, for the factor to
+/// be kept (a value function closer to singular is kept as the matrix, where the classical
+/// stage takes it: the square-root stage's accuracy rests on `S_{t+1}` being well inside the
+/// positive definite cone).
+pub(super) const PIVOT_REL: f64 = 1e-10;
+
+/// What one square-root stage did.
+pub(super) enum Outcome {
+    /// step, gains and `v_t` written, with the predicted-change terms `k'Q_u` and `k'Q_uu k`;
+    /// `factored`: `S_t = L L'` with `L` written, else `S_t` written as a matrix
+    Done { d1: f64, d2: f64, factored: bool },
+    /// `Q_uu` is not positive definite (or not finite): the classical stage decides
+    QuuNotPositiveDefinite,
+}
+
+/// Scratch of the square-root stage (`p = m + n`).
+pub(super) struct Scratch {
+    n: usize,
+    m: usize,
+    /// `[f_u f_x]'` (p x n)
+    xt: Vec<f64>,
+    /// `M' = [f_u f_x]' L` (p x n)
+    mt: Vec<f64>,
+    /// `[f_u f_x]` (n x p, unpadded)
+    raw: Vec<f64>,
+    /// the stacked `Q` and then its factor (p x p, lower)
+    q: Vec<f64>,
+    diag0: Vec<f64>,
+    qx: Vec<f64>,
+    qu: Vec<f64>,
+    y: Vec<f64>,
+    pub(super) isa: Isa,
+}
+
+impl Scratch {
+    pub(super) fn new(nx: usize, nu: usize) -> Self {
+        let p = nx + nu;
+        Self {
+            n: nx,
+            m: nu,
+            xt: vec![0.0; p * nx],
+            mt: vec![0.0; p * nx],
+            raw: vec![0.0; p * nx],
+            q: vec![0.0; p * p],
+            diag0: vec![0.0; p.max(nx)],
+            qx: vec![0.0; nx],
+            qu: vec![0.0; nu],
+            y: vec![0.0; nu],
+            isa: kernels::isa(),
+        }
+    }
+}
+
+/// Inputs of one stage.
+pub(super) struct StageIn<'a> {
+    pub d: &'a StageDerivatives,
+    /// the curvature term `w·f_(xu)(xu)`, if any
+    pub h: Option<&'a DynamicsHessian>,
+    /// `L` with `S_{t+1} = L L'` (n x n, column-major, zeros above the diagonal)
+    pub l_next: &'a [f64],
+    /// `v_{t+1}` (with gaps `v_{t+1} + S_{t+1} d_t`)
+    pub v_next: &'a [f64],
+}
+
+/// Outputs of one stage.
+pub(super) struct StageOut<'a> {
+    pub k: &'a mut [f64],
+    pub gain: MatMut<'a, f64>,
+    pub v: &'a mut [f64],
+    /// `L` of `S_t` (n x n, column-major; zeros above the diagonal when factored)
+    pub l: &'a mut [f64],
+    /// `S_t` when it could not be factored
+    pub s: MatMut<'a, f64>,
+}
+
+/// One stage of the square-root sweep (module docs), run inside the kernels' instruction-set
+/// instance: the loops around the kernels are compiled for it too.
+pub(super) fn stage(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
+    struct Work<'s, 'a, 'b> {
+        sc: &'s mut Scratch,
+        inp: &'s StageIn<'a>,
+        out: &'s mut StageOut<'b>,
+    }
+    impl WithKernels for Work<'_, '_, '_> {
+        type Output = Outcome;
+        #[inline(always)]
+        fn run<K: Kernels>(self) -> Outcome {
+            stage_in::<K>(self.sc, self.inp, self.out)
+        }
+    }
+    let isa = sc.isa;
+    kernels::dispatch(isa, Work { sc, inp, out })
+}
+
+/// `dst[i0 + i + r ld] = src[r + i lds]` for `r < rows`, `i < cols`: the transpose of a
+/// column-major `rows x cols` matrix into `dst` from row `i0`, by the kernels' tiles.
+#[inline(always)]
+fn transpose_into<K: Kernels>(
+    (rows, cols): (usize, usize),
+    (src, lds): (&[f64], usize),
+    dst: &mut [f64],
+    i0: usize,
+    ld: usize,
+) {
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    assert!(lds >= rows && (cols - 1) * lds + rows <= src.len());
+    assert!(i0 + cols - 1 + (rows - 1) * ld < dst.len());
+    // SAFETY: both spans asserted; distinct slices
+    unsafe { K::transpose(rows, cols, src.as_ptr(), lds, dst.as_mut_ptr().add(i0), ld) };
+}
+
+#[inline(always)]
+fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
+    let d = inp.d;
+    let (fx, fu) = (d.fx(), d.fu());
+    assert!(sc.xt.len() >= p * n && sc.mt.len() >= p * n && sc.q.len() >= p * p);
+    assert!(inp.l_next.len() >= n * n && out.l.len() >= n * n && sc.diag0.len() >= p);
+    // [f_u f_x]' (p x n): first copied column by column (sequential reads, which the
+    // hardware prefetches; the transposing copy straight from the stage's derivatives, which
+    // are not in cache, waited on its eight column streams: 100x50 stage 35 us against 8)
+    for i in 0..m {
+        sc.raw[i * n..(i + 1) * n].copy_from_slice(col_slice(fu, i));
+    }
+    for i in 0..n {
+        sc.raw[(m + i) * n..(m + i + 1) * n].copy_from_slice(col_slice(fx, i));
+    }
+    transpose_into::<K>((n, p), (&sc.raw, n), &mut sc.xt, 0, p);
+    // M' = [f_u f_x]' L
+    // SAFETY: the spans are asserted above
+    unsafe {
+        K::trmm_right_lower(
+            p,
+            n,
+            sc.xt.as_ptr(),
+            p,
+            inp.l_next.as_ptr(),
+            n,
+            sc.mt.as_mut_ptr(),
+            p,
+        )
+    };
+    // the stacked cost blocks (lower triangle) and the curvature term
+    let (cuu, cux, cxx) = (d.cuu(), d.cux(), d.cxx());
+    for j in 0..m {
+        sc.q[j * p + j..j * p + m].copy_from_slice(&col_slice(cuu, j)[j..]);
+    }
+    // Q_xu = c_ux' below Q_uu
+    let qlen = sc.q.len();
+    let qs = &mut sc.q[m..qlen];
+    let ldc = cux.col_stride() as usize;
+    assert!(cux.row_stride() == 1 && ldc >= m);
+    // SAFETY: the view's storage spans (n - 1) ldc + m entries from its pointer
+    let cux_s = unsafe { std::slice::from_raw_parts(cux.as_ptr(), (n - 1) * ldc + m) };
+    transpose_into::<K>((m, n), (cux_s, ldc), qs, 0, p);
+    for j in 0..n {
+        let q = &mut sc.q[(m + j) * p..(m + j + 1) * p];
+        q[m + j..].copy_from_slice(&col_slice(cxx, j)[j..]);
+    }
+    if let Some(h) = inp.h {
+        let (huu, hux, hxx) = (h.uu(), h.ux(), h.xx());
+        for j in 0..m {
+            let c = col_slice(huu, j);
+            for i in j..m {
+                sc.q[i + j * p] += c[i];
+            }
+        }
+        for i in 0..n {
+            let c = col_slice(hux, i);
+            for j in 0..m {
+                sc.q[m + i + j * p] += c[j];
+            }
+        }
+        for j in 0..n {
+            let c = col_slice(hxx, j);
+            for i in j..n {
+                sc.q[m + i + (m + j) * p] += c[i];
+            }
+        }
+    }
+    // Q += M'M (lower), then L_uu and L_xu with the Schur complement S_t left in the
+    // trailing block
+    // SAFETY: the spans are asserted above; B(p, j) = M'(j, p) lies in mt
+    unsafe {
+        K::gemm(
+            p,
+            p,
+            n,
+            1.0,
+            sc.mt.as_ptr(),
+            p,
+            sc.mt.as_ptr(),
+            p,
+            1,
+            sc.q.as_mut_ptr(),
+            p,
+            true,
+        )
+    };
+    // SAFETY: q holds p columns of p
+    if unsafe { K::cholesky(sc.q.as_mut_ptr(), p, p, 0, m, &mut sc.diag0, 0.0) }.is_err() {
+        return Outcome::QuuNotPositiveDefinite;
+    }
+    first_order(&mut sc.qx, d.cx(), fx, inp.v_next);
+    first_order(&mut sc.qu, d.cu(), fu, inp.v_next);
+    let q = &sc.q;
+    // y = L_uu^{-1} Q_u, k = -L_uu^{-T} y
+    for i in 0..m {
+        let mut s = sc.qu[i];
+        for j in 0..i {
+            s -= q[i + j * p] * sc.y[j];
+        }
+        sc.y[i] = s / q[i + i * p];
+    }
+    for i in (0..m).rev() {
+        let c = &q[i * p..i * p + m];
+        let mut s = -sc.y[i];
+        for j in i + 1..m {
+            s -= c[j] * out.k[j];
+        }
+        out.k[i] = s / c[i];
+    }
+    // v_t = Q_x - L_xu y
+    out.v[..n].copy_from_slice(&sc.qx);
+    for j in 0..m {
+        let (c, yj) = (&q[j * p + m..(j + 1) * p], sc.y[j]);
+        for (v, l) in out.v[..n].iter_mut().zip(c) {
+            *v -= l * yj;
+        }
+    }
+    // K' = -L_xu L_uu^{-1}, column i from the last: K'_i = (-L_xu,i - sum_{r>i} L_ri K'_r) / L_ii
+    // (axpys along contiguous columns of n; a row-by-row substitution is a chain of
+    // dependent subtractions: 50x25 stage 25 us against 2 us)
+    let kt = &mut sc.mt[..n * m];
+    for i in (0..m).rev() {
+        let (head, tail) = kt.split_at_mut((i + 1) * n);
+        let ki = &mut head[i * n..];
+        for (kv, l) in ki.iter_mut().zip(&q[i * p + m..(i + 1) * p]) {
+            *kv = -l;
+        }
+        for r in i + 1..m {
+            let lri = q[r + i * p];
+            for (kv, kr) in ki.iter_mut().zip(&tail[(r - i - 1) * n..(r - i) * n]) {
+                *kv -= lri * kr;
+            }
+        }
+        let inv = 1.0 / q[i + i * p];
+        for kv in ki.iter_mut() {
+            *kv *= inv;
+        }
+    }
+    // K (m x n) from K'
+    assert!(out.gain.row_stride() == 1 && out.gain.col_stride() >= m as isize);
+    assert!(out.gain.nrows() == m && out.gain.ncols() == n);
+    let ld = out.gain.col_stride() as usize;
+    // SAFETY: the gain view is m x n, column-major (asserted) with column stride ld: entry
+    // (i, j) at i + j ld of its storage, which spans (n - 1) ld + m entries
+    let gs = unsafe { std::slice::from_raw_parts_mut(out.gain.as_ptr_mut(), (n - 1) * ld + m) };
+    transpose_into::<K>((n, m), (kt, n), gs, 0, ld);
+    let d1 = out.k.iter().zip(&sc.qu).map(|(a, b)| a * b).sum::<f64>();
+    let d2 = sc.y.iter().map(|a| a * a).sum::<f64>();
+    // S_t's factor, from the Schur complement
+    for j in 0..n {
+        let l = &mut out.l[j * n..(j + 1) * n];
+        l[..j].fill(0.0);
+        l[j..].copy_from_slice(&q[(m + j) * p + m + j..(m + j + 1) * p]);
+    }
+    // SAFETY: out.l holds n columns of n (asserted above)
+    let factored =
+        unsafe { K::cholesky(out.l.as_mut_ptr(), n, n, 0, n, &mut sc.diag0, PIVOT_REL) }.is_ok();
+    zero_upper(out.l, n);
+    if !factored {
+        let q = &sc.q;
+        for j in 0..n {
+            for i in j..n {
+                let v = q[m + i + (m + j) * p];
+                out.s[(i, j)] = v;
+                out.s[(j, i)] = v;
+            }
+        }
+    }
+    Outcome::Done { d1, d2, factored }
+}
+
+/// Zeros above the diagonal of the n x n `l`: the blocked factorization leaves rounding
+/// scratch there (its rank-k updates straddle the diagonal), and the triangular product
+/// reads the stored zeros.
+fn zero_upper(l: &mut [f64], n: usize) {
+    for j in 1..n {
+        l[j * n..j * n + j].fill(0.0);
+    }
+}
+
+/// `out += L L' x` (`L` n x n lower, zeros above the diagonal; `tmp` n scratch).
+pub(super) fn apply_factor(l: &[f64], n: usize, x: &[f64], tmp: &mut [f64], out: &mut [f64]) {
+    // tmp = L' x: column j of L dotted with x
+    for j in 0..n {
+        tmp[j] = super::linalg::dot(&l[j * n + j..(j + 1) * n], &x[j..n]);
+    }
+    for j in 0..n {
+        let c = &l[j * n..(j + 1) * n];
+        for i in j..n {
+            out[i] += c[i] * tmp[j];
+        }
+    }
+}
+
+impl Scratch {
+    /// `S = L L'` (both triangles) from the factor `l` (n x n).
+    pub(super) fn form(&mut self, l: &[f64], mut s: MatMut<'_, f64>) {
+        // the lower triangle by the rank-n update into zeroed scratch, then mirrored
+        let n = self.n;
+        let tmp = &mut self.mt[..n * n];
+        tmp.fill(0.0);
+        kernels::syrk_lower(self.isa, (n, n), 1.0, (l, n), (tmp, n));
+        for j in 0..n {
+            for i in j..n {
+                let v = self.mt[i + j * n];
+                s[(i, j)] = v;
+                s[(j, i)] = v;
+            }
+        }
+    }
+
+    /// `L` with `S = L L'` into `l` (n x n, zeros above the diagonal); false if a pivot is
+    /// below [`PIVOT_REL`] of its diagonal entry (or not finite).
+    pub(super) fn factor(&mut self, s: MatRef<'_, f64>, l: &mut [f64]) -> bool {
+        let n = self.n;
+        for j in 0..n {
+            let c = &mut l[j * n..(j + 1) * n];
+            c[..j].fill(0.0);
+            c[j..].copy_from_slice(&col_slice(s, j)[j..]);
+        }
+        let ok = kernels::cholesky(self.isa, (l, n), n, (0, n), &mut self.diag0, PIVOT_REL).is_ok();
+        zero_upper(l, n);
+        ok
+    }
+}

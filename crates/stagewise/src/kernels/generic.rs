@@ -1,0 +1,416 @@
+//! The kernels' bodies, generic over the register block (`MR` rows by `NR` columns of `C` held
+//! in registers) and over fused multiply-add. Every function here is `#[inline(always)]`: it
+//! is compiled into each instruction-set instance of `super::isa`, whose
+//! `#[target_feature]` lets the compiler vectorize the fixed-size inner loops with that
+//! instance's registers (AVX-512: 8 doubles, AVX2: 4, baseline SSE2: 2).
+//!
+//! Every entry of `C` is accumulated over `p` in increasing order with one rounding per
+//! multiply-add (FMA instances) whatever the block it falls in, so the AVX-512 and the AVX2
+//! instances give bit-identical results; the baseline instance (no FMA) rounds twice.
+//!
+//! Storage is column-major with explicit leading dimensions, entry `(i, j)` of a matrix at
+//! `i + j * ld`. The pointer arithmetic is checked once by the callers in `super` (every
+//! index a kernel touches lies inside the slices they pass).
+
+/// `acc + a b`, fused when `FMA`.
+#[inline(always)]
+fn madd<const FMA: bool>(a: f64, b: f64, acc: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, acc)
+    } else {
+        a * b + acc
+    }
+}
+
+/// One register block: `C[0..MR, 0..NR] += alpha sum_{p<k} A[0..MR, p] B(p, 0..NR)`, with
+/// `A(i, p) = a[i + p lda]`, `B(p, j) = b[p rsb + j csb]`, `C(i, j) = c[i + j ldc]`.
+///
+/// # Safety
+/// Every index named above lies inside the allocations behind the pointers, and `C` does not
+/// overlap `A` or `B`.
+#[inline(always)]
+unsafe fn block<const MR: usize, const NR: usize, const FMA: bool>(
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    lda: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    c: *mut f64,
+    ldc: usize,
+) {
+    let mut acc = [[0.0f64; MR]; NR];
+    for p in 0..k {
+        // SAFETY: p < k and i < MR: inside A by the caller's contract; likewise B
+        let ap = unsafe { a.add(p * lda) };
+        let mut av = [0.0f64; MR];
+        for i in 0..MR {
+            av[i] = unsafe { *ap.add(i) };
+        }
+        for j in 0..NR {
+            let bj = unsafe { *b.add(p * rsb + j * csb) };
+            for i in 0..MR {
+                acc[j][i] = madd::<FMA>(av[i], bj, acc[j][i]);
+            }
+        }
+    }
+    for j in 0..NR {
+        // SAFETY: i < MR, j < NR: inside C by the caller's contract
+        let cj = unsafe { c.add(j * ldc) };
+        for i in 0..MR {
+            unsafe { *cj.add(i) = madd::<FMA>(alpha, acc[j][i], *cj.add(i)) };
+        }
+    }
+}
+
+/// Rows `i0..m` of one block column of `NR` columns, in register blocks of `MR` rows and
+/// then 8, 4, 2 and 1 for the remainder.
+///
+/// # Safety
+/// As [`block`], for rows `i0..m` and the block column's `NR` columns.
+#[inline(always)]
+unsafe fn rows<const MR: usize, const NR: usize, const FMA: bool>(
+    i0: usize,
+    m: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    lda: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    c: *mut f64,
+    ldc: usize,
+) {
+    let mut i = i0;
+    // SAFETY (every call below): rows i..i+R with i + R <= m, inside A and C
+    macro_rules! run {
+        ($r:literal) => {
+            if MR > $r {
+                while i + $r <= m {
+                    unsafe {
+                        block::<$r, NR, FMA>(k, alpha, a.add(i), lda, b, rsb, csb, c.add(i), ldc)
+                    };
+                    i += $r;
+                }
+            }
+        };
+    }
+    while i + MR <= m {
+        unsafe { block::<MR, NR, FMA>(k, alpha, a.add(i), lda, b, rsb, csb, c.add(i), ldc) };
+        i += MR;
+    }
+    run!(16);
+    run!(8);
+    run!(4);
+    run!(2);
+    if MR > 1 {
+        while i < m {
+            unsafe { block::<1, NR, FMA>(k, alpha, a.add(i), lda, b, rsb, csb, c.add(i), ldc) };
+            i += 1;
+        }
+    }
+}
+
+/// `C[0..m, 0..n] += alpha A B` (`A` m×k, `B(p, j) = b[p rsb + j csb]`). With `lower`, only
+/// the block columns' rows from their first column down (`i >= j0`): the lower triangle and
+/// the few entries above it in each diagonal block. With `tri_b`, `B` is lower triangular
+/// (`B(p, j) = 0` for `p < j`, stored as zeros) and each block column starts its sum at its
+/// first column: `C = A L`.
+///
+/// # Safety
+/// Every `(i, p)` with `i < m`, `p < k` inside `a`, every `(p, j)` inside `b`, every `(i, j)`
+/// inside `c`; `c` does not overlap the parts of `a` and `b` read.
+#[inline(always)]
+pub(super) unsafe fn gemm<const MR: usize, const NR: usize, const FMA: bool>(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    lda: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    c: *mut f64,
+    ldc: usize,
+    lower: bool,
+    tri_b: bool,
+) {
+    let mut j = 0;
+    // SAFETY (every call below): the block column j..j+R, R <= n - j, and for `tri_b` the
+    // sums over p from j (the zeros of B above its diagonal skipped), inside the operands
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx512::MR {
+        // the AVX-512 instance (the only one with 24-row blocks): the intrinsic blocks
+        macro_rules! column_block {
+            ($r:tt) => {{
+                let i0 = if lower { j } else { 0 };
+                let p0 = if tri_b { j.min(k) } else { 0 };
+                unsafe {
+                    super::avx512::rows::<$r>(
+                        i0,
+                        m,
+                        k - p0,
+                        alpha,
+                        a.add(p0 * lda),
+                        lda,
+                        b.add(p0 * rsb + j * csb),
+                        rsb,
+                        csb,
+                        c.add(j * ldc),
+                        ldc,
+                    )
+                };
+                j += $r;
+            }};
+        }
+        while j + super::avx512::NR <= n {
+            column_block!(8);
+        }
+        while j + 4 <= n {
+            column_block!(4);
+        }
+        while j + 2 <= n {
+            column_block!(2);
+        }
+        while j < n {
+            column_block!(1);
+        }
+        return;
+    }
+    macro_rules! column_block {
+        ($r:tt) => {{
+            let i0 = if lower { j } else { 0 };
+            let p0 = if tri_b { j.min(k) } else { 0 };
+            unsafe {
+                rows::<MR, $r, FMA>(
+                    i0,
+                    m,
+                    k - p0,
+                    alpha,
+                    a.add(p0 * lda),
+                    lda,
+                    b.add(p0 * rsb + j * csb),
+                    rsb,
+                    csb,
+                    c.add(j * ldc),
+                    ldc,
+                )
+            };
+            j += $r;
+        }};
+    }
+    while j + NR <= n {
+        column_block!(NR);
+    }
+    if NR > 4 {
+        while j + 4 <= n {
+            column_block!(4);
+        }
+    }
+    while j + 2 <= n {
+        column_block!(2);
+    }
+    while j < n {
+        column_block!(1);
+    }
+}
+
+/// `C = A L` (`A` m×n column-major, `L` n×n lower triangular with zeros above the diagonal):
+/// `C` is overwritten.
+///
+/// # Safety
+/// As [`gemm`] for these shapes.
+#[inline(always)]
+pub(super) unsafe fn trmm_right_lower<const MR: usize, const NR: usize, const FMA: bool>(
+    m: usize,
+    n: usize,
+    a: *const f64,
+    lda: usize,
+    l: *const f64,
+    ldl: usize,
+    c: *mut f64,
+    ldc: usize,
+) {
+    for j in 0..n {
+        for i in 0..m {
+            // SAFETY: inside C by the caller's contract
+            unsafe { *c.add(i + j * ldc) = 0.0 };
+        }
+    }
+    unsafe { gemm::<MR, NR, FMA>(m, n, n, 1.0, a, lda, l, 1, ldl, c, ldc, false, true) };
+}
+
+/// Right-looking blocked Cholesky `A = L L'` of columns `j0..j1` of the lower triangle of the
+/// n×n `A` (the columns before `j0` already factored and their updates applied), updating the
+/// trailing columns `j1..n` by the factored ones. Each panel of [`PANEL`](super::PANEL)
+/// columns is factored column by column (scaling and axpys on contiguous columns), then the
+/// trailing lower triangle takes `-P P'` by the register blocks. `Err(j)` at the first pivot
+/// `d` that is not finite or not above `rel` times the column's diagonal entry before the
+/// factorization (`diag0[j]`, recorded here).
+///
+/// # Safety
+/// `a` holds `n` columns of leading dimension `lda >= n`; `diag0` has `n` entries.
+#[inline(always)]
+pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>(
+    a: *mut f64,
+    lda: usize,
+    n: usize,
+    j0: usize,
+    j1: usize,
+    diag0: &mut [f64],
+    rel: f64,
+) -> Result<(), usize> {
+    for j in j0..j1 {
+        // SAFETY: j < n, inside A
+        diag0[j] = unsafe { *a.add(j + j * lda) };
+    }
+    let mut k0 = j0;
+    while k0 < j1 {
+        let k1 = (k0 + super::PANEL).min(j1);
+        // the diagonal block, column by column (right-looking inside the block only)
+        for j in k0..k1 {
+            // SAFETY: j < n, rows j..k1 of columns j..k1 < n: inside A
+            let cj = unsafe { a.add(j * lda) };
+            let d = unsafe { *cj.add(j) };
+            if !(d > rel * diag0[j]) || !d.is_finite() {
+                return Err(j);
+            }
+            let djj = d.sqrt();
+            let inv = 1.0 / djj;
+            unsafe { *cj.add(j) = djj };
+            for i in j + 1..k1 {
+                unsafe { *cj.add(i) *= inv };
+            }
+            for kk in j + 1..k1 {
+                let ck = unsafe { a.add(kk * lda) };
+                let lkj = unsafe { *cj.add(kk) };
+                for i in kk..k1 {
+                    unsafe { *ck.add(i) = madd::<FMA>(-lkj, *cj.add(i), *ck.add(i)) };
+                }
+            }
+        }
+        // the panel below it: L21 = A21 L11^{-T}, column j = (a_j - sum_{c<j} L_jc l_c) / L_jj
+        if k1 < n {
+            // SAFETY: rows k1..n of columns k0..k1 and the diagonal block: inside A
+            unsafe { trsm_panel::<MR, FMA>(a, lda, n, k0, k1) };
+        }
+        if k1 < n {
+            // A22 -= P P' with P = L[k1..n, k0..k1]: C and P are disjoint columns of A
+            let p = unsafe { a.add(k1 + k0 * lda) };
+            let c = unsafe { a.add(k1 + k1 * lda) };
+            unsafe {
+                gemm::<MR, NR, FMA>(
+                    n - k1,
+                    n - k1,
+                    k1 - k0,
+                    -1.0,
+                    p,
+                    lda,
+                    p,
+                    lda,
+                    1,
+                    c,
+                    lda,
+                    true,
+                    false,
+                )
+            };
+        }
+        k0 = k1;
+    }
+    Ok(())
+}
+
+/// `L21 = A21 L11^{-T}` in place: rows `k1..n` of columns `k0..k1` of `A`, with `L11` the
+/// factored diagonal block `k0..k1` (at most 8 columns). Column `j` is `(a_j - sum_{c<j} L_jc
+/// l_c) / L_jj`, each entry accumulated over `c` in increasing order with fused
+/// multiply-adds, the same in every instance.
+///
+/// # Safety
+/// Rows `k0..n` of columns `k0..k1` inside `a` (leading dimension `lda`).
+#[inline(always)]
+unsafe fn trsm_panel<const MR: usize, const FMA: bool>(
+    a: *mut f64,
+    lda: usize,
+    n: usize,
+    k0: usize,
+    k1: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx512::MR && FMA {
+        // SAFETY: the caller's
+        unsafe { super::avx512::trsm_panel(a, lda, n, k0, k1) };
+        return;
+    }
+    let w = k1 - k0;
+    let mut inv = [0.0f64; super::PANEL];
+    let mut l = [[0.0f64; super::PANEL]; super::PANEL];
+    for j in 0..w {
+        // SAFETY: the diagonal block lies in A
+        inv[j] = 1.0 / unsafe { *a.add(k0 + j + (k0 + j) * lda) };
+        for c in 0..j {
+            l[j][c] = unsafe { *a.add(k0 + j + (k0 + c) * lda) };
+        }
+    }
+    for j in 0..w {
+        // SAFETY: rows k1..n of columns k0..k1
+        let cj = unsafe { a.add(k1 + (k0 + j) * lda) };
+        for i in 0..n - k1 {
+            let mut acc = unsafe { *cj.add(i) };
+            for c in 0..j {
+                let lc = unsafe { *a.add(k1 + i + (k0 + c) * lda) };
+                acc = madd::<FMA>(-l[j][c], lc, acc);
+            }
+            unsafe { *cj.add(i) = acc * inv[j] };
+        }
+    }
+}
+
+/// `dst[i + r ldd] = src[r + i lds]` (`r < rows`, `i < cols`): a transposing copy, by tiles
+/// of 8x8 read as eight contiguous column segments and written as eight.
+///
+/// # Safety
+/// Every index named inside the allocations; `dst` does not overlap `src`.
+#[inline(always)]
+pub(super) unsafe fn transpose<const MR: usize>(
+    rows: usize,
+    cols: usize,
+    src: *const f64,
+    lds: usize,
+    dst: *mut f64,
+    ldd: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx512::MR {
+        // SAFETY: the caller's; the AVX-512 instance
+        unsafe { super::avx512::transpose(rows, cols, src, lds, dst, ldd) };
+        return;
+    }
+    const T: usize = 8;
+    let (rf, cf) = (rows / T * T, cols / T * T);
+    // SAFETY (every access): the caller's
+    for i in (0..cf).step_by(T) {
+        for r in (0..rf).step_by(T) {
+            let mut t = [[0.0f64; T]; T];
+            for (ii, ti) in t.iter_mut().enumerate() {
+                for (rr, v) in ti.iter_mut().enumerate() {
+                    *v = unsafe { *src.add(r + rr + (i + ii) * lds) };
+                }
+            }
+            for rr in 0..T {
+                for (ii, ti) in t.iter().enumerate() {
+                    unsafe { *dst.add(i + ii + (r + rr) * ldd) = ti[rr] };
+                }
+            }
+        }
+    }
+    for i in 0..cols {
+        let r0 = if i < cf { rf } else { 0 };
+        for r in r0..rows {
+            unsafe { *dst.add(i + r * ldd) = *src.add(r + i * lds) };
+        }
+    }
+}

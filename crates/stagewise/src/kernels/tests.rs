@@ -1,0 +1,224 @@
+//! The kernels against faer's products and Cholesky factorization (an independent
+//! implementation) on every instance this CPU runs, at random sizes 1..120 with odd ones.
+
+use super::*;
+use faer::{Accum, Mat, Par};
+
+/// A deterministic pseudo-random matrix (entries in [-1, 1)).
+fn random(r: usize, c: usize, seed: u64) -> Mat<f64> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    Mat::from_fn(r, c, |_, _| {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    })
+}
+
+fn flat(a: &Mat<f64>, ld: usize) -> Vec<f64> {
+    let mut v = vec![f64::NAN; ld * a.ncols().max(1)];
+    for j in 0..a.ncols() {
+        for i in 0..a.nrows() {
+            v[i + j * ld] = a[(i, j)];
+        }
+    }
+    v
+}
+
+fn max_rel(got: impl Fn(usize, usize) -> f64, want: &Mat<f64>, lower: bool) -> f64 {
+    let scale = (0..want.ncols())
+        .flat_map(|j| (0..want.nrows()).map(move |i| (i, j)))
+        .map(|(i, j)| want[(i, j)].abs())
+        .fold(1.0f64, f64::max);
+    let mut e = 0.0f64;
+    for j in 0..want.ncols() {
+        for i in 0..want.nrows() {
+            if lower && i < j {
+                continue;
+            }
+            e = e.max((got(i, j) - want[(i, j)]).abs() / scale);
+        }
+    }
+    e
+}
+
+const SIZES: [usize; 14] = [1, 2, 3, 5, 7, 8, 12, 13, 16, 31, 50, 75, 101, 120];
+
+#[test]
+fn gemm_matches_faer() {
+    for isa in Isa::available() {
+        for (s, &m) in SIZES.iter().enumerate() {
+            for &(n, k) in &[(m, m), (SIZES[(s + 3) % 14], SIZES[(s + 7) % 14]), (1, 17)] {
+                let (a, b, c0) = (random(m, k, 1), random(k, n, 2), random(m, n, 3));
+                let (lda, ldb, ldc) = (m + 3, k + 1, m + 2);
+                let (af, bf) = (flat(&a, lda), flat(&b, ldb));
+                let mut cf = flat(&c0, ldc);
+                gemm(isa, (m, n, k), -0.7, (&af, lda), (&bf, ldb), (&mut cf, ldc));
+                let mut want = c0.clone();
+                faer::linalg::matmul::matmul(
+                    want.as_mut(),
+                    Accum::Add,
+                    a.as_ref(),
+                    b.as_ref(),
+                    -0.7,
+                    Par::Seq,
+                );
+                let e = max_rel(|i, j| cf[i + j * ldc], &want, false);
+                assert!(e < 1e-12, "{isa:?} gemm {m}x{n}x{k}: {e:e}");
+                // the padding between columns is not written
+                if ldc > m {
+                    assert!(cf[m].is_nan(), "{isa:?} gemm wrote past row {m}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn syrk_and_trmm_match_faer() {
+    for isa in Isa::available() {
+        for (s, &m) in SIZES.iter().enumerate() {
+            let k = SIZES[(s + 5) % 14];
+            let (a, c0) = (random(m, k, 4), random(m, m, 5));
+            let lda = m + 1;
+            let af = flat(&a, lda);
+            let mut cf = flat(&c0, m);
+            syrk_lower(isa, (m, k), 1.3, (&af, lda), (&mut cf, m));
+            let mut want = c0.clone();
+            faer::linalg::matmul::matmul(
+                want.as_mut(),
+                Accum::Add,
+                a.as_ref(),
+                a.transpose(),
+                1.3,
+                Par::Seq,
+            );
+            let e = max_rel(|i, j| cf[i + j * m], &want, true);
+            assert!(e < 1e-12, "{isa:?} syrk {m}x{k}: {e:e}");
+
+            // C = A L with L lower triangular (zeros stored above the diagonal)
+            let n = m;
+            let mm = SIZES[(s + 2) % 14];
+            let mut l = random(n, n, 6);
+            for j in 0..n {
+                for i in 0..j {
+                    l[(i, j)] = 0.0;
+                }
+            }
+            let a = random(mm, n, 7);
+            let (af, lf) = (flat(&a, mm), flat(&l, n + 2));
+            let mut cf = vec![f64::NAN; mm * n];
+            trmm_right_lower(isa, (mm, n), (&af, mm), (&lf, n + 2), (&mut cf, mm));
+            let want = &a * &l;
+            let e = max_rel(|i, j| cf[i + j * mm], &want, false);
+            assert!(e < 1e-12, "{isa:?} trmm {mm}x{n}: {e:e}");
+        }
+    }
+}
+
+#[test]
+fn cholesky_matches_faer_and_stops_at_the_failing_pivot() {
+    for isa in Isa::available() {
+        for &n in &SIZES {
+            let g = random(n, n + 3, 8);
+            let mut a = &g * g.transpose();
+            for i in 0..n {
+                a[(i, i)] += 1.0;
+            }
+            let want = a.llt(faer::Side::Lower).expect("SPD").L().to_owned();
+            let mut af = flat(&a, n + 1);
+            let mut diag0 = vec![0.0; n];
+            // in two calls: columns 0..n/2 with their trailing update, then the rest
+            cholesky(isa, (&mut af, n + 1), n, (0, n / 2), &mut diag0, 0.0).expect("SPD");
+            cholesky(isa, (&mut af, n + 1), n, (n / 2, n), &mut diag0, 0.0).expect("SPD");
+            let e = max_rel(|i, j| af[i + j * (n + 1)], &want, true);
+            assert!(e < 1e-12, "{isa:?} cholesky {n}: {e:e}");
+
+            // an indefinite matrix: the first failing column is the one where the leading
+            // minors change sign (here the last diagonal entry made negative enough)
+            if n > 1 {
+                let mut b = a.clone();
+                b[(n - 1, n - 1)] = -1.0;
+                let mut bf = flat(&b, n);
+                let r = cholesky(isa, (&mut bf, n), n, (0, n), &mut diag0, 0.0);
+                assert_eq!(r, Err(n - 1), "{isa:?} cholesky {n} indefinite");
+            }
+        }
+    }
+}
+
+#[test]
+fn instances_agree_bit_for_bit_where_both_fuse() {
+    // AVX-512 and AVX2 accumulate each entry in the same order with fused multiply-adds
+    let fused: Vec<Isa> = Isa::available()
+        .into_iter()
+        .filter(|i| *i != Isa::Baseline)
+        .collect();
+    if fused.len() < 2 {
+        return;
+    }
+    let (m, n, k) = (37, 29, 41);
+    let (a, b) = (flat(&random(m, k, 9), m), flat(&random(k, n, 10), k));
+    let run = |isa| {
+        let mut c = vec![0.5; m * n];
+        gemm(isa, (m, n, k), 1.0, (&a, m), (&b, k), (&mut c, m));
+        c
+    };
+    assert_eq!(run(fused[0]), run(fused[1]));
+}
+
+#[test]
+fn transpose_matches_the_definition() {
+    struct T<'a> {
+        rows: usize,
+        cols: usize,
+        src: &'a [f64],
+        dst: &'a mut [f64],
+        ldd: usize,
+    }
+    impl WithKernels for T<'_> {
+        type Output = ();
+        fn run<K: Kernels>(self) {
+            // SAFETY: the shapes below fit the slices
+            unsafe {
+                K::transpose(
+                    self.rows,
+                    self.cols,
+                    self.src.as_ptr(),
+                    self.rows + 1,
+                    self.dst.as_mut_ptr(),
+                    self.ldd,
+                )
+            }
+        }
+    }
+    for isa in Isa::available() {
+        for &(rows, cols) in &[(1, 1), (8, 8), (13, 7), (16, 24), (50, 75), (9, 100)] {
+            let src: Vec<f64> = (0..(rows + 1) * cols).map(|i| i as f64).collect();
+            let ldd = cols + 2;
+            let mut dst = vec![f64::NAN; ldd * rows];
+            dispatch(
+                isa,
+                T {
+                    rows,
+                    cols,
+                    src: &src,
+                    dst: &mut dst,
+                    ldd,
+                },
+            );
+            for r in 0..rows {
+                for i in 0..cols {
+                    assert_eq!(
+                        dst[i + r * ldd],
+                        src[r + i * (rows + 1)],
+                        "{isa:?} {rows}x{cols}"
+                    );
+                }
+                assert!(dst[cols + r * ldd].is_nan());
+            }
+        }
+    }
+}
