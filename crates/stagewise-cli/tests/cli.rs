@@ -223,8 +223,40 @@ fn bench_quick_suite_runs_end_to_end() {
     // (JSON numbers read back to within an ulp or two)
     let largest = peaks.iter().copied().fold(0.0, f64::max);
     assert!((v["peak"]["gflops"].as_f64().unwrap() / largest - 1.0).abs() < 1e-12);
+    // the peak is the better of faer's product and stagewise's kernel, each reported
+    let (faer, kernel) = (
+        v["peak"]["faer_gflops"].as_f64().unwrap(),
+        v["peak"]["kernel_gflops"].as_f64().unwrap(),
+    );
+    assert!(faer > 0.0 && kernel > 0.0);
+    assert!((faer.max(kernel) / largest - 1.0).abs() < 1e-12);
+    assert!(["avx512", "avx2", "baseline"].contains(&v["peak"]["kernel_isa"].as_str().unwrap()));
     let phases = v["phases"].as_array().unwrap();
     assert_eq!(phases.len(), 2);
+    // flops per stage by hand, classical 4n³+6mn²+4m²n+m³/3+2n²+4nm+2m² and square-root
+    // n²p+p²n+p³/3+m²n+2np+2m²+2nm (p = n+m): 4x1 418 1/3 and 275 2/3, 12x4 11669 1/3 and 7445 1/3
+    let flops = [
+        (418.0 + 1.0 / 3.0, 275.0 + 2.0 / 3.0),
+        (11669.0 + 1.0 / 3.0, 7445.0 + 1.0 / 3.0),
+    ];
+    // HPIPM's figures (issue 18) and their ratio to backward + forward
+    for (p, (hpipm, (fc, fs))) in phases.iter().zip([18.7e-6, 53.5e-6].into_iter().zip(flops)) {
+        assert_eq!(p["hpipm"].as_f64(), Some(hpipm), "{p}");
+        let bf = p["backward_forward"].as_f64().unwrap();
+        let want =
+            p["backward"]["median"].as_f64().unwrap() + p["forward"]["median"].as_f64().unwrap();
+        assert!((bf / want - 1.0).abs() < 1e-12, "{p}");
+        assert!((p["hpipm_ratio"].as_f64().unwrap() * bf / hpipm - 1.0).abs() < 1e-12);
+        let ratio = p["backward_gflops_square_root"].as_f64().unwrap()
+            / p["backward_gflops"].as_f64().unwrap();
+        assert!(
+            (ratio / (fs / fc) - 1.0).abs() < 1e-12,
+            "{ratio} vs {}",
+            fs / fc
+        );
+        // the small sizes run in the fixed-size kernels, not in square-root form
+        assert_eq!(p["square_root_stages"].as_u64(), Some(0));
+    }
     for p in phases {
         for phase in ["derivatives", "backward", "forward", "iteration"] {
             assert!(finite_pos(&p[phase]["median"]), "{phase}: {p}");

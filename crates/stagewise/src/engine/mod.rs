@@ -23,7 +23,11 @@
 //!    function (`Q_uu`, or the shifted `Q̃_uu` of the shift schemes) and `Q̃_ux = Q_ux`, so the
 //!    sweep uses the equal short forms `v_t = Q_x + Q_ux' k`, `S_t = Q_xx + Q_ux' K`.
 //!    Systems with `nx <= 16`, `nu <= 8` run each stage in a fixed-size kernel
-//!    ([`Options::fixed_size_kernels`]) that computes the same equations;
+//!    ([`Options::fixed_size_kernels`]) that computes the same equations; larger ones run a
+//!    stage in square-root form where `S_{t+1} = L L'` and `Q_uu` are positive definite
+//!    (`square_root.rs`, [`Options::square_root`]: `M' = [f_u f_x]' L`, the stacked
+//!    `[Q_uu Q_ux; Q_xu Q_xx] = [c_uu c_ux; c_xu c_xx] + M'M (+ w·f_zz)` factored once, its
+//!    trailing factor `L_t` with `S_t = L_t L_t'`);
 //!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`
 //!    (`Q̃_uu = Q_uu` when unregularized);
 //! 3. [`Solver::try_step`] (`forward.rs`): the forward pass of [`Propagation`] for a step size `a`;
