@@ -26,6 +26,8 @@ struct Record {
     regularization: f64,
     min_quu_eigenvalue: f64,
     quu_not_pd: usize,
+    /// stages of the sweep done in square-root form
+    square_root_stages: usize,
     gradient_norm: f64,
     gauss_newton: bool,
     gauss_newton_fallback: bool,
@@ -52,6 +54,7 @@ impl Record {
             regularization: r.regularization,
             min_quu_eigenvalue: r.min_quu_eigenvalue,
             quu_not_pd: r.quu_not_pd,
+            square_root_stages: r.square_root_stages,
             gradient_norm: r.gradient_norm,
             gauss_newton: r.gauss_newton,
             gauss_newton_fallback: r.gauss_newton_fallback,

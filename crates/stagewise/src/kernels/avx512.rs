@@ -13,8 +13,6 @@ use core::arch::x86_64::*;
 
 /// Rows of the full block (three 8-double registers).
 pub(super) const MR: usize = 24;
-/// Columns of the full block.
-pub(super) const NR: usize = 8;
 
 /// The mask of the rows `0..rows` of an 8-double register (`rows` saturating at 8).
 #[inline(always)]

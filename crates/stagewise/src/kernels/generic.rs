@@ -113,6 +113,35 @@ unsafe fn rows<const MR: usize, const NR: usize, const FMA: bool>(
     }
 }
 
+/// [`rows`], or for the AVX-512 instance (the only one with 24-row blocks) the intrinsic
+/// blocks of `avx512.rs`.
+///
+/// # Safety
+/// As [`rows`].
+#[inline(always)]
+unsafe fn block_column<const MR: usize, const NR: usize, const FMA: bool>(
+    i0: usize,
+    m: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    lda: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    c: *mut f64,
+    ldc: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx512::MR {
+        // SAFETY: the caller's
+        unsafe { super::avx512::rows::<NR>(i0, m, k, alpha, a, lda, b, rsb, csb, c, ldc) };
+        return;
+    }
+    // SAFETY: the caller's
+    unsafe { rows::<MR, NR, FMA>(i0, m, k, alpha, a, lda, b, rsb, csb, c, ldc) };
+}
+
 /// `C[0..m, 0..n] += alpha A B` (`A` m×k, `B(p, j) = b[p rsb + j csb]`). With `lower`, only
 /// the block columns' rows from their first column down (`i >= j0`): the lower triangle and
 /// the few entries above it in each diagonal block. With `tri_b`, `B` is lower triangular
@@ -141,51 +170,12 @@ pub(super) unsafe fn gemm<const MR: usize, const NR: usize, const FMA: bool>(
     let mut j = 0;
     // SAFETY (every call below): the block column j..j+R, R <= n - j, and for `tri_b` the
     // sums over p from j (the zeros of B above its diagonal skipped), inside the operands
-    #[cfg(target_arch = "x86_64")]
-    if MR == super::avx512::MR {
-        // the AVX-512 instance (the only one with 24-row blocks): the intrinsic blocks
-        macro_rules! column_block {
-            ($r:tt) => {{
-                let i0 = if lower { j } else { 0 };
-                let p0 = if tri_b { j.min(k) } else { 0 };
-                unsafe {
-                    super::avx512::rows::<$r>(
-                        i0,
-                        m,
-                        k - p0,
-                        alpha,
-                        a.add(p0 * lda),
-                        lda,
-                        b.add(p0 * rsb + j * csb),
-                        rsb,
-                        csb,
-                        c.add(j * ldc),
-                        ldc,
-                    )
-                };
-                j += $r;
-            }};
-        }
-        while j + super::avx512::NR <= n {
-            column_block!(8);
-        }
-        while j + 4 <= n {
-            column_block!(4);
-        }
-        while j + 2 <= n {
-            column_block!(2);
-        }
-        while j < n {
-            column_block!(1);
-        }
-        return;
-    }
     macro_rules! column_block {
         ($r:tt) => {{
             let i0 = if lower { j } else { 0 };
             let p0 = if tri_b { j.min(k) } else { 0 };
             unsafe {
-                rows::<MR, $r, FMA>(
+                block_column::<MR, $r, FMA>(
                     i0,
                     m,
                     k - p0,
