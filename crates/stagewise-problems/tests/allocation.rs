@@ -38,7 +38,11 @@ use stagewise::derivatives::AdModel;
 use stagewise::{Differentiable, Method, NoObserver, Problem, Solver};
 use stagewise_problems::{Builtin, Visitor};
 
-struct CountSolve(Method);
+/// Allocations during one solve (and its iterations): with `.1`, after one solve of the same
+/// problem in this thread (faer's product kernels allocate their packing buffer once per
+/// thread, on first use: one allocation, which the classical stage meets beyond the
+/// fixed-size kernels' sizes).
+struct CountSolve(Method, bool);
 
 impl Visitor for CountSolve {
     type Output = (usize, usize);
@@ -61,6 +65,12 @@ impl Visitor for CountSolve {
             solver.solve(&mut NoObserver).unwrap();
             return (allocations() - before, solver.trace().len());
         }
+        if self.1 {
+            Solver::new(p, o, &u0)
+                .unwrap()
+                .solve(&mut NoObserver)
+                .unwrap();
+        }
         let mut solver = Solver::new(p, o, &u0).unwrap();
         let before = allocations();
         solver.solve(&mut NoObserver).unwrap();
@@ -71,7 +81,7 @@ impl Visitor for CountSolve {
 
 #[test]
 fn no_allocation_in_the_iteration_loop() {
-    let cases: [(&str, &[(&str, &str)]); 6] = [
+    let cases: [(&str, &[(&str, &str)]); 7] = [
         ("pendulum", &[]),
         // control limits in the stage QP, active
         ("pendulum", &[("u_max", "2")]),
@@ -80,15 +90,18 @@ fn no_allocation_in_the_iteration_loop() {
         ("unicycle-obstacles", &[]),
         ("cartpole", &[("T", "20")]),
         ("tp4", &[("n", "12"), ("m", "4"), ("T", "15")]),
+        // beyond the fixed-size kernels: the square-root stage and its classical fallback
+        ("tp4", &[("n", "20"), ("m", "5"), ("T", "15")]),
     ];
     for (name, set) in cases {
+        let warm = set.contains(&("n", "20"));
         let set: Vec<(String, String)> = set
             .iter()
             .map(|(k, v)| (k.to_string(), v.to_string()))
             .collect();
         let b = Builtin::build(name, &set).unwrap();
         for m in Method::ALL {
-            let (n, iterations) = b.visit(CountSolve(m));
+            let (n, iterations) = b.visit(CountSolve(m, warm));
             assert!(
                 iterations >= 2,
                 "{name} {m:?}: only {iterations} iterations ran"
