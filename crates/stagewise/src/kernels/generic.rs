@@ -233,11 +233,12 @@ pub(super) unsafe fn trmm_right_lower<const MR: usize, const NR: usize, const FM
     unsafe { gemm::<MR, NR, FMA>(m, n, n, 1.0, a, lda, l, 1, ldl, c, ldc, false, true) };
 }
 
-/// Right-looking blocked Cholesky `A = L L'` of columns `j0..j1` of the lower triangle of the
-/// n×n `A` (the columns before `j0` already factored and their updates applied), updating the
-/// trailing columns `j1..n` by the factored ones. Each panel of [`PANEL`](super::PANEL)
-/// columns is factored column by column (scaling and axpys on contiguous columns), then the
-/// trailing lower triangle takes `-P P'` by the register blocks. `Err(j)` at the first pivot
+/// Blocked Cholesky `A = L L'` of columns `j0..j1` of the lower triangle of the n×n `A` (the
+/// columns before `j0` already factored and their updates applied), then the trailing columns
+/// `j1..n` updated by the factored ones. Left-looking inside `j0..j1`: each panel of
+/// [`PANEL`](super::PANEL) columns first takes the updates of the panels before it (one
+/// product), then its diagonal block is factored column by column and the rows below it
+/// solved against that block. `Err(j)` at the first pivot
 /// `d` that is not finite or not above `rel` times the column's diagonal entry before the
 /// factorization (`diag0[j]`, recorded here).
 ///
@@ -260,6 +261,33 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
     let mut k0 = j0;
     while k0 < j1 {
         let k1 = (k0 + super::PANEL).min(j1);
+        if k0 > j0 {
+            // left-looking: the panel's columns take the updates of the columns j0..k0
+            // factored in this call, as one product with k = k0 - j0 (each entry of the panel
+            // loaded and stored once; right-looking rank-8 updates of the whole trailing
+            // triangle loaded and stored it once per panel)
+            // SAFETY: rows k0..n of columns j0..k1: inside A; C (columns k0..k1) and the
+            // operands (columns j0..k0) are disjoint
+            let l = unsafe { a.add(k0 + j0 * lda) };
+            let c = unsafe { a.add(k0 + k0 * lda) };
+            unsafe {
+                gemm::<MR, NR, FMA>(
+                    n - k0,
+                    k1 - k0,
+                    k0 - j0,
+                    -1.0,
+                    l,
+                    lda,
+                    l,
+                    lda,
+                    1,
+                    c,
+                    lda,
+                    true,
+                    false,
+                )
+            };
+        }
         // the diagonal block, column by column (right-looking inside the block only)
         for j in k0..k1 {
             // SAFETY: j < n, rows j..k1 of columns j..k1 < n: inside A
@@ -287,29 +315,32 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
             // SAFETY: rows k1..n of columns k0..k1 and the diagonal block: inside A
             unsafe { trsm_panel::<MR, FMA>(a, lda, n, k0, k1) };
         }
-        if k1 < n {
-            // A22 -= P P' with P = L[k1..n, k0..k1]: C and P are disjoint columns of A
-            let p = unsafe { a.add(k1 + k0 * lda) };
-            let c = unsafe { a.add(k1 + k1 * lda) };
-            unsafe {
-                gemm::<MR, NR, FMA>(
-                    n - k1,
-                    n - k1,
-                    k1 - k0,
-                    -1.0,
-                    p,
-                    lda,
-                    p,
-                    lda,
-                    1,
-                    c,
-                    lda,
-                    true,
-                    false,
-                )
-            };
-        }
         k0 = k1;
+    }
+    if j1 < n && j1 > j0 {
+        // the trailing columns take the updates of every column factored here (right-looking
+        // across calls: after j1 = m the trailing block is the Schur complement)
+        // SAFETY: rows j1..n of columns j0..n: inside A; C (columns j1..n) and the operands
+        // (columns j0..j1) are disjoint
+        let l = unsafe { a.add(j1 + j0 * lda) };
+        let c = unsafe { a.add(j1 + j1 * lda) };
+        unsafe {
+            gemm::<MR, NR, FMA>(
+                n - j1,
+                n - j1,
+                j1 - j0,
+                -1.0,
+                l,
+                lda,
+                l,
+                lda,
+                1,
+                c,
+                lda,
+                true,
+                false,
+            )
+        };
     }
     Ok(())
 }
