@@ -1,6 +1,6 @@
 //! Dense kernels of the square-root Riccati sweep, chosen at run time by the CPU's features:
 //! the products `C += alpha A B` (and `A A'` into a lower triangle, `A L` with `L` lower
-//! triangular) and the right-looking Cholesky factorization, column-major with explicit
+//! triangular) and the blocked Cholesky factorization, column-major with explicit
 //! leading dimensions.
 //!
 //! Why by hand: the stage of the square-root sweep is a chain of small operations (n = 4..100)
@@ -463,7 +463,7 @@ pub fn trmm_right_lower(
 }
 
 /// Cholesky `A = L L'` in place of columns `j0..j1` of the lower triangle of the n×n `A`,
-/// with the trailing columns `j1..n` updated by them (right-looking: after `j1 = m` the
+/// with the trailing columns `j1..n` updated by them (after `j1 = m` the
 /// trailing block holds the Schur complement `A22 - L21 L21'`). The upper triangle is not
 /// read, and it is scratch: the trailing updates write into it next to the diagonal. `Err(j)`: the pivot of column `j` was not finite or not above `rel` times that
 /// column's diagonal entry on entry (`rel = 0`: not positive); the columns before `j` are
