@@ -9,7 +9,11 @@
 //! the compiler unrolls and vectorizes; with runtime lengths of 2 to 8 the loops ran in the
 //! vectorizer's scalar remainder. The copies run the same operations in the same order, so the
 //! results are the same to the bit. Pendulum derivatives (50 stages of 100 substeps): 1170
-//! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us.
+//! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us. The products
+//! are `#[inline]`, so that the copies of the substep recursion with constant sizes (1x1,
+//! 2x1: `Discretized::backward`) resolve the dispatch at compile time: pendulum 706-828 ->
+//! 556-565 us per evaluation, Test Problem 1 251-252 -> 212-216 ms (issue 18, interleaved,
+//! `solve --json` byte-identical).
 
 /// Evaluates `$call` with its sizes `$m, $k, $n` rebound to constants where they are common:
 /// all three for the square products of 2 to 6 (`P = D'PD`, `(n+m)`-square), else the length
@@ -39,6 +43,7 @@ macro_rules! with_constant_sizes {
 
 /// `c (m×n) = beta*c + alpha * a (m×k) * b (k×n)`.
 #[allow(clippy::too_many_arguments)]
+#[inline]
 pub(crate) fn gemm(
     c: &mut [f64],
     a: &[f64],
@@ -85,6 +90,7 @@ fn gemm_body(
 
 /// `c (m×n) = beta*c + alpha * a' * b` with `a` k×m and `b` k×n.
 #[allow(clippy::too_many_arguments)]
+#[inline]
 pub(crate) fn gemm_tn(
     c: &mut [f64],
     a: &[f64],
@@ -126,11 +132,13 @@ fn gemm_tn_body(
 }
 
 /// `y = beta*y + alpha * a' x` with `a` k×m, `x` of length k, `y` of length m.
+#[inline]
 pub(crate) fn gemv_t(y: &mut [f64], a: &[f64], x: &[f64], k: usize, alpha: f64, beta: f64) {
     gemm_tn(y, a, x, y.len(), k, 1, alpha, beta);
 }
 
 /// `y = beta*y + alpha * a x` with `a` m×k.
+#[inline]
 pub(crate) fn gemv(y: &mut [f64], a: &[f64], x: &[f64], k: usize, alpha: f64, beta: f64) {
     gemm(y, a, x, y.len(), k, 1, alpha, beta);
 }
