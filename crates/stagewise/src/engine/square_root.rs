@@ -149,8 +149,9 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
     assert!(sc.xt.len() >= p * n && sc.mt.len() >= p * n && sc.q.len() >= p * p);
     assert!(inp.l_next.len() >= n * n && out.l.len() >= n * n && sc.diag0.len() >= p);
     // [f_u f_x]' (p x n): first copied column by column (sequential reads, which the
-    // hardware prefetches; the transposing copy straight from the stage's derivatives, which
-    // are not in cache, waited on its eight column streams: 100x50 stage 35 us against 8)
+    // hardware prefetches), then transposed in cache; straight from the stage's derivatives,
+    // which are not in cache, the transposing copy waited on its eight column streams
+    // (100x50 sweep 17.7-17.9 against 17.1-17.2 ms; 50x25 the same)
     for i in 0..m {
         sc.raw[i * n..(i + 1) * n].copy_from_slice(col_slice(fu, i));
     }
