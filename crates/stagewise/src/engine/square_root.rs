@@ -293,15 +293,13 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
     let d1 = out.k.iter().zip(&sc.qu).map(|(a, b)| a * b).sum::<f64>();
     let d2 = sc.y.iter().map(|a| a * a).sum::<f64>();
     // S_t's factor, from the Schur complement
-    for j in 0..n {
-        let l = &mut out.l[j * n..(j + 1) * n];
-        l[..j].fill(0.0);
-        l[j..].copy_from_slice(&q[(m + j) * p + m + j..(m + j + 1) * p]);
-    }
-    // SAFETY: out.l holds n columns of n (asserted above)
-    let factored =
-        unsafe { K::cholesky(out.l.as_mut_ptr(), n, n, 0, n, &mut sc.diag0, PIVOT_REL) }.is_ok();
-    zero_upper(out.l, n);
+    let factored = factor_into(
+        sc.isa,
+        |j| &q[(m + j) * p + m + j..(m + j + 1) * p],
+        &mut out.l[..n * n],
+        n,
+        &mut sc.diag0,
+    );
     if !factored {
         let q = &sc.q;
         for j in 0..n {
@@ -313,6 +311,24 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
         }
     }
     Outcome::Done { d1, d2, factored }
+}
+
+/// `L` with `L L' = A` into `l` (n x n, zeros above the diagonal) from the lower triangle of
+/// `A`, given column by column from the diagonal down (`lower(j)`, `n - j` entries); false if
+/// a pivot is below [`PIVOT_REL`] of its diagonal entry (or not finite).
+fn factor_into<'a>(
+    isa: Isa,
+    lower: impl Fn(usize) -> &'a [f64],
+    l: &mut [f64],
+    n: usize,
+    diag0: &mut [f64],
+) -> bool {
+    for j in 0..n {
+        l[j * n + j..(j + 1) * n].copy_from_slice(lower(j));
+    }
+    let ok = kernels::cholesky(isa, (l, n), n, (0, n), diag0, PIVOT_REL).is_ok();
+    zero_upper(l, n);
+    ok
 }
 
 /// Zeros above the diagonal of the n x n `l`: the blocked factorization leaves rounding
@@ -359,13 +375,6 @@ impl Scratch {
     /// below [`PIVOT_REL`] of its diagonal entry (or not finite).
     pub(super) fn factor(&mut self, s: MatRef<'_, f64>, l: &mut [f64]) -> bool {
         let n = self.n;
-        for j in 0..n {
-            let c = &mut l[j * n..(j + 1) * n];
-            c[..j].fill(0.0);
-            c[j..].copy_from_slice(&col_slice(s, j)[j..]);
-        }
-        let ok = kernels::cholesky(self.isa, (l, n), n, (0, n), &mut self.diag0, PIVOT_REL).is_ok();
-        zero_upper(l, n);
-        ok
+        factor_into(self.isa, |j| &col_slice(s, j)[j..], l, n, &mut self.diag0)
     }
 }

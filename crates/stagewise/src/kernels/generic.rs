@@ -268,25 +268,7 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
             // triangle loaded and stored it once per panel)
             // SAFETY: rows k0..n of columns j0..k1: inside A; C (columns k0..k1) and the
             // operands (columns j0..k0) are disjoint
-            let l = unsafe { a.add(k0 + j0 * lda) };
-            let c = unsafe { a.add(k0 + k0 * lda) };
-            unsafe {
-                gemm::<MR, NR, FMA>(
-                    n - k0,
-                    k1 - k0,
-                    k0 - j0,
-                    -1.0,
-                    l,
-                    lda,
-                    l,
-                    lda,
-                    1,
-                    c,
-                    lda,
-                    true,
-                    false,
-                )
-            };
+            unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, k0, (k0, k1), j0) };
         }
         // the diagonal block, column by column (right-looking inside the block only)
         for j in k0..k1 {
@@ -322,27 +304,46 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
         // across calls: after j1 = m the trailing block is the Schur complement)
         // SAFETY: rows j1..n of columns j0..n: inside A; C (columns j1..n) and the operands
         // (columns j0..j1) are disjoint
-        let l = unsafe { a.add(j1 + j0 * lda) };
-        let c = unsafe { a.add(j1 + j1 * lda) };
-        unsafe {
-            gemm::<MR, NR, FMA>(
-                n - j1,
-                n - j1,
-                j1 - j0,
-                -1.0,
-                l,
-                lda,
-                l,
-                lda,
-                1,
-                c,
-                lda,
-                true,
-                false,
-            )
-        };
+        unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, j1, (j1, n), j0) };
     }
     Ok(())
+}
+
+/// `A[r0..n, c0..c1] -= L[r0..n, j0..r0] L[c0..c1, j0..r0]'` (the lower part of each block
+/// column, `c0 = r0`): the update of columns `c0..c1` by the factored columns `j0..r0`.
+///
+/// # Safety
+/// Rows `r0..n` of columns `j0..c1` inside `a` (leading dimension `lda`), `j0 <= r0 = c0 <=
+/// c1 <= n`.
+#[inline(always)]
+unsafe fn sub_lower_product<const MR: usize, const NR: usize, const FMA: bool>(
+    a: *mut f64,
+    lda: usize,
+    n: usize,
+    r0: usize,
+    (c0, c1): (usize, usize),
+    j0: usize,
+) {
+    // SAFETY: the caller's; C (columns c0..c1) and the operands (columns j0..r0) are disjoint
+    unsafe {
+        let l = a.add(r0 + j0 * lda);
+        let c = a.add(r0 + c0 * lda);
+        gemm::<MR, NR, FMA>(
+            n - r0,
+            c1 - c0,
+            r0 - j0,
+            -1.0,
+            l,
+            lda,
+            l,
+            lda,
+            1,
+            c,
+            lda,
+            true,
+            false,
+        )
+    };
 }
 
 /// `L21 = A21 L11^{-T}` in place: rows `k1..n` of columns `k0..k1` of `A`, with `L11` the
