@@ -36,6 +36,23 @@ use crate::error::ModelError;
 use crate::Differentiable;
 use faer::{Mat, MatMut};
 
+mod fixed;
+
+/// Runs `$fixed!(N, M, N + M)` when `$dims = (nx, nu)` is one of the sizes with a fixed-size
+/// copy of the substep recursion ([`fixed`]: `nx <= 6`, `nu <= 2`), else `$general`.
+#[rustfmt::skip]
+macro_rules! with_fixed_size {
+    ($dims:expr, $fixed:ident, $general:expr) => {
+        match $dims {
+            (1, 1) => $fixed!(1, 1, 2), (2, 1) => $fixed!(2, 1, 3), (3, 1) => $fixed!(3, 1, 4),
+            (4, 1) => $fixed!(4, 1, 5), (5, 1) => $fixed!(5, 1, 6), (6, 1) => $fixed!(6, 1, 7),
+            (1, 2) => $fixed!(1, 2, 3), (2, 2) => $fixed!(2, 2, 4), (3, 2) => $fixed!(3, 2, 5),
+            (4, 2) => $fixed!(4, 2, 6), (5, 2) => $fixed!(5, 2, 7), (6, 2) => $fixed!(6, 2, 8),
+            _ => $general,
+        }
+    };
+}
+
 /// A continuous-time model `xdot = g(x, u)`.
 ///
 /// `xdot` is written once, generic over the scalar, so that the same function serves the
@@ -635,20 +652,19 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         jacobian: bool,
         ws: &mut DiscretizedWorkspace,
     ) {
-        // The smallest systems get a copy of the recursion with their sizes as constants (the
-        // same operations): derivatives of Test Problem 1 (1x1) 265 -> 235 ms per evaluation,
-        // of the pendulum (2x1) 759-769 -> 727-735 us (best of 5, two rounds). A 4x1 copy
-        // (cart-pole) measured the same as the general code (1077 vs 1077-1085 us), so larger
-        // systems run the general code.
         let dims = (self.ode.nx(), self.ode.nu());
-        match dims {
-            (1, 1) => self.backward_in((1, 1), t0, u, w, with_cost, jacobian, ws),
-            (2, 1) => self.backward_in((2, 1), t0, u, w, with_cost, jacobian, ws),
-            _ => self.backward_in(dims, t0, u, w, with_cost, jacobian, ws),
+        macro_rules! fixed {
+            ($n:literal, $m:literal, $p:literal) => {
+                self.backward_fixed::<$n, $m, $p>(t0, u, w, with_cost, jacobian, ws)
+            };
         }
+        with_fixed_size!(
+            dims,
+            fixed,
+            self.backward_in(dims, t0, u, w, with_cost, jacobian, ws)
+        )
     }
 
-    #[inline(always)]
     fn backward_in(
         &self,
         (n, m): (usize, usize),
@@ -726,21 +742,30 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         }
     }
 
-    fn forward_store(&self, t0: f64, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) -> f64 {
-        let mut next = std::mem::take(&mut ws.next);
-        let mut xs = std::mem::take(&mut ws.xs);
-        let c = self.integrate(
-            t0,
-            x,
-            u,
-            &mut next,
-            &mut ws.stage_k,
-            &mut ws.s,
-            Some(&mut xs),
-        );
-        ws.next = next;
-        ws.xs = xs;
-        c
+    /// The forward pass of [`Differentiable::derivatives`]: `x_0..x_N` into `ws.xs` (the cost
+    /// is not needed there).
+    fn forward_store(&self, t0: f64, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) {
+        macro_rules! fixed {
+            ($n:literal, $m:literal, $p:literal) => {
+                self.forward_store_fixed::<$n>(x, u, &mut ws.xs)
+            };
+        }
+        let dims = (self.ode.nx(), self.ode.nu());
+        with_fixed_size!(dims, fixed, {
+            let mut next = std::mem::take(&mut ws.next);
+            let mut xs = std::mem::take(&mut ws.xs);
+            self.integrate(
+                t0,
+                x,
+                u,
+                &mut next,
+                &mut ws.stage_k,
+                &mut ws.s,
+                Some(&mut xs),
+            );
+            ws.next = next;
+            ws.xs = xs;
+        })
     }
 }
 

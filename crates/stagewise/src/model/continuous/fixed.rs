@@ -1,0 +1,370 @@
+//! The substep recursion of [`Discretized`] with the sizes as constants: `nx = N`, `nu = M`,
+//! `N + M = P`, for the small systems that continuous-time models usually are (the dispatch in
+//! [`Discretized`] picks `N <= 6`, `M <= 2`).
+//!
+//! The equations are those of the [module documentation](super); the general code runs them
+//! on runtime sizes in a heap workspace, which at these sizes spends most of its time on
+//! bounds checks, loads and stores of the workspace and loops that the compiler cannot unroll.
+//! Here every per-substep matrix is a stack array and the block structure of
+//! `D = [F_x F_u; 0 I]` is used instead of a general `p×p` product:
+//!
+//! ```text
+//!   T = P D:     T[:, c] = sum_{q<n} F[q, c] P[:, q]  (+ P[:, c] for c >= n)
+//!   D' T:        (D'T)[i, j] = sum_{q<n} F[q, i] T[q, j]  (+ T[i, j] for i >= n)
+//!   M D:         the same columns as T, for the n×p Jacobian M
+//! ```
+//!
+//! and likewise `Z_i' W Z_i` with `Z_i = [S_i; 0 I]` for the RK stages. The general code forms
+//! `D` and multiplies by it, skipping only the zero factors of `P D`; the terms dropped here
+//! are exact zeros (`0·y`, added to a sum) and the unit terms are exact (`1·y`), and the
+//! remaining terms are summed in the same order, so the two paths agree to the bit (up to the
+//! sign of an exact zero), which the tests check. Nothing fuses a multiply-add.
+//!
+//! Measured (derivatives of all stages, one thread, best of 20, out-of-tree crate built with
+//! default flags): see [`Discretized`]'s dispatch.
+
+use super::{ContinuousDynamics, RunningCost};
+use super::{CostRule, Discretized, DiscretizedWorkspace, Tableau};
+use faer::MatMut;
+
+/// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
+type Cols<const R: usize, const C: usize> = [[f64; R]; C];
+
+/// `[I 0]`, n×p.
+#[inline(always)]
+fn identity_top<const N: usize, const P: usize>() -> Cols<N, P> {
+    let mut a = [[0.0; N]; P];
+    for (r, col) in a.iter_mut().enumerate().take(N) {
+        col[r] = 1.0;
+    }
+    a
+}
+
+/// `A D` for `D = [F; 0 I]` (`F` n×p), `A` r×p: column c is `sum_{q<n, F[q,c] != 0} F[q,c]
+/// A[:, q]`, plus `A[:, c]` for `c >= n` (the general product's terms, in its order).
+#[inline(always)]
+fn times_d<const R: usize, const N: usize, const P: usize>(
+    a: &Cols<R, P>,
+    f: &Cols<N, P>,
+) -> Cols<R, P> {
+    let mut out = [[0.0; R]; P];
+    for c in 0..P {
+        let mut col = [0.0; R];
+        for q in 0..N {
+            let s = f[c][q];
+            if s != 0.0 {
+                for r in 0..R {
+                    col[r] += s * a[q][r];
+                }
+            }
+        }
+        if c >= N {
+            for r in 0..R {
+                col[r] += a[c][r];
+            }
+        }
+        out[c] = col;
+    }
+    out
+}
+
+/// `out = beta_one·out + D' T` (`beta_one`: add to `out`, else overwrite) for `D = [F; 0 I]`:
+/// entry `(i, j)` is `sum_{q<n} F[q,i] T[q,j]`, plus `T[i,j]` for `i >= n`.
+#[inline(always)]
+fn d_transpose_times<const N: usize, const P: usize>(
+    out: &mut Cols<P, P>,
+    f: &Cols<N, P>,
+    t: &Cols<P, P>,
+    add: bool,
+) {
+    for j in 0..P {
+        for i in 0..P {
+            let mut dot = -0.0;
+            for q in 0..N {
+                dot += f[i][q] * t[j][q];
+            }
+            if i >= N {
+                dot += t[j][i];
+            }
+            out[j][i] = if add { out[j][i] + dot } else { dot };
+        }
+    }
+}
+
+/// The stage quantities of one substep: the RK stage states `s_i`, `g_x(s_i)`, the stage
+/// Jacobians `S_i = ∂s_i/∂z` and `F_z = ∂x_{k+1}/∂z`.
+struct Linearization<const N: usize, const M: usize, const P: usize> {
+    x: [[f64; N]; 4],
+    gx: [Cols<N, N>; 4],
+    s: [Cols<N, P>; 4],
+    fz: Cols<N, P>,
+}
+
+#[inline(always)]
+fn linearize<C: ContinuousDynamics, const N: usize, const M: usize, const P: usize>(
+    ode: &C,
+    tab: &Tableau,
+    h: f64,
+    x: &[f64; N],
+    u: &[f64],
+) -> Linearization<N, M, P> {
+    let mut lin = Linearization {
+        x: [[0.0; N]; 4],
+        gx: [[[0.0; N]; N]; 4],
+        s: [[[0.0; N]; P]; 4],
+        fz: identity_top(),
+    };
+    let mut k = [[0.0; N]; 4];
+    let mut kz = [[[0.0; N]; P]; 4];
+    for i in 0..tab.stages {
+        // s_i = x + h sum_j a_ij k_j, S_i = [I 0] + h sum_j a_ij K_j
+        let mut si = *x;
+        let mut sz = identity_top::<N, P>();
+        for j in 0..i {
+            let a = tab.a[i][j];
+            if a != 0.0 {
+                for r in 0..N {
+                    si[r] += h * a * k[j][r];
+                }
+                for c in 0..P {
+                    for r in 0..N {
+                        sz[c][r] += h * a * kz[j][c][r];
+                    }
+                }
+            }
+        }
+        // the last stage's slope enters no later stage state
+        if i + 1 < tab.stages {
+            ode.xdot(&si, u, &mut k[i]);
+        }
+        let mut gx = [[0.0; N]; N];
+        let mut gu = [[0.0; N]; M];
+        ode.jacobians(
+            &si,
+            u,
+            MatMut::from_column_major_slice_mut(gx.as_flattened_mut(), N, N),
+            MatMut::from_column_major_slice_mut(gu.as_flattened_mut(), N, M),
+        );
+        // K_i = g_x S_i + [0 g_u]
+        for c in 0..P {
+            let mut col = [0.0; N];
+            for q in 0..N {
+                let s = sz[c][q];
+                if s != 0.0 {
+                    for r in 0..N {
+                        col[r] += s * gx[q][r];
+                    }
+                }
+            }
+            if c >= N {
+                for r in 0..N {
+                    col[r] += gu[c - N][r];
+                }
+            }
+            kz[i][c] = col;
+        }
+        lin.x[i] = si;
+        lin.gx[i] = gx;
+        lin.s[i] = sz;
+    }
+    // F_z = [I 0] + h sum_i b_i K_i
+    for (i, ki) in kz.iter().enumerate().take(tab.stages) {
+        let b = h * tab.b[i];
+        for c in 0..P {
+            for r in 0..N {
+                lin.fz[c][r] += b * ki[c][r];
+            }
+        }
+    }
+    lin
+}
+
+/// `pn += Hess_z(λ' F)` of the substep linearized in `lin` (the RK stage adjoints and
+/// `sum_i Z_i' Hess(ā_i' g)(s_i, u) Z_i`, module docs of [`super`]).
+#[inline(always)]
+fn add_weighted_hessian<C: ContinuousDynamics, const N: usize, const M: usize, const P: usize>(
+    ode: &C,
+    tab: &Tableau,
+    h: f64,
+    u: &[f64],
+    lambda: &[f64; N],
+    lin: &Linearization<N, M, P>,
+    pn: &mut Cols<P, P>,
+) {
+    let mut abar = [[0.0; N]; 4];
+    for i in (0..tab.stages).rev() {
+        let mut ai = [0.0; N];
+        for r in 0..N {
+            ai[r] = h * tab.b[i] * lambda[r];
+        }
+        for l in (i + 1)..tab.stages {
+            let a = tab.a[l][i];
+            if a != 0.0 {
+                // β_l = g_x(s_l)' ā_l
+                for r in 0..N {
+                    let mut beta = -0.0;
+                    for q in 0..N {
+                        beta += lin.gx[l][r][q] * abar[l][q];
+                    }
+                    ai[r] += h * a * beta;
+                }
+            }
+        }
+        abar[i] = ai;
+    }
+    for i in 0..tab.stages {
+        if abar[i].iter().all(|v| *v == 0.0) {
+            continue;
+        }
+        // W = [hxx hux'; hux huu], written by the model into its blocks
+        let mut wm = [[0.0; P]; P];
+        let mut hxx = [[0.0; N]; N];
+        let mut hux = [[0.0; M]; N];
+        let mut huu = [[0.0; M]; M];
+        ode.weighted_hessian(
+            &lin.x[i],
+            u,
+            &abar[i],
+            MatMut::from_column_major_slice_mut(hxx.as_flattened_mut(), N, N),
+            MatMut::from_column_major_slice_mut(hux.as_flattened_mut(), M, N),
+            MatMut::from_column_major_slice_mut(huu.as_flattened_mut(), M, M),
+        );
+        for c in 0..N {
+            for r in 0..N {
+                wm[c][r] = hxx[c][r];
+            }
+            for r in 0..M {
+                wm[c][N + r] = hux[c][r];
+                wm[N + r][c] = hux[c][r];
+            }
+        }
+        for c in 0..M {
+            for r in 0..M {
+                wm[N + c][N + r] = huu[c][r];
+            }
+        }
+        if i == 0 {
+            // Z_0 = I
+            for c in 0..P {
+                for r in 0..P {
+                    pn[c][r] += wm[c][r];
+                }
+            }
+        } else {
+            let t = times_d(&wm, &lin.s[i]);
+            d_transpose_times(pn, &lin.s[i], &t, true);
+        }
+    }
+}
+
+impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
+    /// [`integrate`](Discretized::integrate) without the cost, storing `x_0..x_N` in `xs`.
+    #[inline(always)]
+    pub(super) fn forward_store_fixed<const N: usize>(&self, x: &[f64], u: &[f64], xs: &mut [f64]) {
+        let h = self.substep_dt();
+        let tab = self.scheme.tableau();
+        let mut next: [f64; N] = std::array::from_fn(|r| x[r]);
+        let mut k = [[0.0; N]; 4];
+        for sub in 0..self.substeps {
+            xs[sub * N..(sub + 1) * N].copy_from_slice(&next);
+            for i in 0..tab.stages {
+                let mut s = next;
+                for j in 0..i {
+                    let a = tab.a[i][j];
+                    if a != 0.0 {
+                        for r in 0..N {
+                            s[r] += k[j][r] * (h * a);
+                        }
+                    }
+                }
+                let (_, ki) = k.split_at_mut(i);
+                self.ode.xdot(&s, u, &mut ki[0]);
+            }
+            for (i, ki) in k.iter().enumerate().take(tab.stages) {
+                for r in 0..N {
+                    next[r] += ki[r] * (h * tab.b[i]);
+                }
+            }
+        }
+        xs[self.substeps * N..(self.substeps + 1) * N].copy_from_slice(&next);
+    }
+
+    /// [`backward_in`](Discretized::backward_in) with `(nx, nu) = (N, M)`, `P = N + M`: the
+    /// same results in `ws.mu`, `ws.nu`, `ws.p` and (if `jacobian`) `ws.m`.
+    #[inline(always)]
+    pub(super) fn backward_fixed<const N: usize, const M: usize, const P: usize>(
+        &self,
+        t0: f64,
+        u: &[f64],
+        w: Option<&[f64]>,
+        with_cost: bool,
+        jacobian: bool,
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        debug_assert_eq!(N + M, P);
+        let h = self.substep_dt();
+        let tab = self.scheme.tableau();
+        let substep_cost = with_cost && self.rule == CostRule::Substeps;
+        let mut mu = [0.0; N];
+        if let Some(w) = w {
+            mu.copy_from_slice(w);
+        }
+        let mut nu = [0.0; M];
+        let mut pm = [[0.0; P]; P];
+        let mut mj = identity_top::<N, P>();
+        for k in (0..self.substeps).rev() {
+            let xk: [f64; N] = std::array::from_fn(|r| ws.xs[k * N + r]);
+            let lin = linearize::<C, N, M, P>(&self.ode, tab, h, &xk, u);
+            // P_k = D' P D + Hess(μ' F) + h ℓ_zz
+            let t = times_d(&pm, &lin.fz);
+            let mut pn = [[0.0; P]; P];
+            d_transpose_times(&mut pn, &lin.fz, &t, false);
+            if mu.iter().any(|v| *v != 0.0) {
+                add_weighted_hessian(&self.ode, tab, h, u, &mu, &lin, &mut pn);
+            }
+            let time = t0 + k as f64 * h;
+            if substep_cost {
+                self.cost
+                    .add_hessian(time, &xk, u, h, pn.as_flattened_mut());
+            }
+            pm = pn;
+            // ν += F_u' μ + h ℓ_u ; μ = F_x' μ + h ℓ_x
+            for i in 0..M {
+                let mut dot = -0.0;
+                for q in 0..N {
+                    dot += lin.fz[N + i][q] * mu[q];
+                }
+                nu[i] += dot;
+            }
+            let mut mun = [0.0; N];
+            for i in 0..N {
+                let mut dot = -0.0;
+                for q in 0..N {
+                    dot += lin.fz[i][q] * mu[q];
+                }
+                mun[i] = dot;
+            }
+            mu = mun;
+            if substep_cost {
+                self.cost
+                    .add_gradient(time, &xk, u, h, &mut mu, &mut nu, &mut ws.cost_scratch);
+            }
+            if jacobian {
+                mj = times_d(&mj, &lin.fz);
+            }
+        }
+        if with_cost && self.rule == CostRule::ControlStep {
+            let dt = self.control_dt;
+            let x0: [f64; N] = std::array::from_fn(|r| ws.xs[r]);
+            self.cost.add_hessian(t0, &x0, u, dt, pm.as_flattened_mut());
+            self.cost
+                .add_gradient(t0, &x0, u, dt, &mut mu, &mut nu, &mut ws.cost_scratch);
+        }
+        ws.mu.copy_from_slice(&mu);
+        ws.nu.copy_from_slice(&nu);
+        ws.p.copy_from_slice(pm.as_flattened());
+        if jacobian {
+            ws.m.copy_from_slice(mj.as_flattened());
+        }
+    }
+}
