@@ -61,6 +61,7 @@ struct J3 {
 
 impl CartPole {
     /// `(θ̈, ẍ)` with their gradients and Hessians over `(θ, θ̇, u)`.
+    #[inline]
     fn accelerations(&self, th: f64, om: f64, u: f64) -> (J3, J3) {
         let mt = self.mc + self.mp;
         let a = self.mp * self.l;
@@ -144,6 +145,7 @@ impl ContinuousDynamics for CartPole {
     fn nu(&self) -> usize {
         1
     }
+    #[inline]
     fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
         let mt = self.mc + self.mp;
         let (s, c) = (x[2].sin(), x[2].cos());
@@ -157,6 +159,7 @@ impl ContinuousDynamics for CartPole {
         out[2] = x[3];
         out[3] = thdd;
     }
+    #[inline]
     fn jacobians(&self, x: &[f64], u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
         let (q, xa) = self.accelerations(x[2], x[3], u[0]);
         gx[(0, 1)] = 1.0;
@@ -168,6 +171,7 @@ impl ContinuousDynamics for CartPole {
         gu[(1, 0)] = xa.g[2];
         gu[(3, 0)] = q.g[2];
     }
+    #[inline]
     fn weighted_hessian(
         &self,
         x: &[f64],

@@ -62,16 +62,19 @@ impl ContinuousDynamics for Pendulum {
     fn nu(&self) -> usize {
         1
     }
+    #[inline]
     fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
         let ml2 = self.m * self.l * self.l;
         out[0] = x[1];
         out[1] = (u[0] - x[0].sin() * (self.m * self.g * self.l)) * (1.0 / ml2);
     }
+    #[inline]
     fn jacobians(&self, x: &[f64], _u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
         gx[(0, 1)] = 1.0;
         gx[(1, 0)] = -self.g / self.l * x[0].cos();
         gu[(1, 0)] = 1.0 / (self.m * self.l * self.l);
     }
+    #[inline]
     fn weighted_hessian(
         &self,
         x: &[f64],

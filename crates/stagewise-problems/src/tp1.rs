@@ -32,13 +32,16 @@ impl ContinuousDynamics for Hypersensitive {
     fn nu(&self) -> usize {
         1
     }
+    #[inline]
     fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
         out[0] = u[0] - x[0] * x[0] * x[0];
     }
+    #[inline]
     fn jacobians(&self, x: &[f64], _u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
         gx[(0, 0)] = -3.0 * x[0] * x[0];
         gu[(0, 0)] = 1.0;
     }
+    #[inline]
     fn weighted_hessian(
         &self,
         x: &[f64],

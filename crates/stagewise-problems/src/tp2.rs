@@ -32,14 +32,17 @@ impl ContinuousDynamics for Tanh {
     fn nu(&self) -> usize {
         1
     }
+    #[inline]
     fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
         out[0] = x[0] * (-0.2) + u[0].tanh() * 10.0;
     }
+    #[inline]
     fn jacobians(&self, _x: &[f64], u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
         let th = u[0].tanh();
         gx[(0, 0)] = -0.2;
         gu[(0, 0)] = 10.0 * (1.0 - th * th);
     }
+    #[inline]
     fn weighted_hessian(
         &self,
         _x: &[f64],

@@ -93,30 +93,45 @@ fn d_transpose_times<const N: usize, const P: usize>(
 
 /// The stage quantities of one substep: the RK stage states `s_i`, `g_x(s_i)`, the stage
 /// Jacobians `S_i = ∂s_i/∂z` and `F_z = ∂x_{k+1}/∂z`.
-struct Linearization<const N: usize, const M: usize, const P: usize> {
-    x: [[f64; N]; 4],
-    gx: [Cols<N, N>; 4],
-    s: [Cols<N, P>; 4],
+struct Linearization<const N: usize, const M: usize, const P: usize, const S: usize> {
+    x: [[f64; N]; S],
+    gx: [Cols<N, N>; S],
+    s: [Cols<N, P>; S],
     fz: Cols<N, P>,
 }
 
+/// The tableau of the scheme with `S` stages (1: Euler, 4: RK4), a constant for the compiler.
 #[inline(always)]
-fn linearize<C: ContinuousDynamics, const N: usize, const M: usize, const P: usize>(
+fn tableau<const S: usize>() -> &'static Tableau {
+    match S {
+        1 => &super::EULER,
+        _ => &super::RK4,
+    }
+}
+
+#[inline(always)]
+fn linearize<
+    C: ContinuousDynamics,
+    const N: usize,
+    const M: usize,
+    const P: usize,
+    const S: usize,
+>(
     ode: &C,
-    tab: &Tableau,
     h: f64,
     x: &[f64; N],
     u: &[f64],
-) -> Linearization<N, M, P> {
+) -> Linearization<N, M, P, S> {
+    let tab = tableau::<S>();
     let mut lin = Linearization {
-        x: [[0.0; N]; 4],
-        gx: [[[0.0; N]; N]; 4],
-        s: [[[0.0; N]; P]; 4],
+        x: [[0.0; N]; S],
+        gx: [[[0.0; N]; N]; S],
+        s: [[[0.0; N]; P]; S],
         fz: identity_top(),
     };
-    let mut k = [[0.0; N]; 4];
-    let mut kz = [[[0.0; N]; P]; 4];
-    for i in 0..tab.stages {
+    let mut k = [[0.0; N]; S];
+    let mut kz = [[[0.0; N]; P]; S];
+    for i in 0..S {
         // s_i = x + h sum_j a_ij k_j, S_i = [I 0] + h sum_j a_ij K_j
         let mut si = *x;
         let mut sz = identity_top::<N, P>();
@@ -134,7 +149,7 @@ fn linearize<C: ContinuousDynamics, const N: usize, const M: usize, const P: usi
             }
         }
         // the last stage's slope enters no later stage state
-        if i + 1 < tab.stages {
+        if i + 1 < S {
             ode.xdot(&si, u, &mut k[i]);
         }
         let mut gx = [[0.0; N]; N];
@@ -168,7 +183,7 @@ fn linearize<C: ContinuousDynamics, const N: usize, const M: usize, const P: usi
         lin.s[i] = sz;
     }
     // F_z = [I 0] + h sum_i b_i K_i
-    for (i, ki) in kz.iter().enumerate().take(tab.stages) {
+    for (i, ki) in kz.iter().enumerate() {
         let b = h * tab.b[i];
         for c in 0..P {
             for r in 0..N {
@@ -182,22 +197,28 @@ fn linearize<C: ContinuousDynamics, const N: usize, const M: usize, const P: usi
 /// `pn += Hess_z(λ' F)` of the substep linearized in `lin` (the RK stage adjoints and
 /// `sum_i Z_i' Hess(ā_i' g)(s_i, u) Z_i`, module docs of [`super`]).
 #[inline(always)]
-fn add_weighted_hessian<C: ContinuousDynamics, const N: usize, const M: usize, const P: usize>(
+fn add_weighted_hessian<
+    C: ContinuousDynamics,
+    const N: usize,
+    const M: usize,
+    const P: usize,
+    const S: usize,
+>(
     ode: &C,
-    tab: &Tableau,
     h: f64,
     u: &[f64],
     lambda: &[f64; N],
-    lin: &Linearization<N, M, P>,
+    lin: &Linearization<N, M, P, S>,
     pn: &mut Cols<P, P>,
 ) {
-    let mut abar = [[0.0; N]; 4];
-    for i in (0..tab.stages).rev() {
+    let tab = tableau::<S>();
+    let mut abar = [[0.0; N]; S];
+    for i in (0..S).rev() {
         let mut ai = [0.0; N];
         for r in 0..N {
             ai[r] = h * tab.b[i] * lambda[r];
         }
-        for l in (i + 1)..tab.stages {
+        for l in (i + 1)..S {
             let a = tab.a[l][i];
             if a != 0.0 {
                 // β_l = g_x(s_l)' ā_l
@@ -212,7 +233,7 @@ fn add_weighted_hessian<C: ContinuousDynamics, const N: usize, const M: usize, c
         }
         abar[i] = ai;
     }
-    for i in 0..tab.stages {
+    for i in 0..S {
         if abar[i].iter().all(|v| *v == 0.0) {
             continue;
         }
@@ -260,14 +281,19 @@ fn add_weighted_hessian<C: ContinuousDynamics, const N: usize, const M: usize, c
 impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     /// [`integrate`](Discretized::integrate) without the cost, storing `x_0..x_N` in `xs`.
     #[inline(always)]
-    pub(super) fn forward_store_fixed<const N: usize>(&self, x: &[f64], u: &[f64], xs: &mut [f64]) {
+    pub(super) fn forward_store_fixed<const N: usize, const S: usize>(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        xs: &mut [f64],
+    ) {
         let h = self.substep_dt();
-        let tab = self.scheme.tableau();
+        let tab = tableau::<S>();
         let mut next: [f64; N] = std::array::from_fn(|r| x[r]);
-        let mut k = [[0.0; N]; 4];
+        let mut k = [[0.0; N]; S];
         for sub in 0..self.substeps {
             xs[sub * N..(sub + 1) * N].copy_from_slice(&next);
-            for i in 0..tab.stages {
+            for i in 0..S {
                 let mut s = next;
                 for j in 0..i {
                     let a = tab.a[i][j];
@@ -280,7 +306,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
                 let (_, ki) = k.split_at_mut(i);
                 self.ode.xdot(&s, u, &mut ki[0]);
             }
-            for (i, ki) in k.iter().enumerate().take(tab.stages) {
+            for (i, ki) in k.iter().enumerate() {
                 for r in 0..N {
                     next[r] += ki[r] * (h * tab.b[i]);
                 }
@@ -292,7 +318,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     /// [`backward_in`](Discretized::backward_in) with `(nx, nu) = (N, M)`, `P = N + M`: the
     /// same results in `ws.mu`, `ws.nu`, `ws.p` and (if `jacobian`) `ws.m`.
     #[inline(always)]
-    pub(super) fn backward_fixed<const N: usize, const M: usize, const P: usize>(
+    pub(super) fn backward_fixed<const N: usize, const M: usize, const P: usize, const S: usize>(
         &self,
         t0: f64,
         u: &[f64],
@@ -303,7 +329,6 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     ) {
         debug_assert_eq!(N + M, P);
         let h = self.substep_dt();
-        let tab = self.scheme.tableau();
         let substep_cost = with_cost && self.rule == CostRule::Substeps;
         let mut mu = [0.0; N];
         if let Some(w) = w {
@@ -314,13 +339,13 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         let mut mj = identity_top::<N, P>();
         for k in (0..self.substeps).rev() {
             let xk: [f64; N] = std::array::from_fn(|r| ws.xs[k * N + r]);
-            let lin = linearize::<C, N, M, P>(&self.ode, tab, h, &xk, u);
+            let lin = linearize::<C, N, M, P, S>(&self.ode, h, &xk, u);
             // P_k = D' P D + Hess(μ' F) + h ℓ_zz
             let t = times_d(&pm, &lin.fz);
             let mut pn = [[0.0; P]; P];
             d_transpose_times(&mut pn, &lin.fz, &t, false);
             if mu.iter().any(|v| *v != 0.0) {
-                add_weighted_hessian(&self.ode, tab, h, u, &mu, &lin, &mut pn);
+                add_weighted_hessian(&self.ode, h, u, &mu, &lin, &mut pn);
             }
             let time = t0 + k as f64 * h;
             if substep_cost {

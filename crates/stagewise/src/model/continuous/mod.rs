@@ -655,7 +655,14 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         let dims = (self.ode.nx(), self.ode.nu());
         macro_rules! fixed {
             ($n:literal, $m:literal, $p:literal) => {
-                self.backward_fixed::<$n, $m, $p>(t0, u, w, with_cost, jacobian, ws)
+                match self.scheme {
+                    Scheme::Euler => {
+                        self.backward_fixed::<$n, $m, $p, 1>(t0, u, w, with_cost, jacobian, ws)
+                    }
+                    Scheme::Rk4 => {
+                        self.backward_fixed::<$n, $m, $p, 4>(t0, u, w, with_cost, jacobian, ws)
+                    }
+                }
             };
         }
         with_fixed_size!(
@@ -747,7 +754,10 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     fn forward_store(&self, t0: f64, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) {
         macro_rules! fixed {
             ($n:literal, $m:literal, $p:literal) => {
-                self.forward_store_fixed::<$n>(x, u, &mut ws.xs)
+                match self.scheme {
+                    Scheme::Euler => self.forward_store_fixed::<$n, 1>(x, u, &mut ws.xs),
+                    Scheme::Rk4 => self.forward_store_fixed::<$n, 4>(x, u, &mut ws.xs),
+                }
             };
         }
         let dims = (self.ode.nx(), self.ode.nu());
