@@ -160,8 +160,42 @@ impl ContinuousDynamics for CartPole {
         out[3] = thdd;
     }
     #[inline]
-    fn jacobians(&self, x: &[f64], u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
+    fn jacobians(&self, x: &[f64], u: &[f64], gx: MatMut<'_, f64>, gu: MatMut<'_, f64>) {
         let (q, xa) = self.accelerations(x[2], x[3], u[0]);
+        Self::write_jacobians(&q, &xa, gx, gu);
+    }
+    #[inline]
+    fn weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) {
+        let (q, xa) = self.accelerations(x[2], x[3], u[0]);
+        Self::write_hessian(&q, &xa, w, (hxx, hux, huu));
+    }
+    /// One evaluation of the accelerations for both.
+    #[inline]
+    fn jacobians_and_weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        (gx, gu): (MatMut<'_, f64>, MatMut<'_, f64>),
+        hess: (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
+    ) {
+        let (q, xa) = self.accelerations(x[2], x[3], u[0]);
+        Self::write_jacobians(&q, &xa, gx, gu);
+        Self::write_hessian(&q, &xa, w, hess);
+    }
+}
+
+impl CartPole {
+    #[inline]
+    fn write_jacobians(q: &J3, xa: &J3, mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
         gx[(0, 1)] = 1.0;
         gx[(2, 3)] = 1.0;
         gx[(1, 2)] = xa.g[0];
@@ -172,16 +206,12 @@ impl ContinuousDynamics for CartPole {
         gu[(3, 0)] = q.g[2];
     }
     #[inline]
-    fn weighted_hessian(
-        &self,
-        x: &[f64],
-        u: &[f64],
+    fn write_hessian(
+        q: &J3,
+        xa: &J3,
         w: &[f64],
-        mut hxx: MatMut<'_, f64>,
-        mut hux: MatMut<'_, f64>,
-        mut huu: MatMut<'_, f64>,
+        (mut hxx, mut hux, mut huu): (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
     ) {
-        let (q, xa) = self.accelerations(x[2], x[3], u[0]);
         let h = |i: usize, j: usize| w[1] * xa.h[i][j] + w[3] * q.h[i][j];
         // variables (θ, θ̇, u) are state indices 2, 3 and the control
         for (a, ia) in [(0usize, 2usize), (1, 3)] {

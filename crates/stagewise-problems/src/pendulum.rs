@@ -86,6 +86,22 @@ impl ContinuousDynamics for Pendulum {
     ) {
         hxx[(0, 0)] = w[1] * self.g / self.l * x[0].sin();
     }
+    /// One `sin_cos` for both.
+    #[inline]
+    fn jacobians_and_weighted_hessian(
+        &self,
+        x: &[f64],
+        _u: &[f64],
+        w: &[f64],
+        (mut gx, mut gu): (MatMut<'_, f64>, MatMut<'_, f64>),
+        (mut hxx, _, _): (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
+    ) {
+        let (s, c) = x[0].sin_cos();
+        gx[(0, 1)] = 1.0;
+        gx[(1, 0)] = -self.g / self.l * c;
+        gu[(1, 0)] = 1.0 / (self.m * self.l * self.l);
+        hxx[(0, 0)] = w[1] * self.g / self.l * s;
+    }
 }
 
 /// `x_T = x_f`: the terminal equality of `pendulum-reach`

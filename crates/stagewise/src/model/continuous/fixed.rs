@@ -98,6 +98,9 @@ struct Linearization<const N: usize, const M: usize, const P: usize, const S: us
     gx: [Cols<N, N>; S],
     s: [Cols<N, P>; S],
     fz: Cols<N, P>,
+    /// `Hess(ā' g)` of the last stage, whose adjoint `ā = h b λ` is known before the
+    /// linearization (`None`: not asked for, or `ā = 0`)
+    w_last: Option<Hessian<N, M>>,
 }
 
 /// The tableau of the scheme with `S` stages (1: Euler, 4: RK4), a constant for the compiler.
@@ -121,6 +124,7 @@ fn linearize<
     h: f64,
     x: &[f64; N],
     u: &[f64],
+    lambda: Option<&[f64; N]>,
 ) -> Linearization<N, M, P, S> {
     let tab = tableau::<S>();
     let mut lin = Linearization {
@@ -128,6 +132,7 @@ fn linearize<
         gx: [[[0.0; N]; N]; S],
         s: [[[0.0; N]; P]; S],
         fz: identity_top(),
+        w_last: None,
     };
     let mut k = [[0.0; N]; S];
     let mut kz = [[[0.0; N]; P]; S];
@@ -154,12 +159,22 @@ fn linearize<
         }
         let mut gx = [[0.0; N]; N];
         let mut gu = [[0.0; N]; M];
-        ode.jacobians(
-            &si,
-            u,
+        let jac = (
             MatMut::from_column_major_slice_mut(gx.as_flattened_mut(), N, N),
             MatMut::from_column_major_slice_mut(gu.as_flattened_mut(), N, M),
         );
+        let abar = lambda
+            .filter(|_| i + 1 == S)
+            .map(|l| last_adjoint::<N, S>(h, l))
+            .filter(|a| a.iter().any(|v| *v != 0.0));
+        match abar {
+            Some(abar) => {
+                let mut hess = Hessian::<N, M>::zero();
+                ode.jacobians_and_weighted_hessian(&si, u, &abar, jac, hess.views());
+                lin.w_last = Some(hess);
+            }
+            None => ode.jacobians(&si, u, jac.0, jac.1),
+        }
         // K_i = g_x S_i + [0 g_u]
         for c in 0..P {
             let mut col = [0.0; N];
@@ -237,33 +252,15 @@ fn add_weighted_hessian<
         if abar[i].iter().all(|v| *v == 0.0) {
             continue;
         }
-        // W = [hxx hux'; hux huu], written by the model into its blocks
-        let mut wm = [[0.0; P]; P];
-        let mut hxx = [[0.0; N]; N];
-        let mut hux = [[0.0; M]; N];
-        let mut huu = [[0.0; M]; M];
-        ode.weighted_hessian(
-            &lin.x[i],
-            u,
-            &abar[i],
-            MatMut::from_column_major_slice_mut(hxx.as_flattened_mut(), N, N),
-            MatMut::from_column_major_slice_mut(hux.as_flattened_mut(), M, N),
-            MatMut::from_column_major_slice_mut(huu.as_flattened_mut(), M, M),
-        );
-        for c in 0..N {
-            for r in 0..N {
-                wm[c][r] = hxx[c][r];
+        let wm = match lin.w_last.as_ref().filter(|_| i + 1 == S) {
+            Some(hess) => hess.assemble(),
+            None => {
+                let mut hess = Hessian::<N, M>::zero();
+                let (hxx, hux, huu) = hess.views();
+                ode.weighted_hessian(&lin.x[i], u, &abar[i], hxx, hux, huu);
+                hess.assemble()
             }
-            for r in 0..M {
-                wm[c][N + r] = hux[c][r];
-                wm[N + r][c] = hux[c][r];
-            }
-        }
-        for c in 0..M {
-            for r in 0..M {
-                wm[N + c][N + r] = huu[c][r];
-            }
-        }
+        };
         if i == 0 {
             // Z_0 = I
             for c in 0..P {
@@ -275,6 +272,61 @@ fn add_weighted_hessian<
             let t = times_d(&wm, &lin.s[i]);
             d_transpose_times(pn, &lin.s[i], &t, true);
         }
+    }
+}
+
+/// The adjoint of the last RK stage, `ā = h b λ` (no later stage feeds back into it).
+#[inline(always)]
+fn last_adjoint<const N: usize, const S: usize>(h: f64, lambda: &[f64; N]) -> [f64; N] {
+    let b = tableau::<S>().b[S - 1];
+    std::array::from_fn(|r| h * b * lambda[r])
+}
+
+/// The blocks of `Hess(w' g)` as the model writes them.
+struct Hessian<const N: usize, const M: usize> {
+    xx: Cols<N, N>,
+    ux: Cols<M, N>,
+    uu: Cols<M, M>,
+}
+
+impl<const N: usize, const M: usize> Hessian<N, M> {
+    #[inline(always)]
+    fn zero() -> Self {
+        Self {
+            xx: [[0.0; N]; N],
+            ux: [[0.0; M]; N],
+            uu: [[0.0; M]; M],
+        }
+    }
+
+    #[inline(always)]
+    fn views(&mut self) -> (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>) {
+        (
+            MatMut::from_column_major_slice_mut(self.xx.as_flattened_mut(), N, N),
+            MatMut::from_column_major_slice_mut(self.ux.as_flattened_mut(), M, N),
+            MatMut::from_column_major_slice_mut(self.uu.as_flattened_mut(), M, M),
+        )
+    }
+
+    /// `W = [hxx hux'; hux huu]`, p×p.
+    #[inline(always)]
+    fn assemble<const P: usize>(&self) -> Cols<P, P> {
+        let mut wm = [[0.0; P]; P];
+        for c in 0..N {
+            for r in 0..N {
+                wm[c][r] = self.xx[c][r];
+            }
+            for r in 0..M {
+                wm[c][N + r] = self.ux[c][r];
+                wm[N + r][c] = self.ux[c][r];
+            }
+        }
+        for c in 0..M {
+            for r in 0..M {
+                wm[N + c][N + r] = self.uu[c][r];
+            }
+        }
+        wm
     }
 }
 
@@ -339,12 +391,13 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         let mut mj = identity_top::<N, P>();
         for k in (0..self.substeps).rev() {
             let xk: [f64; N] = std::array::from_fn(|r| ws.xs[k * N + r]);
-            let lin = linearize::<C, N, M, P, S>(&self.ode, h, &xk, u);
+            let weight = Some(&mu).filter(|mu| mu.iter().any(|v| *v != 0.0));
+            let lin = linearize::<C, N, M, P, S>(&self.ode, h, &xk, u, weight);
             // P_k = D' P D + Hess(μ' F) + h ℓ_zz
             let t = times_d(&pm, &lin.fz);
             let mut pn = [[0.0; P]; P];
             d_transpose_times(&mut pn, &lin.fz, &t, false);
-            if mu.iter().any(|v| *v != 0.0) {
+            if weight.is_some() {
                 add_weighted_hessian(&self.ode, h, u, &mu, &lin, &mut pn);
             }
             let time = t0 + k as f64 * h;

@@ -90,6 +90,23 @@ pub trait ContinuousDynamics: Send + Sync {
     ) {
         ad::weighted_hessian(self, x, u, w, (hxx, hux, huu))
     }
+    /// [`jacobians`](Self::jacobians) and [`weighted_hessian`](Self::weighted_hessian) at one
+    /// point in one call, for a model whose two share work (one `sin_cos`, common
+    /// subexpressions); it must write what the two write. The substep recursion calls it where
+    /// it needs both at the same point (every stage of an Euler substep, the last stage of an
+    /// RK4 one, when the weight is not zero). Default: the two methods.
+    #[inline]
+    fn jacobians_and_weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        (gx, gu): (MatMut<'_, f64>, MatMut<'_, f64>),
+        (hxx, hux, huu): (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
+    ) {
+        self.jacobians(x, u, gx, gu);
+        self.weighted_hessian(x, u, w, hxx, hux, huu);
+    }
 }
 
 /// A running cost `ℓ(τ, x, u)` (τ the time from the start of the horizon, so that references
