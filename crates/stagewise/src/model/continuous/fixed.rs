@@ -331,22 +331,32 @@ impl<const N: usize, const M: usize> Hessian<N, M> {
 }
 
 impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
-    /// [`integrate`](Discretized::integrate) without the cost, storing `x_0..x_N` in `xs`.
+    /// [`integrate`](Discretized::integrate) with `nx = N` and `S` stages: `x` in, `next` out,
+    /// the running cost returned if `with_cost` (else 0), `x_0..x_N` stored in `store` if given.
     #[inline(always)]
-    pub(super) fn forward_store_fixed<const N: usize, const S: usize>(
+    pub(super) fn integrate_fixed<const N: usize, const S: usize>(
         &self,
-        x: &[f64],
-        u: &[f64],
-        xs: &mut [f64],
-    ) {
+        t0: f64,
+        (x, u): (&[f64], &[f64]),
+        next: &mut [f64],
+        mut store: Option<&mut [f64]>,
+        with_cost: bool,
+    ) -> f64 {
         let h = self.substep_dt();
         let tab = tableau::<S>();
-        let mut next: [f64; N] = std::array::from_fn(|r| x[r]);
+        let substep_cost = with_cost && self.rule == CostRule::Substeps;
+        let mut xk: [f64; N] = std::array::from_fn(|r| x[r]);
+        let mut cost = 0.0;
         let mut k = [[0.0; N]; S];
         for sub in 0..self.substeps {
-            xs[sub * N..(sub + 1) * N].copy_from_slice(&next);
+            if let Some(st) = store.as_deref_mut() {
+                st[sub * N..(sub + 1) * N].copy_from_slice(&xk);
+            }
+            if substep_cost {
+                cost += self.cost.running(t0 + sub as f64 * h, &xk, u) * h;
+            }
             for i in 0..S {
-                let mut s = next;
+                let mut s = xk;
                 for j in 0..i {
                     let a = tab.a[i][j];
                     if a != 0.0 {
@@ -360,11 +370,18 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
             }
             for (i, ki) in k.iter().enumerate() {
                 for r in 0..N {
-                    next[r] += ki[r] * (h * tab.b[i]);
+                    xk[r] += ki[r] * (h * tab.b[i]);
                 }
             }
         }
-        xs[self.substeps * N..(self.substeps + 1) * N].copy_from_slice(&next);
+        if let Some(st) = store {
+            st[self.substeps * N..(self.substeps + 1) * N].copy_from_slice(&xk);
+        }
+        if with_cost && self.rule == CostRule::ControlStep {
+            cost = self.cost.running(t0, x, u) * self.control_dt;
+        }
+        next[..N].copy_from_slice(&xk);
+        cost
     }
 
     /// [`backward_in`](Discretized::backward_in) with `(nx, nu) = (N, M)`, `P = N + M`: the
@@ -444,5 +461,123 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         if jacobian {
             ws.m.copy_from_slice(mj.as_flattened());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{CostRule, Discretized, QuadraticCost, Scheme};
+    use super::*;
+    use crate::derivatives::{compare_derivatives, AutoDiff, Scalar};
+    use crate::model::Model;
+
+    /// A nonlinear `xdot` of any size with every coupling (state-state, state-control,
+    /// control-control), derivatives by the trait's automatic defaults.
+    #[derive(Clone)]
+    struct Coupled(usize, usize);
+    impl ContinuousDynamics for Coupled {
+        fn nx(&self) -> usize {
+            self.0
+        }
+        fn nu(&self) -> usize {
+            self.1
+        }
+        fn xdot<D: Scalar>(&self, x: &[D], u: &[D], out: &mut [D]) {
+            let (n, m) = (self.0, self.1);
+            for i in 0..n {
+                let (a, b) = (x[(i + 1) % n], x[(i + 2) % n]);
+                let (v, w) = (u[i % m], u[(i + 1) % m]);
+                out[i] = a.sin() * v + x[i] * b * 0.3 - w * w * 0.1 + (x[i] * v).cos() * 0.2;
+            }
+        }
+    }
+
+    fn model(n: usize, m: usize, scheme: Scheme, rule: CostRule) -> Discretized<Coupled> {
+        let xf: Vec<f64> = (0..n).map(|i| 0.5 - 0.2 * i as f64).collect();
+        let mut q = crate::model::from_fn(n, n, |i, j| if i == j { 2.0 } else { 0.1 });
+        q[(0, 0)] = 3.0;
+        let r = crate::model::from_fn(m, m, |i, j| if i == j { 0.7 } else { 0.05 });
+        let qf = crate::model::from_fn(n, n, |i, j| if i == j { 5.0 } else { 0.0 });
+        let cost = QuadraticCost::new(q, r, qf, xf).unwrap();
+        Discretized::new(Coupled(n, m), cost, 0.1, 7, scheme, rule).unwrap()
+    }
+
+    /// The general recursion on runtime sizes (the reference for the fixed-size copy).
+    fn general(
+        d: &Discretized<Coupled>,
+        (x, u, w): (&[f64], &[f64], Option<&[f64]>),
+        with_cost: bool,
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let mut next = std::mem::take(&mut ws.next);
+        let mut xs = std::mem::take(&mut ws.xs);
+        d.integrate(
+            0.3,
+            x,
+            u,
+            &mut next,
+            &mut ws.stage_k,
+            &mut ws.s,
+            Some(&mut xs),
+        );
+        ws.next = next;
+        ws.xs = xs;
+        let dims = (d.ode.nx(), d.ode.nu());
+        d.backward_in(dims, 0.3, u, w, with_cost, w.is_none(), ws);
+    }
+
+    // Every fixed size, both schemes and cost rules, with and without the weight: the
+    // fixed-size copy (derivatives and the rollout's step) against the general code, equal to the bit (`==`, so that the sign of an
+    // exact zero may differ), and both against automatic differentiation of the composed
+    // substep map (an independent computation, 1e-10).
+    #[test]
+    fn the_fixed_size_recursion_equals_the_general_one_bitwise() {
+        let mut cases = 0;
+        for n in 1..=6 {
+            for m in 1..=2 {
+                for scheme in [Scheme::Euler, Scheme::Rk4] {
+                    for rule in [CostRule::Substeps, CostRule::ControlStep] {
+                        let d = model(n, m, scheme, rule);
+                        let x: Vec<f64> = (0..n).map(|i| 0.4 - 0.3 * i as f64).collect();
+                        let u: Vec<f64> = (0..m).map(|i| 0.8 - 0.9 * i as f64).collect();
+                        let w: Vec<f64> = (0..n).map(|i| 0.6 - 0.25 * i as f64).collect();
+                        for (weight, with_cost) in [(None, true), (Some(&w[..]), false)] {
+                            let (mut wf, mut wg) = (d.workspace(), d.workspace());
+                            d.forward_store(0.3, &x, &u, &mut wf);
+                            d.backward(0.3, &u, weight, with_cost, weight.is_none(), &mut wf);
+                            general(&d, (&x, &u, weight), with_cost, &mut wg);
+                            assert_eq!(wf.xs, wg.xs, "{n}x{m} {scheme:?} states");
+                            let mut outputs = vec![(&wf.p, &wg.p, "P")];
+                            if weight.is_none() {
+                                outputs.push((&wf.mu, &wg.mu, "mu"));
+                                outputs.push((&wf.nu, &wg.nu, "nu"));
+                                outputs.push((&wf.m, &wg.m, "M"));
+                            }
+                            for (a, b, what) in outputs {
+                                assert_eq!(a, b, "{n}x{m} {scheme:?} {rule:?} {what}");
+                            }
+                            cases += 1;
+                        }
+                        // the rollout's step: next state and running cost
+                        let mut ws = d.workspace();
+                        let (mut nf, mut ng) = (vec![0.0; n], vec![0.0; n]);
+                        let cf = d.step(3, &x, &u, &mut nf, &mut ws);
+                        let cg = d.integrate(
+                            d.start_time(3),
+                            &x,
+                            &u,
+                            &mut ng,
+                            &mut ws.stage_k,
+                            &mut ws.s,
+                            None,
+                        );
+                        assert_eq!((cf, &nf), (cg, &ng), "{n}x{m} {scheme:?} {rule:?} step");
+                        let r = compare_derivatives(&d, &AutoDiff(d.clone()), 2, &x, &u, &w);
+                        assert!(r.max() < 1e-10, "{n}x{m} {scheme:?}: {:?}", r.blocks());
+                    }
+                }
+            }
+        }
+        assert_eq!(cases, 96);
     }
 }

@@ -289,14 +289,18 @@ impl QuadraticCost {
         &self.xf
     }
 
+    /// `1/2 (v-s)' M (v-s)`, by columns (faer's indexing checks both indices of every entry,
+    /// and this runs in every substep of every rollout).
+    #[inline]
     fn quad<D: Scalar>(m: &Mat<f64>, v: &[D], shift: Option<&[f64]>) -> D {
         let n = v.len();
         let mut acc = D::from(0.0);
         for j in 0..n {
             let vj = shift.map_or(v[j], |s| v[j] - s[j]);
             let mut col = D::from(0.0);
+            let mj = &m.col_as_slice(j)[..n];
             for i in 0..n {
-                let mij = m[(i, j)];
+                let mij = mj[i];
                 if mij != 0.0 {
                     let vi = shift.map_or(v[i], |s| v[i] - s[i]);
                     col += vi * mij;
@@ -308,6 +312,7 @@ impl QuadraticCost {
     }
 
     /// `ℓ(x, u)`.
+    #[inline]
     pub fn running<D: Scalar>(&self, x: &[D], u: &[D]) -> D {
         Self::quad(&self.q, x, Some(&self.xf)) + Self::quad(&self.r, u, None)
     }
@@ -320,6 +325,7 @@ impl QuadraticCost {
 
 /// The hand-written derivatives (constant `Q`, `R`, `Q_f`; the time is not used).
 impl RunningCost for QuadraticCost {
+    #[inline]
     fn running<D: Scalar>(&self, _time: f64, x: &[D], u: &[D]) -> D {
         QuadraticCost::running(self, x, u)
     }
@@ -770,12 +776,13 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     /// is not needed there).
     fn forward_store(&self, t0: f64, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) {
         macro_rules! fixed {
-            ($n:literal, $m:literal, $p:literal) => {
+            ($n:literal, $m:literal, $p:literal) => {{
+                let (next, xs) = (&mut ws.next, Some(&mut ws.xs[..]));
                 match self.scheme {
-                    Scheme::Euler => self.forward_store_fixed::<$n, 1>(x, u, &mut ws.xs),
-                    Scheme::Rk4 => self.forward_store_fixed::<$n, 4>(x, u, &mut ws.xs),
-                }
-            };
+                    Scheme::Euler => self.integrate_fixed::<$n, 1>(t0, (x, u), next, xs, false),
+                    Scheme::Rk4 => self.integrate_fixed::<$n, 4>(t0, (x, u), next, xs, false),
+                };
+            }};
         }
         let dims = (self.ode.nx(), self.ode.nu());
         with_fixed_size!(dims, fixed, {
@@ -940,7 +947,20 @@ impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
         ws: &mut DiscretizedWorkspace,
     ) -> f64 {
         let t0 = self.start_time(t);
-        self.integrate(t0, x, u, next, &mut ws.stage_k, &mut ws.s, None)
+        macro_rules! fixed {
+            ($n:literal, $m:literal, $p:literal) => {
+                match self.scheme {
+                    Scheme::Euler => self.integrate_fixed::<$n, 1>(t0, (x, u), next, None, true),
+                    Scheme::Rk4 => self.integrate_fixed::<$n, 4>(t0, (x, u), next, None, true),
+                }
+            };
+        }
+        let dims = (self.ode.nx(), self.ode.nu());
+        with_fixed_size!(
+            dims,
+            fixed,
+            self.integrate(t0, x, u, next, &mut ws.stage_k, &mut ws.s, None)
+        )
     }
 
     fn terminal_cost(&self, x: &[f64], _ws: &mut DiscretizedWorkspace) -> f64 {
