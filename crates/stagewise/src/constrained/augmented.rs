@@ -73,7 +73,7 @@ fn add_gram(
 
 impl<'a, M: Model> Augmented<'a, M> {
     /// The augmented model of `problem`'s constraints (and, for
-    /// [`BoundsTreatment::AugmentedLagrangian`], its control limits) at multipliers `mult`
+    /// [`BoundsTreatment::AugmentedLagrangian`](super::BoundsTreatment::AugmentedLagrangian), its control limits) at multipliers `mult`
     /// ([`Multipliers::for_problem`] for zeros) and penalty `rho`.
     pub fn new(
         problem: &'a crate::Problem<M>,

@@ -30,7 +30,7 @@
 //!    trailing factor `L_t` with `S_t = L_t L_t'`);
 //!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`
 //!    (`Q̃_uu = Q_uu` when unregularized);
-//! 3. [`Solver::try_step`] (`forward.rs`): the forward pass of [`Propagation`] for a step size `a`;
+//! 3. [`Solver::try_step`] (`forward.rs`): the forward pass of [`Propagation`](options::Propagation) for a step size `a`;
 //! 4. [`Solver::accept_step`].
 //!
 //! [`Solver::solve`] (`iteration.rs`) runs these with the line search and the stopping rules. Everything is

@@ -9,11 +9,9 @@
 //! the compiler unrolls and vectorizes; with runtime lengths of 2 to 8 the loops ran in the
 //! vectorizer's scalar remainder. The copies run the same operations in the same order, so the
 //! results are the same to the bit. Pendulum derivatives (50 stages of 100 substeps): 1170
-//! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us. The products
-//! are `#[inline]`, so that the copies of the substep recursion with constant sizes (1x1,
-//! 2x1: `Discretized::backward`) resolve the dispatch at compile time: pendulum 706-828 ->
-//! 556-565 us per evaluation, Test Problem 1 251-252 -> 212-216 ms (issue 18, interleaved,
-//! `solve --json` byte-identical).
+//! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us. Since issue 18
+//! systems with `nx <= 6`, `nu <= 2` run a fixed-size copy of the recursion instead
+//! (`model/continuous/fixed.rs`), and these products serve the larger ones.
 
 /// Evaluates `$call` with its sizes `$m, $k, $n` rebound to constants where they are common:
 /// all three for the square products of 2 to 6 (`P = D'PD`, `(n+m)`-square), else the length

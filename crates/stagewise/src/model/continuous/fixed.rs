@@ -1,12 +1,14 @@
 //! The substep recursion of [`Discretized`] with the sizes as constants: `nx = N`, `nu = M`,
-//! `N + M = P`, for the small systems that continuous-time models usually are (the dispatch in
-//! [`Discretized`] picks `N <= 6`, `M <= 2`).
+//! `N + M = P` and the scheme's stage count `S` (1: Euler, 4: RK4), for the small systems that
+//! continuous-time models usually are (the dispatch in [`Discretized`] takes `N <= 6`,
+//! `M <= 2`; larger systems run the general code). It covers the derivatives' forward and
+//! backward passes and the rollout's [`Model::step`](crate::Model::step).
 //!
-//! The equations are those of the [module documentation](super); the general code runs them
-//! on runtime sizes in a heap workspace, which at these sizes spends most of its time on
-//! bounds checks, loads and stores of the workspace and loops that the compiler cannot unroll.
-//! Here every per-substep matrix is a stack array and the block structure of
-//! `D = [F_x F_u; 0 I]` is used instead of a general `p×p` product:
+//! Written by hand because the general code, on runtime sizes in a heap workspace, spent most
+//! of its time at these sizes on bounds checks, loads and stores of the workspace and loops
+//! the compiler cannot unroll, and no crate composes fixed-size blocks with a model's own
+//! callbacks this way. Here every per-substep matrix is a stack array and the block structure
+//! of `D = [F_x F_u; 0 I]` is used instead of a general `p×p` product:
 //!
 //! ```text
 //!   T = P D:     T[:, c] = sum_{q<n} F[q, c] P[:, q]  (+ P[:, c] for c >= n)
@@ -14,14 +16,34 @@
 //!   M D:         the same columns as T, for the n×p Jacobian M
 //! ```
 //!
-//! and likewise `Z_i' W Z_i` with `Z_i = [S_i; 0 I]` for the RK stages. The general code forms
-//! `D` and multiplies by it, skipping only the zero factors of `P D`; the terms dropped here
-//! are exact zeros (`0·y`, added to a sum) and the unit terms are exact (`1·y`), and the
-//! remaining terms are summed in the same order, so the two paths agree to the bit (up to the
-//! sign of an exact zero), which the tests check. Nothing fuses a multiply-add.
+//! and likewise `Z_i' W Z_i` with `Z_i = [S_i; 0 I]` for the RK stages. Where the recursion
+//! needs a stage's Jacobians and weighted Hessian at one point (every Euler substep, the last
+//! RK4 stage, whose adjoint `h b λ` is known before the linearization), it asks the model for
+//! both in one call ([`ContinuousDynamics::jacobians_and_weighted_hessian`]).
 //!
-//! Measured (derivatives of all stages, one thread, best of 20, out-of-tree crate built with
-//! default flags): see [`Discretized`]'s dispatch.
+//! The general code forms `D` and multiplies by it, skipping only the zero factors of `P D`;
+//! the terms dropped here are exact zeros (`0·y`, added to a sum) and the unit terms are exact
+//! (`1·y`), and the remaining terms are summed in the same order, so the two paths agree to
+//! the bit (up to the sign of an exact zero), which the tests check. Nothing fuses a
+//! multiply-add, so no instruction-set dispatch is needed for equal results.
+//!
+//! Measured (issue 18; derivatives of every stage at one trajectory, one thread, best of 60,
+//! interleaved with the general code in three rounds, a crate outside the tree built with
+//! default flags):
+//!
+//! | per stage | general | fixed size | flops per substep (hand count) | cycles per substep at 2.6 GHz |
+//! |---|---|---|---|---|
+//! | Test Problem 1 (1x1, 1000 substeps) | 81-83 us | 19.6 us | about 62 | 51 |
+//! | pendulum (2x1, 100 substeps) | 11.5 us | 4.7 us | about 180 and 2 sines | 122 |
+//! | cart-pole (4x1, 100 substeps) | 32.7-32.9 us | 17.0 us | about 1050 and 3 sines | 442 |
+//!
+//! Steps to it: the sizes constant (pendulum 11.5 -> 8.3 us), the stage count constant
+//! (-> 6.4), the built-in models' derivatives `#[inline]` (they are called from generic code
+//! in another crate; -> 4.4), the combined Jacobian-Hessian call (cart-pole 25 -> 17; the
+//! pendulum's `sin_cos` measured 4.33 -> 4.70, a store-forwarding stall in the reordered code,
+//! kept for the cart-pole's gain). Whole solves with the rollouts' step included: Test
+//! Problem 1 iLQR 4.3-4.5 -> 1.5-1.6 s, pendulum DDP 0.13 -> 0.07 s, cart-pole DDP 0.84 ->
+//! 0.47 s.
 
 use super::{ContinuousDynamics, RunningCost};
 use super::{CostRule, Discretized, DiscretizedWorkspace, Tableau};

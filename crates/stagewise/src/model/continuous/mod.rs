@@ -27,6 +27,12 @@
 //! stages: with stage states `s_i = x + h sum_{j<i} a_ij k_j`, `k_i = g(s_i, u)`, the adjoints
 //! `ā_i = h b_i λ + h sum_{l>i} a_li g_x(s_l)' ā_l` and `Z_i = ∂(s_i, u)/∂z`, the substep's
 //! weighted Hessian is `sum_i Z_i' Hess(ā_i' g)(s_i, u) Z_i`.
+//!
+//! **Speed.** For `nx <= 6`, `nu <= 2` the recursion and the rollout's step run in a copy with
+//! the sizes and the scheme as constants (`continuous/fixed.rs`: pendulum derivatives 11.5 -> 4.7 us per
+//! stage, Test Problem 1 82 -> 19.6 us, results equal to the bit); a model whose Jacobians and
+//! weighted Hessian share work overrides
+//! [`jacobians_and_weighted_hessian`](ContinuousDynamics::jacobians_and_weighted_hessian).
 
 use super::small::{gemm, gemm_tn, gemv, gemv_t};
 use super::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
@@ -64,7 +70,7 @@ macro_rules! with_fixed_size {
 /// built-in problems do). Output buffers arrive zeroed.
 ///
 /// A model that branches on a state (a saturation, a contact) branches on the value part of
-/// the scalar, `x[0].re() > 0.0` ([`num_dual::DualNum::re`]), so that every scalar type takes
+/// the scalar, `x[0].re() > 0.0` ([`num_dual::DualStruct::re`]), so that every scalar type takes
 /// the same branch.
 pub trait ContinuousDynamics: Send + Sync {
     /// State dimension.
