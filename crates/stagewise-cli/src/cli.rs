@@ -65,7 +65,7 @@ pub enum Command {
         /// Only these items (the paper's labels, comma-separated), e.g. `tab:iterations,fig:Quu_pd`.
         #[arg(long, value_delimiter = ',')]
         only: Option<Vec<String>>,
-        /// Fewer Monte Carlo runs and iterations (about 72 s here; the full run 5-8 minutes).
+        /// Fewer Monte Carlo runs and iterations (about 48 s here; the full run about 4 minutes).
         #[arg(long)]
         quick: bool,
     },
