@@ -179,11 +179,12 @@ fn linearize<
         if i + 1 < S {
             ode.xdot(&si, u, &mut k[i]);
         }
-        let mut gx = [[0.0; N]; N];
-        let mut gu = [[0.0; N]; M];
+        // g_z = [g_x g_u] (n×p), written by the model into its two blocks
+        let mut gz = [[0.0; N]; P];
+        let (gx, gu) = gz.as_flattened_mut().split_at_mut(N * N);
         let jac = (
-            MatMut::from_column_major_slice_mut(gx.as_flattened_mut(), N, N),
-            MatMut::from_column_major_slice_mut(gu.as_flattened_mut(), N, M),
+            MatMut::from_column_major_slice_mut(gx, N, N),
+            MatMut::from_column_major_slice_mut(gu, N, M),
         );
         let abar = lambda
             .filter(|_| i + 1 == S)
@@ -197,26 +198,10 @@ fn linearize<
             }
             None => ode.jacobians(&si, u, jac.0, jac.1),
         }
-        // K_i = g_x S_i + [0 g_u]
-        for c in 0..P {
-            let mut col = [0.0; N];
-            for q in 0..N {
-                let s = sz[c][q];
-                if s != 0.0 {
-                    for r in 0..N {
-                        col[r] += s * gx[q][r];
-                    }
-                }
-            }
-            if c >= N {
-                for r in 0..N {
-                    col[r] += gu[c - N][r];
-                }
-            }
-            kz[i][c] = col;
-        }
+        // K_i = g_x S_i + [0 g_u] = g_z [S_i; 0 I]
+        kz[i] = times_d(&gz, &sz);
         lin.x[i] = si;
-        lin.gx[i] = gx;
+        lin.gx[i] = std::array::from_fn(|c| gz[c]);
         lin.s[i] = sz;
     }
     // F_z = [I 0] + h sum_i b_i K_i
