@@ -90,8 +90,8 @@ fn times_d<const R: usize, const N: usize, const P: usize>(
     out
 }
 
-/// `out = beta_one·out + D' T` (`beta_one`: add to `out`, else overwrite) for `D = [F; 0 I]`:
-/// entry `(i, j)` is `sum_{q<n} F[q,i] T[q,j]`, plus `T[i,j]` for `i >= n`.
+/// `out = D' T`, or `out += D' T` with `add`, for `D = [F; 0 I]`: entry `(i, j)` of `D' T` is
+/// `sum_{q<n} F[q,i] T[q,j]`, plus `T[i,j]` for `i >= n`.
 #[inline(always)]
 fn d_transpose_times<const N: usize, const P: usize>(
     out: &mut Cols<P, P>,
