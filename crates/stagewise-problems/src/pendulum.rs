@@ -69,10 +69,8 @@ impl ContinuousDynamics for Pendulum {
         out[1] = (u[0] - x[0].sin() * (self.m * self.g * self.l)) * (1.0 / ml2);
     }
     #[inline]
-    fn jacobians(&self, x: &[f64], _u: &[f64], mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
-        gx[(0, 1)] = 1.0;
-        gx[(1, 0)] = -self.g / self.l * x[0].cos();
-        gu[(1, 0)] = 1.0 / (self.m * self.l * self.l);
+    fn jacobians(&self, x: &[f64], _u: &[f64], gx: MatMut<'_, f64>, gu: MatMut<'_, f64>) {
+        self.write_jacobians(x[0].cos(), gx, gu);
     }
     #[inline]
     fn weighted_hessian(
@@ -80,11 +78,11 @@ impl ContinuousDynamics for Pendulum {
         x: &[f64],
         _u: &[f64],
         w: &[f64],
-        mut hxx: MatMut<'_, f64>,
+        hxx: MatMut<'_, f64>,
         _hux: MatMut<'_, f64>,
         _huu: MatMut<'_, f64>,
     ) {
-        hxx[(0, 0)] = w[1] * self.g / self.l * x[0].sin();
+        self.write_hessian(x[0].sin(), w, hxx);
     }
     /// One `sin_cos` for both.
     #[inline]
@@ -93,14 +91,27 @@ impl ContinuousDynamics for Pendulum {
         x: &[f64],
         _u: &[f64],
         w: &[f64],
-        (mut gx, mut gu): (MatMut<'_, f64>, MatMut<'_, f64>),
-        (mut hxx, _, _): (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
+        (gx, gu): (MatMut<'_, f64>, MatMut<'_, f64>),
+        (hxx, _, _): (MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
     ) {
         let (s, c) = x[0].sin_cos();
+        self.write_jacobians(c, gx, gu);
+        self.write_hessian(s, w, hxx);
+    }
+}
+
+impl Pendulum {
+    /// `g_x`, `g_u` given `cos θ`.
+    #[inline]
+    fn write_jacobians(&self, cos: f64, mut gx: MatMut<'_, f64>, mut gu: MatMut<'_, f64>) {
         gx[(0, 1)] = 1.0;
-        gx[(1, 0)] = -self.g / self.l * c;
+        gx[(1, 0)] = -self.g / self.l * cos;
         gu[(1, 0)] = 1.0 / (self.m * self.l * self.l);
-        hxx[(0, 0)] = w[1] * self.g / self.l * s;
+    }
+    /// `Hess(w' g)` (only `h_θθ` is not zero) given `sin θ`.
+    #[inline]
+    fn write_hessian(&self, sin: f64, w: &[f64], mut hxx: MatMut<'_, f64>) {
+        hxx[(0, 0)] = w[1] * self.g / self.l * sin;
     }
 }
 

@@ -113,11 +113,12 @@ fn d_transpose_times<const N: usize, const P: usize>(
     }
 }
 
-/// The stage quantities of one substep: the RK stage states `s_i`, `g_x(s_i)`, the stage
+/// The stage quantities of one substep: the RK stage states `s_i`, `g_z(s_i)`, the stage
 /// Jacobians `S_i = ∂s_i/∂z` and `F_z = ∂x_{k+1}/∂z`.
 struct Linearization<const N: usize, const M: usize, const P: usize, const S: usize> {
     x: [[f64; N]; S],
-    gx: [Cols<N, N>; S],
+    /// `g_z = [g_x g_u](s_i)`
+    gz: [Cols<N, P>; S],
     s: [Cols<N, P>; S],
     fz: Cols<N, P>,
     /// `Hess(ā' g)` of the last stage, whose adjoint `ā = h b λ` is known before the
@@ -151,7 +152,7 @@ fn linearize<
     let tab = tableau::<S>();
     let mut lin = Linearization {
         x: [[0.0; N]; S],
-        gx: [[[0.0; N]; N]; S],
+        gz: [[[0.0; N]; P]; S],
         s: [[[0.0; N]; P]; S],
         fz: identity_top(),
         w_last: None,
@@ -201,7 +202,7 @@ fn linearize<
         // K_i = g_x S_i + [0 g_u] = g_z [S_i; 0 I]
         kz[i] = times_d(&gz, &sz);
         lin.x[i] = si;
-        lin.gx[i] = std::array::from_fn(|c| gz[c]);
+        lin.gz[i] = gz;
         lin.s[i] = sz;
     }
     // F_z = [I 0] + h sum_i b_i K_i
@@ -247,7 +248,7 @@ fn add_weighted_hessian<
                 for r in 0..N {
                     let mut beta = -0.0;
                     for q in 0..N {
-                        beta += lin.gx[l][r][q] * abar[l][q];
+                        beta += lin.gz[l][r][q] * abar[l][q];
                     }
                     ai[r] += h * a * beta;
                 }
@@ -518,15 +519,8 @@ mod tests {
     ) {
         let mut next = std::mem::take(&mut ws.next);
         let mut xs = std::mem::take(&mut ws.xs);
-        d.integrate(
-            0.3,
-            x,
-            u,
-            &mut next,
-            &mut ws.stage_k,
-            &mut ws.s,
-            Some(&mut xs),
-        );
+        let ks = (&mut ws.stage_k[..], &mut ws.s[..]);
+        d.integrate(0.3, (x, u), &mut next, ks, Some(&mut xs), false);
         ws.next = next;
         ws.xs = xs;
         let dims = (d.ode.nx(), d.ode.nu());
@@ -569,15 +563,8 @@ mod tests {
                         let mut ws = d.workspace();
                         let (mut nf, mut ng) = (vec![0.0; n], vec![0.0; n]);
                         let cf = d.step(3, &x, &u, &mut nf, &mut ws);
-                        let cg = d.integrate(
-                            d.start_time(3),
-                            &x,
-                            &u,
-                            &mut ng,
-                            &mut ws.stage_k,
-                            &mut ws.s,
-                            None,
-                        );
+                        let ks = (&mut ws.stage_k[..], &mut ws.s[..]);
+                        let cg = d.integrate(d.start_time(3), (&x, &u), &mut ng, ks, None, true);
                         assert_eq!((cf, &nf), (cg, &ng), "{n}x{m} {scheme:?} {rule:?} step");
                         let r = compare_derivatives(&d, &AutoDiff(d.clone()), 2, &x, &u, &w);
                         assert!(r.max() < 1e-10, "{n}x{m} {scheme:?}: {:?}", r.blocks());

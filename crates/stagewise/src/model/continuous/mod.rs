@@ -44,17 +44,32 @@ use faer::{Mat, MatMut};
 
 mod fixed;
 
-/// Runs `$fixed!(N, M, N + M)` when `$dims = (nx, nu)` is one of the sizes with a fixed-size
-/// copy of the substep recursion ([`fixed`]: `nx <= 6`, `nu <= 2`), else `$general`.
+/// Runs `$fixed!(N, M, N + M, S)` when `$dims = (nx, nu)` is one of the sizes with a
+/// fixed-size copy of the substep recursion (`continuous/fixed.rs`: `nx <= 6`, `nu <= 2`), `S`
+/// the stage count of `$scheme` (Euler 1, RK4 4); else `$general`.
 #[rustfmt::skip]
 macro_rules! with_fixed_size {
-    ($dims:expr, $fixed:ident, $general:expr) => {
+    ($dims:expr, $scheme:expr, $fixed:ident, $general:expr) => {
         match $dims {
-            (1, 1) => $fixed!(1, 1, 2), (2, 1) => $fixed!(2, 1, 3), (3, 1) => $fixed!(3, 1, 4),
-            (4, 1) => $fixed!(4, 1, 5), (5, 1) => $fixed!(5, 1, 6), (6, 1) => $fixed!(6, 1, 7),
-            (1, 2) => $fixed!(1, 2, 3), (2, 2) => $fixed!(2, 2, 4), (3, 2) => $fixed!(3, 2, 5),
-            (4, 2) => $fixed!(4, 2, 6), (5, 2) => $fixed!(5, 2, 7), (6, 2) => $fixed!(6, 2, 8),
+            (1, 1) => with_fixed_size!(@ $scheme, $fixed, 1, 1, 2),
+            (2, 1) => with_fixed_size!(@ $scheme, $fixed, 2, 1, 3),
+            (3, 1) => with_fixed_size!(@ $scheme, $fixed, 3, 1, 4),
+            (4, 1) => with_fixed_size!(@ $scheme, $fixed, 4, 1, 5),
+            (5, 1) => with_fixed_size!(@ $scheme, $fixed, 5, 1, 6),
+            (6, 1) => with_fixed_size!(@ $scheme, $fixed, 6, 1, 7),
+            (1, 2) => with_fixed_size!(@ $scheme, $fixed, 1, 2, 3),
+            (2, 2) => with_fixed_size!(@ $scheme, $fixed, 2, 2, 4),
+            (3, 2) => with_fixed_size!(@ $scheme, $fixed, 3, 2, 5),
+            (4, 2) => with_fixed_size!(@ $scheme, $fixed, 4, 2, 6),
+            (5, 2) => with_fixed_size!(@ $scheme, $fixed, 5, 2, 7),
+            (6, 2) => with_fixed_size!(@ $scheme, $fixed, 6, 2, 8),
             _ => $general,
+        }
+    };
+    (@ $scheme:expr, $fixed:ident, $n:literal, $m:literal, $p:literal) => {
+        match $scheme {
+            Scheme::Euler => $fixed!($n, $m, $p, 1),
+            Scheme::Rk4 => $fixed!($n, $m, $p, 4),
         }
     };
 }
@@ -463,16 +478,15 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
 
     /// Integrates one control interval; `x` in, `next` out; returns the running cost.
     /// `k` holds `stages*nx` scalars, `s` holds `nx`; `store`, if given, receives
-    /// `x_0..x_N` ((N+1)*nx).
+    /// `x_0..x_N` ((N+1)*nx); the cost is 0 unless `with_cost`.
     fn integrate<D: Scalar>(
         &self,
         t0: f64,
-        x: &[D],
-        u: &[D],
+        (x, u): (&[D], &[D]),
         next: &mut [D],
-        k: &mut [D],
-        s: &mut [D],
+        (k, s): (&mut [D], &mut [D]),
         mut store: Option<&mut [D]>,
+        with_cost: bool,
     ) -> D {
         let n = self.ode.nx();
         let h = self.substep_dt();
@@ -483,7 +497,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
             if let Some(st) = store.as_deref_mut() {
                 st[sub * n..(sub + 1) * n].copy_from_slice(next);
             }
-            if self.rule == CostRule::Substeps {
+            if with_cost && self.rule == CostRule::Substeps {
                 cost += self.cost.running(t0 + sub as f64 * h, next, u) * h;
             }
             for i in 0..tab.stages {
@@ -508,7 +522,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         if let Some(st) = store {
             st[self.substeps * n..].copy_from_slice(next);
         }
-        if self.rule == CostRule::ControlStep {
+        if with_cost && self.rule == CostRule::ControlStep {
             cost = self.cost.running(t0, x, u) * self.control_dt;
         }
         cost
@@ -683,19 +697,13 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     ) {
         let dims = (self.ode.nx(), self.ode.nu());
         macro_rules! fixed {
-            ($n:literal, $m:literal, $p:literal) => {
-                match self.scheme {
-                    Scheme::Euler => {
-                        self.backward_fixed::<$n, $m, $p, 1>(t0, u, w, with_cost, jacobian, ws)
-                    }
-                    Scheme::Rk4 => {
-                        self.backward_fixed::<$n, $m, $p, 4>(t0, u, w, with_cost, jacobian, ws)
-                    }
-                }
+            ($n:literal, $m:literal, $p:literal, $s:literal) => {
+                self.backward_fixed::<$n, $m, $p, $s>(t0, u, w, with_cost, jacobian, ws)
             };
         }
         with_fixed_size!(
             dims,
+            self.scheme,
             fixed,
             self.backward_in(dims, t0, u, w, with_cost, jacobian, ws)
         )
@@ -782,27 +790,17 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     /// is not needed there).
     fn forward_store(&self, t0: f64, x: &[f64], u: &[f64], ws: &mut DiscretizedWorkspace) {
         macro_rules! fixed {
-            ($n:literal, $m:literal, $p:literal) => {{
+            ($n:literal, $m:literal, $p:literal, $s:literal) => {{
                 let (next, xs) = (&mut ws.next, Some(&mut ws.xs[..]));
-                match self.scheme {
-                    Scheme::Euler => self.integrate_fixed::<$n, 1>(t0, (x, u), next, xs, false),
-                    Scheme::Rk4 => self.integrate_fixed::<$n, 4>(t0, (x, u), next, xs, false),
-                };
+                self.integrate_fixed::<$n, $s>(t0, (x, u), next, xs, false);
             }};
         }
         let dims = (self.ode.nx(), self.ode.nu());
-        with_fixed_size!(dims, fixed, {
+        with_fixed_size!(dims, self.scheme, fixed, {
             let mut next = std::mem::take(&mut ws.next);
             let mut xs = std::mem::take(&mut ws.xs);
-            self.integrate(
-                t0,
-                x,
-                u,
-                &mut next,
-                &mut ws.stage_k,
-                &mut ws.s,
-                Some(&mut xs),
-            );
+            let ks = (&mut ws.stage_k[..], &mut ws.s[..]);
+            self.integrate(t0, (x, u), &mut next, ks, Some(&mut xs), false);
             ws.next = next;
             ws.xs = xs;
         })
@@ -954,18 +952,16 @@ impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
     ) -> f64 {
         let t0 = self.start_time(t);
         macro_rules! fixed {
-            ($n:literal, $m:literal, $p:literal) => {
-                match self.scheme {
-                    Scheme::Euler => self.integrate_fixed::<$n, 1>(t0, (x, u), next, None, true),
-                    Scheme::Rk4 => self.integrate_fixed::<$n, 4>(t0, (x, u), next, None, true),
-                }
+            ($n:literal, $m:literal, $p:literal, $s:literal) => {
+                self.integrate_fixed::<$n, $s>(t0, (x, u), next, None, true)
             };
         }
         let dims = (self.ode.nx(), self.ode.nu());
         with_fixed_size!(
             dims,
+            self.scheme,
             fixed,
-            self.integrate(t0, x, u, next, &mut ws.stage_k, &mut ws.s, None)
+            self.integrate(t0, (x, u), next, (&mut ws.stage_k, &mut ws.s), None, true)
         )
     }
 
@@ -1029,8 +1025,6 @@ impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L>
     }
 }
 
-/// Copies `qf` into a column-major scratch slice (`tmp` has at least n*n entries when
-/// p*p >= n*n, which holds since p = n + nu).
 /// The blocks `xx` (n×n), `ux` (m×n), `uu` (m×m) of the column-major `(n+m)×(n+m)` Hessian `h`
 /// over `z = (x, u)`.
 fn split_hessian(
@@ -1052,6 +1046,8 @@ fn split_hessian(
     }
 }
 
+/// Copies `qf` into a column-major scratch slice (`tmp` has at least n*n entries when
+/// p*p >= n*n, which holds since p = n + nu).
 fn qf_slice<'a>(qf: &Mat<f64>, tmp: &'a mut [f64], n: usize) -> &'a [f64] {
     for c in 0..n {
         tmp[c * n..(c + 1) * n].copy_from_slice(qf.col_as_slice(c));
@@ -1073,7 +1069,14 @@ impl<C: ContinuousDynamics, L: RunningCost> AdModel for Discretized<C, L> {
         let st = self.scheme.tableau().stages;
         let mut k = vec![D::from(0.0); st * n];
         let mut s = vec![D::from(0.0); n];
-        self.integrate(self.start_time(t), x, u, next, &mut k, &mut s, None)
+        self.integrate(
+            self.start_time(t),
+            (x, u),
+            next,
+            (&mut k, &mut s),
+            None,
+            true,
+        )
     }
     fn terminal<D: Scalar>(&self, x: &[D]) -> D {
         self.cost.terminal(x)
