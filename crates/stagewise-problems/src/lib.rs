@@ -393,6 +393,16 @@ impl Builtin {
         with_problem!(self, p => v.visit(p))
     }
 
+    /// [`stagewise::solve`] on this problem, with every constraint it states.
+    pub fn solve(
+        &self,
+        options: stagewise::Options,
+        controls: &[f64],
+        observer: &mut dyn stagewise::Observer,
+    ) -> Result<stagewise::SolveResult, stagewise::SolverError> {
+        with_problem!(self, p => stagewise::solve(p, options, controls, observer))
+    }
+
     /// `(nx, nu, T)`.
     fn dims(&self) -> (usize, usize, usize) {
         struct Dims;

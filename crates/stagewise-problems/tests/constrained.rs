@@ -8,11 +8,9 @@
 //!   objective and constraints with the returned multipliers (the solver's own residuals are
 //!   not used).
 
-use stagewise::constrained::{
-    self, AlOptions, BoundsTreatment, ConstrainedResult, ConstrainedStatus,
-};
 use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
 use stagewise::model::{AdConstraints, At, ConstraintDims, Constraints};
+use stagewise::{BoundsTreatment, Options, SolveResult, Status};
 use stagewise::{
     Differentiable, IterationRecord, Method, ModelError, NoObserver, Observer, Problem,
     SolverError, StepSolver,
@@ -53,11 +51,11 @@ impl Observer for Feasible<'_> {
 }
 
 struct Solve {
-    options: AlOptions,
+    options: Options,
     check_feasible: bool,
 }
 impl Visitor for Solve {
-    type Output = (ConstrainedResult, f64, usize);
+    type Output = (SolveResult, f64, usize);
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let u0 = vec![0.0; p.horizon() * p.nu()];
         let (lo, hi) = p
@@ -71,16 +69,16 @@ impl Visitor for Solve {
             iterates: 0,
         };
         let r = if self.check_feasible {
-            constrained::solve(p, self.options, &u0, &mut obs)
+            stagewise::solve(p, self.options, &u0, &mut obs)
         } else {
-            constrained::solve(p, self.options, &u0, &mut NoObserver)
+            stagewise::solve(p, self.options, &u0, &mut NoObserver)
         }
         .unwrap();
         (r, obs.worst, obs.iterates)
     }
 }
 
-fn solve(b: &Builtin, options: AlOptions, check_feasible: bool) -> (ConstrainedResult, f64, usize) {
+fn solve(b: &Builtin, options: Options, check_feasible: bool) -> (SolveResult, f64, usize) {
     b.visit(Solve {
         options,
         check_feasible,
@@ -100,8 +98,8 @@ fn box_limited_swing_ups_every_method_feasible_iterates_same_optimum() {
         let b = build(name, &[("u_max", umax)]);
         let mut costs = Vec::new();
         for m in Method::ALL {
-            let (r, worst, iterates) = solve(&b, AlOptions::new(m.options()), true);
-            assert_eq!(r.status, ConstrainedStatus::Converged, "{name} {m:?}");
+            let (r, worst, iterates) = solve(&b, m.options(), true);
+            assert_eq!(r.status, Status::Converged, "{name} {m:?}");
             assert!(iterates >= 10, "{name} {m:?}: {iterates} iterates observed");
             assert_eq!(
                 worst, 0.0,
@@ -109,9 +107,9 @@ fn box_limited_swing_ups_every_method_feasible_iterates_same_optimum() {
             );
             // the limit is active (the unconstrained peaks are 5.8 and 43.6)
             let v: f64 = umax.parse().unwrap();
-            let peak = r.controls().iter().fold(0.0f64, |a, u| a.max(u.abs()));
+            let peak = r.controls.iter().fold(0.0f64, |a, u| a.max(u.abs()));
             assert_eq!(peak, v, "{name} {m:?}");
-            assert!(r.outer[0].clamped_controls > 0);
+            assert!(r.constraints.as_ref().unwrap().outer[0].clamped_controls > 0);
             costs.push(r.cost);
         }
         let first = costs[0];
@@ -128,13 +126,16 @@ fn box_limited_swing_ups_every_method_feasible_iterates_same_optimum() {
 fn limits_by_augmented_lagrangian_reach_the_stage_qp_optimum() {
     let b = build("pendulum", &[("u_max", "4")]);
     for m in [Method::Ilqr, Method::Ddp, Method::StagewiseNewton] {
-        let mut o = AlOptions::new(m.options());
-        o.bounds = BoundsTreatment::AugmentedLagrangian;
-        o.violation_tol = 1e-9;
+        let mut o = m.options();
+        o.constraints.bounds = BoundsTreatment::AugmentedLagrangian;
+        o.constraints.violation_tol = 1e-9;
         let (r, _, _) = solve(&b, o, false);
-        assert_eq!(r.status, ConstrainedStatus::Converged, "{m:?}");
-        assert!(r.max_violation <= 1e-9);
-        assert!(r.outer.len() > 1, "the limits were not active for {m:?}");
+        assert_eq!(r.status, Status::Converged, "{m:?}");
+        assert!(r.max_violation() <= 1e-9);
+        assert!(
+            r.outer_iterations() > 1,
+            "the limits were not active for {m:?}"
+        );
         assert!(
             rel(r.cost, IPOPT_PENDULUM_UMAX4) < 1e-8,
             "{m:?}: {}",
@@ -155,16 +156,12 @@ fn equality_and_obstacle_problems_match_ipopt_for_every_method() {
                 BoundsTreatment::StageQp,
                 BoundsTreatment::AugmentedLagrangian,
             ] {
-                let mut o = AlOptions::new(m.options());
-                o.bounds = treatment;
-                o.violation_tol = 1e-9;
+                let mut o = m.options();
+                o.constraints.bounds = treatment;
+                o.constraints.violation_tol = 1e-9;
                 let (r, _, _) = solve(&b, o, false);
-                assert_eq!(
-                    r.status,
-                    ConstrainedStatus::Converged,
-                    "{name} {m:?} {treatment:?}"
-                );
-                assert!(r.max_violation <= 1e-9);
+                assert_eq!(r.status, Status::Converged, "{name} {m:?} {treatment:?}");
+                assert!(r.max_violation() <= 1e-9);
                 assert!(
                     rel(r.cost, reference) < 1e-6,
                     "{name} {m:?} {treatment:?}: {} against IPOPT {reference}",
@@ -179,13 +176,13 @@ fn equality_and_obstacle_problems_match_ipopt_for_every_method() {
 /// Lagrangian `L(U) = J(U) + λ'h(U) + μ'g(U) + μ_lo'(u_lo - U) + μ_hi'(U - u_hi)`, with the
 /// constraints evaluated along the rollout: (stationarity, violation, complementarity,
 /// smallest inequality multiplier).
-struct Kkt<'a>(&'a ConstrainedResult);
+struct Kkt<'a>(&'a SolveResult);
 impl Visitor for Kkt<'_> {
     type Output = (f64, f64, f64, f64);
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let r = self.0;
         let (nx, nu, horizon) = (p.nx(), p.nu(), p.horizon());
-        let m = &r.multipliers;
+        let m = r.multipliers().unwrap();
         // (violation, complementarity, L) at controls u
         let eval = |u: &[f64]| -> (f64, f64, f64) {
             let roll = p.rollout(u).unwrap();
@@ -234,7 +231,7 @@ impl Visitor for Kkt<'_> {
             }
             (viol, comp, l)
         };
-        let u = r.controls().to_vec();
+        let u = r.controls.to_vec();
         let (viol, comp, _) = eval(&u);
         // central differences at h and h/10 combined by Richardson extrapolation (the h²
         // term cancels): the swing-ups' third derivatives (about 3e5 along one pendulum
@@ -276,12 +273,12 @@ fn kkt_conditions_hold_by_finite_differences_at_the_returned_solutions() {
             BoundsTreatment::StageQp,
             BoundsTreatment::AugmentedLagrangian,
         ] {
-            let mut o = AlOptions::new(Method::Ddp.options());
-            o.bounds = treatment;
-            o.stationarity_tol = 1e-8;
-            o.violation_tol = 1e-8;
+            let mut o = Method::Ddp.options();
+            o.constraints.bounds = treatment;
+            o.constraints.stationarity_tol = 1e-8;
+            o.constraints.violation_tol = 1e-8;
             // (limits alone in the stage QP are one engine solve with its own tolerance)
-            o.inner.stopping.gradient_tol = 1e-8;
+            o.stopping.gradient_tol = 1e-8;
             let (r, _, _) = solve(&b, o, false);
             assert!(r.status.converged(), "{name} {treatment:?}: {:?}", r.status);
             let (grad, viol, comp, min_mu) = b.visit(Kkt(&r));
@@ -293,7 +290,7 @@ fn kkt_conditions_hold_by_finite_differences_at_the_returned_solutions() {
             );
             assert!(min_mu >= 0.0, "{name} {treatment:?}: multiplier {min_mu}");
             // the solver's own stationarity agrees with the independent one
-            assert!(r.stationarity <= 1e-8 * r.cost.abs().max(1.0));
+            assert!(r.constraints.as_ref().unwrap().stationarity <= 1e-8 * r.cost.abs().max(1.0));
         }
     }
 }
@@ -433,8 +430,8 @@ fn bad_input_is_a_typed_error_naming_the_stage_and_the_constraint() {
         .clone()
         .with_constraints(Poisoned { value: true })
         .unwrap();
-    let o = AlOptions::new(Method::Ddp.options());
-    let e = constrained::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+    let o = Method::Ddp.options();
+    let e = stagewise::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
     assert!(
         matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { name, what: "value", at }) if name == "x <= 1" && at == "stage 3"),
         "{e}"
@@ -444,7 +441,7 @@ fn bad_input_is_a_typed_error_naming_the_stage_and_the_constraint() {
         .clone()
         .with_constraints(Poisoned { value: false })
         .unwrap();
-    let e = constrained::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+    let e = stagewise::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
     assert!(
         matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { what: "g_x", at, .. }) if at == "stage 3"),
         "{e}"
@@ -456,22 +453,29 @@ fn bad_input_is_a_typed_error_naming_the_stage_and_the_constraint() {
     kkt.regularization = stagewise::Regularization::None;
     assert!(matches!(
         stagewise::Solver::new(&limited, kkt, &[0.0; 10]),
-        Err(SolverError::InvalidOption { field: "step", .. })
+        Err(SolverError::Unsupported {
+            by: "the sparse KKT step",
+            ..
+        })
     ));
     for (field, change) in [
         (
-            "violation_tol",
-            (|o: &mut AlOptions| o.violation_tol = f64::NAN) as fn(&mut AlOptions),
+            "constraints.violation_tol",
+            (|o: &mut Options| o.constraints.violation_tol = f64::NAN) as fn(&mut Options),
         ),
-        ("penalty_factor", |o: &mut AlOptions| o.penalty_factor = 1.0),
-        ("penalty_max", |o: &mut AlOptions| o.penalty_max = 0.5),
-        ("max_outer_iterations", |o: &mut AlOptions| {
-            o.max_outer_iterations = 0
+        ("constraints.penalty_factor", |o: &mut Options| {
+            o.constraints.penalty_factor = 1.0
+        }),
+        ("constraints.penalty_max", |o: &mut Options| {
+            o.constraints.penalty_max = 0.5
+        }),
+        ("constraints.max_outer_iterations", |o: &mut Options| {
+            o.constraints.max_outer_iterations = 0
         }),
     ] {
-        let mut o = AlOptions::new(Method::Ddp.options());
+        let mut o = Method::Ddp.options();
         change(&mut o);
-        let e = constrained::solve(&limited, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+        let e = stagewise::solve(&limited, o, &[0.0; 10], &mut NoObserver).unwrap_err();
         assert!(
             matches!(e, SolverError::InvalidOption { field: f, .. } if f == field),
             "{field}: {e}"
@@ -502,17 +506,15 @@ fn infeasible_constraints_end_at_the_penalty_limit_with_the_best_iterate() {
         .unwrap()
         .with_constraints(AutoDiff(Reach))
         .unwrap();
-    let r = constrained::solve(
-        &p,
-        AlOptions::new(Method::Ddp.options()),
-        &[0.0; 5],
-        &mut NoObserver,
-    )
-    .unwrap();
-    assert_eq!(r.status, ConstrainedStatus::PenaltyLimit);
+    let r = stagewise::solve(&p, Method::Ddp.options(), &[0.0; 5], &mut NoObserver).unwrap();
+    assert_eq!(r.status, Status::PenaltyLimit);
     // the best iterate: as close as the limits allow, u = 1 throughout, violation 0.5
-    assert!((r.max_violation - 0.5).abs() < 1e-9, "{}", r.max_violation);
-    assert!(r.controls().iter().all(|u| *u == 1.0));
+    assert!(
+        (r.max_violation() - 0.5).abs() < 1e-9,
+        "{}",
+        r.max_violation()
+    );
+    assert!(r.controls.iter().all(|u| *u == 1.0));
 }
 
 /// `x' = x + u`, `c = -u²`: concave in the control, bounded only by `|u| <= 1`.

@@ -12,7 +12,6 @@ use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use stagewise::constrained::{self, AlOptions};
 use stagewise::derivatives::FiniteDiff;
 use stagewise::observer::Observer;
 use stagewise::{Differentiable, IterationRecord, Method, Options};
@@ -133,8 +132,6 @@ pub struct PyResult_ {
     nx: usize,
     nu: usize,
     horizon: usize,
-    /// constrained problems: status name, max violation, stationarity, multipliers
-    constrained: Option<(String, f64, f64, stagewise::constrained::Multipliers)>,
 }
 
 fn record_dict<'py>(py: Python<'py>, r: &IterationRecord) -> PyResult<Bound<'py, PyDict>> {
@@ -180,19 +177,13 @@ impl PyResult_ {
     /// How the solve ended (`"converged"`, `"max iterations"`, ...).
     #[getter]
     fn status(&self) -> String {
-        match &self.constrained {
-            Some((s, ..)) => s.clone(),
-            None => self.r.status.name().to_string(),
-        }
+        self.r.status.name().to_string()
     }
     /// Whether first-order optimality (and, with constraints, feasibility) holds at the
     /// returned iterate.
     #[getter]
     fn converged(&self) -> bool {
-        match &self.constrained {
-            Some((s, ..)) => s == "converged",
-            None => self.r.status.converged(),
-        }
+        self.r.status.converged()
     }
     /// J of the returned iterate.
     #[getter]
@@ -261,17 +252,17 @@ impl PyResult_ {
     /// Constrained problems: the largest constraint violation (None without constraints).
     #[getter]
     fn max_violation(&self) -> Option<f64> {
-        self.constrained.as_ref().map(|c| c.1)
+        self.r.constraints.as_ref().map(|c| c.max_violation)
     }
     /// Constrained problems: the Lagrangian's stationarity (None without constraints).
     #[getter]
     fn stationarity(&self) -> Option<f64> {
-        self.constrained.as_ref().map(|c| c.2)
+        self.r.constraints.as_ref().map(|c| c.stationarity)
     }
     /// Constrained problems: the multipliers `{"eq", "ineq", "bounds"}` (None without).
     #[getter]
     fn multipliers<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let Some((.., m)) = &self.constrained else {
+        let Some(m) = self.r.multipliers() else {
             return Ok(None);
         };
         let d = PyDict::new(py);
@@ -311,36 +302,8 @@ fn run<M: Differentiable>(
 ) -> Outcome {
     let (nx, nu, horizon) = (p.nx(), p.nu(), p.horizon());
     let mut stop = StopOnError(model);
-    if p.bounds().is_some() || p.constraints().is_some() {
-        let c = constrained::solve(p, AlOptions::new(options), controls, &mut stop)?;
-        let status = c.status.name().to_string();
-        // as the CLI reports it: the inner iterations of every outer one, the whole trace,
-        // the true cost
-        let mut r = c.inner.clone();
-        r.trace = c.trace.clone();
-        r.iterations = c.outer.iter().map(|o| o.inner_iterations).sum();
-        r.cost = c.cost;
-        return Ok(PyResult_ {
-            constrained: Some((
-                status,
-                c.max_violation,
-                c.stationarity,
-                c.multipliers.clone(),
-            )),
-            r,
-            nx,
-            nu,
-            horizon,
-        });
-    }
     let r = stagewise::solve(p, options, controls, &mut stop)?;
-    Ok(PyResult_ {
-        r,
-        nx,
-        nu,
-        horizon,
-        constrained: None,
-    })
+    Ok(PyResult_ { r, nx, nu, horizon })
 }
 
 fn solver_error(e: stagewise::SolverError) -> PyErr {
@@ -363,11 +326,9 @@ fn solve(
     controls: Option<Bound<'_, PyAny>>,
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyResult_> {
-    let m = Method::from_name(method).ok_or_else(|| {
-        PyValueError::new_err(format!(
-            "invalid option `method`: `{method}`; methods: ilqr, ddp, sn, mixed, sqp, hybrid"
-        ))
-    })?;
+    let m: Method = method
+        .parse()
+        .map_err(|e| PyValueError::new_err(format!("invalid option `method`: {e}")))?;
     let mut o = options::options(m, options)?;
     let controls: Option<Vec<f64>> = match controls {
         None => None,

@@ -98,12 +98,8 @@ fn line_search(o: &mut Options, v: &Bound<'_, PyAny>) -> PyResult<()> {
 fn regularization(v: &Bound<'_, PyAny>) -> PyResult<Regularization> {
     let key = "regularization";
     let by_name = |name: &str| {
-        Regularization::from_name(name).ok_or_else(|| {
-            bad(
-                key,
-                format!("`{name}`: choose none, shift, eigen-shift or lm"),
-            )
-        })
+        name.parse::<Regularization>()
+            .map_err(|e| bad(key, format!("`{name}`: choose {}", e.choices)))
     };
     if let Ok(name) = v.extract::<String>() {
         return by_name(&name);

@@ -206,6 +206,17 @@ pub enum SolverError {
         /// bytes available ([`crate::engine::available_memory`])
         available: u128,
     },
+    /// The problem states something this entry point or these options cannot honour (never
+    /// dropped silently).
+    #[error("{what} cannot be handled by {by}: {hint}")]
+    Unsupported {
+        /// what the problem or the options ask for
+        what: &'static str,
+        /// what cannot honour it
+        by: &'static str,
+        /// what can
+        hint: &'static str,
+    },
     /// The sparse KKT factorization failed.
     #[error("the KKT system is singular at iteration {iteration}")]
     SingularKkt {

@@ -14,7 +14,11 @@
 //! * [`derivatives`]: the automatic ([`derivatives::AutoDiff`]) and finite-difference
 //!   ([`derivatives::FiniteDiff`]) sources of derivatives and the checker
 //!   [`derivatives::check_derivatives`];
-//! * [`engine`]: the Riccati engine ([`Solver`], [`solve`]) and its [`Options`];
+//! * [`solve`]: the front door, for every problem (unconstrained, control limits, general
+//!   constraints by the augmented Lagrangian of [`constrained`]);
+//! * [`engine`]: the Riccati engine ([`Solver`]) and its [`Options`];
+//! * [`result`]: what a solve reports ([`SolveResult`], [`Status`], the trace and, with
+//!   constraints, the multipliers), and its one serialization (feature `serde`);
 //! * [`methods`]: iLQR, DDP, Stagewise Newton, Mixed, Newton-SQP and Hybrid as presets
 //!   ([`Method`]);
 //! * [`observer`]: per-iteration records for printing, plotting and early stops;
@@ -48,24 +52,34 @@ pub mod constrained;
 pub mod derivatives;
 pub mod engine;
 pub mod error;
+mod front_door;
 pub mod kernels;
 pub mod methods;
 pub mod model;
 pub mod observer;
+pub mod result;
 
 pub use engine::options::{
     AlphaStart, Curvature, LineSearch, Options, Propagation, Regularization, StepSolver, Stopping,
 };
-pub use engine::trace::{IterationRecord, SolveResult, Status, Timings};
-pub use engine::{solve, Solver};
+pub use engine::options::{BoundsTreatment, ConstraintOptions, ParseNameError};
+pub use engine::Solver;
 pub use error::{ModelError, SolverError};
+pub use front_door::solve;
 pub use methods::Method;
 pub use model::{
     Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives, TerminalDerivatives,
 };
 pub use observer::{NoObserver, Observer, VerbosePrinter};
+pub use result::{ConstraintReport, Multipliers, OuterRecord};
+pub use result::{IterationRecord, SolveResult, Status, Timings};
 
 /// The README's Rust example, compiled and run as a doc test.
 #[cfg(doctest)]
 #[doc = include_str!("../../../README.md")]
 pub struct ReadmeDoctests;
+
+/// The example that opens `docs/constraints.md`, compiled and run as a doc test.
+#[cfg(doctest)]
+#[doc = include_str!("../../../docs/constraints.md")]
+pub struct ConstraintsDoctests;

@@ -16,7 +16,8 @@
 //! [`LineSearch::paper`](crate::LineSearch::paper).
 
 use crate::engine::options::{
-    Curvature, LineSearch, Options, Propagation, Regularization, StepSolver, Stopping,
+    ConstraintOptions, Curvature, LineSearch, Options, ParseNameError, Propagation, Regularization,
+    StepSolver, Stopping,
 };
 
 /// A method of the paper.
@@ -59,9 +60,9 @@ impl Method {
         }
     }
 
-    /// Parses a CLI name.
+    /// Parses a CLI name (as [`FromStr`](std::str::FromStr)).
     pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|m| m.name() == name)
+        name.parse().ok()
     }
 
     /// The preset.
@@ -87,6 +88,26 @@ impl Method {
             fixed_size_kernels: true,
             square_root: true,
             threads: None,
+            constraints: ConstraintOptions::default(),
         }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = ParseNameError;
+    /// The CLI names: `ilqr`, `ddp`, `sn`, `mixed`, `sqp`, `hybrid`.
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == name)
+            .ok_or_else(|| {
+                ParseNameError::new("method", name, "ilqr, ddp, sn, mixed, sqp or hybrid")
+            })
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }

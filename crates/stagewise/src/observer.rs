@@ -1,6 +1,6 @@
 //! Observers receive each iteration's record; the solver itself never prints.
 
-use crate::engine::trace::IterationRecord;
+use crate::result::IterationRecord;
 use std::io::Write;
 use std::ops::ControlFlow;
 

@@ -7,9 +7,8 @@ use super::{defaults, describe, Context};
 use crate::item::num;
 use crate::plot::{Figure, Panel, Series};
 use crate::{Item, ReportError, Table};
-use stagewise::constrained::{self, AlOptions, BoundsTreatment, ConstrainedResult};
-use stagewise::{Method, NoObserver};
-use stagewise_problems::{unicycle, with_problem, Builtin};
+use stagewise::{BoundsTreatment, Method, NoObserver, SolveResult};
+use stagewise_problems::{unicycle, Builtin};
 use std::time::Instant;
 
 fn build(name: &str, kv: &[(&str, &str)]) -> Result<Builtin, ReportError> {
@@ -32,13 +31,14 @@ fn run_one(
     b: &Builtin,
     method: Method,
     treatment: BoundsTreatment,
-) -> Result<(ConstrainedResult, f64), ReportError> {
+) -> Result<(SolveResult, f64), ReportError> {
     let u0 = b.start(1)?;
-    let mut o = AlOptions::new(defaults(method));
-    o.bounds = treatment;
+    let mut o = defaults(method);
+    o.constraints.bounds = treatment;
     let what = format!("tab:constrained {} {}", b.name(), method.name());
     let start = Instant::now();
-    let r = with_problem!(b, p => constrained::solve(p, o, &u0, &mut NoObserver))
+    let r = b
+        .solve(o, &u0, &mut NoObserver)
         .map_err(|e| ReportError::Solver(what, e))?;
     Ok((r, start.elapsed().as_secs_f64()))
 }
@@ -89,25 +89,21 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             BoundsTreatment::StageQp,
             BoundsTreatment::AugmentedLagrangian,
         ] {
-            let limits = match treatment {
-                BoundsTreatment::StageQp => "box",
-                BoundsTreatment::AugmentedLagrangian => "al",
-            };
+            let limits = treatment.name();
             for m in Method::ALL {
                 let (r, seconds) = run_one(&b, m, treatment)?;
                 runs += 1;
                 converged += usize::from(r.status.converged());
                 costs.push(r.cost);
-                let inner: usize = r.outer.iter().map(|o| o.inner_iterations).sum();
                 t.row(vec![
                     label.into(),
                     limits.into(),
                     m.name().into(),
                     r.status.name().into(),
-                    inner.to_string(),
-                    r.outer.len().to_string(),
+                    r.iterations.to_string(),
+                    r.outer_iterations().to_string(),
                     format!("{:.10}", r.cost),
-                    format!("{:.1e}", r.max_violation),
+                    format!("{:.1e}", r.max_violation()),
                 ]);
                 times.row(vec![
                     label.into(),
@@ -116,7 +112,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                     format!("{seconds:.3}"),
                 ]);
                 if name == "unicycle-obstacles" && m == Method::Ddp && limits == "box" {
-                    unicycle_path = Some(r.states().to_vec());
+                    unicycle_path = Some(r.states.clone());
                 }
             }
         }
@@ -142,8 +138,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         let peak = |u: &[f64]| u.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         peaks.push(format!(
             "{name}: peak |u| {} without the limit, {} with |u| <= {umax}",
-            num(peak(rf.controls())),
-            num(peak(rl.controls()))
+            num(peak(&rf.controls)),
+            num(peak(&rl.controls))
         ));
         // the limits first, so that the limited controls are drawn over them
         panels.push(
@@ -160,11 +156,11 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                 ))
                 .with(Series::line(
                     "no limit (DDP)",
-                    control_curve(rf.controls(), 1, 0, dt),
+                    control_curve(&rf.controls, 1, 0, dt),
                 ))
                 .with(Series::line(
                     format!("|u| <= {umax} (DDP, box QP)"),
-                    control_curve(rl.controls(), 1, 0, dt),
+                    control_curve(&rl.controls, 1, 0, dt),
                 )),
         );
     }
@@ -174,7 +170,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
             let b = build("unicycle-obstacles", &[])?;
             run_one(&b, Method::Ddp, BoundsTreatment::StageQp)?
                 .0
-                .states()
+                .states
                 .to_vec()
         }
     };
@@ -211,7 +207,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         title: "Beyond the paper: constrained problems by every method, limits in the stage QP (box) or the augmented Lagrangian (al)".into(),
         settings: vec![
             format!("inner solves: {}", describe(&defaults(Method::Ddp))),
-            "augmented Lagrangian (constrained::solve): violation <= 1e-6, stationarity <= 1e-6 max(1, |J|), penalty 1, x10 when the violation falls by less than 4x, at most 1e8, at most 50 outer iterations; start u = 0".into(),
+            "augmented Lagrangian (stagewise::solve): violation <= 1e-6, stationarity <= 1e-6 max(1, |J|), penalty 1, x10 when the violation falls by less than 4x, at most 1e8, at most 50 outer iterations; start u = 0".into(),
             "pendulum-reach: the pendulum's running cost, x_T = (pi, 0) as an equality, |u| <= 5; unicycle-obstacles: x_T = (3, 0, 0), |v| <= 1.5, |omega| <= 3, two circular obstacles of radius 0.4 at (1, 0.2) and (2, -0.2)".into(),
             "IPOPT (tools/reference_ipopt.py) on the same discrete problems: pendulum |u| <= 4 J* = 108.510723713911, pendulum-reach 106.336985356120, unicycle-obstacles 1.641774511789".into(),
         ],

@@ -36,10 +36,10 @@
 //! ```
 
 use crate::engine::mpc::{RtiStep, ShiftTail, WarmStart};
-use crate::engine::trace::Status;
 use crate::error::{ModelError, SolverError};
 use crate::model::Problem;
 use crate::observer::NoObserver;
+use crate::result::Status;
 use crate::{Differentiable, Model, Options, Solver};
 use std::time::Instant;
 

@@ -20,7 +20,7 @@ use crate::Differentiable;
 use faer::MatRef;
 
 /// The model `M` with augmented-Lagrangian terms for the multipliers and penalty of one outer
-/// iteration. [`crate::constrained::solve`] builds one per outer iteration; [`new`](Self::new)
+/// iteration. [`crate::solve`] builds one per outer iteration of a constrained problem; [`new`](Self::new)
 /// is public for running the engine on it directly.
 pub struct Augmented<'a, M> {
     pub(super) inner: &'a M,
@@ -202,7 +202,7 @@ impl<M: Differentiable> Augmented<'_, M> {
                 set.constraints().jacobians(at, x, u, &mut ws.jac);
                 if ws.jac.first_non_finite().is_some() {
                     // reported by the engine as a non-finite c_x, then named by the outer
-                    // loop (constrained::solve), whatever the multiplier
+                    // loop, whatever the multiplier
                     blocks.cx[0] = f64::NAN;
                     return;
                 }

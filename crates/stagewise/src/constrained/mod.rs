@@ -10,257 +10,34 @@
 //!    previous controls (control limits stay in the stage QP unless
 //!    [`BoundsTreatment::AugmentedLagrangian`] is asked for);
 //! 2. updates the multipliers, `λ ← λ + ρ h`, `μ ← max(0, μ + ρ g)`;
-//! 3. multiplies `ρ` by [`AlOptions::penalty_factor`] when the largest violation did not fall
-//!    below [`AlOptions::violation_decrease`] times the previous one.
+//! 3. multiplies `ρ` by [`ConstraintOptions::penalty_factor`] when the largest violation did not fall
+//!    below [`ConstraintOptions::violation_decrease`] times the previous one.
 //!
 //! The inner solves are loose while the violation is large: their gradient tolerance is
 //! `min(1e-3, 0.1 v)` relative (`v` the last largest violation), but never looser than the
-//! inner options' own and [`AlOptions::stationarity_tol`], which the last solves meet.
+//! inner options' own and [`ConstraintOptions::stationarity_tol`], which the last solves meet.
 //!
 //! With the updated multipliers the gradient of the augmented cost the inner solve made small
 //! is exactly the gradient of the Lagrangian `∇_U J + Σ (∂h/∂U)' λ + Σ (∂g/∂U)' μ` (along the
 //! dynamics, by the costate): the **stationarity** reported is its largest |entry|
 //! (projected onto the control limits of the stage QP). A solve has
-//! [`ConstrainedStatus::Converged`] when the largest violation is at most
-//! [`AlOptions::violation_tol`] and the stationarity at most
+//! [`Status::Converged`] when the largest violation is at most
+//! [`ConstraintOptions::violation_tol`] and the stationarity at most
 //! `stationarity_tol · max(1, |J|)` at the returned iterate. A problem with control limits
 //! only (in the stage QP) is one engine solve, with the inner options' own tolerance, and its
 //! status is the engine's (`converged` by the projected gradient).
 
 pub mod augmented;
 
-use crate::engine::trace::{IterationRecord, SolveResult, Status};
+pub use crate::engine::options::{BoundsTreatment, ConstraintOptions};
+pub use crate::result::{ConstraintReport, Multipliers, OuterRecord};
+
 use crate::error::{ModelError, SolverError};
 use crate::model::{ConstraintJacobians, ConstraintSet, ControlBounds, Problem};
 use crate::observer::Observer;
+use crate::result::{SolveResult, Status};
 use crate::{Differentiable, Options, Solver};
 use augmented::{weight, Augmented};
-
-/// How control limits are handled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum BoundsTreatment {
-    /// in the stage QP of every backward sweep (projected Newton, control-limited DDP); every
-    /// iterate is feasible
-    #[default]
-    StageQp,
-    /// as the inequalities `u_lo - u <= 0`, `u - u_hi <= 0` of the augmented Lagrangian
-    AugmentedLagrangian,
-}
-
-/// Options of the augmented-Lagrangian outer loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AlOptions {
-    /// the inner solver (any method)
-    pub inner: Options,
-    /// control limits in the stage QP or in the augmented Lagrangian
-    pub bounds: BoundsTreatment,
-    /// converged when the largest violation `max(|h|, max(g, 0))` is at most this (1e-6)
-    pub violation_tol: f64,
-    /// and `||∇_U L||_∞ <= stationarity_tol · max(1, |J|)` (1e-6), with general constraints
-    /// (control limits alone in the stage QP are one engine solve with `inner`'s tolerance)
-    pub stationarity_tol: f64,
-    /// the first penalty ρ (1)
-    pub initial_penalty: f64,
-    /// ρ ← factor ρ when the violation does not fall fast enough (10)
-    pub penalty_factor: f64,
-    /// the largest ρ (1e8): a violation above the tolerance at this ρ ends the solve with
-    /// [`ConstrainedStatus::PenaltyLimit`]
-    pub penalty_max: f64,
-    /// "fast enough": the violation fell below this fraction of the previous one (0.25)
-    pub violation_decrease: f64,
-    /// the outer-iteration limit (50)
-    pub max_outer_iterations: usize,
-}
-
-impl AlOptions {
-    /// The defaults around the inner solver's options.
-    pub fn new(inner: Options) -> Self {
-        Self {
-            inner,
-            bounds: BoundsTreatment::StageQp,
-            violation_tol: 1e-6,
-            stationarity_tol: 1e-6,
-            initial_penalty: 1.0,
-            penalty_factor: 10.0,
-            penalty_max: 1e8,
-            violation_decrease: 0.25,
-            max_outer_iterations: 50,
-        }
-    }
-
-    /// Checks every field's domain.
-    pub fn validate(&self) -> Result<(), SolverError> {
-        let bad = |field: &'static str, reason: &str| {
-            Err(SolverError::InvalidOption {
-                field,
-                reason: reason.into(),
-            })
-        };
-        let positive = |v: f64| v > 0.0 && v.is_finite();
-        if !positive(self.violation_tol) {
-            return bad("violation_tol", "must be finite and > 0");
-        }
-        if !positive(self.stationarity_tol) {
-            return bad("stationarity_tol", "must be finite and > 0");
-        }
-        if !positive(self.initial_penalty) {
-            return bad("initial_penalty", "must be finite and > 0");
-        }
-        if !(self.penalty_factor > 1.0 && self.penalty_factor.is_finite()) {
-            return bad("penalty_factor", "must be finite and > 1");
-        }
-        if !(self.penalty_max >= self.initial_penalty && self.penalty_max.is_finite()) {
-            return bad("penalty_max", "must be finite and >= initial_penalty");
-        }
-        if !(self.violation_decrease > 0.0 && self.violation_decrease < 1.0) {
-            return bad("violation_decrease", "must be in (0, 1)");
-        }
-        if self.max_outer_iterations == 0 {
-            return bad("max_outer_iterations", "must be at least 1");
-        }
-        self.inner.validate()
-    }
-}
-
-/// How a constrained solve ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ConstrainedStatus {
-    /// violation and stationarity within their tolerances at the returned iterate
-    Converged,
-    /// ρ reached [`AlOptions::penalty_max`] with the violation above its tolerance: the
-    /// constraints may be infeasible
-    PenaltyLimit,
-    /// [`AlOptions::max_outer_iterations`] outer iterations ran
-    OuterIterationLimit,
-    /// an inner solve ended with a numerical failure (divergence, regularization limit,
-    /// derivatives, time limit or an observer)
-    Inner(Status),
-}
-
-impl ConstrainedStatus {
-    /// `true` for [`ConstrainedStatus::Converged`].
-    pub fn converged(self) -> bool {
-        self == ConstrainedStatus::Converged
-    }
-    /// A short name.
-    pub fn name(self) -> &'static str {
-        match self {
-            ConstrainedStatus::Converged => "converged",
-            ConstrainedStatus::PenaltyLimit => "penalty limit (infeasible?)",
-            ConstrainedStatus::OuterIterationLimit => "outer iteration limit",
-            ConstrainedStatus::Inner(s) => s.name(),
-        }
-    }
-}
-
-/// One outer iteration, after its inner solve and multiplier update.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OuterRecord {
-    /// j = 0, 1, ...
-    pub outer: usize,
-    /// the penalty ρ of the inner solve
-    pub penalty: f64,
-    /// inner iterations and how the inner solve ended
-    pub inner_iterations: usize,
-    /// the inner solve's status
-    pub inner_status: Status,
-    /// `J` (without the penalty terms) at the inner solution
-    pub cost: f64,
-    /// `max(|h|, max(g, 0))` over every constraint, the limits included
-    pub max_violation: f64,
-    /// `||∇_U L||_∞` with the updated multipliers (projected onto the stage-QP limits)
-    pub stationarity: f64,
-    /// inequalities (limits of the augmented Lagrangian included) with a positive multiplier
-    pub active_inequalities: usize,
-    /// controls at a limit of the stage QP
-    pub clamped_controls: usize,
-}
-
-/// The multipliers of every constraint, flat per kind and stage-major: equalities `λ`,
-/// inequalities `μ >= 0`, and control limits (`[μ_lo, μ_hi]` per control, `2*T*nu`).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Multipliers {
-    eq_off: Vec<usize>,
-    ineq_off: Vec<usize>,
-    nu: usize,
-    /// `λ` of the equalities, stage by stage (terminal last)
-    pub eq: Vec<f64>,
-    /// `μ` of the inequalities, stage by stage (terminal last)
-    pub ineq: Vec<f64>,
-    /// `[μ_lo, μ_hi]` of each control limit, `2*T*nu`
-    pub bounds: Vec<f64>,
-}
-
-impl Multipliers {
-    /// Zero multipliers for every constraint and control limit of `problem`.
-    pub fn for_problem<M: crate::Model>(problem: &Problem<M>) -> Self {
-        Self::zeros(problem.constraints(), problem.nu(), problem.horizon())
-    }
-    fn zeros(set: Option<&ConstraintSet>, nu: usize, horizon: usize) -> Self {
-        let (mut eq_off, mut ineq_off) = (vec![0], vec![0]);
-        for t in 0..=horizon {
-            let d = set.map(|s| s.dims(t)).unwrap_or_default();
-            eq_off.push(eq_off[t] + d.eq);
-            ineq_off.push(ineq_off[t] + d.ineq);
-        }
-        Self {
-            eq: vec![0.0; eq_off[horizon + 1]],
-            ineq: vec![0.0; ineq_off[horizon + 1]],
-            bounds: vec![0.0; 2 * nu * horizon],
-            eq_off,
-            ineq_off,
-            nu,
-        }
-    }
-    /// `λ` at stage `t` (T: terminal).
-    pub fn eq(&self, t: usize) -> &[f64] {
-        &self.eq[self.eq_off[t]..self.eq_off[t + 1]]
-    }
-    /// `μ` at stage `t` (T: terminal).
-    pub fn ineq(&self, t: usize) -> &[f64] {
-        &self.ineq[self.ineq_off[t]..self.ineq_off[t + 1]]
-    }
-    /// `[μ_lo, μ_hi]` per control of stage `t`.
-    pub fn bounds(&self, t: usize) -> &[f64] {
-        &self.bounds[2 * self.nu * t..2 * self.nu * (t + 1)]
-    }
-}
-
-/// The outcome of [`solve`]: the returned iterate with its multipliers, and the records.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConstrainedResult {
-    /// how it ended
-    pub status: ConstrainedStatus,
-    /// `J` (the problem's own cost) at the returned iterate
-    pub cost: f64,
-    /// `max(|h|, max(g, 0))` at the returned iterate, control limits included
-    pub max_violation: f64,
-    /// `||∇_U L||_∞` at the returned iterate with its multipliers
-    pub stationarity: f64,
-    /// the multipliers at the returned iterate
-    pub multipliers: Multipliers,
-    /// the inner solve that produced the returned iterate (its controls, states, gains)
-    pub inner: SolveResult,
-    /// every inner iteration of every outer iteration, in order
-    pub trace: Vec<IterationRecord>,
-    /// one record per outer iteration
-    pub outer: Vec<OuterRecord>,
-}
-
-impl ConstrainedResult {
-    /// The returned controls (`T*nu`).
-    pub fn controls(&self) -> &[f64] {
-        &self.inner.controls
-    }
-    /// The returned states (`(T+1)*nx`).
-    pub fn states(&self) -> &[f64] {
-        &self.inner.states
-    }
-    /// Inner iterations over all outer iterations.
-    pub fn inner_iterations(&self) -> usize {
-        self.trace.len()
-    }
-}
 
 /// Evaluates every constraint at `(states, controls)` into `eq`/`ineq` of `values` (the
 /// multiplier layout) and returns the largest violation; a non-finite value is a typed error
@@ -365,251 +142,330 @@ fn check_jacobians(
     Ok(())
 }
 
-/// Solves a problem with control limits and general constraints (either or both; without
-/// any it is one engine solve): the stage QP handles the limits, the augmented-Lagrangian
-/// outer loop the rest. Returns the best iterate (the last converged one, or the one with
-/// the smallest `max(violation / violation_tol, stationarity / stationarity_tol)`), with its
-/// multipliers.
-///
-/// ```
-/// use stagewise::constrained::{self, AlOptions};
-/// use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
-/// use stagewise::model::{AdConstraints, At, ConstraintDims};
-/// use stagewise::{Method, NoObserver, Problem};
-///
-/// /// x' = x + 0.1 u, c = u², terminal equality x_T = 1, |u| <= 1.
-/// struct M;
-/// impl AdModel for M {
-///     fn nx(&self) -> usize { 1 }
-///     fn nu(&self) -> usize { 1 }
-///     fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
-///         next[0] = x[0] + u[0] * 0.1;
-///         u[0] * u[0]
-///     }
-///     fn terminal<D: Scalar>(&self, _x: &[D]) -> D { D::from(0.0) }
-/// }
-/// struct Reach;
-/// impl AdConstraints for Reach {
-///     fn dims(&self, at: At) -> ConstraintDims {
-///         ConstraintDims { eq: usize::from(at == At::Terminal), ineq: 0 }
-///     }
-///     fn evaluate<D: Scalar>(&self, at: At, x: &[D], _u: &[D], eq: &mut [D], _g: &mut [D]) {
-///         if at == At::Terminal {
-///             eq[0] = x[0] - 1.0;
-///         }
-///     }
-/// }
-/// let problem = Problem::new(AutoDiff(M), vec![0.0], 20).unwrap()
-///     .with_control_bounds(&[-1.0], &[1.0]).unwrap()
-///     .with_constraints(AutoDiff(Reach)).unwrap();
-/// let r = constrained::solve(&problem, AlOptions::new(Method::Ddp.options()), &[0.0; 20],
-///     &mut NoObserver).unwrap();
-/// assert!(r.status.converged());
-/// // 20 steps of 0.1 u reach 1 with u = 0.5 everywhere: J = 20 * 0.25, λ = -dJ/dx_T = -10
-/// // (J is within |λ| times the violation of 5)
-/// assert!(r.max_violation < 1e-6 && (r.cost - 5.0).abs() < 1e-5);
-/// assert!((r.multipliers.eq(20)[0] + 10.0).abs() < 1e-4);
-/// ```
-pub fn solve<M: Differentiable>(
+/// Solves a problem with control limits, general constraints or both (through
+/// [`crate::solve`], the front door): a problem whose only constraints are control limits in
+/// the stage QP is one engine solve; otherwise the augmented-Lagrangian outer loop runs the
+/// engine on the augmented cost. Returns the best iterate (the last converged one, or the one
+/// with the smallest `max(violation / violation_tol, stationarity / stationarity_tol)`), with
+/// its multipliers in [`SolveResult::constraints`].
+pub(crate) fn solve<M: Differentiable>(
     problem: &Problem<M>,
-    options: AlOptions,
+    options: Options,
     initial_controls: &[f64],
     observer: &mut dyn Observer,
-) -> Result<ConstrainedResult, SolverError> {
+) -> Result<SolveResult, SolverError> {
     options.validate()?;
     problem.check_controls(initial_controls)?;
-    let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
-    let dims = (nx, nu, horizon);
-    let set = problem.constraints();
-    let (qp_bounds, al_bounds) = match options.bounds {
+    let c = options.constraints;
+    let (qp_bounds, al_bounds) = match c.bounds {
         BoundsTreatment::StageQp => (problem.bounds(), None),
         BoundsTreatment::AugmentedLagrangian => (None, problem.bounds()),
     };
-    let mut mult = Multipliers::zeros(set, nu, horizon);
-    let mut values = mult.clone();
-    let mut rho = options.initial_penalty;
-    let mut controls = initial_controls.to_vec();
-    let mut trace = Vec::new();
-    let mut outer = Vec::new();
-    let mut best: Option<(f64, ConstrainedResult)> = None;
-    let mut prev_violation = f64::INFINITY;
-    let constrained = set.is_some() || al_bounds.is_some();
-    // the violation at the start: a non-finite constraint is an error before any solve
-    let start = problem.rollout(&controls)?;
-    evaluate_all(
-        set,
-        al_bounds,
-        dims,
-        (&start.states, &controls),
-        &mut values,
-    )?;
-    let mut status = ConstrainedStatus::OuterIterationLimit;
-    for j in 0..options.max_outer_iterations {
+    if problem.constraints().is_none() && al_bounds.is_none() {
+        return limits_in_stage_qp(problem, options, initial_controls, observer);
+    }
+    let mut outer = OuterLoop::new(problem, options, al_bounds, initial_controls)?;
+    let mut best: Option<(f64, SolveResult)> = None;
+    let mut status = Status::OuterIterationLimit;
+    for j in 0..c.max_outer_iterations {
+        let (inner, inner_status) = outer.inner_solve(qp_bounds, observer)?;
+        let (report, merit) = outer.update(j, inner, inner_status, qp_bounds)?;
+        if best.as_ref().is_none_or(|(m, _)| merit <= *m) {
+            best = Some((merit, report));
+        }
+        if let Some(s) = outer.stop(inner_status) {
+            status = s;
+            break;
+        }
+    }
+    let (_, result) = best.expect("at least one outer iteration ran");
+    Ok(outer.finish(result, status))
+}
+
+/// Control limits alone, in the stage QP: one engine solve, whose status (first-order
+/// optimality by the projected gradient) is the result's, reported with the limits'
+/// multipliers and one outer record.
+fn limits_in_stage_qp<M: Differentiable>(
+    problem: &Problem<M>,
+    options: Options,
+    initial_controls: &[f64],
+    observer: &mut dyn Observer,
+) -> Result<SolveResult, SolverError> {
+    let mut solver = Solver::new(problem, options, initial_controls)?;
+    let status = solver.solve(observer)?;
+    let mut r = solver.result();
+    drop(solver);
+    let b = problem
+        .bounds()
+        .expect("the front door sends only problems with constraints here");
+    let cost = problem.rollout(&r.controls)?.cost;
+    let clamped = b.active(&r.controls, 0.0);
+    let mut multipliers = Multipliers::zeros(None, problem.nu(), problem.horizon());
+    stage_qp_multipliers(problem.nu(), &r, &mut multipliers, b);
+    r.cost = cost;
+    r.constraints = Some(ConstraintReport {
+        treatment: BoundsTreatment::StageQp,
+        max_violation: 0.0,
+        stationarity: r.gradient_norm,
+        multipliers,
+        outer: vec![OuterRecord {
+            outer: 0,
+            penalty: options.constraints.initial_penalty,
+            inner_iterations: r.iterations,
+            inner_status: status,
+            cost,
+            max_violation: 0.0,
+            stationarity: r.gradient_norm,
+            active_inequalities: 0,
+            clamped_controls: clamped,
+        }],
+    });
+    Ok(r)
+}
+
+/// The state of the augmented-Lagrangian outer loop between inner solves: the multipliers,
+/// the penalty, the controls of the last inner solution and the records so far.
+struct OuterLoop<'a, M> {
+    problem: &'a Problem<M>,
+    options: Options,
+    al_bounds: Option<&'a ControlBounds>,
+    mult: Multipliers,
+    /// the constraint values at the last inner solution (the multipliers' layout)
+    values: Multipliers,
+    rho: f64,
+    controls: Vec<f64>,
+    prev_violation: f64,
+    /// the last outer iteration's violation and stationarity (the stopping test's input)
+    last: (f64, f64, f64),
+    trace: Vec<crate::IterationRecord>,
+    outer: Vec<OuterRecord>,
+}
+
+impl<'a, M: Differentiable> OuterLoop<'a, M> {
+    /// The loop at zero multipliers and the first penalty; a constraint that is not finite
+    /// at the initial controls is an error before any solve.
+    fn new(
+        problem: &'a Problem<M>,
+        options: Options,
+        al_bounds: Option<&'a ControlBounds>,
+        initial_controls: &[f64],
+    ) -> Result<Self, SolverError> {
+        let set = problem.constraints();
+        let mult = Multipliers::zeros(set, problem.nu(), problem.horizon());
+        let mut values = mult.clone();
+        let start = problem.rollout(initial_controls)?;
+        evaluate_all(
+            set,
+            al_bounds,
+            dims(problem),
+            (&start.states, initial_controls),
+            &mut values,
+        )?;
+        Ok(Self {
+            problem,
+            options,
+            al_bounds,
+            mult,
+            values,
+            rho: options.constraints.initial_penalty,
+            controls: initial_controls.to_vec(),
+            prev_violation: f64::INFINITY,
+            last: (f64::NAN, f64::NAN, f64::NAN),
+            trace: Vec::new(),
+            outer: Vec::new(),
+        })
+    }
+
+    /// One inner solve of the augmented cost at the current multipliers and penalty, warm
+    /// started from the last controls. Its gradient tolerance is as loose as the violation
+    /// allows: `min(1e-3, 0.1 × the last violation)`, at least the final one (as ALTRO
+    /// tightens its inner tolerances).
+    fn inner_solve(
+        &mut self,
+        qp_bounds: Option<&ControlBounds>,
+        observer: &mut dyn Observer,
+    ) -> Result<(SolveResult, Status), SolverError> {
+        let problem = self.problem;
+        let set = problem.constraints();
         let model = Augmented {
             inner: problem.model(),
             set,
-            bounds: al_bounds,
-            mult: &mult,
-            rho,
-            horizon,
+            bounds: self.al_bounds,
+            mult: &self.mult,
+            rho: self.rho,
+            horizon: problem.horizon(),
         };
-        let mut inner_problem = Problem::new(model, problem.x0().to_vec(), horizon)?;
+        let mut inner_problem = Problem::new(model, problem.x0().to_vec(), problem.horizon())?;
         if let Some(b) = qp_bounds {
             inner_problem = inner_problem.with_control_bounds(b.all_lo(), b.all_hi())?;
         }
-        let mut inner_opts = options.inner;
-        // inner solves as loose as the violation allows: gradient tolerance
-        // min(1e-3, 0.1 × the last violation), at least the final one (as ALTRO tightens its
-        // inner tolerances); measured on the al treatment, iLQR/DDP/SN inner iterations
-        // unicycle-obstacles 829/656/662 -> 313/275/277, pendulum-reach 377/69/289 ->
-        // 202/60/216, pendulum |u| <= 4 533/54/336 -> 230/44/216
+        let mut inner_opts = self.options;
         let final_tol = inner_opts
             .stopping
             .gradient_tol
-            .min(options.stationarity_tol);
-        // (with control limits only, the one engine solve keeps its own tolerance and its
-        // status is the result's)
-        inner_opts.stopping.gradient_tol = if constrained {
-            final_tol.max((0.1 * prev_violation).min(1e-3))
-        } else {
-            options.inner.stopping.gradient_tol
+            .min(self.options.constraints.stationarity_tol);
+        inner_opts.stopping.gradient_tol = final_tol.max((0.1 * self.prev_violation).min(1e-3));
+        let mut solver = Solver::new(&inner_problem, inner_opts, &self.controls)?;
+        let named = |solver: &Solver<'_, _>| match set {
+            Some(set) => check_jacobians(set, dims(problem), (solver.states(), solver.controls())),
+            None => Ok(()),
         };
-        let mut solver = Solver::new(&inner_problem, inner_opts, &controls)?;
         let inner_status = match solver.solve(observer) {
             Ok(s) => s,
             Err(e) => {
-                if let (SolverError::NonFiniteDerivative { .. }, Some(set)) = (&e, set) {
-                    check_jacobians(set, dims, (solver.states(), solver.controls()))?;
+                if let SolverError::NonFiniteDerivative { .. } = &e {
+                    named(&solver)?;
                 }
                 return Err(e);
             }
         };
-        let inner = solver.result();
-        if let (Status::NonFiniteDerivatives { .. }, Some(set)) = (inner_status, set) {
-            check_jacobians(set, dims, (solver.states(), solver.controls()))?;
+        if let Status::NonFiniteDerivatives { .. } = inner_status {
+            named(&solver)?;
         }
-        drop(solver);
-        trace.extend_from_slice(&inner.trace);
-        controls.copy_from_slice(&inner.controls);
+        Ok((solver.result(), inner_status))
+    }
+
+    /// After inner solve `j`: the multiplier update `λ ← λ + ρ h`, `μ ← max(0, μ + ρ g)`, the
+    /// outer record, and the report of this iterate with its merit
+    /// `max(violation / violation_tol, stationarity / (stationarity_tol max(1, |J|)))`.
+    fn update(
+        &mut self,
+        j: usize,
+        inner: SolveResult,
+        inner_status: Status,
+        qp_bounds: Option<&ControlBounds>,
+    ) -> Result<(SolveResult, f64), SolverError> {
+        let c = self.options.constraints;
+        let (problem, rho) = (self.problem, self.rho);
+        self.trace.extend_from_slice(&inner.trace);
+        self.controls.copy_from_slice(&inner.controls);
         let violation = evaluate_all(
-            set,
-            al_bounds,
-            dims,
-            (&inner.states, &controls),
-            &mut values,
+            problem.constraints(),
+            self.al_bounds,
+            dims(problem),
+            (&inner.states, &self.controls),
+            &mut self.values,
         )?;
-        // multiplier updates: λ ← λ + ρ h, μ ← max(0, μ + ρ g)
-        for (l, h) in mult.eq.iter_mut().zip(&values.eq) {
+        for (l, h) in self.mult.eq.iter_mut().zip(&self.values.eq) {
             *l += rho * h;
         }
-        for (m, g) in mult.ineq.iter_mut().zip(&values.ineq) {
+        for (m, g) in self.mult.ineq.iter_mut().zip(&self.values.ineq) {
             *m = weight(*g, *m, rho);
         }
-        if al_bounds.is_some() {
-            for (m, g) in mult.bounds.iter_mut().zip(&values.bounds) {
+        if self.al_bounds.is_some() {
+            for (m, g) in self.mult.bounds.iter_mut().zip(&self.values.bounds) {
                 *m = weight(*g, *m, rho);
             }
         }
-        let cost = problem.rollout(&controls)?.cost;
+        let cost = problem.rollout(&self.controls)?.cost;
         // ∇_U L with the updated multipliers is the inner gradient (exactly, see the module)
         let stationarity = inner.gradient_norm;
-        let mut report = ConstrainedResult {
-            status: ConstrainedStatus::OuterIterationLimit,
-            cost,
-            max_violation: violation,
-            stationarity,
-            multipliers: mult.clone(),
-            inner,
-            trace: Vec::new(),
-            outer: Vec::new(),
-        };
+        let mut multipliers = self.mult.clone();
         if let Some(b) = qp_bounds {
-            stage_qp_multipliers(nu, &mut report, b);
+            stage_qp_multipliers(problem.nu(), &inner, &mut multipliers, b);
         }
-        let active = mult
+        let active = self
+            .mult
             .ineq
             .iter()
-            .chain(&mult.bounds)
+            .chain(&self.mult.bounds)
             .filter(|m| **m > 0.0)
             .count();
-        let clamped = qp_bounds.map_or(0, |b| b.active(&controls, 0.0));
-        outer.push(OuterRecord {
+        self.outer.push(OuterRecord {
             outer: j,
             penalty: rho,
-            inner_iterations: report.inner.iterations,
+            inner_iterations: inner.iterations,
             inner_status,
             cost,
             max_violation: violation,
             stationarity,
             active_inequalities: active,
-            clamped_controls: clamped,
+            clamped_controls: qp_bounds.map_or(0, |b| b.active(&self.controls, 0.0)),
         });
-        let stationary = stationarity <= options.stationarity_tol * cost.abs().max(1.0);
-        let feasible = violation <= options.violation_tol;
-        let merit = (violation / options.violation_tol)
-            .max(stationarity / (options.stationarity_tol * cost.abs().max(1.0)));
-        let merit = if merit.is_nan() { f64::INFINITY } else { merit };
-        if best.as_ref().is_none_or(|(m, _)| merit <= *m) {
-            best = Some((merit, report));
-        }
+        self.last = (violation, stationarity, cost);
+        let merit = (violation / c.violation_tol)
+            .max(stationarity / (c.stationarity_tol * cost.abs().max(1.0)));
+        let mut report = inner;
+        report.cost = cost;
+        report.constraints = Some(ConstraintReport {
+            treatment: c.bounds,
+            max_violation: violation,
+            stationarity,
+            multipliers,
+            outer: Vec::new(),
+        });
+        Ok((report, if merit.is_nan() { f64::INFINITY } else { merit }))
+    }
+
+    /// The stopping test after an update: `Some(status)` to stop, else the penalty update
+    /// (`ρ ← factor ρ` when the violation did not fall fast enough) and `None`.
+    fn stop(&mut self, inner_status: Status) -> Option<Status> {
+        let c = self.options.constraints;
+        let (violation, stationarity, cost) = self.last;
         let failure = !matches!(
             inner_status,
             Status::Converged | Status::Stalled | Status::MaxIterations | Status::LineSearchFailed
         );
         if failure {
-            status = ConstrainedStatus::Inner(inner_status);
-            break;
+            return Some(inner_status);
         }
-        if !constrained {
-            // only stage-QP limits: one engine solve is the whole solve, and its status
-            // (first-order optimality by its own rule, the projected gradient) is the result's
-            status = if inner_status.converged() {
-                ConstrainedStatus::Converged
-            } else {
-                ConstrainedStatus::Inner(inner_status)
-            };
-            break;
-        }
+        let stationary = stationarity <= c.stationarity_tol * cost.abs().max(1.0);
+        let feasible = violation <= c.violation_tol;
         if feasible && stationary {
-            status = ConstrainedStatus::Converged;
-            break;
+            return Some(Status::Converged);
         }
-        if !feasible && violation > options.violation_decrease * prev_violation {
-            if rho >= options.penalty_max {
-                status = ConstrainedStatus::PenaltyLimit;
-                break;
+        if !feasible && violation > c.violation_decrease * self.prev_violation {
+            if self.rho >= c.penalty_max {
+                return Some(Status::PenaltyLimit);
             }
-            rho = (rho * options.penalty_factor).min(options.penalty_max);
+            self.rho = (self.rho * c.penalty_factor).min(c.penalty_max);
         }
-        prev_violation = violation;
+        self.prev_violation = violation;
+        None
     }
-    let (_, mut result) = best.expect("at least one outer iteration ran");
-    result.status = status;
-    if status == ConstrainedStatus::Converged {
-        // the converged iterate is the last one, which `best` holds unless an earlier one
-        // had a smaller merit; either meets both tolerances
-        debug_assert!(result.max_violation <= options.violation_tol);
-    } else if constrained
-        && result.max_violation <= options.violation_tol
-        && result.stationarity <= options.stationarity_tol * result.cost.abs().max(1.0)
-    {
-        // the best iterate met both tolerances although the last one did not
-        result.status = ConstrainedStatus::Converged;
+
+    /// The returned result: the best report with the final status (converged also when the
+    /// best iterate met both tolerances though the last did not), every inner iteration's
+    /// record and every outer record.
+    fn finish(self, mut result: SolveResult, status: Status) -> SolveResult {
+        let c = self.options.constraints;
+        let report = result
+            .constraints
+            .as_mut()
+            .expect("every outer report has constraints");
+        let met = report.max_violation <= c.violation_tol
+            && report.stationarity <= c.stationarity_tol * result.cost.abs().max(1.0);
+        result.status = if status == Status::Converged || met {
+            Status::Converged
+        } else {
+            status
+        };
+        report.outer = self.outer;
+        result.iterations = report.outer.iter().map(|o| o.inner_iterations).sum();
+        result.trace = self.trace;
+        result
     }
-    result.trace = trace;
-    result.outer = outer;
-    Ok(result)
+}
+
+/// `(nx, nu, T)` of a problem.
+fn dims<M: crate::Model>(problem: &Problem<M>) -> (usize, usize, usize) {
+    (problem.nx(), problem.nu(), problem.horizon())
 }
 
 /// The multipliers of the stage-QP limits at the returned iterate: at a control on its lower
 /// limit `μ_lo = max(0, g)`, on its upper limit `μ_hi = max(0, -g)`, `g` the gradient of the
 /// augmented cost (so that `g - μ_lo + μ_hi = 0` there).
-fn stage_qp_multipliers(nu: usize, report: &mut ConstrainedResult, b: &ControlBounds) {
-    let g = &report.inner.gradient;
-    for (i, u) in report.inner.controls.iter().enumerate() {
+fn stage_qp_multipliers(
+    nu: usize,
+    inner: &SolveResult,
+    multipliers: &mut Multipliers,
+    b: &ControlBounds,
+) {
+    let g = &inner.gradient;
+    for (i, u) in inner.controls.iter().enumerate() {
         let (t, j) = (i / nu, i % nu);
         let (lo, hi) = (b.lo(t)[j], b.hi(t)[j]);
-        report.multipliers.bounds[2 * i] = if *u <= lo { g[i].max(0.0) } else { 0.0 };
-        report.multipliers.bounds[2 * i + 1] = if *u >= hi { (-g[i]).max(0.0) } else { 0.0 };
+        multipliers.bounds[2 * i] = if *u <= lo { g[i].max(0.0) } else { 0.0 };
+        multipliers.bounds[2 * i + 1] = if *u >= hi { (-g[i]).max(0.0) } else { 0.0 };
     }
 }

@@ -6,13 +6,13 @@ use super::box_qp::{BoxQp, BoxQpOutcome};
 use super::linalg::{mm, Inverse, QuuFactor};
 use super::options::{Curvature, Regularization, StepSolver};
 use super::square_root;
-use super::trace::Status;
 use super::{
     col, col_mut, copy, finite, first_order, fixed, forward::linear_step, symmetrize, Solver,
 };
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
 use crate::model::zeros;
+use crate::result::Status;
 use crate::Differentiable;
 use faer::reborrow::ReborrowMut;
 use faer::{Accum, Mat, MatMut, MatRef};

@@ -1,11 +1,10 @@
 //! Phase 4: the iteration loop, the line search and the stopping rules, and the result.
 
-use super::options::{AlphaStart, Curvature, Options, Regularization, StepSolver};
-use super::trace::{IterationRecord, SolveResult, Status};
+use super::options::{AlphaStart, Curvature, Regularization, StepSolver};
 use super::Solver;
 use crate::error::SolverError;
-use crate::model::Problem;
 use crate::observer::Observer;
+use crate::result::{IterationRecord, SolveResult, Status};
 use crate::Differentiable;
 use std::time::Instant;
 
@@ -515,6 +514,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             status: self.status.unwrap_or(Status::MaxIterations),
             iterations: self.iteration,
             cost: self.cost,
+            nx,
+            nu,
+            horizon: self.horizon,
             max_gap: self.gaps.max,
             gradient_norm: self.gradient_norm,
             gradient,
@@ -523,21 +525,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             controls: self.us.clone(),
             feedback,
             feedforward: self.k.clone(),
+            costate: if self.derivatives_fresh {
+                self.costate.clone()
+            } else {
+                Vec::new()
+            },
             trace: self.trace.clone(),
             quu_profile: self.quu_profile.clone(),
+            constraints: None,
         }
     }
-}
-
-/// Solves `problem` from `initial_controls` with `options`: [`Solver::new`], then
-/// [`Solver::solve`], then [`Solver::result`].
-pub fn solve<M: Differentiable>(
-    problem: &Problem<M>,
-    options: Options,
-    initial_controls: &[f64],
-    observer: &mut dyn Observer,
-) -> Result<SolveResult, SolverError> {
-    let mut solver = Solver::new(problem, options, initial_controls)?;
-    solver.solve(observer)?;
-    Ok(solver.result())
 }

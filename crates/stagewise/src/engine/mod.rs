@@ -49,19 +49,16 @@ pub mod options;
 mod parallel;
 pub mod shooting;
 mod square_root;
-pub mod trace;
-
-pub use iteration::solve;
 
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
 use crate::model::{DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
+use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
 use backward::Sweep;
 use faer::{Accum, Mat, MatMut, MatRef};
 use linalg::mm;
-use options::{Curvature, Options, Regularization, StepSolver};
-use trace::{IterationRecord, Status};
+use options::{BoundsTreatment, Curvature, Options, Regularization, StepSolver};
 
 fn col(v: &[f64]) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice(v, v.len(), 1)
@@ -287,13 +284,32 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         options.validate()?;
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
-        if problem.bounds().is_some() && options.step == StepSolver::Kkt {
-            return Err(SolverError::InvalidOption {
-                field: "step",
-                reason: "the sparse KKT step has no control limits; use the Riccati sweep \
-                         or the augmented Lagrangian (constrained::solve)"
-                    .into(),
+        if problem.constraints().is_some() {
+            return Err(SolverError::Unsupported {
+                what: "general constraints",
+                by: "the engine's Solver",
+                hint: "solve the problem with stagewise::solve, which runs the augmented \
+                       Lagrangian around the engine",
             });
+        }
+        if problem.bounds().is_some() {
+            if options.constraints.bounds == BoundsTreatment::AugmentedLagrangian {
+                return Err(SolverError::Unsupported {
+                    what: "control limits in the augmented Lagrangian",
+                    by: "the engine's Solver",
+                    hint: "solve the problem with stagewise::solve, or keep the limits in \
+                           the stage QP (constraints.bounds = StageQp)",
+                });
+            }
+            if options.step == StepSolver::Kkt {
+                return Err(SolverError::Unsupported {
+                    what: "control limits",
+                    by: "the sparse KKT step",
+                    hint: "use the Riccati step, or put the limits in the augmented \
+                           Lagrangian (constraints.bounds = AugmentedLagrangian; the CLI's \
+                           --constraints al)",
+                });
+            }
         }
         // with control limits every iterate is feasible, the first one too
         let clamped;

@@ -33,10 +33,10 @@
 //! }
 //! ```
 
-use super::trace::{IterationRecord, Status};
 use super::Solver;
 use crate::error::{ModelError, SolverError};
 use crate::observer::Observer;
+use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
 use std::time::Instant;
 

@@ -83,14 +83,28 @@ impl Regularization {
         }
     }
 
-    /// Parses the CLI names `none`, `shift`, `eigen-shift`, `lm`.
+    /// Parses the CLI names `none`, `shift`, `eigen-shift`, `lm` (as [`FromStr`](std::str::FromStr)).
     pub fn from_name(name: &str) -> Option<Self> {
-        Some(match name {
+        name.parse().ok()
+    }
+}
+
+impl std::str::FromStr for Regularization {
+    type Err = ParseNameError;
+    /// `none`, `shift` (`shift-if-indefinite`), `eigen-shift`, `lm` (`levenberg-marquardt`).
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Ok(match name {
             "none" => Regularization::None,
             "shift" | "shift-if-indefinite" => Regularization::ShiftIfIndefinite { margin: 1e-6 },
             "eigen-shift" => Regularization::EigenShift { delta: 1e-6 },
             "lm" | "levenberg-marquardt" => Self::levenberg_marquardt(),
-            _ => return None,
+            _ => {
+                return Err(ParseNameError::new(
+                    "regularization",
+                    name,
+                    "none, shift, eigen-shift or lm",
+                ))
+            }
         })
     }
 }
@@ -229,6 +243,18 @@ pub enum StepSolver {
     Kkt,
 }
 
+impl std::str::FromStr for StepSolver {
+    type Err = ParseNameError;
+    /// `riccati` or `kkt`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "riccati" => Ok(StepSolver::Riccati),
+            "kkt" => Ok(StepSolver::Kkt),
+            _ => Err(ParseNameError::new("step", s, "riccati or kkt")),
+        }
+    }
+}
+
 /// Everything the engine is configured by. Methods are presets of this
 /// ([`crate::Method::options`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -287,6 +313,144 @@ pub struct Options {
     /// allocate, the serial path never does. Results are bit-identical for any number of
     /// threads, so the choice changes only the time.
     pub threads: Option<usize>,
+    /// how the problem's constraints are treated: control limits in the stage QP or in the
+    /// augmented Lagrangian, and the outer loop's tolerances and penalty schedule (ignored by
+    /// a problem without constraints)
+    pub constraints: ConstraintOptions,
+}
+
+/// How control limits are handled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BoundsTreatment {
+    /// in the stage QP of every backward sweep (projected Newton, control-limited DDP); every
+    /// iterate is feasible
+    #[default]
+    StageQp,
+    /// as the inequalities `u_lo - u <= 0`, `u - u_hi <= 0` of the augmented Lagrangian
+    AugmentedLagrangian,
+}
+
+impl BoundsTreatment {
+    /// The CLI name: `box` or `al`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BoundsTreatment::StageQp => "box",
+            BoundsTreatment::AugmentedLagrangian => "al",
+        }
+    }
+}
+
+impl std::str::FromStr for BoundsTreatment {
+    type Err = ParseNameError;
+    /// `box` (the stage QP) or `al` (the augmented Lagrangian).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "box" => Ok(BoundsTreatment::StageQp),
+            "al" => Ok(BoundsTreatment::AugmentedLagrangian),
+            _ => Err(ParseNameError::new("constraint treatment", s, "box or al")),
+        }
+    }
+}
+
+/// A name that [`FromStr`](std::str::FromStr) of a method or an option does not know: what
+/// it names, the name given and the names it takes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} `{got}`; choose {choices}")]
+pub struct ParseNameError {
+    /// what the name is of (`"method"`, `"regularization"`, ...)
+    pub what: &'static str,
+    /// the name given
+    pub got: String,
+    /// the names it takes, comma-separated
+    pub choices: &'static str,
+}
+
+impl ParseNameError {
+    pub(crate) fn new(what: &'static str, got: &str, choices: &'static str) -> Self {
+        Self {
+            what,
+            got: got.to_string(),
+            choices,
+        }
+    }
+}
+
+/// The augmented-Lagrangian outer loop around the engine for problems with general
+/// constraints (see [`crate::constrained`]), and where control limits go.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConstraintOptions {
+    /// control limits in the stage QP or in the augmented Lagrangian
+    pub bounds: BoundsTreatment,
+    /// converged when the largest violation `max(|h|, max(g, 0))` is at most this (1e-6)
+    pub violation_tol: f64,
+    /// and `||∇_U L||_∞ <= stationarity_tol · max(1, |J|)` (1e-6), with general constraints
+    /// (control limits alone in the stage QP are one engine solve with the engine's own
+    /// gradient tolerance)
+    pub stationarity_tol: f64,
+    /// the first penalty ρ (1)
+    pub initial_penalty: f64,
+    /// ρ ← factor ρ when the violation does not fall fast enough (10)
+    pub penalty_factor: f64,
+    /// the largest ρ (1e8): a violation above the tolerance at this ρ ends the solve with
+    /// [`Status::PenaltyLimit`](crate::Status::PenaltyLimit)
+    pub penalty_max: f64,
+    /// "fast enough": the violation fell below this fraction of the previous one (0.25)
+    pub violation_decrease: f64,
+    /// the outer-iteration limit (50)
+    pub max_outer_iterations: usize,
+}
+
+impl Default for ConstraintOptions {
+    fn default() -> Self {
+        Self {
+            bounds: BoundsTreatment::StageQp,
+            violation_tol: 1e-6,
+            stationarity_tol: 1e-6,
+            initial_penalty: 1.0,
+            penalty_factor: 10.0,
+            penalty_max: 1e8,
+            violation_decrease: 0.25,
+            max_outer_iterations: 50,
+        }
+    }
+}
+
+impl ConstraintOptions {
+    /// Checks every field's domain; the error names the field.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        let bad = |field: &'static str, reason: &str| {
+            Err(SolverError::InvalidOption {
+                field,
+                reason: reason.into(),
+            })
+        };
+        let positive = |v: f64| v > 0.0 && v.is_finite();
+        if !positive(self.violation_tol) {
+            return bad("constraints.violation_tol", "must be finite and > 0");
+        }
+        if !positive(self.stationarity_tol) {
+            return bad("constraints.stationarity_tol", "must be finite and > 0");
+        }
+        if !positive(self.initial_penalty) {
+            return bad("constraints.initial_penalty", "must be finite and > 0");
+        }
+        if !(self.penalty_factor > 1.0 && self.penalty_factor.is_finite()) {
+            return bad("constraints.penalty_factor", "must be finite and > 1");
+        }
+        if !(self.penalty_max >= self.initial_penalty && self.penalty_max.is_finite()) {
+            return bad(
+                "constraints.penalty_max",
+                "must be finite and >= initial_penalty",
+            );
+        }
+        if !(self.violation_decrease > 0.0 && self.violation_decrease < 1.0) {
+            return bad("constraints.violation_decrease", "must be in (0, 1)");
+        }
+        if self.max_outer_iterations == 0 {
+            return bad("constraints.max_outer_iterations", "must be at least 1");
+        }
+        Ok(())
+    }
 }
 
 impl Default for Options {
@@ -405,6 +569,7 @@ impl Options {
         if self.threads == Some(0) {
             return bad("threads", "must be at least 1".into());
         }
+        self.constraints.validate()?;
         if let Some(a) = self.switch_to_gauss_newton_below {
             if !(a > 0.0 && a <= 1.0) {
                 return bad(

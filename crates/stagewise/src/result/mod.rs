@@ -1,4 +1,12 @@
-//! What a solve reports: a status, the result and one record per iteration.
+//! What a solve reports: a status, the result and one record per iteration (with general
+//! constraints, also the multipliers and one record per outer iteration).
+//!
+//! These types sit below the engine: the engine, the constrained outer loop, the observers
+//! and every front end (the CLI's `--json`, Python) use them, and [`SolveResult::to_json`]
+//! (feature `serde`) is the one serialization.
+
+use crate::engine::options::BoundsTreatment;
+use crate::model::{ConstraintSet, Model, Problem};
 
 /// How a solve ended. Every outcome leaves the returned iterate (the best one accepted) in the
 /// result, and the result's gradient, gains and last trace record describe that iterate.
@@ -45,6 +53,23 @@ pub enum Status {
     DerivativeMismatch,
     /// an observer asked to stop
     StoppedByObserver,
+    /// general constraints: the penalty ρ reached
+    /// [`ConstraintOptions::penalty_max`](crate::engine::options::ConstraintOptions::penalty_max)
+    /// with the violation above its tolerance: the constraints may be infeasible
+    PenaltyLimit,
+    /// general constraints: [`ConstraintOptions::max_outer_iterations`](crate::engine::options::ConstraintOptions::max_outer_iterations)
+    /// outer iterations ran
+    OuterIterationLimit,
+}
+
+impl std::fmt::Display for Status {
+    /// The short name, with the stage of a numerical failure: `singular Q_uu at stage 3`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.stage() {
+            Some(t) => write!(f, "{} at stage {t}", self.name()),
+            None => f.write_str(self.name()),
+        }
+    }
 }
 
 impl Status {
@@ -68,6 +93,8 @@ impl Status {
             Status::SingularKkt => "singular KKT system",
             Status::DerivativeMismatch => "derivatives disagree with finite differences",
             Status::StoppedByObserver => "stopped by observer",
+            Status::PenaltyLimit => "penalty limit (infeasible?)",
+            Status::OuterIterationLimit => "outer iteration limit",
         }
     }
 
@@ -165,15 +192,24 @@ impl IterationRecord {
 }
 
 /// The outcome of a solve: the returned iterate (the last one if converged, else the best
-/// accepted), its gradient and gains, and the trace.
+/// accepted), its gradient and gains, and the trace; with constraints, their violation,
+/// the Lagrangian's stationarity and the multipliers ([`SolveResult::constraints`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolveResult {
     /// how it ended
     pub status: Status,
-    /// iterations run
+    /// iterations run (with general constraints: the engine iterations of every outer
+    /// iteration together, the length of the trace but for the rows that check a returned
+    /// iterate)
     pub iterations: usize,
-    /// `J` of the returned iterate
+    /// `J` of the returned iterate (the problem's own cost, without penalty terms)
     pub cost: f64,
+    /// states per stage
+    pub nx: usize,
+    /// controls per stage
+    pub nu: usize,
+    /// control stages T
+    pub horizon: usize,
     /// the largest |gap| of the returned iterate (multiple shooting; 0 in single shooting)
     pub max_gap: f64,
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` at the returned iterate (NaN if its derivatives could
@@ -195,10 +231,123 @@ pub struct SolveResult {
     pub feedback: Vec<f64>,
     /// feedforward terms `k_t`, `T*nu`, of the backward sweep at the returned iterate
     pub feedforward: Vec<f64>,
-    /// one record per iteration
+    /// the costate `λ_0..λ_T` (`(T+1)*nx`, `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}`) at the
+    /// returned iterate (of the augmented cost with general constraints; empty if its
+    /// derivatives could not be evaluated)
+    pub costate: Vec<f64>,
+    /// one record per iteration (every outer iteration's, in order)
     pub trace: Vec<IterationRecord>,
     /// per-stage `Q_uu` eigenvalues (`T*nu`, ascending per stage) at the requested iteration
     pub quu_profile: Option<Vec<f64>>,
+    /// problems with control limits or general constraints: how they were treated, the
+    /// violation, stationarity and multipliers at the returned iterate and the outer
+    /// records (`None` without constraints)
+    pub constraints: Option<ConstraintReport>,
+}
+
+/// What a solve with constraints reports beside the iterate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConstraintReport {
+    /// where the control limits went
+    pub treatment: BoundsTreatment,
+    /// `max(|h|, max(g, 0))` at the returned iterate, control limits included
+    pub max_violation: f64,
+    /// `||∇_U L||_∞` at the returned iterate with its multipliers (projected onto the
+    /// stage-QP limits)
+    pub stationarity: f64,
+    /// the multipliers at the returned iterate
+    pub multipliers: Multipliers,
+    /// one record per outer iteration
+    pub outer: Vec<OuterRecord>,
+}
+
+impl SolveResult {
+    /// Outer iterations of the augmented Lagrangian (1 for a problem whose only constraints
+    /// are control limits in the stage QP, 0 without constraints).
+    pub fn outer_iterations(&self) -> usize {
+        self.constraints.as_ref().map_or(0, |c| c.outer.len())
+    }
+    /// The largest constraint violation at the returned iterate (0 without constraints).
+    pub fn max_violation(&self) -> f64 {
+        self.constraints.as_ref().map_or(0.0, |c| c.max_violation)
+    }
+    /// The multipliers, if the problem has constraints.
+    pub fn multipliers(&self) -> Option<&Multipliers> {
+        self.constraints.as_ref().map(|c| &c.multipliers)
+    }
+}
+
+/// One outer iteration, after its inner solve and multiplier update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OuterRecord {
+    /// j = 0, 1, ...
+    pub outer: usize,
+    /// the penalty ρ of the inner solve
+    pub penalty: f64,
+    /// inner iterations and how the inner solve ended
+    pub inner_iterations: usize,
+    /// the inner solve's status
+    pub inner_status: Status,
+    /// `J` (without the penalty terms) at the inner solution
+    pub cost: f64,
+    /// `max(|h|, max(g, 0))` over every constraint, the limits included
+    pub max_violation: f64,
+    /// `||∇_U L||_∞` with the updated multipliers (projected onto the stage-QP limits)
+    pub stationarity: f64,
+    /// inequalities (limits of the augmented Lagrangian included) with a positive multiplier
+    pub active_inequalities: usize,
+    /// controls at a limit of the stage QP
+    pub clamped_controls: usize,
+}
+
+/// The multipliers of every constraint, flat per kind and stage-major: equalities `λ`,
+/// inequalities `μ >= 0`, and control limits (`[μ_lo, μ_hi]` per control, `2*T*nu`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Multipliers {
+    pub(crate) eq_off: Vec<usize>,
+    pub(crate) ineq_off: Vec<usize>,
+    nu: usize,
+    /// `λ` of the equalities, stage by stage (terminal last)
+    pub eq: Vec<f64>,
+    /// `μ` of the inequalities, stage by stage (terminal last)
+    pub ineq: Vec<f64>,
+    /// `[μ_lo, μ_hi]` of each control limit, `2*T*nu`
+    pub bounds: Vec<f64>,
+}
+
+impl Multipliers {
+    /// Zero multipliers for every constraint and control limit of `problem`.
+    pub fn for_problem<M: Model>(problem: &Problem<M>) -> Self {
+        Self::zeros(problem.constraints(), problem.nu(), problem.horizon())
+    }
+    pub(crate) fn zeros(set: Option<&ConstraintSet>, nu: usize, horizon: usize) -> Self {
+        let (mut eq_off, mut ineq_off) = (vec![0], vec![0]);
+        for t in 0..=horizon {
+            let d = set.map(|s| s.dims(t)).unwrap_or_default();
+            eq_off.push(eq_off[t] + d.eq);
+            ineq_off.push(ineq_off[t] + d.ineq);
+        }
+        Self {
+            eq: vec![0.0; eq_off[horizon + 1]],
+            ineq: vec![0.0; ineq_off[horizon + 1]],
+            bounds: vec![0.0; 2 * nu * horizon],
+            eq_off,
+            ineq_off,
+            nu,
+        }
+    }
+    /// `λ` at stage `t` (T: terminal).
+    pub fn eq(&self, t: usize) -> &[f64] {
+        &self.eq[self.eq_off[t]..self.eq_off[t + 1]]
+    }
+    /// `μ` at stage `t` (T: terminal).
+    pub fn ineq(&self, t: usize) -> &[f64] {
+        &self.ineq[self.ineq_off[t]..self.ineq_off[t + 1]]
+    }
+    /// `[μ_lo, μ_hi]` per control of stage `t`.
+    pub fn bounds(&self, t: usize) -> &[f64] {
+        &self.bounds[2 * self.nu * t..2 * self.nu * (t + 1)]
+    }
 }
 
 impl SolveResult {
@@ -216,3 +365,8 @@ impl SolveResult {
             .unwrap_or(self.trace.len())
     }
 }
+
+#[cfg(feature = "serde")]
+mod json;
+#[cfg(feature = "serde")]
+pub use json::{ResultJson, TraceRecordJson};

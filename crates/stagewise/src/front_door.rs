@@ -1,0 +1,87 @@
+//! The front door: [`solve`] takes every problem the model can state.
+
+use crate::error::SolverError;
+use crate::model::Problem;
+use crate::observer::Observer;
+use crate::result::SolveResult;
+use crate::{Differentiable, Options, Solver};
+
+/// Solves `problem` from `initial_controls` (`T*nu`, stage-major) with `options`, whatever
+/// constraints it has:
+///
+/// * none: one engine solve ([`Solver::new`], [`Solver::solve`], [`Solver::result`]);
+/// * control limits only, in the stage QP (the default
+///   [`ConstraintOptions::bounds`](crate::ConstraintOptions::bounds)): one engine solve with
+///   the box QP in every stage, reported with the limits' multipliers;
+/// * general constraints (or limits in the augmented Lagrangian): the augmented-Lagrangian
+///   outer loop of [`crate::constrained`] around the engine, with
+///   [`Options::constraints`]' tolerances; `converged` means the violation and the
+///   Lagrangian's stationarity are within them at the returned iterate.
+///
+/// The result's [`SolveResult::constraints`] carries the violation, stationarity,
+/// multipliers and outer records whenever the problem has constraints. An option that cannot
+/// honour the problem's constraints (the sparse KKT step with control limits in the stage
+/// QP) is an error naming it ([`SolverError::Unsupported`]).
+///
+/// A double integrator that must reach `x_T = (1, 0)` with `|u| <= 2` and the position at
+/// most 1.05, `dt = 0.05`, `T = 100`, cost `sum 0.5 u² dt`. In continuous time the
+/// minimum-energy transfer costs `6 / 125 = 0.048`, the limits slack at the optimum:
+///
+/// ```
+/// use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+/// use stagewise::model::{AdConstraints, At, ConstraintDims};
+/// use stagewise::{solve, Method, NoObserver, Problem};
+///
+/// const DT: f64 = 0.05;
+/// /// x = (position, velocity), x' = (p + dt v, v + dt u), c = 0.5 u² dt
+/// struct DoubleIntegrator;
+/// impl AdModel for DoubleIntegrator {
+///     fn nx(&self) -> usize { 2 }
+///     fn nu(&self) -> usize { 1 }
+///     fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+///         next[0] = x[0] + x[1] * DT;
+///         next[1] = x[1] + u[0] * DT;
+///         u[0] * u[0] * (0.5 * DT)
+///     }
+///     fn terminal<D: Scalar>(&self, _x: &[D]) -> D { D::from(0.0) }
+/// }
+/// /// x_T = (1, 0); position <= 1.05 at every stage
+/// struct Reach;
+/// impl AdConstraints for Reach {
+///     fn dims(&self, at: At) -> ConstraintDims {
+///         match at {
+///             At::Terminal => ConstraintDims { eq: 2, ineq: 1 },
+///             At::Stage(_) => ConstraintDims { eq: 0, ineq: 1 },
+///         }
+///     }
+///     fn evaluate<D: Scalar>(&self, at: At, x: &[D], _u: &[D], eq: &mut [D], ineq: &mut [D]) {
+///         if at == At::Terminal {
+///             eq[0] = x[0] - 1.0;
+///             eq[1] = x[1];
+///         }
+///         ineq[0] = x[0] - 1.05; // g <= 0
+///     }
+/// }
+/// let problem = Problem::new(AutoDiff(DoubleIntegrator), vec![0.0, 0.0], 100).unwrap()
+///     .with_control_bounds(&[-2.0], &[2.0]).unwrap()
+///     .with_constraints(AutoDiff(Reach)).unwrap();
+/// let r = solve(&problem, Method::Ddp.options(), &[0.0; 100], &mut NoObserver).unwrap();
+/// assert!(r.status.converged(), "{}", r.status);
+/// let x_t = &r.states[200..202];
+/// assert!((x_t[0] - 1.0).abs() < 1e-6 && x_t[1].abs() < 1e-6);
+/// assert!((r.cost - 0.048).abs() < 2e-3, "J = {}", r.cost);
+/// assert!(r.max_violation() <= 1e-6 && r.outer_iterations() >= 1);
+/// ```
+pub fn solve<M: Differentiable>(
+    problem: &Problem<M>,
+    options: Options,
+    initial_controls: &[f64],
+    observer: &mut dyn Observer,
+) -> Result<SolveResult, SolverError> {
+    if problem.constraints().is_some() || problem.bounds().is_some() {
+        return crate::constrained::solve(problem, options, initial_controls, observer);
+    }
+    let mut solver = Solver::new(problem, options, initial_controls)?;
+    solver.solve(observer)?;
+    Ok(solver.result())
+}
