@@ -57,12 +57,9 @@ pub mod kernels;
 pub mod methods;
 pub mod model;
 pub mod observer;
+pub mod options;
 pub mod result;
 
-pub use engine::options::{
-    AlphaStart, Curvature, LineSearch, Options, Propagation, Regularization, StepSolver, Stopping,
-};
-pub use engine::options::{BoundsTreatment, ConstraintOptions, ParseNameError};
 pub use engine::Solver;
 pub use error::{ModelError, SolverError};
 pub use front_door::solve;
@@ -71,6 +68,10 @@ pub use model::{
     Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives, TerminalDerivatives,
 };
 pub use observer::{NoObserver, Observer, VerbosePrinter};
+pub use options::{
+    AlphaStart, Curvature, LineSearch, Options, Propagation, Regularization, StepSolver, Stopping,
+};
+pub use options::{BoundsTreatment, ConstraintOptions, ParseNameError};
 pub use result::{ConstraintReport, Multipliers, OuterRecord};
 pub use result::{IterationRecord, SolveResult, Status, Timings};
 

@@ -15,7 +15,7 @@
 //! `regularization = Regularization::None` (`--regularization none`) with
 //! [`LineSearch::paper`](crate::LineSearch::paper).
 
-use crate::engine::options::{
+use crate::options::{
     ConstraintOptions, Curvature, LineSearch, Options, ParseNameError, Propagation, Regularization,
     StepSolver, Stopping,
 };
@@ -90,6 +90,13 @@ impl Method {
             threads: None,
             constraints: ConstraintOptions::default(),
         }
+    }
+}
+
+/// The default options are iLQR's preset.
+impl Default for Options {
+    fn default() -> Self {
+        Method::Ilqr.options()
     }
 }
 

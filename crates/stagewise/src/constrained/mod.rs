@@ -29,7 +29,7 @@
 
 pub mod augmented;
 
-pub use crate::engine::options::{BoundsTreatment, ConstraintOptions};
+pub use crate::options::{BoundsTreatment, ConstraintOptions};
 pub use crate::result::{ConstraintReport, Multipliers, OuterRecord};
 
 use crate::error::{ModelError, SolverError};

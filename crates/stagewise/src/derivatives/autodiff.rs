@@ -7,17 +7,12 @@
 //! evaluations for `p = nx + nu` inputs: meant for small and medium models and as a reference;
 //! built-in models use hand-written derivatives.
 
+use crate::model::stage_data::set_sym;
+pub use crate::model::Scalar;
 use crate::model::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::Differentiable;
 use faer::reborrow::ReborrowMut;
-use num_dual::{DualNum, HyperDual64};
-
-/// The scalar a generic model is written over: `f64` for values, dual numbers for derivatives.
-///
-/// Use `D::from(c)` for a constant, the methods of [`DualNum`] (`sin`, `cos`, `tanh`, `powi`,
-/// `sqrt`, ...) for functions, and ordinary arithmetic, including `D * f64`.
-pub trait Scalar: DualNum<Primitive = f64> + Copy + Send + Sync {}
-impl<T: DualNum<Primitive = f64> + Copy + Send + Sync> Scalar for T {}
+use num_dual::HyperDual64;
 
 /// A model written once, generically, from which [`AutoDiff`] derives all derivatives.
 pub trait AdModel: Send + Sync {
@@ -216,28 +211,5 @@ impl<M: AdModel> Differentiable for AutoDiff<M> {
                 out.xx[(j, i)] = c.eps1eps2;
             }
         }
-    }
-}
-
-type Blocks<'a> = (
-    faer::MatMut<'a, f64>,
-    faer::MatMut<'a, f64>,
-    faer::MatMut<'a, f64>,
-);
-
-/// Stores the symmetric entry `(i, j)`, `i <= j`, of a Hessian over `z = (x, u)` into its blocks.
-pub(crate) fn set_sym(blocks: Blocks<'_>, n: usize, i: usize, j: usize, v: f64) {
-    let (mut xx, mut ux, mut uu) = blocks;
-    match (i < n, j < n) {
-        (true, true) => {
-            xx[(i, j)] = v;
-            xx[(j, i)] = v;
-        }
-        (true, false) => ux[(j - n, i)] = v,
-        (false, false) => {
-            uu[(i - n, j - n)] = v;
-            uu[(j - n, i - n)] = v;
-        }
-        (false, true) => ux[(i - n, j)] = v,
     }
 }

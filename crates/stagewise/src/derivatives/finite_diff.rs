@@ -8,7 +8,7 @@
 //! Expect about 1e-8 relative accuracy for first and 1e-6 for second derivatives on well-scaled
 //! models.
 
-use crate::derivatives::autodiff::set_sym;
+use crate::model::stage_data::set_sym;
 use crate::model::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::Differentiable;
 use faer::reborrow::ReborrowMut;

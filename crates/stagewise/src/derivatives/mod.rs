@@ -10,8 +10,13 @@
 //!   [`check_derivatives`] compares a model's derivatives against it.
 
 mod autodiff;
-pub mod continuous;
+mod constraints;
+mod discretized;
 mod finite_diff;
+
+/// The automatic derivatives of continuous-time models (they live beside the models, in
+/// [`crate::model::continuous::ad`]).
+pub use crate::model::continuous::ad as continuous;
 
 pub use autodiff::{AdModel, AdWorkspace, AutoDiff, Scalar};
 pub use finite_diff::{

@@ -4,7 +4,6 @@
 
 use super::box_qp::{BoxQp, BoxQpOutcome};
 use super::linalg::{mm, Inverse, QuuFactor};
-use super::options::{Curvature, Regularization, StepSolver};
 use super::square_root;
 use super::{
     col, col_mut, copy, finite, first_order, fixed, forward::linear_step, symmetrize, Solver,
@@ -12,6 +11,7 @@ use super::{
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
 use crate::model::zeros;
+use crate::options::{Curvature, Regularization, StepSolver};
 use crate::result::Status;
 use crate::Differentiable;
 use faer::reborrow::ReborrowMut;

@@ -3,9 +3,9 @@
 //! for the costate and multiplier curvatures also the contractions `w·f_zz`.
 
 use super::{finite, first_bad_stage, first_order, Solver};
-use crate::engine::options::Curvature;
 use crate::error::SolverError;
 use crate::model::{ControlBounds, StageDerivatives};
+use crate::options::Curvature;
 use crate::Differentiable;
 use std::time::Instant;
 

@@ -1,9 +1,9 @@
 //! Phase 3: the forward pass of [`Propagation`] for a step size `a`, and accepting a step.
 
 use super::linalg::mm;
-use super::options::{Curvature, Propagation};
 use super::{col, col_mut, Solver};
 use crate::model::StageDerivatives;
+use crate::options::{Curvature, Propagation};
 use crate::Differentiable;
 use faer::Accum;
 

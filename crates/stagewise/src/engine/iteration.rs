@@ -1,9 +1,9 @@
 //! Phase 4: the iteration loop, the line search and the stopping rules, and the result.
 
-use super::options::{AlphaStart, Curvature, Regularization, StepSolver};
 use super::Solver;
 use crate::error::SolverError;
 use crate::observer::Observer;
+use crate::options::{AlphaStart, Curvature, Regularization, StepSolver};
 use crate::result::{IterationRecord, SolveResult, Status};
 use crate::Differentiable;
 use std::time::Instant;
@@ -200,7 +200,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             .ok()
     }
 
-    /// [`Stopping::check_gradient`](super::options::Stopping::check_gradient) at the current
+    /// [`Stopping::check_gradient`](crate::options::Stopping::check_gradient) at the current
     /// iterate (its derivatives fresh). Leaves the candidate buffers overwritten.
     fn gradient_agrees_with_finite_differences(&mut self) -> bool {
         const FULL_CHECK_MAX: usize = 256;

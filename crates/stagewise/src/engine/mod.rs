@@ -45,7 +45,8 @@ mod iteration;
 pub mod kkt;
 pub(crate) mod linalg;
 pub mod mpc;
-pub mod options;
+/// The engine's configuration (kept at this path; it lives in [`crate::options`]).
+pub use crate::options;
 mod parallel;
 pub mod shooting;
 mod square_root;
@@ -53,12 +54,12 @@ mod square_root;
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
 use crate::model::{DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
+use crate::options::{BoundsTreatment, Curvature, Options, Regularization, StepSolver};
 use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
 use backward::Sweep;
 use faer::{Accum, Mat, MatMut, MatRef};
 use linalg::mm;
-use options::{BoundsTreatment, Curvature, Options, Regularization, StepSolver};
 
 fn col(v: &[f64]) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice(v, v.len(), 1)

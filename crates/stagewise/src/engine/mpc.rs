@@ -109,7 +109,7 @@ impl<M: Differentiable> Solver<'_, M> {
     /// new iterate (default [`WarmStart::OpenLoop`]).
     /// Errors for [`WarmStart::Gap`] with the sparse KKT step, which has no gaps.
     pub fn set_warm_start(&mut self, warm: WarmStart) -> Result<(), SolverError> {
-        if warm == WarmStart::Gap && self.opts.step == super::options::StepSolver::Kkt {
+        if warm == WarmStart::Gap && self.opts.step == crate::options::StepSolver::Kkt {
             return Err(SolverError::InvalidOption {
                 field: "step",
                 reason: "the sparse KKT step has no gaps (WarmStart::Gap); use the Riccati \
@@ -122,7 +122,7 @@ impl<M: Differentiable> Solver<'_, M> {
     }
 
     /// Whether a solve that converges checks its gradient against finite differences first
-    /// ([`Stopping::check_gradient`](super::options::Stopping::check_gradient), `6 T nu`
+    /// ([`Stopping::check_gradient`](crate::options::Stopping::check_gradient), `6 T nu`
     /// rollouts at most): worth it once, not every control tick.
     pub fn set_gradient_check(&mut self, check: bool) {
         self.opts.stopping.check_gradient = check;
@@ -278,7 +278,7 @@ impl<M: Differentiable> Solver<'_, M> {
         self.merit_weight = 0.0;
         self.restart_regularization();
         let mut rec = IterationRecord::new(0, self.cost);
-        rec.gauss_newton = self.curvature_now() == super::options::Curvature::GaussNewton;
+        rec.gauss_newton = self.curvature_now() == crate::options::Curvature::GaussNewton;
         rec.max_gap = self.gaps.max;
         let status = if let Some(failed) = self.linearize(&mut rec) {
             failed

@@ -31,12 +31,12 @@
 //! step (the directional derivative of `J`), `D_1 + D_2 / 2` the QP's predicted change and
 //! `ν >= 2 max |λ|` (the QP's multipliers), large enough that the model decreases. While gaps
 //! are open the best iterate is the one with the smallest `||d||_1`; converged needs every
-//! gap within [`Stopping::gap_tol`](super::options::Stopping::gap_tol). With zero gaps every
+//! gap within [`Stopping::gap_tol`](crate::options::Stopping::gap_tol). With zero gaps every
 //! one of these terms is skipped: single shooting is unchanged, bit for bit.
 
-use super::options::StepSolver;
 use super::Solver;
 use crate::error::{ModelError, SolverError};
+use crate::options::StepSolver;
 use crate::Differentiable;
 
 /// The gaps of one iterate (`(T+1)*nx`: the initial gap, then `d_0..d_{T-1}`), with their

@@ -12,11 +12,11 @@
 //!
 //! The Jacobians `h_x, h_u, g_x, g_u` have the three sources of the rest of the model:
 //! hand-written (override [`Constraints::jacobians`]), automatic (write the constraints once
-//! over a [`Scalar`] as an [`AdConstraints`] and wrap them in [`AutoDiff`]), and central finite
+//! over a [`Scalar`] as an [`AdConstraints`] and wrap them in [`AutoDiff`](crate::derivatives::AutoDiff)), and central finite
 //! differences (the default of [`Constraints::jacobians`]).
 
-use crate::derivatives::{AutoDiff, Scalar};
 use crate::error::ModelError;
+use crate::model::Scalar;
 use faer::{Mat, MatMut, MatRef};
 use num_dual::Dual64;
 
@@ -98,7 +98,7 @@ pub trait Constraints: Send + Sync {
     }
 }
 
-/// Constraints written once over a [`Scalar`], for [`AutoDiff`] to differentiate exactly
+/// Constraints written once over a [`Scalar`], for [`AutoDiff`](crate::derivatives::AutoDiff) to differentiate exactly
 /// (forward-mode dual numbers, one evaluation per input).
 ///
 /// ```
@@ -130,49 +130,6 @@ pub trait AdConstraints: Send + Sync {
     }
 }
 
-impl<C: AdConstraints> Constraints for AutoDiff<C> {
-    fn dims(&self, at: At) -> ConstraintDims {
-        self.0.dims(at)
-    }
-    fn evaluate(&self, at: At, x: &[f64], u: &[f64], eq: &mut [f64], ineq: &mut [f64]) {
-        self.0.evaluate(at, x, u, eq, ineq)
-    }
-    fn jacobians(&self, at: At, x: &[f64], u: &[f64], out: &mut ConstraintJacobians) {
-        let (n, m) = (x.len(), u.len());
-        let (ne, ni) = (out.dims.eq, out.dims.ineq);
-        let ad = &mut out.ad;
-        let (z, rest) = ad.split_at_mut(n + m);
-        let (eq, rest) = rest.split_at_mut(ne);
-        let ineq = &mut rest[..ni];
-        for (k, zk) in z.iter_mut().enumerate() {
-            *zk = Dual64::from(if k < n { x[k] } else { u[k - n] });
-        }
-        for i in 0..n + m {
-            z[i].eps = 1.0;
-            let (zx, zu) = z.split_at(n);
-            self.0.evaluate(at, zx, zu, eq, ineq);
-            z[i].eps = 0.0;
-            for r in 0..ne {
-                if i < n {
-                    out.eq_x[(r, i)] = eq[r].eps;
-                } else {
-                    out.eq_u[(r, i - n)] = eq[r].eps;
-                }
-            }
-            for r in 0..ni {
-                if i < n {
-                    out.ineq_x[(r, i)] = ineq[r].eps;
-                } else {
-                    out.ineq_u[(r, i - n)] = ineq[r].eps;
-                }
-            }
-        }
-    }
-    fn name(&self, at: At, eq: bool, index: usize) -> String {
-        self.0.name(at, eq, index)
-    }
-}
-
 /// The Jacobians `h_x` (n_eq×nx), `h_u` (n_eq×nu), `g_x` (n_ineq×nx), `g_u` (n_ineq×nu) of
 /// one stage, with the scratch the finite-difference and automatic sources need: allocated
 /// once for the largest dimensions, [`reset`](Self::reset) to each stage's.
@@ -180,15 +137,15 @@ impl<C: AdConstraints> Constraints for AutoDiff<C> {
 pub struct ConstraintJacobians {
     nx: usize,
     nu: usize,
-    dims: ConstraintDims,
-    eq_x: Mat<f64>,
-    eq_u: Mat<f64>,
-    ineq_x: Mat<f64>,
-    ineq_u: Mat<f64>,
+    pub(crate) dims: ConstraintDims,
+    pub(crate) eq_x: Mat<f64>,
+    pub(crate) eq_u: Mat<f64>,
+    pub(crate) ineq_x: Mat<f64>,
+    pub(crate) ineq_u: Mat<f64>,
     z: Vec<f64>,
     /// h(z + h e_i), h(z - h e_i), g(z + h e_i), g(z - h e_i)
     fd: [Vec<f64>; 4],
-    ad: Vec<Dual64>,
+    pub(crate) ad: Vec<Dual64>,
 }
 
 /// Mutable views of the four blocks of a [`ConstraintJacobians`] at the current dimensions.

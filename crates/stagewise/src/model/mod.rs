@@ -28,6 +28,7 @@ pub(crate) mod blocks;
 pub mod constraints;
 pub mod continuous;
 mod problem;
+mod scalar;
 pub(crate) mod small;
 pub mod stage_data;
 pub mod window;
@@ -40,6 +41,7 @@ pub use continuous::{
     ContinuousDynamics, CostRule, Discretized, QuadraticCost, RunningCost, Scheme,
 };
 pub use problem::{Problem, Rollout};
+pub use scalar::Scalar;
 pub use stage_data::StageData;
 pub use window::Window;
 

@@ -150,3 +150,26 @@ impl StageData {
         }
     }
 }
+
+pub(crate) type Blocks<'a> = (
+    faer::MatMut<'a, f64>,
+    faer::MatMut<'a, f64>,
+    faer::MatMut<'a, f64>,
+);
+
+/// Stores the symmetric entry `(i, j)`, `i <= j`, of a Hessian over `z = (x, u)` into its blocks.
+pub(crate) fn set_sym(blocks: Blocks<'_>, n: usize, i: usize, j: usize, v: f64) {
+    let (mut xx, mut ux, mut uu) = blocks;
+    match (i < n, j < n) {
+        (true, true) => {
+            xx[(i, j)] = v;
+            xx[(j, i)] = v;
+        }
+        (true, false) => ux[(j - n, i)] = v,
+        (false, false) => {
+            uu[(i - n, j - n)] = v;
+            uu[(j - n, i - n)] = v;
+        }
+        (false, true) => ux[(i - n, j)] = v,
+    }
+}

@@ -5,8 +5,8 @@
 //! and every front end (the CLI's `--json`, Python) use them, and [`SolveResult::to_json`]
 //! (feature `serde`) is the one serialization.
 
-use crate::engine::options::BoundsTreatment;
 use crate::model::{ConstraintSet, Model, Problem};
+use crate::options::BoundsTreatment;
 
 /// How a solve ended. Every outcome leaves the returned iterate (the best one accepted) in the
 /// result, and the result's gradient, gains and last trace record describe that iterate.
@@ -54,10 +54,10 @@ pub enum Status {
     /// an observer asked to stop
     StoppedByObserver,
     /// general constraints: the penalty ρ reached
-    /// [`ConstraintOptions::penalty_max`](crate::engine::options::ConstraintOptions::penalty_max)
+    /// [`ConstraintOptions::penalty_max`](crate::options::ConstraintOptions::penalty_max)
     /// with the violation above its tolerance: the constraints may be infeasible
     PenaltyLimit,
-    /// general constraints: [`ConstraintOptions::max_outer_iterations`](crate::engine::options::ConstraintOptions::max_outer_iterations)
+    /// general constraints: [`ConstraintOptions::max_outer_iterations`](crate::options::ConstraintOptions::max_outer_iterations)
     /// outer iterations ran
     OuterIterationLimit,
 }

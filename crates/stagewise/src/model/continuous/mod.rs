@@ -36,12 +36,12 @@
 
 use super::small::{gemm, gemm_tn, gemv, gemv_t};
 use super::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
-use crate::derivatives::continuous as ad;
-use crate::derivatives::{AdModel, Scalar};
 use crate::error::ModelError;
+use crate::model::Scalar;
 use crate::Differentiable;
 use faer::{Mat, MatMut};
 
+pub mod ad;
 mod fixed;
 
 /// Runs `$fixed!(N, M, N + M, S)` when `$dims = (nx, nu)` is one of the sizes with a
@@ -185,8 +185,8 @@ pub enum Scheme {
     Rk4,
 }
 
-struct Tableau {
-    stages: usize,
+pub(crate) struct Tableau {
+    pub(crate) stages: usize,
     a: [[f64; 4]; 4],
     b: [f64; 4],
 }
@@ -209,7 +209,7 @@ const RK4: Tableau = Tableau {
 };
 
 impl Scheme {
-    fn tableau(self) -> &'static Tableau {
+    pub(crate) fn tableau(self) -> &'static Tableau {
         match self {
             Scheme::Euler => &EULER,
             Scheme::Rk4 => &RK4,
@@ -392,15 +392,15 @@ impl RunningCost for QuadraticCost {
 
 /// A continuous-time model discretized on `N` substeps per control interval `Δt`, with its
 /// quadratic cost integrated on the same grid. Implements [`Model`] and [`Differentiable`]
-/// with exactly propagated derivatives (see the module docs), and [`AdModel`] (the composed map
+/// with exactly propagated derivatives (see the module docs), and [`AdModel`](crate::derivatives::AdModel) (the composed map
 /// written generically) as the automatic-differentiation reference.
 #[derive(Debug, Clone)]
 pub struct Discretized<C, L = QuadraticCost> {
-    ode: C,
-    cost: L,
+    pub(crate) ode: C,
+    pub(crate) cost: L,
     control_dt: f64,
     substeps: usize,
-    scheme: Scheme,
+    pub(crate) scheme: Scheme,
     rule: CostRule,
 }
 
@@ -479,7 +479,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     /// Integrates one control interval; `x` in, `next` out; returns the running cost.
     /// `k` holds `stages*nx` scalars, `s` holds `nx`; `store`, if given, receives
     /// `x_0..x_N` ((N+1)*nx); the cost is 0 unless `with_cost`.
-    fn integrate<D: Scalar>(
+    pub(crate) fn integrate<D: Scalar>(
         &self,
         t0: f64,
         (x, u): (&[D], &[D]),
@@ -1053,32 +1053,4 @@ fn qf_slice<'a>(qf: &Mat<f64>, tmp: &'a mut [f64], n: usize) -> &'a [f64] {
         tmp[c * n..(c + 1) * n].copy_from_slice(qf.col_as_slice(c));
     }
     &tmp[..n * n]
-}
-
-impl<C: ContinuousDynamics, L: RunningCost> AdModel for Discretized<C, L> {
-    fn nx(&self) -> usize {
-        self.ode.nx()
-    }
-    fn nu(&self) -> usize {
-        self.ode.nu()
-    }
-    /// The composed substep map written generically: the reference that the propagated
-    /// derivatives are tested against (allocates its stage buffers).
-    fn stage<D: Scalar>(&self, t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
-        let n = self.ode.nx();
-        let st = self.scheme.tableau().stages;
-        let mut k = vec![D::from(0.0); st * n];
-        let mut s = vec![D::from(0.0); n];
-        self.integrate(
-            self.start_time(t),
-            (x, u),
-            next,
-            (&mut k, &mut s),
-            None,
-            true,
-        )
-    }
-    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
-        self.cost.terminal(x)
-    }
 }

@@ -1,6 +1,6 @@
 //! Automatic derivatives of continuous-time models: the defaults of
 //! [`ContinuousDynamics::jacobians`], [`ContinuousDynamics::weighted_hessian`] and of the
-//! [`RunningCost`] derivatives, from the functions written once over a [`Scalar`](crate::derivatives::Scalar).
+//! [`RunningCost`] derivatives, from the functions written once over a [`Scalar`](crate::model::Scalar).
 //!
 //! First derivatives by forward-mode duals (one evaluation per input, the `ε` parts), second
 //! derivatives by hyper-duals (`ε₁ = e_i`, `ε₂ = e_j`, the `ε₁ε₂` part; `p(p+1)/2`
@@ -8,8 +8,8 @@
 //! [`STACK`] entries each, so a substep allocates nothing for `nx + nu <= 32`; larger models
 //! use a heap buffer per call.
 
-use crate::derivatives::autodiff::set_sym;
-use crate::model::continuous::{ContinuousDynamics, RunningCost};
+use super::{ContinuousDynamics, RunningCost};
+use crate::model::stage_data::set_sym;
 use faer::reborrow::ReborrowMut;
 use faer::MatMut;
 use num_dual::{Dual64, HyperDual64};

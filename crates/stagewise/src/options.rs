@@ -453,12 +453,6 @@ impl ConstraintOptions {
     }
 }
 
-impl Default for Options {
-    fn default() -> Self {
-        crate::Method::Ilqr.options()
-    }
-}
-
 impl Options {
     /// Checks every setting; the error names the field.
     pub fn validate(&self) -> Result<(), SolverError> {
