@@ -178,9 +178,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             min, max, factor, ..
         } = self.opts.regularization
         {
-            self.mu_delta = (self.mu_delta * factor).max(factor);
-            self.mu = (self.mu * self.mu_delta).max(min);
-            self.mu <= max
+            self.lm.delta = (self.lm.delta * factor).max(factor);
+            self.lm.mu = (self.lm.mu * self.lm.delta).max(min);
+            self.lm.mu <= max
         } else {
             false
         }
@@ -188,10 +188,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
 
     pub(super) fn decrease_mu(&mut self) {
         if let Regularization::LevenbergMarquardt { min, factor, .. } = self.opts.regularization {
-            self.mu_delta = (self.mu_delta / factor).min(1.0 / factor);
-            self.mu *= self.mu_delta;
-            if self.mu < min {
-                self.mu = 0.0;
+            self.lm.delta = (self.lm.delta / factor).min(1.0 / factor);
+            self.lm.mu *= self.lm.delta;
+            if self.lm.mu < min {
+                self.lm.mu = 0.0;
             }
         }
     }
@@ -202,14 +202,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let record_eigs =
             self.opts.quu_eigenvalues || self.opts.quu_profile_iteration == Some(self.iteration);
         let it = self.iteration;
-        self.v[t_end * nx..].copy_from_slice(self.term.x());
-        self.s.get_mut(t_end).copy_from(self.term.xx());
+        self.v[t_end * nx..].copy_from_slice(self.lin.term.x());
+        self.s.get_mut(t_end).copy_from(self.lin.term.xx());
         self.s_form[t_end] = S_MATRIX;
         self.square_root_stages = 0;
         self.d1 = 0.0;
         self.d2 = 0.0;
         self.gap_const = 0.0;
-        let gapped = !self.gaps.is_zero();
+        let gapped = !self.cur.gaps.is_zero();
         self.min_eig = if record_eigs { f64::INFINITY } else { f64::NAN };
         self.not_pd = 0;
         self.clamped = 0;
@@ -218,9 +218,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         // the eigenvalue diagnostics or a Levenberg-Marquardt shift (whose Q̃_ux is not a
         // product through S_{t+1})
         let square_root_on =
-            self.opts.square_root && self.fixed.is_none() && !record_eigs && self.mu == 0.0;
+            self.opts.square_root && self.fixed.is_none() && !record_eigs && self.lm.mu == 0.0;
         self.reg_used = match self.opts.regularization {
-            Regularization::LevenbergMarquardt { .. } => self.mu,
+            Regularization::LevenbergMarquardt { .. } => self.lm.mu,
             _ => 0.0,
         };
         for t in (0..t_end).rev() {
@@ -228,7 +228,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 // multiple shooting: the value function of stage t+1 expanded at f(x̄_t, ū_t)
                 // = x̄_{t+1} + d_t, v_{t+1} + S_{t+1} d_t, and its change there
                 // v' d + d' S d / 2 = d' (v + (v + S d)) / 2
-                let g = self.gaps.stage(t);
+                let g = self.cur.gaps.stage(t);
                 let vn = &self.v[(t + 1) * nx..(t + 2) * nx];
                 self.v_gap.copy_from_slice(vn);
                 apply_s(
@@ -246,14 +246,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                         .map(|(d, (a, b))| d * (a + b))
                         .sum::<f64>();
             }
-            let d = &self.derivs[t];
+            let d = &self.lin.derivs[t];
             let sw = &mut self.sweep;
             let (v_lo, v_hi) = self.v.split_at_mut((t + 1) * nx);
             let v_next = if gapped { &self.v_gap[..] } else { &v_hi[..nx] };
             if let (Some(b), Some(qp)) = (bounds, sw.boxqp.as_mut()) {
                 // the box of the step k (u_lo - ū, u_hi - ū) and the warm start: this
                 // stage's k of the previous sweep
-                let u = &self.us[t * nu..(t + 1) * nu];
+                let u = &self.cur.us[t * nu..(t + 1) * nu];
                 for i in 0..nu {
                     sw.k_lo[i] = b.lo(t)[i] - u[i];
                     sw.k_hi[i] = b.hi(t)[i] - u[i];
@@ -262,12 +262,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             // DDP: w = v_{t+1}, evaluated now
             if curvature == Curvature::ValueGradient {
-                let h = &mut self.hess[t];
+                let h = &mut self.lin.hess[t];
                 h.clear();
                 self.problem.model().dynamics_hessian(
                     t,
-                    &self.xs[t * nx..(t + 1) * nx],
-                    &self.us[t * nu..(t + 1) * nu],
+                    &self.cur.xs[t * nx..(t + 1) * nx],
+                    &self.cur.us[t * nu..(t + 1) * nu],
                     v_next,
                     h,
                     &mut self.ws,
@@ -287,7 +287,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 let (l_lo, l_hi) = self.lfac.split_at_mut((t + 1) * nn);
                 let inp = square_root::StageIn {
                     d,
-                    h: (curvature != Curvature::GaussNewton).then(|| &self.hess[t]),
+                    h: (curvature != Curvature::GaussNewton).then(|| &self.lin.hess[t]),
                     l_next: &l_hi[..nn],
                     v_next,
                 };
@@ -324,10 +324,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             if let (Some(kernel), false) = (self.fixed, record_eigs) {
                 let inp = fixed::StageIn {
                     d,
-                    h: (curvature != Curvature::GaussNewton).then(|| &self.hess[t]),
+                    h: (curvature != Curvature::GaussNewton).then(|| &self.lin.hess[t]),
                     s_next,
                     v_next,
-                    mu: self.mu,
+                    mu: self.lm.mu,
                 };
                 let mut out = fixed::StageOut {
                     k: &mut self.k[t * nu..(t + 1) * nu],
@@ -362,7 +362,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             second_order(sw.qux.as_mut(), d.cux(), d.fu(), &sw.sfx);
             second_order(sw.quu.as_mut(), d.cuu(), d.fu(), &sw.sfu);
             if curvature != Curvature::GaussNewton {
-                let h = &self.hess[t];
+                let h = &self.lin.hess[t];
                 st += h.xx();
                 sw.qux += h.ux();
                 sw.quu += h.uu();
@@ -374,7 +374,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             // diagnostics on the unregularized Q_uu
             // μ > 0 only under Levenberg-Marquardt: then Q̃_uu differs from Q_uu
-            let unshifted = self.mu == 0.0;
+            let unshifted = self.lm.mu == 0.0;
             let lmin = if record_eigs {
                 let l = sw.factor.eigen(sw.quu.as_ref(), false);
                 for i in 0..nu {
@@ -402,17 +402,17 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     Accum::Add,
                     d.fu().transpose(),
                     d.fu(),
-                    self.mu,
+                    self.lm.mu,
                 );
                 mm(
                     sw.qux_r.as_mut(),
                     Accum::Add,
                     d.fu().transpose(),
                     d.fx(),
-                    self.mu,
+                    self.lm.mu,
                 );
                 for i in 0..nu {
-                    sw.quu_r[(i, i)] += self.mu;
+                    sw.quu_r[(i, i)] += self.lm.mu;
                 }
             }
             let chol_ok = sw
@@ -652,9 +652,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub(super) fn compute_qp_multipliers(&mut self) -> f64 {
         self.qp_fresh = true;
         let (nx, nu) = (self.nx, self.nu);
-        let gapped = !self.gaps.is_zero();
+        let gapped = !self.cur.gaps.is_zero();
         if gapped {
-            self.dx.copy_from_slice(self.gaps.initial());
+            self.dx.copy_from_slice(self.cur.gaps.initial());
         } else {
             self.dx.fill(0.0);
         }
@@ -674,7 +674,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             );
             if t == self.horizon {
                 if gapped {
-                    slope += dot(self.term.x(), &self.dx);
+                    slope += dot(self.lin.term.x(), &self.dx);
                 }
                 break;
             }
@@ -688,13 +688,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 1.0,
             );
             self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
-            let d = &self.derivs[t];
+            let d = &self.lin.derivs[t];
             if gapped {
                 slope += dot(d.cx(), &self.dx) + dot(d.cu(), &self.du);
             }
             linear_step(d, &mut self.dx, &self.du, &mut self.dxn);
             if gapped {
-                for (x, g) in self.dx.iter_mut().zip(self.gaps.stage(t)) {
+                for (x, g) in self.dx.iter_mut().zip(self.cur.gaps.stage(t)) {
                     *x += g;
                 }
             }
@@ -717,12 +717,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let (nx, nu) = (self.nx, self.nu);
         let kkt = self.kkt.as_mut().expect("allocated for StepSolver::Kkt");
         let use_hess = self.opts.curvature != Curvature::GaussNewton && !self.gauss_newton_now;
-        let hess = if use_hess { Some(&self.hess[..]) } else { None };
-        let (d1, d2) =
-            kkt.solve(&self.derivs, hess, &self.term)
-                .map_err(|_| SolverError::SingularKkt {
-                    iteration: self.iteration,
-                })?;
+        let hess = if use_hess {
+            Some(&self.lin.hess[..])
+        } else {
+            None
+        };
+        let (d1, d2) = kkt
+            .solve(&self.lin.derivs, hess, &self.lin.term)
+            .map_err(|_| SolverError::SingularKkt {
+                iteration: self.iteration,
+            })?;
         self.d1 = d1;
         self.d2 = d2;
         for t in 0..self.horizon {

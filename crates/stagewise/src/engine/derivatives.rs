@@ -52,12 +52,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let model = self.problem.model();
         let it = self.iteration;
         let t_end = self.horizon;
-        model.prepare_derivatives(&self.xs, &self.us);
-        self.term.clear();
-        model.terminal_derivatives(&self.xs[t_end * nx..], &mut self.term, &mut self.ws);
-        self.costate[t_end * nx..].copy_from_slice(self.term.x());
+        model.prepare_derivatives(&self.cur.xs, &self.cur.us);
+        self.lin.term.clear();
+        model.terminal_derivatives(&self.cur.xs[t_end * nx..], &mut self.lin.term, &mut self.ws);
+        self.lin.costate[t_end * nx..].copy_from_slice(self.lin.term.x());
         let mut gmax = 0.0f64;
-        let (xs, us) = (&self.xs, &self.us);
+        let (xs, us) = (&self.cur.xs, &self.cur.us);
         let eval = |t: usize, d: &mut StageDerivatives, ws: &mut M::Workspace| {
             d.clear();
             model.derivatives(
@@ -71,7 +71,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         // with the thread count left to the solver, the first evaluation runs serially and
         // is timed to choose between one thread and all cores
         let timed = self.stages.undecided().then(Instant::now);
-        let stage_bytes = self.derivs[0].bytes();
+        let stage_bytes = self.lin.derivs[0].bytes();
         if self.stages.is_serial() {
             // blocks of stages from the last block back, each evaluated in stage order and
             // then swept by the costate step while its derivatives are still in cache (a
@@ -82,34 +82,37 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             while hi > 0 {
                 let lo = hi.saturating_sub(block);
                 for t in lo..hi {
-                    eval(t, &mut self.derivs[t], &mut self.ws);
+                    eval(t, &mut self.lin.derivs[t], &mut self.ws);
                 }
                 // checked after the whole block: read right after the model's stores, the
                 // check waited on them (4x1 LQR derivatives: 8.2 against 7.6 us at T = 100)
                 for t in lo..hi {
-                    self.non_finite[t] = self.derivs[t].first_non_finite();
+                    self.lin.non_finite[t] = self.lin.derivs[t].first_non_finite();
                 }
                 gmax = costate_pass(
-                    &mut self.costate,
+                    &mut self.lin.costate,
                     &mut self.du,
-                    &self.derivs,
-                    (nx, self.bounds.as_ref(), &self.us),
+                    &self.lin.derivs,
+                    (nx, self.bounds.as_ref(), &self.cur.us),
                     (lo, hi),
                     gmax,
                 );
                 hi = lo;
             }
         } else {
-            self.stages
-                .for_each(&mut self.derivs, &mut self.non_finite, |t, d, ws| {
+            self.stages.for_each(
+                &mut self.lin.derivs,
+                &mut self.lin.non_finite,
+                |t, d, ws| {
                     eval(t, d, ws);
                     d.first_non_finite()
-                });
+                },
+            );
             gmax = costate_pass(
-                &mut self.costate,
+                &mut self.lin.costate,
                 &mut self.du,
-                &self.derivs,
-                (nx, self.bounds.as_ref(), &self.us),
+                &self.lin.derivs,
+                (nx, self.bounds.as_ref(), &self.cur.us),
                 (0, t_end),
                 gmax,
             );
@@ -120,9 +123,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
         // the stages' errors first (in stage order, whatever the evaluation order), then the
         // terminal one
-        first_bad_stage(&self.non_finite, it)?;
-        finite(self.term.first_non_finite(), t_end, it)?;
-        self.gradient_norm = gmax;
+        first_bad_stage(&self.lin.non_finite, it)?;
+        finite(self.lin.term.first_non_finite(), t_end, it)?;
+        self.lin.gradient_norm = gmax;
         // contractions known before the sweep
         if matches!(
             self.curvature_now(),
@@ -131,11 +134,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             let src = if self.curvature_now() == Curvature::Multipliers && self.have_multipliers {
                 &self.multipliers
             } else {
-                &self.costate
+                &self.lin.costate
             };
-            let (xs, us) = (&self.xs, &self.us);
+            let (xs, us) = (&self.cur.xs, &self.cur.us);
             self.stages
-                .for_each(&mut self.hess, &mut self.non_finite, |t, h, ws| {
+                .for_each(&mut self.lin.hess, &mut self.lin.non_finite, |t, h, ws| {
                     h.clear();
                     model.dynamics_hessian(
                         t,
@@ -147,9 +150,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     );
                     h.first_non_finite()
                 });
-            first_bad_stage(&self.non_finite, it)?;
+            first_bad_stage(&self.lin.non_finite, it)?;
         }
-        self.derivatives_fresh = true;
+        self.lin.fresh = true;
         Ok(())
     }
 }

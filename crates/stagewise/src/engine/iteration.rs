@@ -29,7 +29,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     ) -> Option<Status> {
         self.trace.push(rec);
         let stop = observer.on_iteration(&rec).is_break();
-        observer.on_iterate(&self.xs, &self.us);
+        observer.on_iterate(&self.cur.xs, &self.cur.us);
         stop.then_some(Status::StoppedByObserver)
     }
 
@@ -38,9 +38,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// the limit is kept as a warm start.
     pub(super) fn restart_regularization(&mut self) {
         if let Regularization::LevenbergMarquardt { initial, max, .. } = self.opts.regularization {
-            if !(self.mu <= max) {
-                self.mu = initial;
-                self.mu_delta = 1.0;
+            if !(self.lm.mu <= max) {
+                self.lm.mu = initial;
+                self.lm.delta = 1.0;
             }
         }
     }
@@ -48,10 +48,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// `ν ||d||_1`: the merit's gap term at the iterate (0 in single shooting); a step `a`
     /// leaves `(1 - a)` of it.
     pub(super) fn gap_penalty(&self) -> f64 {
-        if self.gaps.is_zero() {
+        if self.cur.gaps.is_zero() {
             0.0
         } else {
-            self.merit_weight * self.gaps.sum
+            self.merit_weight * self.cur.gaps.sum
         }
     }
 
@@ -60,7 +60,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// scale of the solve's starting cost `J_0` (a cost running off to -1e14 would otherwise
     /// loosen the bound with it).
     pub fn gradient_tolerance(&self) -> f64 {
-        self.opts.stopping.gradient_tol * self.cost.abs().min(self.start_cost.abs()).max(1.0)
+        self.opts.stopping.gradient_tol * self.cur.cost.abs().min(self.start_cost.abs()).max(1.0)
     }
 
     /// The cost's rounding level at `j`: `predicted_tol · max(1, |J|)`.
@@ -81,7 +81,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             AlphaStart::One => 1.0,
             AlphaStart::Last => self.alpha_last,
         };
-        let rounding = self.rounding(self.cost);
+        let rounding = self.rounding(self.cur.cost);
         // only a full step whose predicted change is below the cost's rounding is judged by
         // the rounding (a short step of a resolvable one is judged by the cost as usual)
         let unresolvable = self.expected_change(1.0).abs() <= rounding;
@@ -96,10 +96,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 return Err(());
             }
             // with gaps, the change of the merit J + ν ||d||_1, whose gap part is exact
-            let actual = if self.gaps.is_zero() {
-                j - self.cost
+            let actual = if self.cur.gaps.is_zero() {
+                j - self.cur.cost
             } else {
-                j - self.cost - alpha * self.gap_penalty()
+                j - self.cur.cost - alpha * self.gap_penalty()
             };
             let pred = self.expected_change(alpha);
             let ok = if unresolvable {
@@ -134,19 +134,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             return exact;
         }
         if exact.is_some() {
-            self.xs_alt.copy_from_slice(&self.xs_new);
-            self.us_alt.copy_from_slice(&self.us_new);
-            self.stage_costs_alt.copy_from_slice(&self.stage_costs_new);
+            self.alt.copy_trajectory_from(&self.cand);
             self.qp_multipliers_alt
                 .copy_from_slice(&self.qp_multipliers);
         }
-        let exact_cost = self.cost_new;
+        let exact_cost = self.cand.cost;
         let sweeps = self.sweeps;
         self.fallback_now = true;
         // the Gauss-Newton step keeps its own Levenberg-Marquardt state: the shift an
         // indefinite exact curvature needs would otherwise damp it too
-        std::mem::swap(&mut self.mu, &mut self.mu_fallback.0);
-        std::mem::swap(&mut self.mu_delta, &mut self.mu_fallback.1);
+        std::mem::swap(&mut self.lm, &mut self.lm_fallback);
         let gn = match self.backward_pass() {
             Ok(None) => self.line_search(rec).unwrap_or(None),
             _ => None,
@@ -156,14 +153,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         } else {
             self.increase_mu();
         }
-        std::mem::swap(&mut self.mu, &mut self.mu_fallback.0);
-        std::mem::swap(&mut self.mu_delta, &mut self.mu_fallback.1);
+        std::mem::swap(&mut self.lm, &mut self.lm_fallback);
         rec.backward_sweeps += sweeps;
         match (exact, gn) {
             // with gaps, by the merit J + ν ||d||_1 after each step (ν of the last sweep)
             (_, Some(g))
                 if exact.is_none_or(|e| {
-                    self.cost_new - g.0 * self.gap_penalty() < exact_cost - e.0 * self.gap_penalty()
+                    self.cand.cost - g.0 * self.gap_penalty()
+                        < exact_cost - e.0 * self.gap_penalty()
                 }) =>
             {
                 rec.gauss_newton_fallback = true;
@@ -172,11 +169,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             _ => {
                 self.fallback_now = false;
                 if exact.is_some() {
-                    std::mem::swap(&mut self.xs_alt, &mut self.xs_new);
-                    std::mem::swap(&mut self.us_alt, &mut self.us_new);
-                    std::mem::swap(&mut self.stage_costs_alt, &mut self.stage_costs_new);
+                    // the exact candidate back (its gaps are formed when it is accepted)
+                    std::mem::swap(&mut self.alt.xs, &mut self.cand.xs);
+                    std::mem::swap(&mut self.alt.us, &mut self.cand.us);
+                    std::mem::swap(&mut self.alt.stage_costs, &mut self.cand.stage_costs);
                     std::mem::swap(&mut self.qp_multipliers_alt, &mut self.qp_multipliers);
-                    self.cost_new = exact_cost;
+                    self.cand.cost = exact_cost;
                 }
                 exact
             }
@@ -186,15 +184,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// The cost at `u + s d` (`d` = `fd_direction`), through the candidate's buffers; `None` if
     /// the rollout is not finite.
     fn cost_along(&mut self, s: f64) -> Option<f64> {
-        for ((n, u), d) in self.us_new.iter_mut().zip(&self.us).zip(&self.fd_direction) {
+        for ((n, u), d) in self
+            .cand
+            .us
+            .iter_mut()
+            .zip(&self.cur.us)
+            .zip(&self.fd_direction)
+        {
             *n = u + s * d;
         }
         self.problem
             .rollout_from(
                 &self.x0,
-                &self.us_new,
-                &mut self.xs_new,
-                &mut self.stage_costs_new,
+                &self.cand.us,
+                &mut self.cand.xs,
+                &mut self.cand.stage_costs,
                 &mut self.ws,
             )
             .ok()
@@ -226,7 +230,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 hs[k] = h;
                 if let (Some(p), Some(m)) = (solver.cost_along(h), solver.cost_along(-h)) {
                     d[k] = (p - m) / (2.0 * h) - model;
-                    s[k] = p + m - 2.0 * solver.cost;
+                    s[k] = p + m - 2.0 * solver.cur.cost;
                 }
             }
             if d.iter().chain(&s).any(|v| !v.is_finite()) || d.iter().any(|v| v.abs() <= bound) {
@@ -253,16 +257,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 let at_limit = self
                     .bounds
                     .as_ref()
-                    .is_some_and(|b| b.at_limit(i / nu, i % nu, self.us[i]));
+                    .is_some_and(|b| b.at_limit(i / nu, i % nu, self.cur.us[i]));
                 let model = if at_limit { g[i] } else { 0.0 };
-                if mismatch(self, self.us[i].abs().max(1.0), model, FD_BOUND * tol) {
+                if mismatch(self, self.cur.us[i].abs().max(1.0), model, FD_BOUND * tol) {
                     ok = false;
                     break;
                 }
             }
         } else {
             let gn = g.iter().map(|v| v * v).sum::<f64>().sqrt();
-            let scale = self.us.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            let scale = self.cur.us.iter().fold(1.0f64, |m, v| m.max(v.abs()));
             let mut state = 0x9e37_79b9_7f4a_7c15u64;
             for k in 0..3 {
                 if k == 0 {
@@ -295,9 +299,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
 
     /// The largest |entry| of the candidate's states and controls.
     fn candidate_magnitude(&self) -> f64 {
-        self.xs_new
+        self.cand
+            .xs
             .iter()
-            .chain(&self.us_new)
+            .chain(&self.cand.us)
             .fold(0.0f64, |m, v| m.max(v.abs()))
     }
 
@@ -305,13 +310,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub(super) fn linearize(&mut self, rec: &mut IterationRecord) -> Option<Status> {
         self.linearized_here = true;
         let t0 = Instant::now();
-        if !self.derivatives_fresh {
+        if !self.lin.fresh {
             if let Err(e) = self.compute_derivatives() {
-                self.gradient_norm = f64::NAN;
+                self.lin.gradient_norm = f64::NAN;
                 return Some(numerical_status(e));
             }
         }
-        rec.gradient_norm = self.gradient_norm;
+        rec.gradient_norm = self.lin.gradient_norm;
         let t1 = Instant::now();
         rec.timings.derivatives = (t1 - t0).as_secs_f64();
         let swept = self.backward_pass();
@@ -328,7 +333,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 None
             }
             Ok(Some(status)) => {
-                rec.regularization = self.mu;
+                rec.regularization = self.lm.mu;
                 Some(status)
             }
             Err(e) => Some(numerical_status(e)),
@@ -342,17 +347,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
         let start = Instant::now();
         let stop = self.opts.stopping;
-        self.start_cost = self.cost;
+        self.start_cost = self.cur.cost;
         // each solve keeps its own record and best iterate (a reused solver, as in model
         // predictive control, starts from the current iterate; the regularization state,
         // the gains and the multipliers are kept as warm starts)
         self.trace.clear();
         self.iteration = 0;
         self.status = None;
-        self.cost_best = self.cost;
-        self.xs_best.copy_from_slice(&self.xs);
-        self.us_best.copy_from_slice(&self.us);
-        self.gaps_best.copy_from(&self.gaps);
+        self.best.copy_from(&self.cur);
         self.merit_weight = 0.0;
         self.restart_regularization();
         // progress: the smallest gradient seen and whether the last step changed the cost
@@ -368,28 +370,30 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     break Status::TimeLimit;
                 }
             }
-            let mut rec = IterationRecord::new(self.iteration, self.cost);
+            let mut rec = IterationRecord::new(self.iteration, self.cur.cost);
             rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
-            rec.max_gap = self.gaps.max;
+            rec.max_gap = self.cur.gaps.max;
             if let Some(status) = self.linearize(&mut rec) {
                 if let Some(s) = self.record(rec, observer) {
                     break s;
                 }
                 break status;
             }
-            if self.gradient_norm <= self.gradient_tolerance() && self.gaps.max <= stop.gap_tol {
+            if self.lin.gradient_norm <= self.gradient_tolerance()
+                && self.cur.gaps.max <= stop.gap_tol
+            {
                 let _ = self.record(rec, observer);
                 if stop.check_gradient && !self.gradient_agrees_with_finite_differences() {
                     break Status::DerivativeMismatch;
                 }
                 break Status::Converged;
             }
-            if measurable || self.gradient_norm < 0.999 * best_gradient {
+            if measurable || self.lin.gradient_norm < 0.999 * best_gradient {
                 stalled = 0;
             } else {
                 stalled += 1;
             }
-            best_gradient = best_gradient.min(self.gradient_norm);
+            best_gradient = best_gradient.min(self.lin.gradient_norm);
             if stalled >= stop.stall_iterations {
                 let _ = self.record(rec, observer);
                 break Status::Stalled;
@@ -426,15 +430,15 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     Status::LineSearchFailed
                 };
             };
-            let old = self.cost;
+            let old = self.cur.cost;
             self.accept_step(alpha);
             self.decrease_mu();
             self.alpha_last = alpha;
             rec.alpha = alpha;
             rec.actual_reduction = actual;
             rec.predicted_reduction_accepted = pred;
-            rec.new_cost = self.cost;
-            measurable = (old - self.cost).abs() > stop.cost_change_tol * old.abs().max(1.0);
+            rec.new_cost = self.cur.cost;
+            measurable = (old - self.cur.cost).abs() > stop.cost_change_tol * old.abs().max(1.0);
             if let Some(threshold) = self.opts.switch_to_gauss_newton_below {
                 if alpha < threshold {
                     self.gauss_newton_now = true;
@@ -464,26 +468,21 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// derivatives and sweep (recorded as one more trace row without a step) so that the
     /// gradient, the gains and the trace's last record describe it.
     fn return_best(&mut self, observer: &mut dyn Observer) {
-        let best_is_better = self.gaps_best.sum < self.gaps.sum
-            || (self.gaps_best.sum == self.gaps.sum && self.cost_best < self.cost);
+        let best_is_better = self.best.gaps.sum < self.cur.gaps.sum
+            || (self.best.gaps.sum == self.cur.gaps.sum && self.best.cost < self.cur.cost);
         if best_is_better {
-            std::mem::swap(&mut self.xs, &mut self.xs_best);
-            std::mem::swap(&mut self.us, &mut self.us_best);
-            std::mem::swap(&mut self.gaps, &mut self.gaps_best);
-            self.xs_best.copy_from_slice(&self.xs);
-            self.us_best.copy_from_slice(&self.us);
-            self.gaps_best.copy_from(&self.gaps);
-            self.cost = self.cost_best;
-            self.derivatives_fresh = false;
+            std::mem::swap(&mut self.cur, &mut self.best);
+            self.best.copy_from(&self.cur);
+            self.lin.fresh = false;
             self.linearized_here = false;
             self.have_multipliers = false;
         }
         if self.linearized_here {
             return;
         }
-        let mut rec = IterationRecord::new(self.iteration, self.cost);
+        let mut rec = IterationRecord::new(self.iteration, self.cur.cost);
         rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
-        rec.max_gap = self.gaps.max;
+        rec.max_gap = self.cur.gaps.max;
         let _ = self.linearize(&mut rec);
         let _ = self.record(rec, observer);
     }
@@ -505,7 +504,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
         }
         let mut gradient = vec![0.0; self.horizon * nu];
-        if self.derivatives_fresh {
+        if self.lin.fresh {
             self.gradient(&mut gradient);
         } else {
             gradient.fill(f64::NAN);
@@ -513,20 +512,20 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         SolveResult {
             status: self.status.unwrap_or(Status::MaxIterations),
             iterations: self.iteration,
-            cost: self.cost,
+            cost: self.cur.cost,
             nx,
             nu,
             horizon: self.horizon,
-            max_gap: self.gaps.max,
-            gradient_norm: self.gradient_norm,
+            max_gap: self.cur.gaps.max,
+            gradient_norm: self.lin.gradient_norm,
             gradient,
             quu_not_pd: self.not_pd,
-            states: self.xs.clone(),
-            controls: self.us.clone(),
+            states: self.cur.xs.clone(),
+            controls: self.cur.us.clone(),
             feedback,
             feedforward: self.k.clone(),
-            costate: if self.derivatives_fresh {
-                self.costate.clone()
+            costate: if self.lin.fresh {
+                self.lin.costate.clone()
             } else {
                 Vec::new()
             },

@@ -41,6 +41,7 @@ pub(crate) mod box_qp;
 mod derivatives;
 mod fixed;
 mod forward;
+mod iterate;
 mod iteration;
 pub mod kkt;
 pub(crate) mod linalg;
@@ -53,12 +54,13 @@ mod square_root;
 
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
-use crate::model::{DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives};
+use crate::model::{Problem, StageDerivatives};
 use crate::options::{BoundsTreatment, Curvature, Options, Regularization, StepSolver};
 use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
 use backward::Sweep;
 use faer::{Accum, Mat, MatMut, MatRef};
+use iterate::{Iterate, Linearization, LmState};
 use linalg::mm;
 
 fn col(v: &[f64]) -> MatRef<'_, f64> {
@@ -176,37 +178,22 @@ pub struct Solver<'p, M: Differentiable> {
     horizon: usize,
     ws: M::Workspace,
     stages: parallel::Stages<M::Workspace>,
-    // the iterate and the candidate
-    xs: Vec<f64>,
-    us: Vec<f64>,
-    stage_costs: Vec<f64>,
-    cost: f64,
-    xs_new: Vec<f64>,
-    us_new: Vec<f64>,
-    stage_costs_new: Vec<f64>,
-    cost_new: f64,
-    // the exact-curvature candidate while the Gauss-Newton fallback step is tried
-    xs_alt: Vec<f64>,
-    us_alt: Vec<f64>,
-    stage_costs_alt: Vec<f64>,
+    /// the iterate, the candidate of the forward pass in progress, and the best accepted
+    /// iterate of this solve
+    cur: Iterate,
+    cand: Iterate,
+    best: Iterate,
+    /// the exact-curvature candidate while the Gauss-Newton fallback step is tried (its
+    /// `cost` and `gaps` unused; empty without the fallback)
+    alt: Iterate,
     qp_multipliers_alt: Vec<f64>,
     /// the sweep and forward pass in progress are the Gauss-Newton fallback's
     fallback_now: bool,
     /// the gradient and a direction of the finite-difference check at convergence (`T*nu`)
     fd_gradient: Vec<f64>,
     fd_direction: Vec<f64>,
-    /// (μ, Δ) of the Gauss-Newton fallback's Levenberg-Marquardt schedule
-    mu_fallback: (f64, f64),
-    // the best iterate
-    xs_best: Vec<f64>,
-    us_best: Vec<f64>,
-    cost_best: f64,
-    /// multiple shooting: the gaps of the iterate, `x_0 - x̄_0` and `d_t = f(x̄_t, ū_t) -
-    /// x̄_{t+1}` (`(T+1)*nx`), of the candidate and of the best iterate; all zero in single
-    /// shooting
-    gaps: shooting::Gaps,
-    gaps_new: shooting::Gaps,
-    gaps_best: shooting::Gaps,
+    /// the Gauss-Newton fallback's Levenberg-Marquardt state (swapped whole with `lm`)
+    lm_fallback: LmState,
     /// the weight ν of the gaps in the merit `J + ν ||d||_1` (nondecreasing over a solve)
     merit_weight: f64,
     /// `v_{t+1} + S_{t+1} d_t` of the stage being swept (nx)
@@ -214,17 +201,11 @@ pub struct Solver<'p, M: Differentiable> {
     /// the sweep's gap terms of the predicted change: `sum_t (v_{t+1}' d_t + d_t' S_{t+1} d_t / 2)
     /// + v_0' δx_0 + δx_0' S_0 δx_0 / 2`
     gap_const: f64,
-    // derivatives at the iterate
-    derivs: Vec<StageDerivatives>,
-    /// per stage: the first non-finite derivative block of the last evaluation, if any
-    non_finite: Vec<Option<&'static str>>,
-    hess: Vec<DynamicsHessian>,
-    term: TerminalDerivatives,
-    costate: Vec<f64>,
+    /// the derivatives, costate and gradient at the current iterate
+    lin: Linearization,
+    /// the multipliers Newton-SQP carries (`(T+1)*nx`) and whether they are set
     multipliers: Vec<f64>,
     have_multipliers: bool,
-    gradient_norm: f64,
-    derivatives_fresh: bool,
     /// `J` when [`Solver::solve`] started (the scale of the gradient tolerance)
     start_cost: f64,
     /// derivatives and a sweep were attempted at the current iterate (by the solve loop)
@@ -265,8 +246,8 @@ pub struct Solver<'p, M: Differentiable> {
     quu_eigs: Vec<f64>,
     quu_profile: Option<Vec<f64>>,
     // state of the iteration
-    mu: f64,
-    mu_delta: f64,
+    /// the Levenberg-Marquardt state in force
+    lm: LmState,
     alpha_last: f64,
     gauss_newton_now: bool,
     iteration: usize,
@@ -342,9 +323,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     field: "threads",
                     reason,
                 })?;
-        let mut xs = vec![0.0; (horizon + 1) * nx];
-        let mut stage_costs = vec![0.0; horizon + 1];
-        let cost = problem.rollout_into(initial_controls, &mut xs, &mut stage_costs, &mut ws)?;
+        let mut cur = Iterate::new(nx, nu, horizon, initial_controls);
+        cur.cost =
+            problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?;
         let mu = match options.regularization {
             Regularization::LevenbergMarquardt { initial, .. } => initial,
             _ => 0.0,
@@ -352,21 +333,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
         let max_iter = options.stopping.max_iterations;
         let gauss_newton_only = options.curvature == Curvature::GaussNewton;
-        let alt = |n: usize| {
-            if gauss_newton_only || !options.gauss_newton_fallback {
-                Vec::new()
-            } else {
-                vec![0.0; n]
-            }
-        };
+        let fallback = !gauss_newton_only && options.gauss_newton_fallback;
         Ok(Self {
             problem,
             x0: problem.x0().to_vec(),
             warm: mpc::WarmStart::OpenLoop,
             bounds: problem.bounds().cloned(),
-            gaps: shooting::Gaps::zeros(horizon, nx),
-            gaps_new: shooting::Gaps::zeros(horizon, nx),
-            gaps_best: shooting::Gaps::zeros(horizon, nx),
             merit_weight: 0.0,
             v_gap: vec![0.0; nx],
             gap_const: 0.0,
@@ -376,46 +348,24 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             horizon,
             ws,
             stages,
-            xs_alt: alt(xs.len()),
-            us_alt: alt(initial_controls.len()),
-            stage_costs_alt: alt(horizon + 1),
-            qp_multipliers_alt: alt((horizon + 1) * nx),
+            alt: if fallback {
+                Iterate::new(nx, nu, horizon, initial_controls)
+            } else {
+                Iterate::empty()
+            },
+            qp_multipliers_alt: vec![0.0; if fallback { (horizon + 1) * nx } else { 0 }],
             fallback_now: false,
-            mu_fallback: (mu, 1.0),
+            lm_fallback: LmState { mu, delta: 1.0 },
             fd_gradient: vec![0.0; horizon * nu],
             fd_direction: vec![0.0; horizon * nu],
-            xs_new: xs.clone(),
-            xs_best: xs.clone(),
-            xs,
-            us: initial_controls.to_vec(),
-            us_new: initial_controls.to_vec(),
-            us_best: initial_controls.to_vec(),
-            stage_costs_new: stage_costs.clone(),
-            stage_costs,
-            cost,
-            cost_new: cost,
-            cost_best: cost,
-            non_finite: vec![None; horizon],
-            derivs: (0..horizon)
-                .map(|_| StageDerivatives::zeros(nx, nu))
-                .collect(),
-            // w·f_zz enters only the curvatures other than Gauss-Newton (iLQR never reads it:
-            // at nx = 4 its three blocks were a quarter of the solver's memory per stage)
-            hess: if gauss_newton_only {
-                Vec::new()
-            } else {
-                (0..horizon)
-                    .map(|_| DynamicsHessian::zeros(nx, nu))
-                    .collect()
-            },
-            term: TerminalDerivatives::zeros(nx),
-            costate: vec![0.0; (horizon + 1) * nx],
+            cand: cur.clone(),
+            best: cur.clone(),
+            lin: Linearization::new(nx, nu, horizon, !gauss_newton_only),
             multipliers: vec![0.0; (horizon + 1) * nx],
             have_multipliers: false,
-            gradient_norm: f64::NAN,
-            derivatives_fresh: false,
             linearized_here: false,
-            start_cost: cost,
+            start_cost: cur.cost,
+            cur,
             k: vec![0.0; horizon * nu],
             gains: MatStack::zeros(horizon, nu, nx),
             v: vec![0.0; (horizon + 1) * nx],
@@ -454,8 +404,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             sweeps: 0,
             quu_eigs: vec![0.0; horizon * nu],
             quu_profile: None,
-            mu,
-            mu_delta: 1.0,
+            lm: LmState { mu, delta: 1.0 },
             alpha_last: 1.0,
             gauss_newton_now: options.curvature == Curvature::GaussNewton,
             iteration: 0,
@@ -470,19 +419,19 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
     /// `J` of the current iterate.
     pub fn cost(&self) -> f64 {
-        self.cost
+        self.cur.cost
     }
     /// The current states `(T+1)*nx`.
     pub fn states(&self) -> &[f64] {
-        &self.xs
+        &self.cur.xs
     }
     /// The current controls `T*nu`.
     pub fn controls(&self) -> &[f64] {
-        &self.us
+        &self.cur.us
     }
     /// The costate `λ_0..λ_T` (`(T+1)*nx`) of the last [`compute_derivatives`](Self::compute_derivatives).
     pub fn costate(&self) -> &[f64] {
-        &self.costate
+        &self.lin.costate
     }
     /// Whether [`compute_derivatives`](Self::compute_derivatives) evaluates the stages on
     /// several threads: as [`Options::threads`] asks, or, when it is `None`, as chosen from the
@@ -492,7 +441,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
     /// `max_t ||c_u + f_u' λ_{t+1}||_∞` of the last [`compute_derivatives`](Self::compute_derivatives).
     pub fn gradient_norm(&self) -> f64 {
-        self.gradient_norm
+        self.lin.gradient_norm
     }
     /// The exact gradient `dJ/du_t = c_u + f_u' λ_{t+1}` (`T*nu`), into `out`.
     pub fn gradient(&self, out: &mut [f64]) {
@@ -500,9 +449,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         for t in 0..self.horizon {
             first_order(
                 &mut out[t * nu..(t + 1) * nu],
-                self.derivs[t].cu(),
-                self.derivs[t].fu(),
-                &self.costate[(t + 1) * nx..(t + 2) * nx],
+                self.lin.derivs[t].cu(),
+                self.lin.derivs[t].fu(),
+                &self.lin.costate[(t + 1) * nx..(t + 2) * nx],
             );
         }
     }
@@ -577,19 +526,19 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
     /// The derivatives of stage `t` at the current iterate.
     pub fn stage_derivatives(&self, t: usize) -> &StageDerivatives {
-        &self.derivs[t]
+        &self.lin.derivs[t]
     }
     /// The weights `w_{t+1}` the next sweep uses for stage `t`, if they are known before the
     /// sweep (costate or multipliers; `None` for Gauss-Newton and DDP).
     pub fn curvature_weights(&self, t: usize) -> Option<&[f64]> {
         let nx = self.nx;
         match self.curvature_now() {
-            Curvature::Costate => Some(&self.costate[(t + 1) * nx..(t + 2) * nx]),
+            Curvature::Costate => Some(&self.lin.costate[(t + 1) * nx..(t + 2) * nx]),
             Curvature::Multipliers => {
                 let src = if self.have_multipliers {
                     &self.multipliers
                 } else {
-                    &self.costate
+                    &self.lin.costate
                 };
                 Some(&src[(t + 1) * nx..(t + 2) * nx])
             }

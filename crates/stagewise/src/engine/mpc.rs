@@ -132,10 +132,10 @@ impl<M: Differentiable> Solver<'_, M> {
     /// from the current initial state: a cold start on a reused solver. Does not allocate.
     pub fn set_controls(&mut self, controls: &[f64]) -> Result<(), SolverError> {
         self.problem.check_controls(controls)?;
-        self.us.copy_from_slice(controls);
+        self.cur.us.copy_from_slice(controls);
         if let Some(b) = self.bounds.as_ref() {
             for t in 0..self.horizon {
-                b.clamp(t, &mut self.us[t * self.nu..(t + 1) * self.nu]);
+                b.clamp(t, &mut self.cur.us[t * self.nu..(t + 1) * self.nu]);
             }
         }
         self.reroll()
@@ -159,38 +159,39 @@ impl<M: Differentiable> Solver<'_, M> {
             // the new last control, from the old last stage's gain at the old x̄_T
             let gain = self.gains.get(t_end - 1);
             for i in 0..nu {
-                let mut v = self.us[(t_end - 1) * nu + i];
+                let mut v = self.cur.us[(t_end - 1) * nu + i];
                 for j in 0..nx {
-                    v += gain[(i, j)] * (self.xs[t_end * nx + j] - self.xs[(t_end - 1) * nx + j]);
+                    v += gain[(i, j)]
+                        * (self.cur.xs[t_end * nx + j] - self.cur.xs[(t_end - 1) * nx + j]);
                 }
                 self.du[i] = v;
             }
         }
-        self.us.copy_within(nu.., 0);
+        self.cur.us.copy_within(nu.., 0);
         self.k.copy_within(nu.., 0);
         if last_gain {
-            self.us[(t_end - 1) * nu..].copy_from_slice(&self.du);
+            self.cur.us[(t_end - 1) * nu..].copy_from_slice(&self.du);
         }
         // K_t <- K_{t+1}
         self.gains.shift_down(t_end);
         self.multipliers.copy_within(nx.., 0);
-        self.costate.copy_within(nx.., 0);
-        self.x0.copy_from_slice(&self.xs[nx..2 * nx]);
+        self.lin.costate.copy_within(nx.., 0);
+        self.x0.copy_from_slice(&self.cur.xs[nx..2 * nx]);
         if let Some(b) = self.bounds.as_ref() {
             for t in 0..t_end {
-                b.clamp(t, &mut self.us[t * nu..(t + 1) * nu]);
+                b.clamp(t, &mut self.cur.us[t * nu..(t + 1) * nu]);
             }
         }
         {
             // the states move with the controls (the reference of the feedback rule, the
             // trajectory of the gap rule); the new last state is the step of the new last
             // control from the old terminal state
-            self.xs.copy_within(nx.., 0);
-            let (head, tail) = self.xs.split_at_mut(t_end * nx);
+            self.cur.xs.copy_within(nx.., 0);
+            let (head, tail) = self.cur.xs.split_at_mut(t_end * nx);
             self.problem.model().step(
                 t_end - 1,
                 &head[(t_end - 1) * nx..],
-                &self.us[(t_end - 1) * nu..],
+                &self.cur.us[(t_end - 1) * nu..],
                 tail,
                 &mut self.ws,
             );
@@ -235,7 +236,7 @@ impl<M: Differentiable> Solver<'_, M> {
             });
         };
         b.set_stage(t, lo, hi)?;
-        let u = &mut self.us[t * nu..(t + 1) * nu];
+        let u = &mut self.cur.us[t * nu..(t + 1) * nu];
         self.du.copy_from_slice(u);
         b.clamp(t, u);
         if *u != *self.du {
@@ -268,22 +269,22 @@ impl<M: Differentiable> Solver<'_, M> {
                 });
             }
         }
-        self.start_cost = self.cost;
+        self.start_cost = self.cur.cost;
         self.trace.clear();
         self.iteration = 0;
-        self.cost_best = self.cost;
-        self.xs_best.copy_from_slice(&self.xs);
-        self.us_best.copy_from_slice(&self.us);
-        self.gaps_best.copy_from(&self.gaps);
+        self.best.cost = self.cur.cost;
+        self.best.xs.copy_from_slice(&self.cur.xs);
+        self.best.us.copy_from_slice(&self.cur.us);
+        self.best.gaps.copy_from(&self.cur.gaps);
         self.merit_weight = 0.0;
         self.restart_regularization();
-        let mut rec = IterationRecord::new(0, self.cost);
+        let mut rec = IterationRecord::new(0, self.cur.cost);
         rec.gauss_newton = self.curvature_now() == crate::options::Curvature::GaussNewton;
-        rec.max_gap = self.gaps.max;
+        rec.max_gap = self.cur.gaps.max;
         let status = if let Some(failed) = self.linearize(&mut rec) {
             failed
-        } else if self.gradient_norm <= self.gradient_tolerance()
-            && self.gaps.max <= self.opts.stopping.gap_tol
+        } else if self.lin.gradient_norm <= self.gradient_tolerance()
+            && self.cur.gaps.max <= self.opts.stopping.gap_tol
         {
             Status::Converged
         } else {
@@ -298,7 +299,7 @@ impl<M: Differentiable> Solver<'_, M> {
                     let j = self.try_step(a);
                     if j.is_finite() {
                         let gap = a * self.gap_penalty();
-                        Ok((a, j - self.cost - gap, self.expected_change(a)))
+                        Ok((a, j - self.cur.cost - gap, self.expected_change(a)))
                     } else {
                         Err(Status::Diverged)
                     }
@@ -313,10 +314,10 @@ impl<M: Differentiable> Solver<'_, M> {
                     rec.alpha = alpha;
                     rec.actual_reduction = actual;
                     rec.predicted_reduction_accepted = pred;
-                    rec.new_cost = self.cost;
+                    rec.new_cost = self.cur.cost;
                     self.iteration = 1;
                     // the derivatives describe the iterate the step left
-                    self.gradient_norm = f64::NAN;
+                    self.lin.gradient_norm = f64::NAN;
                     Status::MaxIterations
                 }
                 Err(status) => {
@@ -349,14 +350,14 @@ impl<M: Differentiable> Solver<'_, M> {
     fn feedback_rollout(&mut self) -> Result<(), SolverError> {
         let (nx, nu) = (self.nx, self.nu);
         let model = self.problem.model();
-        self.xs_new[..nx].copy_from_slice(&self.x0);
+        self.cand.xs[..nx].copy_from_slice(&self.x0);
         let mut total = 0.0;
         for t in 0..self.horizon {
             for i in 0..nx {
-                self.dx[i] = self.xs_new[t * nx + i] - self.xs[t * nx + i];
+                self.dx[i] = self.cand.xs[t * nx + i] - self.cur.xs[t * nx + i];
             }
-            let u = &mut self.us_new[t * nu..(t + 1) * nu];
-            u.copy_from_slice(&self.us[t * nu..(t + 1) * nu]);
+            let u = &mut self.cand.us[t * nu..(t + 1) * nu];
+            u.copy_from_slice(&self.cur.us[t * nu..(t + 1) * nu]);
             let gain = self.gains.get(t);
             for (i, u) in u.iter_mut().enumerate() {
                 for j in 0..nx {
@@ -366,7 +367,7 @@ impl<M: Differentiable> Solver<'_, M> {
             if let Some(b) = self.bounds.as_ref() {
                 b.clamp(t, u);
             }
-            let (head, tail) = self.xs_new.split_at_mut((t + 1) * nx);
+            let (head, tail) = self.cand.xs.split_at_mut((t + 1) * nx);
             let c = model.step(t, &head[t * nx..], u, &mut tail[..nx], &mut self.ws);
             if !c.is_finite() || tail[..nx].iter().any(|v| !v.is_finite()) {
                 return Err(ModelError::NonFinite {
@@ -375,10 +376,10 @@ impl<M: Differentiable> Solver<'_, M> {
                 }
                 .into());
             }
-            self.stage_costs_new[t] = c;
+            self.cand.stage_costs[t] = c;
             total += c;
         }
-        let ct = model.terminal_cost(&self.xs_new[self.horizon * nx..], &mut self.ws);
+        let ct = model.terminal_cost(&self.cand.xs[self.horizon * nx..], &mut self.ws);
         if !ct.is_finite() {
             return Err(ModelError::NonFinite {
                 what: "terminal cost",
@@ -386,13 +387,13 @@ impl<M: Differentiable> Solver<'_, M> {
             }
             .into());
         }
-        self.stage_costs_new[self.horizon] = ct;
-        std::mem::swap(&mut self.xs, &mut self.xs_new);
-        std::mem::swap(&mut self.us, &mut self.us_new);
-        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
-        self.cost = total + ct;
-        self.gaps.clear();
-        self.derivatives_fresh = false;
+        self.cand.stage_costs[self.horizon] = ct;
+        std::mem::swap(&mut self.cur.xs, &mut self.cand.xs);
+        std::mem::swap(&mut self.cur.us, &mut self.cand.us);
+        std::mem::swap(&mut self.cur.stage_costs, &mut self.cand.stage_costs);
+        self.cur.cost = total + ct;
+        self.cur.gaps.clear();
+        self.lin.fresh = false;
         self.linearized_here = false;
         self.qp_fresh = false;
         Ok(())
@@ -401,17 +402,17 @@ impl<M: Differentiable> Solver<'_, M> {
     /// Rolls the current controls out from `x0` into the iterate (no allocation).
     pub(super) fn reroll(&mut self) -> Result<(), SolverError> {
         // into the candidate's buffers: an error leaves the iterate as it was
-        self.cost = self.problem.rollout_from(
+        self.cur.cost = self.problem.rollout_from(
             &self.x0,
-            &self.us,
-            &mut self.xs_new,
-            &mut self.stage_costs_new,
+            &self.cur.us,
+            &mut self.cand.xs,
+            &mut self.cand.stage_costs,
             &mut self.ws,
         )?;
-        std::mem::swap(&mut self.xs, &mut self.xs_new);
-        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
-        self.gaps.clear();
-        self.derivatives_fresh = false;
+        std::mem::swap(&mut self.cur.xs, &mut self.cand.xs);
+        std::mem::swap(&mut self.cur.stage_costs, &mut self.cand.stage_costs);
+        self.cur.gaps.clear();
+        self.lin.fresh = false;
         self.linearized_here = false;
         self.qp_fresh = false;
         Ok(())

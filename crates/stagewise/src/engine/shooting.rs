@@ -180,21 +180,21 @@ impl<M: Differentiable> Solver<'_, M> {
         }
         self.problem.check_controls(controls)?;
         // the candidate's buffers first, the iterate after (an error changes nothing)
-        self.us_new.copy_from_slice(controls);
+        self.cand.us.copy_from_slice(controls);
         if let Some(b) = self.bounds.as_ref() {
             for t in 0..t_end {
-                b.clamp(t, &mut self.us_new[t * nu..(t + 1) * nu]);
+                b.clamp(t, &mut self.cand.us[t * nu..(t + 1) * nu]);
             }
         }
         let total = evaluate(
             self.problem.model(),
             &self.x0,
-            (states, &self.us_new),
-            (&mut self.gaps_new, &mut self.stage_costs_new),
-            &mut self.xs_new[..nx],
+            (states, &self.cand.us),
+            (&mut self.cand.gaps, &mut self.cand.stage_costs),
+            &mut self.cand.xs[..nx],
             &mut self.ws,
         )?;
-        if !self.gaps_new.is_zero() && self.opts.step == StepSolver::Kkt {
+        if !self.cand.gaps.is_zero() && self.opts.step == StepSolver::Kkt {
             return Err(SolverError::InvalidOption {
                 field: "step",
                 reason: "the sparse KKT step has no gaps (multiple shooting); use the Riccati \
@@ -202,12 +202,12 @@ impl<M: Differentiable> Solver<'_, M> {
                     .into(),
             });
         }
-        std::mem::swap(&mut self.gaps, &mut self.gaps_new);
-        std::mem::swap(&mut self.us, &mut self.us_new);
-        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
-        self.xs.copy_from_slice(states);
-        self.cost = total;
-        self.derivatives_fresh = false;
+        std::mem::swap(&mut self.cur.gaps, &mut self.cand.gaps);
+        std::mem::swap(&mut self.cur.us, &mut self.cand.us);
+        std::mem::swap(&mut self.cur.stage_costs, &mut self.cand.stage_costs);
+        self.cur.xs.copy_from_slice(states);
+        self.cur.cost = total;
+        self.lin.fresh = false;
         self.linearized_here = false;
         self.qp_fresh = false;
         Ok(())
@@ -220,7 +220,7 @@ impl<M: Differentiable> Solver<'_, M> {
     ///
     /// [`StageData`]: crate::model::StageData
     pub fn model_changed(&mut self) -> Result<(), SolverError> {
-        if self.gaps.is_zero() {
+        if self.cur.gaps.is_zero() {
             return self.reroll();
         }
         self.reevaluate()
@@ -233,15 +233,15 @@ impl<M: Differentiable> Solver<'_, M> {
         let total = evaluate(
             self.problem.model(),
             &self.x0,
-            (&self.xs, &self.us),
-            (&mut self.gaps_new, &mut self.stage_costs_new),
-            &mut self.xs_new[..nx],
+            (&self.cur.xs, &self.cur.us),
+            (&mut self.cand.gaps, &mut self.cand.stage_costs),
+            &mut self.cand.xs[..nx],
             &mut self.ws,
         )?;
-        std::mem::swap(&mut self.gaps, &mut self.gaps_new);
-        std::mem::swap(&mut self.stage_costs, &mut self.stage_costs_new);
-        self.cost = total;
-        self.derivatives_fresh = false;
+        std::mem::swap(&mut self.cur.gaps, &mut self.cand.gaps);
+        std::mem::swap(&mut self.cur.stage_costs, &mut self.cand.stage_costs);
+        self.cur.cost = total;
+        self.lin.fresh = false;
         self.linearized_here = false;
         self.qp_fresh = false;
         Ok(())
@@ -249,13 +249,13 @@ impl<M: Differentiable> Solver<'_, M> {
 
     /// The largest |gap| of the current iterate (`0` in single shooting).
     pub fn max_gap(&self) -> f64 {
-        self.gaps.max
+        self.cur.gaps.max
     }
 
     /// The gaps of the current iterate: `x_0 - x̄_0`, then `d_t = f(x̄_t, ū_t) - x̄_{t+1}`
     /// (`(T+1)*nx`; all zero in single shooting).
     pub fn gaps(&self) -> &[f64] {
-        &self.gaps.d
+        &self.cur.gaps.d
     }
 
     /// After a sweep at a gapped iterate, with `d1` the directional derivative of `J` along
@@ -270,11 +270,11 @@ impl<M: Differentiable> Solver<'_, M> {
             &self.lfac,
             self.s_form[0],
             0,
-            self.gaps.initial(),
+            self.cur.gaps.initial(),
             &mut self.tmp_n,
             &mut sd,
         );
-        let dx0 = self.gaps.initial();
+        let dx0 = self.cur.gaps.initial();
         let v0 = &self.v[..nx];
         let mut c = 0.0;
         for i in 0..nx {
@@ -286,7 +286,7 @@ impl<M: Differentiable> Solver<'_, M> {
             .qp_multipliers
             .iter()
             .fold(0.0f64, |m, v| m.max(v.abs()));
-        let l1 = self.gaps.sum;
+        let l1 = self.cur.gaps.sum;
         self.merit_weight = self.merit_weight.max(2.0 * lam).max(2.0 * d1.max(m1) / l1);
         self.d1 = d1 - self.merit_weight * l1;
         self.d2 = 2.0 * (m1 - d1);
