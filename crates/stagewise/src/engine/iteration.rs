@@ -322,10 +322,10 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let swept = self.backward_pass();
         rec.timings.backward = t1.elapsed().as_secs_f64();
         rec.backward_sweeps = self.sweeps;
-        rec.regularization = self.reg_used;
-        rec.min_quu_eigenvalue = self.min_eig;
-        rec.quu_not_pd = self.not_pd;
-        rec.clamped_controls = self.clamped;
+        rec.regularization = self.qp_stats.reg_used;
+        rec.min_quu_eigenvalue = self.qp_stats.min_eig;
+        rec.quu_not_pd = self.qp_stats.not_pd;
+        rec.clamped_controls = self.qp_stats.clamped;
         rec.square_root_stages = self.square_root_stages;
         match swept {
             Ok(None) => {
@@ -519,7 +519,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             max_gap: self.cur.gaps.max,
             gradient_norm: self.lin.gradient_norm,
             gradient,
-            quu_not_pd: self.not_pd,
+            quu_not_pd: self.qp_stats.not_pd,
             states: self.cur.xs.clone(),
             controls: self.cur.us.clone(),
             feedback,

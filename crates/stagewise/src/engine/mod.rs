@@ -37,9 +37,7 @@
 //! allocated in [`Solver::new`]; an iteration allocates nothing.
 
 mod backward;
-pub(crate) mod box_qp;
 mod derivatives;
-mod fixed;
 mod forward;
 mod iterate;
 mod iteration;
@@ -50,7 +48,7 @@ pub mod mpc;
 pub use crate::options;
 mod parallel;
 pub mod shooting;
-mod square_root;
+mod stage;
 
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
@@ -58,10 +56,11 @@ use crate::model::{Problem, StageDerivatives};
 use crate::options::{BoundsTreatment, Curvature, Options, Regularization, StepSolver};
 use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
-use backward::Sweep;
 use faer::{Accum, Mat, MatMut, MatRef};
 use iterate::{Iterate, Linearization, LmState};
 use linalg::mm;
+use stage::value::SForm;
+use stage::{classical, fixed_size as fixed, square_root};
 
 fn col(v: &[f64]) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice(v, v.len(), 1)
@@ -217,31 +216,27 @@ pub struct Solver<'p, M: Differentiable> {
     s: MatStack,
     /// the factors `L_t` of the value Hessians the square-root stage produced (`(T+1)*nx*nx`)
     lfac: Vec<f64>,
-    /// per stage: which of `s` and `lfac` hold `S_t` (`backward::S_MATRIX`, `S_FACTOR`)
-    s_form: Vec<u8>,
+    /// per stage: which of `s` and `lfac` hold `S_t`
+    s_form: Vec<SForm>,
     sqrt: square_root::Scratch,
     /// stages of the last sweep done by the square-root stage
     square_root_stages: usize,
     /// nx scratch
     tmp_n: Vec<f64>,
-    d1: f64,
-    d2: f64,
     dx: Vec<f64>,
     dxn: Vec<f64>,
     du: Vec<f64>,
     qp_multipliers: Vec<f64>,
     qp_du: Vec<f64>,
     qp_fresh: bool,
-    sweep: Sweep,
+    sweep: classical::Scratch,
     /// the fixed-size stage kernel for this (nx, nu), if one covers it and it is enabled
     fixed: Option<fixed::Kernel>,
     kkt: Option<kkt::KktSystem>,
-    // diagnostics of the last sweep
-    min_eig: f64,
-    not_pd: usize,
-    /// controls clamped by the box QP in the last sweep
-    clamped: usize,
-    reg_used: f64,
+    /// the last sweep's predicted-change terms `d1`, `d2` and diagnostics (smallest `Q_uu`
+    /// eigenvalue, stages where it is not positive definite, clamped controls, the
+    /// regularization used)
+    qp_stats: stage::StageStats,
     sweeps: usize,
     quu_eigs: Vec<f64>,
     quu_profile: Option<Vec<f64>>,
@@ -375,32 +370,27 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             } else {
                 Vec::new()
             },
-            s_form: vec![backward::S_MATRIX; horizon + 1],
+            s_form: vec![SForm::Matrix; horizon + 1],
             sqrt: square_root::Scratch::new(
                 if options.square_root { nx } else { 0 },
                 if options.square_root { nu } else { 0 },
             ),
             square_root_stages: 0,
             tmp_n: vec![0.0; nx],
-            d1: 0.0,
-            d2: 0.0,
             dx: vec![0.0; nx],
             dxn: vec![0.0; nx],
             du: vec![0.0; nu],
             qp_multipliers: vec![0.0; (horizon + 1) * nx],
             qp_du: vec![0.0; horizon * nu],
             qp_fresh: false,
-            sweep: Sweep::new(nx, nu, problem.bounds().is_some()),
+            sweep: classical::Scratch::new(nx, nu, problem.bounds().is_some()),
             fixed: if options.fixed_size_kernels {
                 fixed::kernel(nx, nu)
             } else {
                 None
             },
             kkt,
-            min_eig: f64::NAN,
-            not_pd: 0,
-            clamped: 0,
-            reg_used: 0.0,
+            qp_stats: stage::StageStats::new(),
             sweeps: 0,
             quu_eigs: vec![0.0; horizon * nu],
             quu_profile: None,
@@ -518,11 +508,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
     /// `(d1, d2)` of the last sweep: `dJ(a) = a d1 + a²/2 d2`.
     pub fn expected_change_terms(&self) -> (f64, f64) {
-        (self.d1, self.d2)
+        (self.qp_stats.d1, self.qp_stats.d2)
     }
     /// `dJ(a)`.
     pub fn expected_change(&self, alpha: f64) -> f64 {
-        alpha * self.d1 + 0.5 * alpha * alpha * self.d2
+        alpha * self.qp_stats.d1 + 0.5 * alpha * alpha * self.qp_stats.d2
     }
     /// The derivatives of stage `t` at the current iterate.
     pub fn stage_derivatives(&self, t: usize) -> &StageDerivatives {

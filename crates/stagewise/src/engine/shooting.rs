@@ -265,7 +265,7 @@ impl<M: Differentiable> Solver<'_, M> {
         // the initial gap's terms of the QP's change at the full step
         let mut sd = std::mem::take(&mut self.dxn);
         sd.fill(0.0);
-        super::backward::apply_s(
+        super::stage::value::apply_s(
             &self.s,
             &self.lfac,
             self.s_form[0],
@@ -281,14 +281,14 @@ impl<M: Differentiable> Solver<'_, M> {
             c += dx0[i] * (v0[i] + 0.5 * sd[i]);
         }
         self.dxn = sd;
-        let m1 = self.d1 + 0.5 * self.d2 + self.gap_const + c;
+        let m1 = self.qp_stats.d1 + 0.5 * self.qp_stats.d2 + self.gap_const + c;
         let lam = self
             .qp_multipliers
             .iter()
             .fold(0.0f64, |m, v| m.max(v.abs()));
         let l1 = self.cur.gaps.sum;
         self.merit_weight = self.merit_weight.max(2.0 * lam).max(2.0 * d1.max(m1) / l1);
-        self.d1 = d1 - self.merit_weight * l1;
-        self.d2 = 2.0 * (m1 - d1);
+        self.qp_stats.d1 = d1 - self.merit_weight * l1;
+        self.qp_stats.d2 = 2.0 * (m1 - d1);
     }
 }

@@ -22,7 +22,7 @@
 //! gains stand and `S_t` is kept as the matrix (the Schur complement). The sweep counts the
 //! stages done here ([`IterationRecord::square_root_stages`](crate::IterationRecord::square_root_stages)).
 
-use super::first_order;
+use crate::engine::first_order;
 use crate::kernels::{self, Isa, Kernels, WithKernels};
 use crate::model::{col_slice, DynamicsHessian, StageDerivatives};
 use faer::{MatMut, MatRef};
@@ -31,10 +31,10 @@ use faer::{MatMut, MatRef};
 /// be kept (a value function closer to singular is kept as the matrix, where the classical
 /// stage takes it: the square-root stage's accuracy rests on `S_{t+1}` being well inside the
 /// positive definite cone).
-pub(super) const PIVOT_REL: f64 = 1e-10;
+pub(in crate::engine) const PIVOT_REL: f64 = 1e-10;
 
 /// What one square-root stage did.
-pub(super) enum Outcome {
+pub(in crate::engine) enum Outcome {
     /// step, gains and `v_t` written, with the predicted-change terms `k'Q_u` and `k'Q_uu k`;
     /// `factored`: `S_t = L L'` with `L` written, else `S_t` written as a matrix
     Done { d1: f64, d2: f64, factored: bool },
@@ -43,7 +43,7 @@ pub(super) enum Outcome {
 }
 
 /// Scratch of the square-root stage (`p = m + n`).
-pub(super) struct Scratch {
+pub(in crate::engine) struct Scratch {
     n: usize,
     m: usize,
     /// `[f_u f_x]'` (p x n)
@@ -58,11 +58,11 @@ pub(super) struct Scratch {
     qx: Vec<f64>,
     qu: Vec<f64>,
     y: Vec<f64>,
-    pub(super) isa: Isa,
+    pub(in crate::engine) isa: Isa,
 }
 
 impl Scratch {
-    pub(super) fn new(nx: usize, nu: usize) -> Self {
+    pub(in crate::engine) fn new(nx: usize, nu: usize) -> Self {
         let p = nx + nu;
         Self {
             n: nx,
@@ -81,7 +81,7 @@ impl Scratch {
 }
 
 /// Inputs of one stage.
-pub(super) struct StageIn<'a> {
+pub(in crate::engine) struct StageIn<'a> {
     pub d: &'a StageDerivatives,
     /// the curvature term `w·f_(xu)(xu)`, if any
     pub h: Option<&'a DynamicsHessian>,
@@ -92,7 +92,7 @@ pub(super) struct StageIn<'a> {
 }
 
 /// Outputs of one stage.
-pub(super) struct StageOut<'a> {
+pub(in crate::engine) struct StageOut<'a> {
     pub k: &'a mut [f64],
     pub gain: MatMut<'a, f64>,
     pub v: &'a mut [f64],
@@ -104,7 +104,11 @@ pub(super) struct StageOut<'a> {
 
 /// One stage of the square-root sweep (module docs), run inside the kernels' instruction-set
 /// instance: the loops around the kernels are compiled for it too.
-pub(super) fn stage(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
+pub(in crate::engine) fn stage(
+    sc: &mut Scratch,
+    inp: &StageIn<'_>,
+    out: &mut StageOut<'_>,
+) -> Outcome {
     struct Work<'s, 'a, 'b> {
         sc: &'s mut Scratch,
         inp: &'s StageIn<'a>,
@@ -341,10 +345,16 @@ fn zero_upper(l: &mut [f64], n: usize) {
 }
 
 /// `out += L L' x` (`L` n x n lower, zeros above the diagonal; `tmp` n scratch).
-pub(super) fn apply_factor(l: &[f64], n: usize, x: &[f64], tmp: &mut [f64], out: &mut [f64]) {
+pub(in crate::engine) fn apply_factor(
+    l: &[f64],
+    n: usize,
+    x: &[f64],
+    tmp: &mut [f64],
+    out: &mut [f64],
+) {
     // tmp = L' x: column j of L dotted with x
     for j in 0..n {
-        tmp[j] = super::linalg::dot(&l[j * n + j..(j + 1) * n], &x[j..n]);
+        tmp[j] = crate::engine::linalg::dot(&l[j * n + j..(j + 1) * n], &x[j..n]);
     }
     for j in 0..n {
         let c = &l[j * n..(j + 1) * n];
@@ -356,7 +366,7 @@ pub(super) fn apply_factor(l: &[f64], n: usize, x: &[f64], tmp: &mut [f64], out:
 
 impl Scratch {
     /// `S = L L'` (both triangles) from the factor `l` (n x n).
-    pub(super) fn form(&mut self, l: &[f64], mut s: MatMut<'_, f64>) {
+    pub(in crate::engine) fn form(&mut self, l: &[f64], mut s: MatMut<'_, f64>) {
         // the lower triangle by the rank-n update into zeroed scratch, then mirrored
         let n = self.n;
         let tmp = &mut self.mt[..n * n];
@@ -373,7 +383,7 @@ impl Scratch {
 
     /// `L` with `S = L L'` into `l` (n x n, zeros above the diagonal); false if a pivot is
     /// below [`PIVOT_REL`] of its diagonal entry (or not finite).
-    pub(super) fn factor(&mut self, s: MatRef<'_, f64>, l: &mut [f64]) -> bool {
+    pub(in crate::engine) fn factor(&mut self, s: MatRef<'_, f64>, l: &mut [f64]) -> bool {
         let n = self.n;
         factor_into(self.isa, |j| &col_slice(s, j)[j..], l, n, &mut self.diag0)
     }
