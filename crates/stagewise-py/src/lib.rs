@@ -134,33 +134,12 @@ pub struct PyResult_ {
     horizon: usize,
 }
 
-fn record_dict<'py>(py: Python<'py>, r: &IterationRecord) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("iteration", r.iteration)?;
-    d.set_item("cost", r.cost)?;
-    d.set_item("new_cost", r.new_cost)?;
-    d.set_item("alpha", r.alpha)?;
-    d.set_item("predicted_reduction", r.predicted_reduction)?;
-    d.set_item(
-        "predicted_reduction_accepted",
-        r.predicted_reduction_accepted,
-    )?;
-    d.set_item("actual_reduction", r.actual_reduction)?;
-    d.set_item("line_search_trials", r.line_search_trials)?;
-    d.set_item("regularization", r.regularization)?;
-    d.set_item("backward_sweeps", r.backward_sweeps)?;
-    d.set_item("min_quu_eigenvalue", r.min_quu_eigenvalue)?;
-    d.set_item("quu_not_pd", r.quu_not_pd)?;
-    d.set_item("clamped_controls", r.clamped_controls)?;
-    d.set_item("square_root_stages", r.square_root_stages)?;
-    d.set_item("gradient_norm", r.gradient_norm)?;
-    d.set_item("max_gap", r.max_gap)?;
-    d.set_item("gauss_newton", r.gauss_newton)?;
-    d.set_item("gauss_newton_fallback", r.gauss_newton_fallback)?;
-    d.set_item("time_derivatives", r.timings.derivatives)?;
-    d.set_item("time_backward", r.timings.backward)?;
-    d.set_item("time_forward", r.timings.forward)?;
-    Ok(d)
+/// One trace record as a dict: the core's serialization of it
+/// ([`stagewise::result::TraceRecordJson`], the records of the CLI's `--json`), timings
+/// included.
+fn record_dict<'py>(py: Python<'py>, r: &IterationRecord) -> PyResult<Bound<'py, PyAny>> {
+    pythonize::pythonize(py, &stagewise::result::TraceRecordJson::new(r, true))
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
 fn matrix<'py>(
