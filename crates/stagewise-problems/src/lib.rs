@@ -1,5 +1,6 @@
-//! The six benchmark problems of *An SQP perspective on optimal control*, by name, with the
-//! paper's parameters as defaults, its starting points and seeded random starts.
+//! The six benchmark problems of *A Sequential Quadratic Programming Perspective on Optimal
+//! Control* (Abhijeet and Suman Chakravorty), by name, with the paper's parameters as
+//! defaults, its starting points and seeded random starts.
 //!
 //! | name | what | source |
 //! |---|---|---|

@@ -1,5 +1,6 @@
-//! `stagewise reproduce`: every table and figure of *An SQP perspective on optimal control*
-//! regenerated into a report with our numbers beside the paper's.
+//! `stagewise reproduce`: every table and figure of *A Sequential Quadratic Programming
+//! Perspective on Optimal Control* (Abhijeet and Suman Chakravorty) regenerated into a report
+//! with our numbers beside the paper's.
 //!
 //! [`reproduce`] runs the experiments of [`ITEMS`] (ids equal to the paper's labels) and writes,
 //! into the output folder, per item: the tables as CSV, the raw data as JSON, each figure as

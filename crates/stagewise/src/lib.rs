@@ -6,8 +6,9 @@
 //!     min_U  sum_{t=0}^{T-1} c_t(x_t, u_t) + C_T(x_T)    s.t.  x_{t+1} = f_t(x_t, u_t),  x_0 given,
 //! ```
 //!
-//! after *An SQP perspective on optimal control* (iLQR, DDP, Stagewise Newton and Newton's
-//! method as configurations of one Riccati engine).
+//! after *A Sequential Quadratic Programming Perspective on Optimal Control* by Abhijeet and
+//! Suman Chakravorty: iLQR, DDP, Stagewise Newton and Newton's method as configurations of one
+//! Riccati engine.
 //!
 //! * [`model`]: the problem model ([`Model`], [`Differentiable`], [`Problem`]) and
 //!   continuous-time models with their exact discretization ([`model::Discretized`]);

@@ -1,6 +1,6 @@
-//! Phase 2: the QP step. The backward Riccati sweep (general stage, the fixed-size kernels of
-//! `fixed.rs`, the regularizations and their Levenberg-Marquardt retries), the QP multipliers
-//! `λ_t = v_t + S_t δx_t`, and the sparse KKT alternative of `kkt.rs`.
+//! Phase 2: the QP step. The backward Riccati sweep (a loop over the stages of `stage/`: the
+//! square-root, fixed-size and classical stages, with the Levenberg-Marquardt retries), the QP
+//! multipliers `λ_t = v_t + S_t δx_t`, and the sparse KKT alternative of `kkt.rs`.
 
 use super::linalg::mm;
 use super::stage::value::{apply_s, ensure_factor, ensure_matrix, SForm};

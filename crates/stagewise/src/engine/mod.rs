@@ -5,8 +5,9 @@
 //! 1. [`Solver::compute_derivatives`] (`derivatives.rs`): `f_x, f_u, c_x, c_u, c_xx, c_ux, c_uu` of every stage,
 //!    the terminal derivatives, the costate `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}` and the
 //!    exact gradient `dJ/du_t = c_u + f_u' λ_{t+1}`;
-//! 2. [`Solver::backward_pass`] (`backward.rs`; the kernels of small systems in `fixed.rs`, the
-//!    `Q_uu` factorizations in `linalg.rs`, the sparse KKT alternative in `kkt.rs`): from `v_T = C_T,x`, `S_T = C_T,xx`,
+//! 2. [`Solver::backward_pass`] (`backward.rs`, one stage at a time by the stages of `stage/`;
+//!    the `Q_uu` factorizations in `linalg.rs`, the sparse KKT alternative in `kkt.rs`): from
+//!    `v_T = C_T,x`, `S_T = C_T,xx`,
 //!
 //!    ```text
 //!    Q_x  = c_x  + f_x' v_{t+1}              Q_u  = c_u  + f_u' v_{t+1}
@@ -25,7 +26,7 @@
 //!    Systems with `nx <= 16`, `nu <= 8` run each stage in a fixed-size kernel
 //!    ([`Options::fixed_size_kernels`]) that computes the same equations; larger ones run a
 //!    stage in square-root form where `S_{t+1} = L L'` and `Q_uu` are positive definite
-//!    (`square_root.rs`, [`Options::square_root`]: `M' = [f_u f_x]' L`, the stacked
+//!    (`stage/square_root.rs`, [`Options::square_root`]: `M' = [f_u f_x]' L`, the stacked
 //!    `[Q_uu Q_ux; Q_xu Q_xx] = [c_uu c_ux; c_xu c_xx] + M'M (+ w·f_zz)` factored once, its
 //!    trailing factor `L_t` with `S_t = L_t L_t'`);
 //!    the predicted change is `dJ(a) = a d1 + a²/2 d2`, `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`

@@ -7,7 +7,7 @@
 //!     h_T(x_T) = 0,        g_T(x_T) <= 0                            (Constraints, At::Terminal)
 //! ```
 //!
-//! Box limits are solved inside the stage QP (`engine/box_qp.rs`) or, on request, by the
+//! Box limits are solved inside the stage QP (`engine/stage/box_qp.rs`) or, on request, by the
 //! augmented Lagrangian of [`crate::constrained`], which handles the general constraints.
 //!
 //! The Jacobians `h_x, h_u, g_x, g_u` have the three sources of the rest of the model:
