@@ -6,10 +6,10 @@ use crate::cli::MpcArgs;
 use crate::error::CliError;
 use serde::Serialize;
 use stagewise::closed_loop::{MpcHorizon, MpcMode, MpcTick};
-use stagewise::engine::mpc::{RtiStep, WarmStart};
+use stagewise::engine::mpc::RtiStep;
 use stagewise::Method;
 use stagewise_problems::params::parse_overrides;
-use stagewise_report::{run_case, MpcCase};
+use stagewise_report::{run_case, MpcCase, MpcOutcome};
 use std::io::Write;
 
 #[derive(Serialize)]
@@ -114,13 +114,10 @@ fn steps_of(case: &MpcCase) -> Result<usize, CliError> {
     })
 }
 
-pub fn run(out: &mut dyn Write, a: &MpcArgs) -> Result<(), CliError> {
-    let method = Method::from_name(&a.method).ok_or_else(|| {
-        CliError::Usage(format!(
-            "unknown method `{}`; methods: ilqr, ddp, sn, mixed, sqp, hybrid",
-            a.method
-        ))
-    })?;
+/// The closed loop the arguments ask for (every argument checked, the errors naming the flag).
+fn case(a: &MpcArgs) -> Result<MpcCase, CliError> {
+    let usage = |e: stagewise::ParseNameError| CliError::Usage(e.to_string());
+    let method: Method = a.method.parse().map_err(usage)?;
     let mode = match (a.rti, a.rti_step) {
         (true, None) => MpcMode::RealTime(RtiStep::LineSearch),
         (true, Some(s)) => MpcMode::RealTime(RtiStep::Fixed(s)),
@@ -175,17 +172,13 @@ pub fn run(out: &mut dyn Write, a: &MpcArgs) -> Result<(), CliError> {
         } else {
             MpcHorizon::Receding
         },
-        warm: match a.warm.as_str() {
-            "gap" => WarmStart::Gap,
-            "feedback" => WarmStart::Feedback,
-            "open-loop" => WarmStart::OpenLoop,
-            w => {
-                return Err(CliError::Usage(format!(
-                    "unknown warm start `{w}`; choose gap, feedback or open-loop"
-                )))
-            }
-        },
+        warm: a.warm.parse().map_err(usage)?,
     };
+    Ok(case)
+}
+
+pub fn run(out: &mut dyn Write, a: &MpcArgs) -> Result<(), CliError> {
+    let case = case(a)?;
     let mut progress = ProgressLine {
         start: std::time::Instant::now(),
         last: None,
@@ -198,112 +191,128 @@ pub fn run(out: &mut dyn Write, a: &MpcArgs) -> Result<(), CliError> {
     progress.steps = steps_of(&case)?;
     let o = run_case(&case, |k, _| progress.tick(k)).map_err(|e| CliError::Usage(e.to_string()))?;
     drop(progress);
-    let times = o.run.solve_times();
-    let total: usize = o.run.ticks.iter().map(|t| t.iterations).sum();
     if a.json {
-        let r = Report {
-            problem: &a.problem,
-            method: method.name(),
-            horizon: o.horizon,
-            horizon_rule: if a.shrinking { "shrinking" } else { "receding" },
-            steps: o.steps,
-            mode: if a.rti { "rti" } else { "iterations" },
-            max_iterations: (!a.rti).then_some(a.max_iter),
-            budget_seconds: budget,
-            sigma: a.noise,
-            seed: a.seed,
-            warm_start: !a.cold,
-            warm: &a.warm,
-            success: o.success,
-            final_error: o.final_error,
-            closed_loop_cost: o.run.cost,
-            solve_time: Times {
-                median: times.median,
-                p99: times.p99,
-                max: times.max,
-            },
-            total_iterations: total,
-            initial: Tick::new(0, &o.run.initial),
-            ticks: o
-                .run
-                .ticks
-                .iter()
-                .enumerate()
-                .map(|(k, t)| Tick::new(k, t))
-                .collect(),
-            states: &o.run.states,
-            controls: &o.run.controls,
-        };
-        serde_json::to_writer_pretty(&mut *out, &r).map_err(std::io::Error::from)?;
-        writeln!(out)?;
+        json(out, a, &case, &o)?;
     } else {
-        // the answer first
-        let verdict = match o.success {
-            Some(true) => "success",
-            Some(false) => "failure",
-            None => "done",
-        };
-        let mode = match mode {
-            MpcMode::Iterations(i) => format!("at most {i} iterations per tick"),
-            MpcMode::RealTime(RtiStep::LineSearch) => "one real-time iteration per tick".into(),
-            MpcMode::RealTime(RtiStep::Fixed(s)) => {
-                format!("one real-time iteration per tick, step {s}")
-            }
-        };
-        writeln!(
-            out,
-            "{} MPC with {}: {verdict} ({} steps, {} horizon {}, {mode}, noise sigma {})",
-            a.problem,
-            method.name(),
-            o.steps,
-            if a.shrinking { "shrinking" } else { "receding" },
-            o.horizon,
-            a.noise
-        )?;
-        if let (Some(e), Some(t)) = (o.final_error, &o.target) {
-            writeln!(
-                out,
-                "  final error      {e:.3e}  (||x_K - {t:?}||, success below 0.1)"
-            )?;
-        }
-        writeln!(out, "  closed-loop cost {:.10e}", o.run.cost)?;
-        writeln!(
-            out,
-            "  solve time       median {:.3} ms, p99 {:.3} ms, max {:.3} ms",
-            times.median * 1e3,
-            times.p99 * 1e3,
-            times.max * 1e3
-        )?;
-        writeln!(
-            out,
-            "  iterations       {total} in {} ticks ({:.2} per tick); the initial solve {} ({})",
-            o.steps,
-            total as f64 / o.steps.max(1) as f64,
-            o.run.initial.iterations,
-            o.run.initial.status.name()
-        )?;
-        writeln!(out)?;
-        writeln!(
-            out,
-            "{:>5}  {:<22} {:>5}  {:>18}  {:>10}",
-            "tick", "status", "iter", "cost (horizon)", "time [ms]"
-        )?;
-        for (k, t) in o.run.ticks.iter().enumerate() {
-            writeln!(
-                out,
-                "{k:>5}  {:<22} {:>5}  {:>18.10e}  {:>10.3}",
-                t.status.name(),
-                t.iterations,
-                t.cost,
-                t.solve_time * 1e3
-            )?;
-        }
+        table(out, a, &case, &o)?;
     }
     if o.success == Some(false) {
         return Err(CliError::CheckFailed(format!(
             "the closed loop missed the target: final error {:.3e} >= 0.1",
             o.final_error.unwrap_or(f64::NAN)
         )));
+    }
+    Ok(())
+}
+
+/// The run as one JSON object.
+fn json(out: &mut dyn Write, a: &MpcArgs, case: &MpcCase, o: &MpcOutcome) -> Result<(), CliError> {
+    let (method, budget) = (case.method, case.budget);
+    let times = o.run.solve_times();
+    let total: usize = o.run.ticks.iter().map(|t| t.iterations).sum();
+    let r = Report {
+        problem: &a.problem,
+        method: method.name(),
+        horizon: o.horizon,
+        horizon_rule: if a.shrinking { "shrinking" } else { "receding" },
+        steps: o.steps,
+        mode: if a.rti { "rti" } else { "iterations" },
+        max_iterations: (!a.rti).then_some(a.max_iter),
+        budget_seconds: budget,
+        sigma: a.noise,
+        seed: a.seed,
+        warm_start: !a.cold,
+        warm: &a.warm,
+        success: o.success,
+        final_error: o.final_error,
+        closed_loop_cost: o.run.cost,
+        solve_time: Times {
+            median: times.median,
+            p99: times.p99,
+            max: times.max,
+        },
+        total_iterations: total,
+        initial: Tick::new(0, &o.run.initial),
+        ticks: o
+            .run
+            .ticks
+            .iter()
+            .enumerate()
+            .map(|(k, t)| Tick::new(k, t))
+            .collect(),
+        states: &o.run.states,
+        controls: &o.run.controls,
+    };
+    serde_json::to_writer_pretty(&mut *out, &r).map_err(std::io::Error::from)?;
+    writeln!(out)?;
+    Ok(())
+}
+
+/// The run as a summary and one line per tick.
+fn table(out: &mut dyn Write, a: &MpcArgs, case: &MpcCase, o: &MpcOutcome) -> Result<(), CliError> {
+    let (method, mode) = (case.method, case.mode);
+    let times = o.run.solve_times();
+    let total: usize = o.run.ticks.iter().map(|t| t.iterations).sum();
+    // the answer first
+    let verdict = match o.success {
+        Some(true) => "success",
+        Some(false) => "failure",
+        None => "done",
+    };
+    let mode = match mode {
+        MpcMode::Iterations(i) => format!("at most {i} iterations per tick"),
+        MpcMode::RealTime(RtiStep::LineSearch) => "one real-time iteration per tick".into(),
+        MpcMode::RealTime(RtiStep::Fixed(s)) => {
+            format!("one real-time iteration per tick, step {s}")
+        }
+    };
+    writeln!(
+        out,
+        "{} MPC with {}: {verdict} ({} steps, {} horizon {}, {mode}, noise sigma {})",
+        a.problem,
+        method.name(),
+        o.steps,
+        if a.shrinking { "shrinking" } else { "receding" },
+        o.horizon,
+        a.noise
+    )?;
+    if let (Some(e), Some(t)) = (o.final_error, &o.target) {
+        writeln!(
+            out,
+            "  final error      {e:.3e}  (||x_K - {t:?}||, success below 0.1)"
+        )?;
+    }
+    writeln!(out, "  closed-loop cost {:.10e}", o.run.cost)?;
+    writeln!(
+        out,
+        "  solve time       median {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        times.median * 1e3,
+        times.p99 * 1e3,
+        times.max * 1e3
+    )?;
+    writeln!(
+        out,
+        "  iterations       {total} in {} ticks ({:.2} per tick); the initial solve {} ({})",
+        o.steps,
+        total as f64 / o.steps.max(1) as f64,
+        o.run.initial.iterations,
+        o.run.initial.status.name()
+    )?;
+    writeln!(out)?;
+    writeln!(
+        out,
+        "{:>5}  {:<22} {:>5}  {:>18}  {:>10}",
+        "tick", "status", "iter", "cost (horizon)", "time [ms]"
+    )?;
+    for (k, t) in o.run.ticks.iter().enumerate() {
+        writeln!(
+            out,
+            "{k:>5}  {:<22} {:>5}  {:>18.10e}  {:>10.3}",
+            t.status.name(),
+            t.iterations,
+            t.cost,
+            t.solve_time * 1e3
+        )?;
     }
     Ok(())
 }

@@ -60,6 +60,23 @@ pub enum WarmStart {
     Gap,
 }
 
+impl std::str::FromStr for WarmStart {
+    type Err = crate::options::ParseNameError;
+    /// The CLI names: `open-loop`, `feedback`, `gap`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "open-loop" => Ok(WarmStart::OpenLoop),
+            "feedback" => Ok(WarmStart::Feedback),
+            "gap" => Ok(WarmStart::Gap),
+            _ => Err(crate::options::ParseNameError::new(
+                "warm start",
+                s,
+                "gap, feedback or open-loop",
+            )),
+        }
+    }
+}
+
 /// The step of a real-time iteration ([`Solver::solve_rti`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RtiStep {
