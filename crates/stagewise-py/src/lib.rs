@@ -129,9 +129,6 @@ impl PyProblem {
 #[pyclass(name = "SolveResult", module = "stagewise", frozen)]
 pub struct PyResult_ {
     r: stagewise::SolveResult,
-    nx: usize,
-    nu: usize,
-    horizon: usize,
 }
 
 /// One trace record as a dict: the core's serialization of it
@@ -187,27 +184,27 @@ impl PyResult_ {
     /// Controls, shape (T, nu).
     #[getter]
     fn controls<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        matrix(py, &self.r.controls, self.horizon, self.nu)
+        matrix(py, &self.r.controls, self.r.horizon, self.r.nu)
     }
     /// States, shape (T+1, nx).
     #[getter]
     fn states<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        matrix(py, &self.r.states, self.horizon + 1, self.nx)
+        matrix(py, &self.r.states, self.r.horizon + 1, self.r.nx)
     }
     /// The gradient dJ/du, shape (T, nu).
     #[getter]
     fn gradient<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        matrix(py, &self.r.gradient, self.horizon, self.nu)
+        matrix(py, &self.r.gradient, self.r.horizon, self.r.nu)
     }
     /// Feedforward terms k_t, shape (T, nu).
     #[getter]
     fn feedforward<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        matrix(py, &self.r.feedforward, self.horizon, self.nu)
+        matrix(py, &self.r.feedforward, self.r.horizon, self.r.nu)
     }
     /// Feedback gains K_t, shape (T, nu, nx): u = u* + K_t (x - x*).
     #[getter]
     fn feedback<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
-        let (t, m, n) = (self.horizon, self.nu, self.nx);
+        let (t, m, n) = (self.r.horizon, self.r.nu, self.r.nx);
         // stored column-major per stage (K_t[:, j] contiguous)
         let mut v = vec![0.0; t * m * n];
         for s in 0..t {
@@ -279,10 +276,9 @@ fn run<M: Differentiable>(
     controls: &[f64],
     model: Option<&PyModel>,
 ) -> Outcome {
-    let (nx, nu, horizon) = (p.nx(), p.nu(), p.horizon());
     let mut stop = StopOnError(model);
     let r = stagewise::solve(p, options, controls, &mut stop)?;
-    Ok(PyResult_ { r, nx, nu, horizon })
+    Ok(PyResult_ { r })
 }
 
 fn solver_error(e: stagewise::SolverError) -> PyErr {
@@ -529,7 +525,7 @@ fn closed_loop<'py>(
     noise: Option<Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use stagewise::closed_loop::{simulate, FeedbackPolicy};
-    let (n, t_end) = (result.nx, result.horizon);
+    let (n, t_end) = (result.r.nx, result.r.horizon);
     let w: Vec<f64> = match noise {
         None => vec![0.0; t_end * n],
         Some(a) => {
@@ -572,7 +568,7 @@ fn closed_loop<'py>(
     };
     let d = PyDict::new(py);
     d.set_item("states", matrix(py, &run.states, t_end + 1, n)?)?;
-    d.set_item("controls", matrix(py, &run.controls, t_end, result.nu)?)?;
+    d.set_item("controls", matrix(py, &run.controls, t_end, result.r.nu)?)?;
     d.set_item("cost", run.cost)?;
     Ok(d)
 }

@@ -108,34 +108,29 @@ fn root_exports(lib: &str) -> BTreeMap<String, String> {
     map
 }
 
+/// The top-level module a source file belongs to (`engine/stage/mod.rs` -> `engine`).
+fn module_of(root: &Path, file: &Path) -> String {
+    let rel = file.strip_prefix(root).unwrap();
+    let first = rel
+        .components()
+        .next()
+        .unwrap()
+        .as_os_str()
+        .to_string_lossy();
+    first.trim_end_matches(".rs").to_string()
+}
+
 /// Module -> modules it names.
 fn graph() -> BTreeMap<String, BTreeSet<String>> {
     let root = src();
     let exports = root_exports(&std::fs::read_to_string(root.join("lib.rs")).unwrap());
     let mut files = Vec::new();
     rust_files(&root, &mut files);
-    let mut modules = BTreeSet::new();
-    for f in &files {
-        let rel = f.strip_prefix(&root).unwrap();
-        let first = rel
-            .components()
-            .next()
-            .unwrap()
-            .as_os_str()
-            .to_string_lossy();
-        modules.insert(first.trim_end_matches(".rs").to_string());
-    }
+    let mut modules: BTreeSet<String> = files.iter().map(|f| module_of(&root, f)).collect();
     modules.remove("lib");
     let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for f in &files {
-        let rel = f.strip_prefix(&root).unwrap();
-        let first = rel
-            .components()
-            .next()
-            .unwrap()
-            .as_os_str()
-            .to_string_lossy();
-        let from = first.trim_end_matches(".rs").to_string();
+        let from = module_of(&root, f);
         if from == "lib" {
             continue;
         }

@@ -195,14 +195,14 @@ fn limits_in_stage_qp<M: Differentiable>(
     let status = solver.solve(observer)?;
     let mut r = solver.result();
     drop(solver);
-    let b = problem
-        .bounds()
-        .expect("the front door sends only problems with constraints here");
-    let cost = problem.rollout(&r.controls)?.cost;
+    let Some(b) = problem.bounds() else {
+        return Ok(r);
+    };
+    // the engine's cost is the problem's own here (no penalty terms): no second rollout
+    let cost = r.cost;
     let clamped = b.active(&r.controls, 0.0);
     let mut multipliers = Multipliers::zeros(None, problem.nu(), problem.horizon());
     stage_qp_multipliers(problem.nu(), &r, &mut multipliers, b);
-    r.cost = cost;
     r.constraints = Some(ConstraintReport {
         treatment: BoundsTreatment::StageQp,
         max_violation: 0.0,

@@ -22,7 +22,7 @@ pub(super) struct Iterate {
 
 impl Iterate {
     /// Zero states and costs, the controls `us`.
-    pub fn new(nx: usize, _nu: usize, horizon: usize, us: &[f64]) -> Self {
+    pub fn new(nx: usize, horizon: usize, us: &[f64]) -> Self {
         Self {
             xs: vec![0.0; (horizon + 1) * nx],
             us: us.to_vec(),
@@ -45,10 +45,7 @@ impl Iterate {
 
     /// `self = other` without allocating (the gaps only where either has any).
     pub fn copy_from(&mut self, other: &Self) {
-        self.xs.copy_from_slice(&other.xs);
-        self.us.copy_from_slice(&other.us);
-        self.stage_costs.copy_from_slice(&other.stage_costs);
-        self.cost = other.cost;
+        self.copy_trajectory_from(other);
         if !(self.gaps.is_zero() && other.gaps.is_zero()) {
             self.gaps.copy_from(&other.gaps);
         }

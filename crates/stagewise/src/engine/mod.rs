@@ -319,7 +319,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     field: "threads",
                     reason,
                 })?;
-        let mut cur = Iterate::new(nx, nu, horizon, initial_controls);
+        let mut cur = Iterate::new(nx, horizon, initial_controls);
         cur.cost =
             problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?;
         let mu = match options.regularization {
@@ -345,7 +345,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             ws,
             stages,
             alt: if fallback {
-                Iterate::new(nx, nu, horizon, initial_controls)
+                Iterate::new(nx, horizon, initial_controls)
             } else {
                 Iterate::empty()
             },
