@@ -169,11 +169,11 @@ pub(crate) fn solve<M: Differentiable>(
     let mut status = Status::OuterIterationLimit;
     for j in 0..c.max_outer_iterations {
         let (inner, inner_status) = outer.inner_solve(qp_bounds, observer)?;
-        let (report, merit) = outer.update(j, inner, inner_status, qp_bounds)?;
+        let (report, merit, record) = outer.update(j, inner, inner_status, qp_bounds)?;
         if best.as_ref().is_none_or(|(m, _)| merit <= *m) {
             best = Some((merit, report));
         }
-        if let Some(s) = outer.stop(inner_status) {
+        if let Some(s) = outer.stop(&record) {
             status = s;
             break;
         }
@@ -235,8 +235,6 @@ struct OuterLoop<'a, M> {
     rho: f64,
     controls: Vec<f64>,
     prev_violation: f64,
-    /// the last outer iteration's violation and stationarity (the stopping test's input)
-    last: (f64, f64, f64),
     trace: Vec<crate::IterationRecord>,
     outer: Vec<OuterRecord>,
 }
@@ -270,7 +268,6 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
             rho: options.constraints.initial_penalty,
             controls: initial_controls.to_vec(),
             prev_violation: f64::INFINITY,
-            last: (f64::NAN, f64::NAN, f64::NAN),
             trace: Vec::new(),
             outer: Vec::new(),
         })
@@ -326,7 +323,8 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
     }
 
     /// After inner solve `j`: the multiplier update `λ ← λ + ρ h`, `μ ← max(0, μ + ρ g)`, the
-    /// outer record, and the report of this iterate with its merit
+    /// outer record (kept, and returned for the stopping test), and the report of this iterate
+    /// with its merit
     /// `max(violation / violation_tol, stationarity / (stationarity_tol max(1, |J|)))`.
     fn update(
         &mut self,
@@ -334,7 +332,7 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
         inner: SolveResult,
         inner_status: Status,
         qp_bounds: Option<&ControlBounds>,
-    ) -> Result<(SolveResult, f64), SolverError> {
+    ) -> Result<(SolveResult, f64, OuterRecord), SolverError> {
         let c = self.options.constraints;
         let (problem, rho) = (self.problem, self.rho);
         self.trace.extend_from_slice(&inner.trace);
@@ -371,7 +369,7 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
             .chain(&self.mult.bounds)
             .filter(|m| **m > 0.0)
             .count();
-        self.outer.push(OuterRecord {
+        let record = OuterRecord {
             outer: j,
             penalty: rho,
             inner_iterations: inner.iterations,
@@ -381,8 +379,8 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
             stationarity,
             active_inequalities: active,
             clamped_controls: qp_bounds.map_or(0, |b| b.active(&self.controls, 0.0)),
-        });
-        self.last = (violation, stationarity, cost);
+        };
+        self.outer.push(record);
         let merit = (violation / c.violation_tol)
             .max(stationarity / (c.stationarity_tol * cost.abs().max(1.0)));
         let mut report = inner;
@@ -394,14 +392,17 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
             multipliers,
             outer: Vec::new(),
         });
-        Ok((report, if merit.is_nan() { f64::INFINITY } else { merit }))
+        let merit = if merit.is_nan() { f64::INFINITY } else { merit };
+        Ok((report, merit, record))
     }
 
     /// The stopping test after an update: `Some(status)` to stop, else the penalty update
     /// (`ρ ← factor ρ` when the violation did not fall fast enough) and `None`.
-    fn stop(&mut self, inner_status: Status) -> Option<Status> {
+    fn stop(&mut self, record: &OuterRecord) -> Option<Status> {
         let c = self.options.constraints;
-        let (violation, stationarity, cost) = self.last;
+        let (violation, stationarity, cost) =
+            (record.max_violation, record.stationarity, record.cost);
+        let inner_status = record.inner_status;
         let failure = !matches!(
             inner_status,
             Status::Converged | Status::Stalled | Status::MaxIterations | Status::LineSearchFailed
