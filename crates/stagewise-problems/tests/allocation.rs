@@ -33,7 +33,8 @@ fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
 }
 
-use stagewise::constrained::{augmented::Augmented, BoundsTreatment, Multipliers};
+use stagewise::constrained::augmented::{AlParams, Augmented};
+use stagewise::constrained::{BoundsTreatment, Multipliers};
 use stagewise::derivatives::AdModel;
 use stagewise::{Differentiable, Method, NoObserver, Problem, Solver};
 use stagewise_problems::{Builtin, Visitor};
@@ -58,7 +59,8 @@ impl Visitor for CountSolve {
         if p.constraints().is_some() {
             // the inner solve of the augmented Lagrangian, on the augmented model
             let mult = Multipliers::for_problem(p);
-            let aug = Augmented::new(p, &mult, 10.0, BoundsTreatment::AugmentedLagrangian);
+            let params = AlParams::new(mult, 10.0);
+            let aug = Augmented::new(p, &params, BoundsTreatment::AugmentedLagrangian);
             let q = Problem::new(aug, p.x0().to_vec(), p.horizon()).unwrap();
             let mut solver = Solver::new(&q, o, &u0).unwrap();
             let before = allocations();
@@ -192,6 +194,99 @@ fn no_allocation_in_model_predictive_control_ticks() {
                 "{name} {m:?}: {iterations} iterations in 100 ticks"
             );
             assert_eq!(n, 0, "{name} {m:?}: {n} allocations in 100 ticks");
+        }
+    }
+}
+
+/// The augmented-Lagrangian outer loop through `stagewise::solve`: the allocations counted
+/// at every inner iteration's record, and the outer iterations told apart by the inner
+/// iteration counter starting again at 0.
+struct CountOuter(Method, BoundsTreatment);
+
+impl Visitor for CountOuter {
+    /// (allocations from the last record of the first outer iteration to the return,
+    /// outer iterations, records)
+    type Output = (usize, usize, usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(
+        self,
+        p: &Problem<M>,
+    ) -> (usize, usize, usize) {
+        let mut o = self.0.options();
+        o.threads = Some(1);
+        o.stopping.max_iterations = 40;
+        o.constraints.max_outer_iterations = 6;
+        o.constraints.bounds = self.1;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        // (inner iteration, allocations so far) at every record, in a buffer reserved
+        // beforehand so that the observer allocates nothing itself
+        let mut seen: Vec<(usize, usize)> = Vec::with_capacity(10_000);
+        let mut observer = |r: &stagewise::IterationRecord| {
+            if seen.len() < seen.capacity() {
+                seen.push((r.iteration, allocations()));
+            }
+            std::ops::ControlFlow::Continue(())
+        };
+        let result = stagewise::solve(p, o, &u0, &mut observer);
+        let end = allocations();
+        let result = result.unwrap();
+        let outer = result.outer_iterations();
+        // the first record of the second outer iteration; the one before it is the first
+        // outer iteration's last
+        let second = seen
+            .iter()
+            .enumerate()
+            .skip(1)
+            .find(|(_, (iteration, _))| *iteration == 0)
+            .map(|(k, _)| k);
+        let Some(second) = second else {
+            return (0, outer, seen.len());
+        };
+        (end - seen[second - 1].1, outer, seen.len())
+    }
+}
+
+/// A built-in problem, its parameters and where its control limits go.
+type OuterCase = (
+    &'static str,
+    &'static [(&'static str, &'static str)],
+    BoundsTreatment,
+);
+
+#[test]
+fn no_allocation_in_the_outer_loop_after_its_first_iteration() {
+    let cases: [OuterCase; 4] = [
+        // inequalities (the obstacles), automatic Jacobians
+        ("unicycle-obstacles", &[], BoundsTreatment::StageQp),
+        // terminal equalities and control limits in the stage QP
+        ("pendulum-reach", &[], BoundsTreatment::StageQp),
+        // control limits in the augmented Lagrangian
+        (
+            "pendulum",
+            &[("u_max", "4")],
+            BoundsTreatment::AugmentedLagrangian,
+        ),
+        (
+            "cartpole",
+            &[("T", "20"), ("u_max", "20")],
+            BoundsTreatment::AugmentedLagrangian,
+        ),
+    ];
+    for (name, set, bounds) in cases {
+        let set: Vec<(String, String)> = set
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        let b = Builtin::build(name, &set).unwrap();
+        for m in Method::ALL {
+            let (n, outer, records) = b.visit(CountOuter(m, bounds));
+            assert!(
+                outer >= 2,
+                "{name} {m:?}: only {outer} outer iterations ran ({records} records)"
+            );
+            assert_eq!(
+                n, 0,
+                "{name} {m:?}: {n} allocations after the first of {outer} outer iterations"
+            );
         }
     }
 }

@@ -245,111 +245,30 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
     if !settings.check_gradient_every_tick {
         tick_options.stopping.check_gradient = false;
     }
-    let mode = settings.mode;
+    let budget = TickBudget {
+        max_iter,
+        time: budget,
+        check_gradient: tick_options.stopping.check_gradient,
+    };
     let (states, controls, cost, ticks) = match settings.horizon {
-        MpcHorizon::Receding => {
-            solver.set_budget(max_iter, budget)?;
-            solver.set_warm_start(settings.warm)?;
-            solver.set_gradient_check(tick_options.stopping.check_gradient);
-            drive(
-                plant,
-                controller.x0(),
-                nu,
-                settings.steps,
-                noise,
-                on_tick,
-                |k, x, u| {
-                    let start = Instant::now();
-                    if k > 0 {
-                        let moved = if settings.warm_start {
-                            solver.shift(settings.tail)
-                        } else {
-                            solver.set_controls(initial_controls)
-                        }
-                        .and_then(|()| solver.set_initial_state(x));
-                        match moved {
-                            Ok(()) => {}
-                            // the model left the finite numbers at the new start: the plan's
-                            // next control, and the tick says so
-                            Err(SolverError::Model(ModelError::NonFinite { .. })) => {
-                                u.copy_from_slice(&solver.controls()[..nu]);
-                                return Ok(MpcTick {
-                                    status: Status::Diverged,
-                                    iterations: 0,
-                                    solve_time: start.elapsed().as_secs_f64(),
-                                    cost: f64::NAN,
-                                    gradient_norm: f64::NAN,
-                                });
-                            }
-                            Err(e) => return Err(e),
-                        }
-                    }
-                    let status = solve_tick(&mut solver, mode)?;
-                    u.copy_from_slice(&solver.controls()[..nu]);
-                    Ok(tick_of(&solver, status, start.elapsed().as_secs_f64()))
-                },
-            )?
-        }
-        MpcHorizon::Shrinking => {
-            let task = controller.horizon();
-            // the last solve's states and controls, its stage 0 being the last tick's
-            let mut xs = solver.states().to_vec();
-            let mut us = solver.controls().to_vec();
-            let mut first = Some(solver);
-            drive(
-                plant,
-                controller.x0(),
-                nu,
-                task,
-                noise,
-                on_tick,
-                |k, x, u| {
-                    let start = Instant::now();
-                    if let Some(mut s) = first.take() {
-                        // tick 0: the initial solve's solver, at the task's own x_0
-                        s.set_budget(max_iter, budget)?;
-                        s.set_gradient_check(tick_options.stopping.check_gradient);
-                        let status = solve_tick(&mut s, mode)?;
-                        u.copy_from_slice(&s.controls()[..nu]);
-                        xs = s.states().to_vec();
-                        us = s.controls().to_vec();
-                        return Ok(tick_of(&s, status, start.elapsed().as_secs_f64()));
-                    }
-                    let window = controller.window(k, x)?;
-                    let warm = if settings.warm_start {
-                        &us[nu..]
-                    } else {
-                        &initial_controls[k * nu..]
-                    };
-                    let mut s = match Solver::new(&window, tick_options, warm) {
-                        Ok(s) => s,
-                        // a start whose rollout leaves the finite numbers (a cold start on an
-                        // unstable system): the last plan's next control, and the tick says so
-                        Err(SolverError::Model(ModelError::NonFinite { .. })) => {
-                            u.copy_from_slice(&us[nu..2 * nu]);
-                            xs.drain(..nx);
-                            us.drain(..nu);
-                            return Ok(MpcTick {
-                                status: Status::Diverged,
-                                iterations: 0,
-                                solve_time: start.elapsed().as_secs_f64(),
-                                cost: f64::NAN,
-                                gradient_norm: f64::NAN,
-                            });
-                        }
-                        Err(e) => return Err(e),
-                    };
-                    if settings.warm_start && settings.warm == WarmStart::Gap {
-                        s.set_trajectory(&xs[nx..], &us[nu..])?;
-                    }
-                    let status = solve_tick(&mut s, mode)?;
-                    u.copy_from_slice(&s.controls()[..nu]);
-                    xs = s.states().to_vec();
-                    us = s.controls().to_vec();
-                    Ok(tick_of(&s, status, start.elapsed().as_secs_f64()))
-                },
-            )?
-        }
+        MpcHorizon::Receding => receding(
+            controller,
+            solver,
+            initial_controls,
+            (plant, settings),
+            budget,
+            noise,
+            on_tick,
+        )?,
+        MpcHorizon::Shrinking => shrinking(
+            controller,
+            solver,
+            (tick_options, initial_controls),
+            (plant, settings),
+            budget,
+            noise,
+            on_tick,
+        )?,
     };
     Ok(MpcRun {
         states,
@@ -357,6 +276,132 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
         cost,
         initial,
         ticks,
+    })
+}
+
+/// What each tick's solve may spend, and whether it checks its gradient at convergence.
+#[derive(Clone, Copy)]
+struct TickBudget {
+    max_iter: Option<usize>,
+    time: Option<f64>,
+    check_gradient: bool,
+}
+
+/// The tick of a start the model cannot evaluate: no solve, the last plan's next control.
+fn diverged_tick(start: Instant) -> MpcTick {
+    MpcTick {
+        status: Status::Diverged,
+        iterations: 0,
+        solve_time: start.elapsed().as_secs_f64(),
+        cost: f64::NAN,
+        gradient_norm: f64::NAN,
+    }
+}
+
+/// The receding horizon: one solver, shifted (or cold-started) and moved to the measured
+/// state every tick.
+fn receding<M: Differentiable, P: Model>(
+    controller: &Problem<M>,
+    mut solver: Solver<'_, M>,
+    initial_controls: &[f64],
+    (plant, settings): (&P, &MpcSettings),
+    budget: TickBudget,
+    noise: impl FnMut(usize, &mut [f64]),
+    on_tick: impl FnMut(usize, &MpcTick),
+) -> Result<Driven, SolverError> {
+    let nu = controller.nu();
+    solver.set_budget(budget.max_iter, budget.time)?;
+    solver.set_warm_start(settings.warm)?;
+    solver.set_gradient_check(budget.check_gradient);
+    drive(
+        plant,
+        controller.x0(),
+        nu,
+        settings.steps,
+        noise,
+        on_tick,
+        |k, x, u| {
+            let start = Instant::now();
+            if k > 0 {
+                let moved = if settings.warm_start {
+                    solver.shift(settings.tail)
+                } else {
+                    solver.set_controls(initial_controls)
+                }
+                .and_then(|()| solver.set_initial_state(x));
+                match moved {
+                    Ok(()) => {}
+                    // the model left the finite numbers at the new start: the plan's next
+                    // control, and the tick says so
+                    Err(SolverError::Model(ModelError::NonFinite { .. })) => {
+                        u.copy_from_slice(&solver.controls()[..nu]);
+                        return Ok(diverged_tick(start));
+                    }
+                    Err(e) => return Err(e),
+                }
+            }
+            let status = solve_tick(&mut solver, settings.mode)?;
+            u.copy_from_slice(&solver.controls()[..nu]);
+            Ok(tick_of(&solver, status, start.elapsed().as_secs_f64()))
+        },
+    )
+}
+
+/// The shrinking horizon: tick 0 on the initial solve's solver, then one solver per tick
+/// on the window `[k, T)` from the measured state, warm-started from the last plan.
+fn shrinking<M: Differentiable, P: Model>(
+    controller: &Problem<M>,
+    solver: Solver<'_, M>,
+    (tick_options, initial_controls): (Options, &[f64]),
+    (plant, settings): (&P, &MpcSettings),
+    budget: TickBudget,
+    noise: impl FnMut(usize, &mut [f64]),
+    on_tick: impl FnMut(usize, &MpcTick),
+) -> Result<Driven, SolverError> {
+    let (nx, nu, task) = (controller.nx(), controller.nu(), controller.horizon());
+    // the last solve's states and controls, its stage 0 being the last tick's
+    let mut xs = solver.states().to_vec();
+    let mut us = solver.controls().to_vec();
+    let mut first = Some(solver);
+    let x0 = controller.x0();
+    drive(plant, x0, nu, task, noise, on_tick, |k, x, u| {
+        let start = Instant::now();
+        if let Some(mut s) = first.take() {
+            // tick 0: the initial solve's solver, at the task's own x_0
+            s.set_budget(budget.max_iter, budget.time)?;
+            s.set_gradient_check(budget.check_gradient);
+            let status = solve_tick(&mut s, settings.mode)?;
+            u.copy_from_slice(&s.controls()[..nu]);
+            xs = s.states().to_vec();
+            us = s.controls().to_vec();
+            return Ok(tick_of(&s, status, start.elapsed().as_secs_f64()));
+        }
+        let window = controller.window(k, x)?;
+        let warm = if settings.warm_start {
+            &us[nu..]
+        } else {
+            &initial_controls[k * nu..]
+        };
+        let mut s = match Solver::new(&window, tick_options, warm) {
+            Ok(s) => s,
+            // a start whose rollout leaves the finite numbers (a cold start on an unstable
+            // system): the last plan's next control, and the tick says so
+            Err(SolverError::Model(ModelError::NonFinite { .. })) => {
+                u.copy_from_slice(&us[nu..2 * nu]);
+                xs.drain(..nx);
+                us.drain(..nu);
+                return Ok(diverged_tick(start));
+            }
+            Err(e) => return Err(e),
+        };
+        if settings.warm_start && settings.warm == WarmStart::Gap {
+            s.set_trajectory(&xs[nx..], &us[nu..])?;
+        }
+        let status = solve_tick(&mut s, settings.mode)?;
+        u.copy_from_slice(&s.controls()[..nu]);
+        xs = s.states().to_vec();
+        us = s.controls().to_vec();
+        Ok(tick_of(&s, status, start.elapsed().as_secs_f64()))
     })
 }
 

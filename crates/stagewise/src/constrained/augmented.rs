@@ -18,17 +18,56 @@ use crate::model::{
 };
 use crate::Differentiable;
 use faer::MatRef;
+use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
 
-/// The model `M` with augmented-Lagrangian terms for the multipliers and penalty of one outer
-/// iteration. [`crate::solve`] builds one per outer iteration of a constrained problem; [`new`](Self::new)
-/// is public for running the engine on it directly.
+/// The multipliers and the penalty of one outer iteration, shared by the outer loop (which
+/// updates them between inner solves) and the [`Augmented`] model the engine's solver runs on
+/// (which reads them): one solver and its buffers serve every outer iteration.
+///
+/// The model reads them under a read lock, once per stage evaluation; the outer loop writes
+/// them only between solves, so the lock is never contended.
+#[derive(Debug)]
+pub struct AlParams(RwLock<AlTerms>);
+
+/// The values [`AlParams`] shares.
+#[derive(Debug, Clone)]
+pub struct AlTerms {
+    /// `λ`, `μ` of the constraints (and of the limits the augmented Lagrangian treats)
+    pub multipliers: Multipliers,
+    /// `ρ`
+    pub penalty: f64,
+}
+
+impl AlParams {
+    /// The multipliers `mult` ([`Multipliers::for_problem`] for zeros) and penalty `rho`.
+    pub fn new(mult: Multipliers, rho: f64) -> Self {
+        Self(RwLock::new(AlTerms {
+            multipliers: mult,
+            penalty: rho,
+        }))
+    }
+    /// The multipliers and penalty, for reading.
+    pub fn read(&self) -> RwLockReadGuard<'_, AlTerms> {
+        // a poisoned lock holds values a panicking writer left; the outer loop writes
+        // whole updates only, so they are still a consistent set
+        self.0.read().unwrap_or_else(|e| e.into_inner())
+    }
+    /// The multipliers and penalty, for the outer loop's update (between solves).
+    pub fn write(&self) -> RwLockWriteGuard<'_, AlTerms> {
+        self.0.write().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// The model `M` with augmented-Lagrangian terms at the multipliers and penalty of
+/// [`AlParams`], which may change between solves of one solver. [`crate::solve`] runs one
+/// solver on it for every outer iteration of a constrained problem; [`new`](Self::new) is
+/// public for running the engine on it directly.
 pub struct Augmented<'a, M> {
     pub(super) inner: &'a M,
     pub(super) set: Option<&'a ConstraintSet>,
     /// control limits handled by the augmented Lagrangian (not in the stage QP)
     pub(super) bounds: Option<&'a ControlBounds>,
-    pub(super) mult: &'a Multipliers,
-    pub(super) rho: f64,
+    pub(super) params: &'a AlParams,
     pub(super) horizon: usize,
 }
 
@@ -73,12 +112,11 @@ fn add_gram(
 
 impl<'a, M: Model> Augmented<'a, M> {
     /// The augmented model of `problem`'s constraints (and, for
-    /// [`BoundsTreatment::AugmentedLagrangian`](super::BoundsTreatment::AugmentedLagrangian), its control limits) at multipliers `mult`
-    /// ([`Multipliers::for_problem`] for zeros) and penalty `rho`.
+    /// [`BoundsTreatment::AugmentedLagrangian`](super::BoundsTreatment::AugmentedLagrangian),
+    /// its control limits) at the multipliers and penalty `params` holds.
     pub fn new(
         problem: &'a crate::Problem<M>,
-        mult: &'a Multipliers,
-        rho: f64,
+        params: &'a AlParams,
         bounds: super::BoundsTreatment,
     ) -> Self {
         Self {
@@ -88,8 +126,7 @@ impl<'a, M: Model> Augmented<'a, M> {
                 super::BoundsTreatment::StageQp => None,
                 super::BoundsTreatment::AugmentedLagrangian => problem.bounds(),
             },
-            mult,
-            rho,
+            params,
             horizon: problem.horizon(),
         }
     }
@@ -125,20 +162,21 @@ impl<M: Model> Augmented<'_, M> {
         ws: &mut AugmentedWorkspace<M::Workspace>,
     ) -> f64 {
         let mut total = 0.0;
-        let rho = self.rho;
+        let params = self.params.read();
+        let (mult, rho) = (&params.multipliers, params.penalty);
         if let Some(set) = self.set {
             let d = set.dims(t);
             let (eq, ineq) = (&mut ws.eq[..d.eq], &mut ws.ineq[..d.ineq]);
             set.constraints().evaluate(set.at(t), x, u, eq, ineq);
-            for (h, l) in eq.iter().zip(self.mult.eq(t)) {
+            for (h, l) in eq.iter().zip(mult.eq(t)) {
                 total += l * h + 0.5 * rho * h * h;
             }
-            for (g, m) in ineq.iter().zip(self.mult.ineq(t)) {
+            for (g, m) in ineq.iter().zip(mult.ineq(t)) {
                 total += psi(*g, *m, rho);
             }
         }
         if let (Some(b), true) = (self.bounds, t < self.horizon) {
-            for (_, g, mu, _) in limit_terms(b, t, u, self.mult.bounds(t)) {
+            for (_, g, mu, _) in limit_terms(b, t, u, mult.bounds(t)) {
                 total += psi(g, mu, rho);
             }
         }
@@ -191,7 +229,8 @@ impl<M: Differentiable> Augmented<'_, M> {
         ws: &mut AugmentedWorkspace<M::Workspace>,
         blocks: &mut PenaltyBlocks<'_>,
     ) {
-        let rho = self.rho;
+        let params = self.params.read();
+        let (mult, rho) = (&params.multipliers, params.penalty);
         if let Some(set) = self.set {
             let d = set.dims(t);
             if d.eq + d.ineq > 0 {
@@ -208,10 +247,9 @@ impl<M: Differentiable> Augmented<'_, M> {
                 }
                 let jac = &ws.jac;
                 let rows = (0..d.eq)
-                    .map(|r| (true, r, self.mult.eq(t)[r] + rho * ws.eq[r]))
+                    .map(|r| (true, r, mult.eq(t)[r] + rho * ws.eq[r]))
                     .chain(
-                        (0..d.ineq)
-                            .map(|r| (false, r, weight(ws.ineq[r], self.mult.ineq(t)[r], rho))),
+                        (0..d.ineq).map(|r| (false, r, weight(ws.ineq[r], mult.ineq(t)[r], rho))),
                     );
                 for (is_eq, r, w) in rows {
                     if w == 0.0 && !is_eq {
@@ -227,7 +265,7 @@ impl<M: Differentiable> Augmented<'_, M> {
             }
         }
         if let (Some(b), true) = (self.bounds, t < self.horizon) {
-            for (i, g, mu, sign) in limit_terms(b, t, u, self.mult.bounds(t)) {
+            for (i, g, mu, sign) in limit_terms(b, t, u, mult.bounds(t)) {
                 let w = weight(g, mu, rho);
                 if w > 0.0 {
                     blocks.add_control(i, sign * w, rho);

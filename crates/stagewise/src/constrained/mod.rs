@@ -37,7 +37,7 @@ use crate::model::{ConstraintJacobians, ConstraintSet, ControlBounds, Problem};
 use crate::observer::Observer;
 use crate::result::{SolveResult, Status};
 use crate::{Differentiable, Options, Solver};
-use augmented::{weight, Augmented};
+use augmented::{weight, AlParams, AlTerms, Augmented};
 
 /// Evaluates every constraint at `(states, controls)` into `eq`/`ineq` of `values` (the
 /// multiplier layout) and returns the largest violation; a non-finite value is a typed error
@@ -148,6 +148,12 @@ fn check_jacobians(
 /// engine on the augmented cost. Returns the best iterate (the last converged one, or the one
 /// with the smallest `max(violation / violation_tol, stationarity / stationarity_tol)`), with
 /// its multipliers in [`SolveResult::constraints`].
+///
+/// One [`Solver`] on one augmented model serves every outer iteration: the multipliers and
+/// the penalty change in the model's [`AlParams`](augmented::AlParams) and
+/// [`Solver::restart`] starts each inner solve. After the first outer iteration nothing is
+/// allocated while the trace fits its reservation (`min(outer × (inner + 2), 4096)`
+/// records, as the engine's own trace).
 pub(crate) fn solve<M: Differentiable>(
     problem: &Problem<M>,
     options: Options,
@@ -164,22 +170,27 @@ pub(crate) fn solve<M: Differentiable>(
     if problem.constraints().is_none() && al_bounds.is_none() {
         return limits_in_stage_qp(problem, options, initial_controls, observer);
     }
-    let mut outer = OuterLoop::new(problem, options, al_bounds, initial_controls)?;
-    let mut best: Option<(f64, SolveResult)> = None;
+    let set = problem.constraints();
+    let params = AlParams::new(
+        Multipliers::zeros(set, problem.nu(), problem.horizon()),
+        c.initial_penalty,
+    );
+    let model = Augmented::new(problem, &params, c.bounds);
+    let mut inner_problem = Problem::new(model, problem.x0().to_vec(), problem.horizon())?;
+    if let Some(b) = qp_bounds {
+        inner_problem = inner_problem.with_control_bounds(b.all_lo(), b.all_hi())?;
+    }
+    let mut outer = OuterLoop::new(problem, &inner_problem, &params, options, initial_controls)?;
     let mut status = Status::OuterIterationLimit;
     for j in 0..c.max_outer_iterations {
-        let (inner, inner_status) = outer.inner_solve(qp_bounds, observer)?;
-        let (report, merit, record) = outer.update(j, inner, inner_status, qp_bounds)?;
-        if best.as_ref().is_none_or(|(m, _)| merit <= *m) {
-            best = Some((merit, report));
-        }
+        let inner_status = outer.inner_solve(j, observer)?;
+        let record = outer.update(j, inner_status, qp_bounds)?;
         if let Some(s) = outer.stop(&record) {
             status = s;
             break;
         }
     }
-    let (_, result) = best.expect("at least one outer iteration ran");
-    Ok(outer.finish(result, status))
+    Ok(outer.finish(status))
 }
 
 /// Control limits alone, in the stage QP: one engine solve, whose status (first-order
@@ -223,34 +234,42 @@ fn limits_in_stage_qp<M: Differentiable>(
     Ok(r)
 }
 
-/// The state of the augmented-Lagrangian outer loop between inner solves: the multipliers,
-/// the penalty, the controls of the last inner solution and the records so far.
-struct OuterLoop<'a, M> {
+/// The state of the augmented-Lagrangian outer loop between inner solves: the solver on
+/// the augmented model (whose multipliers and penalty are in `params`), the constraint
+/// values, the best report so far, a rollout's buffers for the problem's own cost, and the
+/// records so far.
+struct OuterLoop<'a, 'q, M: Differentiable> {
     problem: &'a Problem<M>,
+    params: &'a AlParams,
+    solver: Solver<'q, Augmented<'a, M>>,
     options: Options,
     al_bounds: Option<&'a ControlBounds>,
-    mult: Multipliers,
     /// the constraint values at the last inner solution (the multipliers' layout)
     values: Multipliers,
-    rho: f64,
-    controls: Vec<f64>,
     prev_violation: f64,
+    /// the best report and its merit (`INFINITY` before the first)
+    best: SolveResult,
+    best_merit: f64,
+    /// the problem's own rollout of the inner solution: states, stage costs, workspace
+    rollout: (Vec<f64>, Vec<f64>, M::Workspace),
     trace: Vec<crate::IterationRecord>,
     outer: Vec<OuterRecord>,
 }
 
-impl<'a, M: Differentiable> OuterLoop<'a, M> {
-    /// The loop at zero multipliers and the first penalty; a constraint that is not finite
-    /// at the initial controls is an error before any solve.
+impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
+    /// The loop at zero multipliers and the first penalty, with the solver built (its first
+    /// inner tolerance); a constraint that is not finite at the initial controls is an error
+    /// before any solve.
     fn new(
         problem: &'a Problem<M>,
+        inner_problem: &'q Problem<Augmented<'a, M>>,
+        params: &'a AlParams,
         options: Options,
-        al_bounds: Option<&'a ControlBounds>,
         initial_controls: &[f64],
     ) -> Result<Self, SolverError> {
         let set = problem.constraints();
-        let mult = Multipliers::zeros(set, problem.nu(), problem.horizon());
-        let mut values = mult.clone();
+        let al_bounds = inner_problem.model().bounds;
+        let mut values = params.read().multipliers.clone();
         let start = problem.rollout(initial_controls)?;
         evaluate_all(
             set,
@@ -259,141 +278,125 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
             (&start.states, initial_controls),
             &mut values,
         )?;
+        let solver = Solver::new(
+            inner_problem,
+            inner_options(options, f64::INFINITY),
+            initial_controls,
+        )?;
+        let mut best = solver.result();
+        // the costate is there once derivatives were taken: its room, so that no update
+        // allocates
+        best.costate.reserve((problem.horizon() + 1) * problem.nx());
+        best.constraints = Some(ConstraintReport {
+            treatment: options.constraints.bounds,
+            max_violation: f64::NAN,
+            stationarity: f64::NAN,
+            multipliers: values.clone(),
+            outer: Vec::new(),
+        });
+        let c = options.constraints;
+        let records = c
+            .max_outer_iterations
+            .saturating_mul(options.stopping.max_iterations.saturating_add(2))
+            .min(4096);
         Ok(Self {
             problem,
+            params,
+            solver,
             options,
             al_bounds,
-            mult,
             values,
-            rho: options.constraints.initial_penalty,
-            controls: initial_controls.to_vec(),
             prev_violation: f64::INFINITY,
-            trace: Vec::new(),
-            outer: Vec::new(),
+            best,
+            best_merit: f64::INFINITY,
+            rollout: (start.states, start.stage_costs, problem.model().workspace()),
+            trace: Vec::with_capacity(records),
+            outer: Vec::with_capacity(c.max_outer_iterations),
         })
     }
 
-    /// One inner solve of the augmented cost at the current multipliers and penalty, warm
-    /// started from the last controls. Its gradient tolerance is as loose as the violation
-    /// allows: `min(1e-3, 0.1 × the last violation)`, at least the final one (as ALTRO
-    /// tightens its inner tolerances).
+    /// Inner solve `j` of the augmented cost at the current multipliers and penalty, warm
+    /// started from the last controls (the solver restarted for `j > 0`), with the gradient
+    /// tolerance of [`inner_options`]. A non-finite derivative is named by its constraint.
     fn inner_solve(
         &mut self,
-        qp_bounds: Option<&ControlBounds>,
+        j: usize,
         observer: &mut dyn Observer,
-    ) -> Result<(SolveResult, Status), SolverError> {
-        let problem = self.problem;
-        let set = problem.constraints();
-        let model = Augmented {
-            inner: problem.model(),
-            set,
-            bounds: self.al_bounds,
-            mult: &self.mult,
-            rho: self.rho,
-            horizon: problem.horizon(),
-        };
-        let mut inner_problem = Problem::new(model, problem.x0().to_vec(), problem.horizon())?;
-        if let Some(b) = qp_bounds {
-            inner_problem = inner_problem.with_control_bounds(b.all_lo(), b.all_hi())?;
+    ) -> Result<Status, SolverError> {
+        if j > 0 {
+            self.solver
+                .restart(inner_options(self.options, self.prev_violation))?;
         }
-        let mut inner_opts = self.options;
-        let final_tol = inner_opts
-            .stopping
-            .gradient_tol
-            .min(self.options.constraints.stationarity_tol);
-        inner_opts.stopping.gradient_tol = final_tol.max((0.1 * self.prev_violation).min(1e-3));
-        let mut solver = Solver::new(&inner_problem, inner_opts, &self.controls)?;
-        let named = |solver: &Solver<'_, _>| match set {
-            Some(set) => check_jacobians(set, dims(problem), (solver.states(), solver.controls())),
-            None => Ok(()),
-        };
-        let inner_status = match solver.solve(observer) {
-            Ok(s) => s,
-            Err(e) => {
-                if let SolverError::NonFiniteDerivative { .. } = &e {
-                    named(&solver)?;
-                }
-                return Err(e);
-            }
-        };
-        if let Status::NonFiniteDerivatives { .. } = inner_status {
-            named(&solver)?;
+        let solved = self.solver.solve(observer);
+        let non_finite = matches!(solved, Err(SolverError::NonFiniteDerivative { .. }))
+            || matches!(solved, Ok(Status::NonFiniteDerivatives { .. }));
+        if let (true, Some(set)) = (non_finite, self.problem.constraints()) {
+            let at = (self.solver.states(), self.solver.controls());
+            check_jacobians(set, dims(self.problem), at)?;
         }
-        Ok((solver.result(), inner_status))
+        let inner_status = solved?;
+        Ok(inner_status)
     }
-
     /// After inner solve `j`: the multiplier update `λ ← λ + ρ h`, `μ ← max(0, μ + ρ g)`, the
-    /// outer record (kept, and returned for the stopping test), and the report of this iterate
-    /// with its merit
-    /// `max(violation / violation_tol, stationarity / (stationarity_tol max(1, |J|)))`.
+    /// outer record (kept, and returned for the stopping test), and the report of this
+    /// iterate kept as the best if its merit
+    /// `max(violation / violation_tol, stationarity / (stationarity_tol max(1, |J|)))` is
+    /// the smallest so far.
     fn update(
         &mut self,
         j: usize,
-        inner: SolveResult,
         inner_status: Status,
         qp_bounds: Option<&ControlBounds>,
-    ) -> Result<(SolveResult, f64, OuterRecord), SolverError> {
+    ) -> Result<OuterRecord, SolverError> {
         let c = self.options.constraints;
-        let (problem, rho) = (self.problem, self.rho);
-        self.trace.extend_from_slice(&inner.trace);
-        self.controls.copy_from_slice(&inner.controls);
+        let problem = self.problem;
+        self.trace.extend_from_slice(self.solver.trace());
+        let (states, controls) = (self.solver.states(), self.solver.controls());
         let violation = evaluate_all(
             problem.constraints(),
             self.al_bounds,
             dims(problem),
-            (&inner.states, &self.controls),
+            (states, controls),
             &mut self.values,
         )?;
-        for (l, h) in self.mult.eq.iter_mut().zip(&self.values.eq) {
-            *l += rho * h;
-        }
-        for (m, g) in self.mult.ineq.iter_mut().zip(&self.values.ineq) {
-            *m = weight(*g, *m, rho);
-        }
-        if self.al_bounds.is_some() {
-            for (m, g) in self.mult.bounds.iter_mut().zip(&self.values.bounds) {
-                *m = weight(*g, *m, rho);
-            }
-        }
-        let cost = problem.rollout(&self.controls)?.cost;
+        let rho = update_multipliers(&mut self.params.write(), &self.values, self.al_bounds);
+        let (xs, costs, ws) = &mut self.rollout;
+        let cost = problem.rollout_into(controls, xs, costs, ws)?;
         // ∇_U L with the updated multipliers is the inner gradient (exactly, see the module)
-        let stationarity = inner.gradient_norm;
-        let mut multipliers = self.mult.clone();
-        if let Some(b) = qp_bounds {
-            stage_qp_multipliers(problem.nu(), &inner, &mut multipliers, b);
-        }
-        let active = self
-            .mult
-            .ineq
-            .iter()
-            .chain(&self.mult.bounds)
-            .filter(|m| **m > 0.0)
-            .count();
+        let stationarity = self.solver.gradient_norm();
+        let terms = self.params.read();
+        let mult = &terms.multipliers;
+        let active = mult.ineq.iter().chain(&mult.bounds);
         let record = OuterRecord {
             outer: j,
             penalty: rho,
-            inner_iterations: inner.iterations,
+            inner_iterations: self.solver.iterations(),
             inner_status,
             cost,
             max_violation: violation,
             stationarity,
-            active_inequalities: active,
-            clamped_controls: qp_bounds.map_or(0, |b| b.active(&self.controls, 0.0)),
+            active_inequalities: active.filter(|m| **m > 0.0).count(),
+            clamped_controls: qp_bounds.map_or(0, |b| b.active(controls, 0.0)),
         };
         self.outer.push(record);
         let merit = (violation / c.violation_tol)
             .max(stationarity / (c.stationarity_tol * cost.abs().max(1.0)));
-        let mut report = inner;
-        report.cost = cost;
-        report.constraints = Some(ConstraintReport {
-            treatment: c.bounds,
-            max_violation: violation,
-            stationarity,
-            multipliers,
-            outer: Vec::new(),
-        });
         let merit = if merit.is_nan() { f64::INFINITY } else { merit };
-        Ok((report, merit, record))
+        if j == 0 || merit <= self.best_merit {
+            self.best_merit = merit;
+            let best = &mut self.best;
+            self.solver.result_into(best);
+            best.cost = cost;
+            let mut report = best.constraints.take().expect("made with constraints");
+            report.max_violation = violation;
+            report.stationarity = stationarity;
+            report.multipliers.copy_from(mult);
+            if let Some(b) = qp_bounds {
+                stage_qp_multipliers(problem.nu(), best, &mut report.multipliers, b);
+            }
+            best.constraints = Some(report);
+        }
+        Ok(record)
     }
 
     /// The stopping test after an update: `Some(status)` to stop, else the penalty update
@@ -416,10 +419,11 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
             return Some(Status::Converged);
         }
         if !feasible && violation > c.violation_decrease * self.prev_violation {
-            if self.rho >= c.penalty_max {
+            let mut terms = self.params.write();
+            if terms.penalty >= c.penalty_max {
                 return Some(Status::PenaltyLimit);
             }
-            self.rho = (self.rho * c.penalty_factor).min(c.penalty_max);
+            terms.penalty = (terms.penalty * c.penalty_factor).min(c.penalty_max);
         }
         self.prev_violation = violation;
         None
@@ -428,8 +432,9 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
     /// The returned result: the best report with the final status (converged also when the
     /// best iterate met both tolerances though the last did not), every inner iteration's
     /// record and every outer record.
-    fn finish(self, mut result: SolveResult, status: Status) -> SolveResult {
+    fn finish(self, status: Status) -> SolveResult {
         let c = self.options.constraints;
+        let mut result = self.best;
         let report = result
             .constraints
             .as_mut()
@@ -446,6 +451,44 @@ impl<'a, M: Differentiable> OuterLoop<'a, M> {
         result.trace = self.trace;
         result
     }
+}
+
+/// The inner solve's options: the gradient tolerance as loose as the last violation `v`
+/// allows, `min(1e-3, 0.1 v)`, but at least the final one (the inner options' own and
+/// [`ConstraintOptions::stationarity_tol`], the smaller), as ALTRO tightens its inner
+/// tolerances.
+fn inner_options(options: Options, last_violation: f64) -> Options {
+    let mut inner = options;
+    let final_tol = inner
+        .stopping
+        .gradient_tol
+        .min(options.constraints.stationarity_tol);
+    inner.stopping.gradient_tol = final_tol.max((0.1 * last_violation).min(1e-3));
+    inner
+}
+
+/// The multiplier update at the constraint values `values`, `λ ← λ + ρ h`,
+/// `μ ← max(0, μ + ρ g)` (and the limits' when the augmented Lagrangian treats them);
+/// returns the penalty `ρ` it used.
+fn update_multipliers(
+    terms: &mut AlTerms,
+    values: &Multipliers,
+    al_bounds: Option<&ControlBounds>,
+) -> f64 {
+    let rho = terms.penalty;
+    let mult = &mut terms.multipliers;
+    for (l, h) in mult.eq.iter_mut().zip(&values.eq) {
+        *l += rho * h;
+    }
+    for (m, g) in mult.ineq.iter_mut().zip(&values.ineq) {
+        *m = weight(*g, *m, rho);
+    }
+    if al_bounds.is_some() {
+        for (m, g) in mult.bounds.iter_mut().zip(&values.bounds) {
+            *m = weight(*g, *m, rho);
+        }
+    }
+    rho
 }
 
 /// `(nx, nu, T)` of a problem.

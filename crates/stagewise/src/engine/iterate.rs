@@ -69,6 +69,18 @@ pub(super) struct LmState {
     pub delta: f64,
 }
 
+impl LmState {
+    /// The state a solver starts with: μ at the rule's initial value (0 for the other
+    /// regularizations), Δ = 1.
+    pub fn initial(regularization: crate::options::Regularization) -> Self {
+        let mu = match regularization {
+            crate::options::Regularization::LevenbergMarquardt { initial, .. } => initial,
+            _ => 0.0,
+        };
+        Self { mu, delta: 1.0 }
+    }
+}
+
 /// The linearization at the current iterate: every stage's derivatives, the dynamics
 /// Hessians `w·f_zz` (the curvatures other than Gauss-Newton), the terminal derivatives, the
 /// costate `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}` and the gradient's largest |entry|,

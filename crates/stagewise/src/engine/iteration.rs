@@ -45,6 +45,55 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         }
     }
 
+    /// The set-up of every solve ([`solve`](Self::solve), [`solve_rti`](Self::solve_rti)):
+    /// its own trace, iteration count and best iterate, the scale of the gradient tolerance
+    /// and a merit weight from zero. A reused solver (model predictive control, the outer
+    /// loop of the augmented Lagrangian) starts from its current iterate; the
+    /// regularization state, the gains and the multipliers are kept as warm starts
+    /// ([`restart`](Self::restart) resets them).
+    pub(super) fn begin(&mut self) {
+        self.start_cost = self.cur.cost;
+        self.trace.clear();
+        self.iteration = 0;
+        self.status = None;
+        self.best.copy_from(&self.cur);
+        self.merit_weight = 0.0;
+        self.restart_regularization();
+    }
+
+    /// The record of the iteration about to run at the current iterate.
+    pub(super) fn new_record(&self) -> IterationRecord {
+        let mut rec = IterationRecord::new(self.iteration, self.cur.cost);
+        rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
+        rec.max_gap = self.cur.gaps.max;
+        rec
+    }
+
+    /// The stopping test of first-order optimality at the current (linearized) iterate:
+    /// the gradient's largest |entry| within [`gradient_tolerance`](Self::gradient_tolerance)
+    /// and the gaps within [`Stopping::gap_tol`](crate::options::Stopping::gap_tol).
+    pub(super) fn first_order_optimal(&self) -> bool {
+        self.lin.gradient_norm <= self.gradient_tolerance()
+            && self.cur.gaps.max <= self.opts.stopping.gap_tol
+    }
+
+    /// Accepts the step the line search chose, `(a, actual change, predicted change)`: the
+    /// candidate becomes the iterate, the regularization relaxes, the step size is kept as
+    /// the next search's start, and the record says so.
+    pub(super) fn take_step(
+        &mut self,
+        (alpha, actual, pred): (f64, f64, f64),
+        rec: &mut IterationRecord,
+    ) {
+        self.accept_step(alpha);
+        self.decrease_mu();
+        self.alpha_last = alpha;
+        rec.alpha = alpha;
+        rec.actual_reduction = actual;
+        rec.predicted_reduction_accepted = pred;
+        rec.new_cost = self.cur.cost;
+    }
+
     /// `ν ||d||_1`: the merit's gap term at the iterate (0 in single shooting); a step `a`
     /// leaves `(1 - a)` of it.
     pub(super) fn gap_penalty(&self) -> f64 {
@@ -347,16 +396,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
         let start = Instant::now();
         let stop = self.opts.stopping;
-        self.start_cost = self.cur.cost;
-        // each solve keeps its own record and best iterate (a reused solver, as in model
-        // predictive control, starts from the current iterate; the regularization state,
-        // the gains and the multipliers are kept as warm starts)
-        self.trace.clear();
-        self.iteration = 0;
-        self.status = None;
-        self.best.copy_from(&self.cur);
-        self.merit_weight = 0.0;
-        self.restart_regularization();
+        self.begin();
         // progress: the smallest gradient seen and whether the last step changed the cost
         let mut best_gradient = f64::INFINITY;
         let mut measurable = true;
@@ -370,18 +410,14 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     break Status::TimeLimit;
                 }
             }
-            let mut rec = IterationRecord::new(self.iteration, self.cur.cost);
-            rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
-            rec.max_gap = self.cur.gaps.max;
+            let mut rec = self.new_record();
             if let Some(status) = self.linearize(&mut rec) {
                 if let Some(s) = self.record(rec, observer) {
                     break s;
                 }
                 break status;
             }
-            if self.lin.gradient_norm <= self.gradient_tolerance()
-                && self.cur.gaps.max <= stop.gap_tol
-            {
+            if self.first_order_optimal() {
                 let _ = self.record(rec, observer);
                 if stop.check_gradient && !self.gradient_agrees_with_finite_differences() {
                     break Status::DerivativeMismatch;
@@ -431,13 +467,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 };
             };
             let old = self.cur.cost;
-            self.accept_step(alpha);
-            self.decrease_mu();
-            self.alpha_last = alpha;
-            rec.alpha = alpha;
-            rec.actual_reduction = actual;
-            rec.predicted_reduction_accepted = pred;
-            rec.new_cost = self.cur.cost;
+            self.take_step((alpha, actual, pred), &mut rec);
             measurable = (old - self.cur.cost).abs() > stop.cost_change_tol * old.abs().max(1.0);
             if let Some(threshold) = self.opts.switch_to_gauss_newton_below {
                 if alpha < threshold {
@@ -480,9 +510,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         if self.linearized_here {
             return;
         }
-        let mut rec = IterationRecord::new(self.iteration, self.cur.cost);
-        rec.gauss_newton = self.curvature_now() == Curvature::GaussNewton;
-        rec.max_gap = self.cur.gaps.max;
+        let mut rec = self.new_record();
         let _ = self.linearize(&mut rec);
         let _ = self.record(rec, observer);
     }
@@ -496,42 +524,76 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// converged, else the best accepted one), its gradient and the gains of the sweep at it,
     /// and the trace. Allocates.
     pub fn result(&self) -> SolveResult {
-        let (nx, nu) = (self.nx, self.nu);
-        let mut feedback = Vec::with_capacity(self.horizon * nu * nx);
-        for t in 0..self.horizon {
+        let mut r = SolveResult {
+            status: Status::MaxIterations,
+            iterations: 0,
+            cost: f64::NAN,
+            nx: 0,
+            nu: 0,
+            horizon: 0,
+            max_gap: 0.0,
+            gradient_norm: f64::NAN,
+            gradient: Vec::new(),
+            quu_not_pd: 0,
+            states: Vec::new(),
+            controls: Vec::new(),
+            feedback: Vec::new(),
+            feedforward: Vec::new(),
+            costate: Vec::new(),
+            trace: Vec::new(),
+            quu_profile: None,
+            constraints: None,
+        };
+        self.result_into(&mut r);
+        r.trace = self.trace.clone();
+        r
+    }
+
+    /// [`result`](Self::result) into `out` but for the trace (left as it is) and
+    /// [`SolveResult::constraints`] (left as it is): the iterate, its gradient, costate and
+    /// gains, the status and counts. Allocates nothing once `out` has held a result of this
+    /// solver (its vectors keep their capacity).
+    pub fn result_into(&self, out: &mut SolveResult) {
+        let (nx, nu, horizon) = (self.nx, self.nu, self.horizon);
+        out.status = self.status.unwrap_or(Status::MaxIterations);
+        out.iterations = self.iteration;
+        out.cost = self.cur.cost;
+        (out.nx, out.nu, out.horizon) = (nx, nu, horizon);
+        out.max_gap = self.cur.gaps.max;
+        out.gradient_norm = self.lin.gradient_norm;
+        out.gradient.resize(horizon * nu, 0.0);
+        if self.lin.fresh {
+            self.gradient(&mut out.gradient);
+        } else {
+            out.gradient.fill(f64::NAN);
+        }
+        out.quu_not_pd = self.qp_stats.not_pd;
+        copy_into(&mut out.states, &self.cur.xs);
+        copy_into(&mut out.controls, &self.cur.us);
+        out.feedback.clear();
+        for t in 0..horizon {
             for j in 0..nx {
-                feedback.extend_from_slice(self.gains.col(t, j));
+                out.feedback.extend_from_slice(self.gains.col(t, j));
             }
         }
-        let mut gradient = vec![0.0; self.horizon * nu];
-        if self.lin.fresh {
-            self.gradient(&mut gradient);
-        } else {
-            gradient.fill(f64::NAN);
-        }
-        SolveResult {
-            status: self.status.unwrap_or(Status::MaxIterations),
-            iterations: self.iteration,
-            cost: self.cur.cost,
-            nx,
-            nu,
-            horizon: self.horizon,
-            max_gap: self.cur.gaps.max,
-            gradient_norm: self.lin.gradient_norm,
-            gradient,
-            quu_not_pd: self.qp_stats.not_pd,
-            states: self.cur.xs.clone(),
-            controls: self.cur.us.clone(),
-            feedback,
-            feedforward: self.k.clone(),
-            costate: if self.lin.fresh {
-                self.lin.costate.clone()
+        copy_into(&mut out.feedforward, &self.k);
+        copy_into(
+            &mut out.costate,
+            if self.lin.fresh {
+                &self.lin.costate
             } else {
-                Vec::new()
+                &[]
             },
-            trace: self.trace.clone(),
-            quu_profile: self.quu_profile.clone(),
-            constraints: None,
+        );
+        match (&mut out.quu_profile, &self.quu_profile) {
+            (Some(o), Some(p)) => copy_into(o, p),
+            (o, p) => o.clone_from(p),
         }
     }
+}
+
+/// `out` becomes a copy of `from`, in its own buffer (no allocation if it is large enough).
+fn copy_into(out: &mut Vec<f64>, from: &[f64]) {
+    out.clear();
+    out.extend_from_slice(from);
 }

@@ -54,7 +54,7 @@ mod stage;
 use crate::error::SolverError;
 use crate::model::blocks::MatStack;
 use crate::model::{Problem, StageDerivatives};
-use crate::options::{BoundsTreatment, Curvature, Options, Regularization, StepSolver};
+use crate::options::{BoundsTreatment, Curvature, Options, StepSolver};
 use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
 use faer::{Accum, Mat, MatMut, MatRef};
@@ -322,10 +322,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let mut cur = Iterate::new(nx, horizon, initial_controls);
         cur.cost =
             problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?;
-        let mu = match options.regularization {
-            Regularization::LevenbergMarquardt { initial, .. } => initial,
-            _ => 0.0,
-        };
+        let lm = LmState::initial(options.regularization);
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
         let max_iter = options.stopping.max_iterations;
         let gauss_newton_only = options.curvature == Curvature::GaussNewton;
@@ -351,7 +348,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             },
             qp_multipliers_alt: vec![0.0; if fallback { (horizon + 1) * nx } else { 0 }],
             fallback_now: false,
-            lm_fallback: LmState { mu, delta: 1.0 },
+            lm_fallback: lm,
             fd_gradient: vec![0.0; horizon * nu],
             fd_direction: vec![0.0; horizon * nu],
             cand: cur.clone(),
@@ -395,7 +392,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             sweeps: 0,
             quu_eigs: vec![0.0; horizon * nu],
             quu_profile: None,
-            lm: LmState { mu, delta: 1.0 },
+            lm,
             alpha_last: 1.0,
             gauss_newton_now: options.curvature == Curvature::GaussNewton,
             iteration: 0,

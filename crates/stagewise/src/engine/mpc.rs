@@ -33,10 +33,12 @@
 //! }
 //! ```
 
+use super::iterate::LmState;
 use super::Solver;
 use crate::error::{ModelError, SolverError};
 use crate::observer::Observer;
-use crate::result::{IterationRecord, Status};
+use crate::options::{Curvature, Options};
+use crate::result::Status;
 use crate::Differentiable;
 use std::time::Instant;
 
@@ -155,6 +157,55 @@ impl<M: Differentiable> Solver<'_, M> {
                 b.clamp(t, &mut self.cur.us[t * self.nu..(t + 1) * self.nu]);
             }
         }
+        self.reroll()
+    }
+
+    /// Restarts the solver as [`Solver::new`] would start it from the current controls, with
+    /// `options`: the Levenberg-Marquardt state, the step memory of the line search, the
+    /// switch to Gauss-Newton, the gains and the Newton-SQP multipliers at their initial
+    /// values, and the iterate rolled out again (the model's cost may have changed since the
+    /// last solve: the augmented Lagrangian's outer loop updates its multipliers and reuses
+    /// one solver). `options` may differ from the solver's in the stopping rules, the line
+    /// search and the regularization's constants; a change of what the buffers were sized for
+    /// (the curvature, the fallback, the step solver, the square-root or fixed-size stages,
+    /// the threads) is an error naming the option. Does not allocate.
+    pub fn restart(&mut self, options: Options) -> Result<(), SolverError> {
+        options.validate()?;
+        let o = &self.opts;
+        let sized = [
+            ("curvature", options.curvature == o.curvature),
+            (
+                "gauss_newton_fallback",
+                options.gauss_newton_fallback == o.gauss_newton_fallback,
+            ),
+            ("step", options.step == o.step),
+            ("square_root", options.square_root == o.square_root),
+            (
+                "fixed_size_kernels",
+                options.fixed_size_kernels == o.fixed_size_kernels,
+            ),
+            ("threads", options.threads == o.threads),
+        ];
+        if let Some((field, _)) = sized.iter().find(|(_, same)| !same) {
+            return Err(SolverError::InvalidOption {
+                field,
+                reason: "restart keeps the buffers the solver was built for; build a new \
+                         Solver to change it"
+                    .into(),
+            });
+        }
+        self.opts = options;
+        self.lm = LmState::initial(options.regularization);
+        self.lm_fallback = self.lm;
+        self.alpha_last = 1.0;
+        self.gauss_newton_now = options.curvature == Curvature::GaussNewton;
+        self.fallback_now = false;
+        self.multipliers.fill(0.0);
+        self.have_multipliers = false;
+        self.k.fill(0.0);
+        self.gains.clear();
+        self.quu_profile = None;
+        self.sweeps = 0;
         self.reroll()
     }
 
@@ -286,23 +337,11 @@ impl<M: Differentiable> Solver<'_, M> {
                 });
             }
         }
-        self.start_cost = self.cur.cost;
-        self.trace.clear();
-        self.iteration = 0;
-        self.best.cost = self.cur.cost;
-        self.best.xs.copy_from_slice(&self.cur.xs);
-        self.best.us.copy_from_slice(&self.cur.us);
-        self.best.gaps.copy_from(&self.cur.gaps);
-        self.merit_weight = 0.0;
-        self.restart_regularization();
-        let mut rec = IterationRecord::new(0, self.cur.cost);
-        rec.gauss_newton = self.curvature_now() == crate::options::Curvature::GaussNewton;
-        rec.max_gap = self.cur.gaps.max;
+        self.begin();
+        let mut rec = self.new_record();
         let status = if let Some(failed) = self.linearize(&mut rec) {
             failed
-        } else if self.lin.gradient_norm <= self.gradient_tolerance()
-            && self.cur.gaps.max <= self.opts.stopping.gap_tol
-        {
+        } else if self.first_order_optimal() {
             Status::Converged
         } else {
             let t2 = Instant::now();
@@ -324,14 +363,8 @@ impl<M: Differentiable> Solver<'_, M> {
             };
             rec.timings.forward = t2.elapsed().as_secs_f64();
             match accepted {
-                Ok((alpha, actual, pred)) => {
-                    self.accept_step(alpha);
-                    self.decrease_mu();
-                    self.alpha_last = alpha;
-                    rec.alpha = alpha;
-                    rec.actual_reduction = actual;
-                    rec.predicted_reduction_accepted = pred;
-                    rec.new_cost = self.cur.cost;
+                Ok(step) => {
+                    self.take_step(step, &mut rec);
                     self.iteration = 1;
                     // the derivatives describe the iterate the step left
                     self.lin.gradient_norm = f64::NAN;

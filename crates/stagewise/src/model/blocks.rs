@@ -198,6 +198,11 @@ impl MatStack {
         }
     }
 
+    /// Every entry zero again (as [`zeros`](Self::zeros) made them).
+    pub(crate) fn clear(&mut self) {
+        self.buf.fill(0.0);
+    }
+
     /// Matrix `t` takes the values of matrix `t + 1` for `t < count - 1` (one copy: the
     /// matrices lie at a fixed step).
     pub(crate) fn shift_down(&mut self, count: usize) {

@@ -336,6 +336,15 @@ impl Multipliers {
             nu,
         }
     }
+    /// Takes the values of `other`, of the same layout, without allocating.
+    ///
+    /// # Panics
+    /// If the layouts differ.
+    pub fn copy_from(&mut self, other: &Multipliers) {
+        self.eq.copy_from_slice(&other.eq);
+        self.ineq.copy_from_slice(&other.ineq);
+        self.bounds.copy_from_slice(&other.bounds);
+    }
     /// `λ` at stage `t` (T: terminal).
     pub fn eq(&self, t: usize) -> &[f64] {
         &self.eq[self.eq_off[t]..self.eq_off[t + 1]]
