@@ -387,7 +387,7 @@ pub(crate) fn lqr_phases(quick: bool, peers: &Peers) -> Result<(Vec<PhaseCase>, 
         measurements: peaks,
         faer_gflops: faer_best,
         kernel_gflops: kernel_best,
-        kernel_isa: stagewise::kernels::isa().name().into(),
+        kernel_isa: stagewise::linalg::kernels::isa().name().into(),
     };
     for p in &mut phases {
         p.fraction_of_peak = p.backward_gflops / pk.gflops;

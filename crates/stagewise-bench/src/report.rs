@@ -8,7 +8,7 @@ use serde::Serialize;
 /// The dgemm peak: the largest of several measurements spread through the run (before each
 /// LQR size and after them), so that a measurement taken while the shared machine was busy
 /// does not inflate the fractions of peak; each measurement is the better of faer's dgemm and
-/// stagewise's own kernel (`stagewise::kernels::gemm`) at the same size.
+/// stagewise's own kernel (`stagewise::linalg::kernels::gemm`) at the same size.
 #[derive(Serialize)]
 pub(crate) struct Peak {
     pub(crate) size: usize,

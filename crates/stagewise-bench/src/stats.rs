@@ -71,7 +71,7 @@ pub fn square_root_flops(n: usize, m: usize, horizon: usize) -> f64 {
 /// One measurement of stagewise's own product kernel: the median GFLOP/s of `reps` products
 /// of size `size`.
 pub(crate) fn kernel_peak(size: usize, reps: usize) -> f64 {
-    use stagewise::kernels;
+    use stagewise::linalg::kernels;
     let a: Vec<f64> = (0..size * size)
         .map(|k| ((k % size * 7 + k / size * 3) % 11) as f64 / 11.0)
         .collect();

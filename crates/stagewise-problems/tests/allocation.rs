@@ -10,11 +10,13 @@ struct Counting;
 
 thread_local! {
     static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+    static BYTES: Cell<usize> = const { Cell::new(0) };
 }
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        let _ = BYTES.try_with(|c| c.set(c.get() + layout.size()));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -22,6 +24,7 @@ unsafe impl GlobalAlloc for Counting {
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        let _ = BYTES.try_with(|c| c.set(c.get() + new_size.saturating_sub(layout.size())));
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -31,6 +34,10 @@ static GLOBAL: Counting = Counting;
 
 fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
+}
+
+fn bytes_allocated() -> usize {
+    BYTES.with(|c| c.get())
 }
 
 use stagewise::constrained::augmented::{AlParams, Augmented};
@@ -124,7 +131,7 @@ impl Visitor for Ticks {
         self,
         p: &Problem<M>,
     ) -> (usize, usize) {
-        use stagewise::engine::mpc::{RtiStep, ShiftTail, WarmStart};
+        use stagewise::engine::reuse::{RtiStep, ShiftTail, WarmStart};
         let mut o = self.0.options();
         o.threads = Some(1);
         o.stopping.max_iterations = 20;
@@ -288,5 +295,58 @@ fn no_allocation_in_the_outer_loop_after_its_first_iteration() {
                 "{name} {m:?}: {n} allocations after the first of {outer} outer iterations"
             );
         }
+    }
+}
+
+/// Bytes `Solver::new` allocates (DDP with the square-root stage: the largest configuration),
+/// and the solver's memory estimate.
+struct NewBytes;
+
+impl Visitor for NewBytes {
+    type Output = (usize, u128);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> (usize, u128) {
+        let mut o = Method::Ddp.options();
+        o.threads = Some(1);
+        o.square_root = true;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        let before = bytes_allocated();
+        let solver = Solver::new(p, o, &u0).unwrap();
+        let counted = bytes_allocated() - before;
+        drop(solver);
+        let estimate = stagewise::engine::memory_estimate(p.nx(), p.nu(), p.horizon());
+        (counted, estimate)
+    }
+}
+
+/// The memory estimate `Solver::new` checks against the available memory is the sum of the
+/// sizes its constructors allocate by, for every buffer that grows with the horizon: counted
+/// at two horizons of one size, the estimate grows as the allocation does (to the buffers of
+/// the configuration it assumes and the counted one lacks: none here, DDP with the
+/// square-root stage is the largest), and what it leaves out (the model's workspaces, the
+/// stage scratch) does not grow with the horizon.
+#[test]
+fn the_memory_estimate_grows_as_the_solver_allocates() {
+    let cases: [(&str, [(&str, &str); 2]); 3] = [
+        ("tp4", [("n", "20"), ("m", "5")]),
+        ("tp4", [("n", "60"), ("m", "20")]),
+        ("lqr", [("nx", "12"), ("nu", "4")]),
+    ];
+    for (name, set) in cases {
+        let mut at = Vec::new();
+        for horizon in ["20", "60"] {
+            let set: Vec<(String, String)> = set
+                .iter()
+                .chain(&[("T", horizon)])
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect();
+            at.push(Builtin::build(name, &set).unwrap().visit(NewBytes));
+        }
+        let counted = (at[1].0 - at[0].0) as f64;
+        let estimate = (at[1].1 - at[0].1) as f64;
+        eprintln!("{name} {set:?}: T 20 -> 60 adds {counted} bytes, the estimate {estimate}; at T = 60 {} against {}", at[1].0, at[1].1);
+        assert!(
+            (counted - estimate).abs() <= 1e-3 * counted,
+            "{name} {set:?}: 40 more stages allocate {counted} bytes, the estimate adds {estimate}"
+        );
     }
 }

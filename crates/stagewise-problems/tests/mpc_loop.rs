@@ -4,7 +4,7 @@
 //! optimum (noise-free, a shrinking horizon reproduces it), and the plant's own cost.
 
 use stagewise::closed_loop::{simulate_mpc, MpcHorizon, MpcMode, MpcRun, MpcSettings};
-use stagewise::engine::mpc::{RtiStep, WarmStart};
+use stagewise::engine::reuse::{RtiStep, WarmStart};
 use stagewise::{Differentiable, Method, NoObserver, Problem, Solver, Status};
 use stagewise_problems::{Builtin, Visitor};
 

@@ -54,7 +54,7 @@ pub mod derivatives;
 pub mod engine;
 pub mod error;
 mod front_door;
-pub mod kernels;
+pub mod linalg;
 pub mod methods;
 pub mod model;
 pub mod observer;

@@ -3,7 +3,7 @@
 //! problem with the new initial state, and the rollout of the shifted controls.
 
 use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
-use stagewise::engine::mpc::ShiftTail;
+use stagewise::engine::reuse::ShiftTail;
 use stagewise::{Method, NoObserver, Problem, Solver, SolverError, Status};
 
 /// A damped pendulum, Euler, with a quadratic cost to upright.
@@ -178,7 +178,7 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
 // Reference: a fresh solver on the problem from the new state (the shifted LQ problem).
 #[test]
 fn shifting_and_resolving_an_lq_problem_equals_a_fresh_solve_of_the_shifted_problem() {
-    use stagewise::engine::mpc::WarmStart;
+    use stagewise::engine::reuse::WarmStart;
     let p = Problem::new(AutoDiff(Lq), vec![1.0, -0.5, 0.3], 25).unwrap();
     for m in Method::ALL {
         for warm in [WarmStart::OpenLoop, WarmStart::Feedback, WarmStart::Gap] {
@@ -212,7 +212,7 @@ fn shifting_and_resolving_an_lq_problem_equals_a_fresh_solve_of_the_shifted_prob
 // needs fewer iterations than a cold one from zero controls.
 #[test]
 fn a_warm_started_tick_needs_fewer_iterations_than_a_cold_solve() {
-    use stagewise::engine::mpc::WarmStart;
+    use stagewise::engine::reuse::WarmStart;
     let p = Problem::new(AutoDiff(Pend), vec![0.0, 0.0], 40).unwrap();
     for m in Method::ALL {
         for warm in [WarmStart::OpenLoop, WarmStart::Feedback, WarmStart::Gap] {
@@ -272,7 +272,7 @@ fn a_time_budget_returns_by_the_budget_plus_one_iteration() {
 
 #[test]
 fn a_real_time_iteration_is_one_sweep_and_one_step() {
-    use stagewise::engine::mpc::RtiStep;
+    use stagewise::engine::reuse::RtiStep;
     let p = Problem::new(AutoDiff(Pend), vec![0.0, 0.0], 30).unwrap();
     for step in [
         RtiStep::LineSearch,
@@ -491,7 +491,7 @@ fn an_infeasible_start_is_checked() {
 // feedback rule's controls are u_t = ū_t + K_t (x_t - x̄_t) along its own rollout.
 #[test]
 fn the_warm_start_rules_agree_on_the_predicted_state() {
-    use stagewise::engine::mpc::WarmStart;
+    use stagewise::engine::reuse::WarmStart;
     let p = Problem::new(AutoDiff(Pend), vec![0.0, 0.0], 30).unwrap();
     let mut base = Solver::new(&p, Method::Ddp.options(), &[0.0; 30]).unwrap();
     base.solve(&mut NoObserver).unwrap();

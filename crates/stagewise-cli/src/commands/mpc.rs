@@ -6,7 +6,7 @@ use crate::cli::MpcArgs;
 use crate::error::CliError;
 use serde::Serialize;
 use stagewise::closed_loop::{MpcHorizon, MpcMode, MpcTick};
-use stagewise::engine::mpc::RtiStep;
+use stagewise::engine::reuse::RtiStep;
 use stagewise::Method;
 use stagewise_problems::params::parse_overrides;
 use stagewise_report::{run_case, MpcCase, MpcOutcome};

@@ -9,7 +9,7 @@ use crate::ReportError;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use stagewise::closed_loop::{simulate_mpc, MpcHorizon, MpcMode, MpcRun, MpcSettings, MpcTick};
-use stagewise::engine::mpc::WarmStart;
+use stagewise::engine::reuse::WarmStart;
 use stagewise::{Differentiable, Method, Problem};
 use stagewise_problems::{with_problem, Builtin};
 
@@ -214,7 +214,7 @@ pub(crate) fn success_rates(
             .into_par_iter()
             .map(|i| {
                 let case = MpcCase {
-                    mode: MpcMode::RealTime(stagewise::engine::mpc::RtiStep::LineSearch),
+                    mode: MpcMode::RealTime(stagewise::engine::reuse::RtiStep::LineSearch),
                     horizon_rule: MpcHorizon::Shrinking,
                     sigma,
                     seed: seed(l, i),
@@ -286,7 +286,7 @@ pub(crate) fn run(ctx: &super::Context<'_>) -> Result<Vec<crate::Item>, ReportEr
                 ("warm, <= 10 iterations", MpcMode::Iterations(10), true),
                 (
                     "warm, one RTI",
-                    MpcMode::RealTime(stagewise::engine::mpc::RtiStep::LineSearch),
+                    MpcMode::RealTime(stagewise::engine::reuse::RtiStep::LineSearch),
                     true,
                 ),
                 ("cold, <= 10 iterations", MpcMode::Iterations(10), false),

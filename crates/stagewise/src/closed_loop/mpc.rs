@@ -35,7 +35,7 @@
 //! assert!(run.ticks.iter().all(|t| t.iterations <= 5));
 //! ```
 
-use crate::engine::mpc::{RtiStep, ShiftTail, WarmStart};
+use crate::engine::reuse::{RtiStep, ShiftTail, WarmStart};
 use crate::error::{ModelError, SolverError};
 use crate::model::Problem;
 use crate::observer::NoObserver;

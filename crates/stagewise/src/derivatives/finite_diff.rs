@@ -300,7 +300,7 @@ fn rel_err(a: impl Iterator<Item = f64>, b: impl Iterator<Item = f64>) -> f64 {
 }
 
 fn mat_iter(m: faer::MatRef<'_, f64>) -> impl Iterator<Item = f64> + '_ {
-    (0..m.ncols()).flat_map(move |j| crate::model::col_slice(m, j).iter().copied())
+    (0..m.ncols()).flat_map(move |j| crate::linalg::col_slice(m, j).iter().copied())
 }
 
 /// Compares every derivative block of `model` with those of `reference` at stage `t`, point

@@ -2,11 +2,11 @@
 //! square-root, fixed-size and classical stages, with the Levenberg-Marquardt retries), the QP
 //! multipliers `λ_t = v_t + S_t δx_t`, and the sparse KKT alternative of `kkt.rs`.
 
-use super::linalg::mm;
 use super::stage::value::{apply_s, ensure_factor, ensure_matrix, SForm};
 use super::stage::{classical, fixed_size as fixed, square_root, StageOutcome};
 use super::{col, col_mut, finite, forward::linear_step, Solver};
 use crate::error::SolverError;
+use crate::linalg::factor::mm;
 use crate::options::{Curvature, Regularization, StepSolver};
 use crate::result::Status;
 use crate::Differentiable;
@@ -353,7 +353,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         } else {
             self.dx.fill(0.0);
         }
-        let dot = super::linalg::dot;
+        let dot = crate::linalg::factor::dot;
         let mut slope = 0.0;
         for t in 0..=self.horizon {
             let lam = &mut self.qp_multipliers[t * nx..(t + 1) * nx];
@@ -410,8 +410,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
 
     fn kkt_step(&mut self) -> Result<(), SolverError> {
         let (nx, nu) = (self.nx, self.nu);
+        let use_hess = self.curvature_now() != Curvature::GaussNewton;
         let kkt = self.kkt.as_mut().expect("allocated for StepSolver::Kkt");
-        let use_hess = self.opts.curvature != Curvature::GaussNewton && !self.gauss_newton_now;
         let hess = if use_hess {
             Some(&self.lin.hess[..])
         } else {

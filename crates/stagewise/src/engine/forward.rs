@@ -1,7 +1,7 @@
 //! Phase 3: the forward pass of [`Propagation`] for a step size `a`, and accepting a step.
 
-use super::linalg::mm;
 use super::{col, col_mut, Solver};
+use crate::linalg::factor::mm;
 use crate::model::StageDerivatives;
 use crate::options::{Curvature, Propagation};
 use crate::Differentiable;
@@ -27,12 +27,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let model = self.problem.model();
         self.cand.xs[..nx].copy_from_slice(&self.x0);
         let mut total = 0.0;
-        // the Gauss-Newton fallback step is iLQR's: nonlinear propagation
-        let propagation = if self.fallback_now {
-            Propagation::Nonlinear
-        } else {
-            self.opts.propagation
-        };
+        let propagation = self.propagation_now();
         // multiple shooting: the step closes each gap by the step size, (1 - a) d is left
         let gapped = !self.cur.gaps.is_zero();
         let open = 1.0 - alpha;

@@ -32,6 +32,17 @@ impl Iterate {
         }
     }
 
+    /// Bytes [`new`](Self::new) allocates: states, controls, stage costs and gaps.
+    pub fn allocated_bytes(nx: usize, nu: usize, horizon: usize) -> u128 {
+        let (n, m, t) = (nx as u128, nu as u128, horizon as u128);
+        let states = t.saturating_add(1).saturating_mul(n);
+        let entries = states
+            .saturating_mul(2)
+            .saturating_add(t.saturating_mul(m))
+            .saturating_add(t.saturating_add(1));
+        entries.saturating_mul(8)
+    }
+
     /// No buffers (a slot that is never used).
     pub fn empty() -> Self {
         Self {
@@ -103,6 +114,30 @@ impl Linearization {
     /// Buffers for `horizon` stages; the dynamics Hessians only `with_hessians` (iLQR never
     /// reads them: at nx = 4 their three blocks were a quarter of the solver's memory per
     /// stage).
+    /// Bytes [`new`](Self::new) allocates: every stage's derivatives (and dynamics Hessians),
+    /// the terminal derivatives, the failure marks and the costate.
+    pub fn allocated_bytes(nx: usize, nu: usize, horizon: usize, with_hessians: bool) -> u128 {
+        let t = horizon as u128;
+        // each stage's blocks, and the struct holding them in the vector of stages
+        let size = |s: usize| s as u128;
+        let hess = if with_hessians {
+            DynamicsHessian::allocated_bytes(nx, nu) + size(std::mem::size_of::<DynamicsHessian>())
+        } else {
+            0
+        };
+        let per_stage = StageDerivatives::allocated_bytes(nx, nu)
+            .saturating_add(size(std::mem::size_of::<StageDerivatives>()))
+            .saturating_add(hess)
+            .saturating_add(size(std::mem::size_of::<Option<&'static str>>()));
+        let costate = t
+            .saturating_add(1)
+            .saturating_mul(nx as u128)
+            .saturating_mul(8);
+        t.saturating_mul(per_stage)
+            .saturating_add(TerminalDerivatives::allocated_bytes(nx))
+            .saturating_add(costate)
+    }
+
     pub fn new(nx: usize, nu: usize, horizon: usize, with_hessians: bool) -> Self {
         Self {
             derivs: (0..horizon)

@@ -2,11 +2,11 @@
 //!
 //! Each iteration at the nominal trajectory `(x̄, ū)`:
 //!
-//! 1. [`Solver::compute_derivatives`] (`derivatives.rs`): `f_x, f_u, c_x, c_u, c_xx, c_ux, c_uu` of every stage,
+//! 1. [`Solver::compute_derivatives`] (`linearize.rs`): `f_x, f_u, c_x, c_u, c_xx, c_ux, c_uu` of every stage,
 //!    the terminal derivatives, the costate `λ_T = C_T,x`, `λ_t = c_x + f_x' λ_{t+1}` and the
 //!    exact gradient `dJ/du_t = c_u + f_u' λ_{t+1}`;
 //! 2. [`Solver::backward_pass`] (`backward.rs`, one stage at a time by the stages of `stage/`;
-//!    the `Q_uu` factorizations in `linalg.rs`, the sparse KKT alternative in `kkt.rs`): from
+//!    the `Q_uu` factorizations in `linalg/factor.rs`, the sparse KKT alternative in `kkt.rs`): from
 //!    `v_T = C_T,x`, `S_T = C_T,xx`,
 //!
 //!    ```text
@@ -38,13 +38,12 @@
 //! allocated in [`Solver::new`]; an iteration allocates nothing.
 
 mod backward;
-mod derivatives;
 mod forward;
 mod iterate;
 mod iteration;
 pub mod kkt;
-pub(crate) mod linalg;
-pub mod mpc;
+mod linearize;
+pub mod reuse;
 /// The engine's configuration (kept at this path; it lives in [`crate::options`]).
 pub use crate::options;
 mod parallel;
@@ -52,14 +51,14 @@ pub mod shooting;
 mod stage;
 
 use crate::error::SolverError;
-use crate::model::blocks::MatStack;
+use crate::linalg::blocks::MatStack;
+use crate::linalg::factor::{self as linalg, mm};
 use crate::model::{Problem, StageDerivatives};
 use crate::options::{BoundsTreatment, Curvature, Options, StepSolver};
 use crate::result::{IterationRecord, Status};
 use crate::Differentiable;
 use faer::{Accum, Mat, MatMut, MatRef};
 use iterate::{Iterate, Linearization, LmState};
-use linalg::mm;
 use stage::value::SForm;
 use stage::{classical, fixed_size as fixed, square_root};
 
@@ -110,26 +109,69 @@ fn symmetrize(mut a: MatMut<'_, f64>) {
     }
 }
 
-/// Bytes a [`Solver`] allocates for `nx` states, `nu` controls and `horizon` stages (an upper
-/// estimate: every per-stage buffer of the iterate, the candidates, the derivatives, the
-/// dynamics Hessians, the value functions and the gains, 8 bytes each, with 25% for padding),
-/// saturating instead of overflowing.
+/// Bytes a [`Solver`] allocates for `nx` states, `nu` controls and `horizon` stages: every
+/// buffer that grows with the horizon, each sized by the function its constructor uses
+/// (`Iterate::allocated_bytes`, `Linearization::allocated_bytes`, `MatStack::allocated_bytes`),
+/// for the largest configuration (exact curvature with the Gauss-Newton fallback's candidate,
+/// the square-root factors), and the trace's reservation; saturating instead of
+/// overflowing. Not counted: the model's workspaces and the few `nx`-, `nu`-sized scratch
+/// vectors (constant in the horizon), and the sparse KKT step's factorization.
 pub fn memory_estimate(nx: usize, nu: usize, horizon: usize) -> u128 {
-    let (n, m, t) = (nx as u128, nu as u128, horizon as u128 + 1);
-    // saturating: sizes near usize::MAX must give a huge estimate, not an overflow
-    let sq = |a: u128, b: u128| a.saturating_mul(b);
-    let per_stage = [
-        // the n x n blocks of a stage (the square-root factor L_t among them)
-        sq(5, sq(n, n)),
-        sq(4, sq(n, m)),
-        sq(2, sq(m, m)),
-        sq(16, n),
-        sq(10, m),
-        8,
-    ]
-    .into_iter()
-    .fold(0u128, u128::saturating_add);
-    sq(sq(10, t), per_stage)
+    let (n, m, t) = (nx as u128, nu as u128, horizon as u128);
+    let stages = t.saturating_add(1);
+    // cur, cand, best and the fallback's alt
+    let iterates = Iterate::allocated_bytes(nx, nu, horizon).saturating_mul(4);
+    let lin = Linearization::allocated_bytes(nx, nu, horizon, true);
+    let value = MatStack::allocated_bytes(horizon + 1, nx, nx)
+        .saturating_add(MatStack::allocated_bytes(horizon, nu, nx));
+    // lfac; k, qp_du, fd_gradient, fd_direction, quu_eigs; v, the two multiplier sets and the
+    // fallback's copy of the QP multipliers
+    let vectors = stages
+        .saturating_mul(n.saturating_mul(n))
+        .saturating_add(t.saturating_mul(m).saturating_mul(5))
+        .saturating_add(stages.saturating_mul(n).saturating_mul(4))
+        .saturating_mul(8);
+    let s_form = stages.saturating_mul(std::mem::size_of::<SForm>() as u128);
+    let trace = 1026 * std::mem::size_of::<IterationRecord>() as u128;
+    [iterates, lin, value, vectors, s_form, trace]
+        .into_iter()
+        .fold(0u128, u128::saturating_add)
+}
+
+/// The problems the engine's `Solver` takes with `options`: general constraints and limits
+/// in the augmented Lagrangian are [`crate::solve`]'s, control limits are the Riccati step's.
+fn check_supported<M: crate::Model>(
+    problem: &Problem<M>,
+    options: &Options,
+) -> Result<(), SolverError> {
+    if problem.constraints().is_some() {
+        return Err(SolverError::Unsupported {
+            what: "general constraints",
+            by: "the engine's Solver",
+            hint: "solve the problem with stagewise::solve, which runs the augmented \
+                   Lagrangian around the engine",
+        });
+    }
+    if problem.bounds().is_some() {
+        if options.constraints.bounds == BoundsTreatment::AugmentedLagrangian {
+            return Err(SolverError::Unsupported {
+                what: "control limits in the augmented Lagrangian",
+                by: "the engine's Solver",
+                hint: "solve the problem with stagewise::solve, or keep the limits in \
+                       the stage QP (constraints.bounds = StageQp)",
+            });
+        }
+        if options.step == StepSolver::Kkt {
+            return Err(SolverError::Unsupported {
+                what: "control limits",
+                by: "the sparse KKT step",
+                hint: "use the Riccati step, or put the limits in the augmented \
+                       Lagrangian (constraints.bounds = AugmentedLagrangian; the CLI's \
+                       --constraints al)",
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The machine's available memory in bytes (`MemAvailable` of `/proc/meminfo`), where the
@@ -155,7 +197,7 @@ pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
 fn first_order(out: &mut [f64], c: &[f64], f: MatRef<'_, f64>, w: &[f64]) {
     if f.nrows() * f.ncols() <= linalg::SMALL {
         for (j, (o, c)) in out.iter_mut().zip(c).enumerate() {
-            *o = c + linalg::dot(crate::model::col_slice(f, j), w);
+            *o = c + linalg::dot(crate::linalg::col_slice(f, j), w);
         }
     } else {
         out.copy_from_slice(c);
@@ -169,7 +211,7 @@ pub struct Solver<'p, M: Differentiable> {
     /// the initial state (the problem's, until [`Solver::set_initial_state`])
     x0: Vec<f64>,
     /// how a new `x_0` or a shift makes the next iterate
-    warm: mpc::WarmStart,
+    warm: reuse::WarmStart,
     /// the control limits (the problem's, until [`Solver::set_control_bounds`])
     bounds: Option<crate::model::ControlBounds>,
     opts: Options,
@@ -262,33 +304,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         options.validate()?;
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
-        if problem.constraints().is_some() {
-            return Err(SolverError::Unsupported {
-                what: "general constraints",
-                by: "the engine's Solver",
-                hint: "solve the problem with stagewise::solve, which runs the augmented \
-                       Lagrangian around the engine",
-            });
-        }
-        if problem.bounds().is_some() {
-            if options.constraints.bounds == BoundsTreatment::AugmentedLagrangian {
-                return Err(SolverError::Unsupported {
-                    what: "control limits in the augmented Lagrangian",
-                    by: "the engine's Solver",
-                    hint: "solve the problem with stagewise::solve, or keep the limits in \
-                           the stage QP (constraints.bounds = StageQp)",
-                });
-            }
-            if options.step == StepSolver::Kkt {
-                return Err(SolverError::Unsupported {
-                    what: "control limits",
-                    by: "the sparse KKT step",
-                    hint: "use the Riccati step, or put the limits in the augmented \
-                           Lagrangian (constraints.bounds = AugmentedLagrangian; the CLI's \
-                           --constraints al)",
-                });
-            }
-        }
+        check_supported(problem, &options)?;
         // with control limits every iterate is feasible, the first one too
         let clamped;
         let initial_controls = match problem.bounds() {
@@ -330,7 +346,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         Ok(Self {
             problem,
             x0: problem.x0().to_vec(),
-            warm: mpc::WarmStart::OpenLoop,
+            warm: reuse::WarmStart::OpenLoop,
             bounds: problem.bounds().cloned(),
             merit_weight: 0.0,
             v_gap: vec![0.0; nx],
@@ -549,11 +565,24 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         &self.qp_du
     }
 
+    /// The curvature of the step in progress: the method's, or Gauss-Newton after the switch
+    /// ([`Options::switch_to_gauss_newton_below`]) and for the Gauss-Newton fallback's step.
+    /// The one place the sweep, the derivatives, the KKT step and the records read it from.
     fn curvature_now(&self) -> Curvature {
         if self.gauss_newton_now || self.fallback_now {
             Curvature::GaussNewton
         } else {
             self.opts.curvature
+        }
+    }
+
+    /// The propagation of the step in progress: the method's, or nonlinear for the
+    /// Gauss-Newton fallback's step (which is iLQR's).
+    fn propagation_now(&self) -> crate::options::Propagation {
+        if self.fallback_now {
+            crate::options::Propagation::Nonlinear
+        } else {
+            self.opts.propagation
         }
     }
 }

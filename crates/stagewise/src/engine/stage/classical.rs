@@ -5,9 +5,9 @@
 use super::box_qp::{BoxQp, BoxQpOutcome};
 use super::regularization::{regularize, Regularized};
 use super::{inside, StageOutcome, StageStats};
-use crate::engine::linalg::{mm, Inverse, QuuFactor};
 use crate::engine::{col, col_mut, copy, first_order, symmetrize};
 use crate::error::SolverError;
+use crate::linalg::factor::{mm, Inverse, QuuFactor};
 use crate::model::{zeros, DynamicsHessian, StageDerivatives};
 use crate::options::Regularization;
 use faer::reborrow::{Reborrow, ReborrowMut};

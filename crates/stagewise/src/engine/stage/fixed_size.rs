@@ -24,7 +24,7 @@
 //! it reports so and writes nothing, and the general stage (with its eigenvalue-based
 //! fallbacks) runs instead.
 
-use crate::model::blocks::{ColsMut, ColsRef};
+use crate::linalg::blocks::{ColsMut, ColsRef};
 use crate::model::{DynamicsHessian, StageDerivatives};
 use crate::model::{CUU, CUX, CXX, FU, FX, UU, UX, XX};
 
@@ -102,7 +102,7 @@ enum Level {
 fn level() -> Level {
     #[cfg(target_arch = "x86_64")]
     {
-        use crate::kernels::Isa;
+        use crate::linalg::kernels::Isa;
         if Isa::Avx512.runs() && std::arch::is_x86_feature_detected!("avx512vl") {
             return Level::Avx512;
         }

@@ -3,8 +3,8 @@
 //! Levenberg-Marquardt) failed.
 
 use super::StageOutcome;
-use crate::engine::linalg::QuuFactor;
 use crate::error::SolverError;
+use crate::linalg::factor::QuuFactor;
 use crate::options::Regularization;
 use faer::Mat;
 

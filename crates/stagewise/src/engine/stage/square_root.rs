@@ -23,7 +23,7 @@
 //! stages done here ([`IterationRecord::square_root_stages`](crate::IterationRecord::square_root_stages)).
 
 use crate::engine::first_order;
-use crate::kernels::{self, Isa, Kernels, WithKernels};
+use crate::linalg::kernels::{self, Isa, Kernels, WithKernels};
 use crate::model::{col_slice, DynamicsHessian, StageDerivatives};
 use faer::{MatMut, MatRef};
 
@@ -148,10 +148,42 @@ fn transpose_into<K: Kernels>(
 fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
     let (n, m) = (sc.n, sc.m);
     let p = n + m;
-    let d = inp.d;
-    let (fx, fu) = (d.fx(), d.fu());
     assert!(sc.xt.len() >= p * n && sc.mt.len() >= p * n && sc.q.len() >= p * p);
     assert!(inp.l_next.len() >= n * n && out.l.len() >= n * n && sc.diag0.len() >= p);
+    propagate_factor::<K>(sc, inp);
+    stack_cost::<K>(sc, inp);
+    if !update_and_factor::<K>(sc) {
+        return Outcome::QuuNotPositiveDefinite;
+    }
+    let (d1, d2) = gains_and_value::<K>(sc, inp, out);
+    let q = &sc.q;
+    // S_t's factor, from the Schur complement
+    let factored = factor_into(
+        sc.isa,
+        |j| &q[(m + j) * p + m + j..(m + j + 1) * p],
+        &mut out.l[..n * n],
+        n,
+        &mut sc.diag0,
+    );
+    if !factored {
+        let q = &sc.q;
+        for j in 0..n {
+            for i in j..n {
+                let v = q[m + i + (m + j) * p];
+                out.s[(i, j)] = v;
+                out.s[(j, i)] = v;
+            }
+        }
+    }
+    Outcome::Done { d1, d2, factored }
+}
+
+/// `M' = [f_u f_x]' L_{t+1}` (p×n) into `sc.mt`.
+#[inline(always)]
+fn propagate_factor<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
+    let (fx, fu) = (inp.d.fx(), inp.d.fu());
     // [f_u f_x]' (p x n): first copied column by column (sequential reads, which the
     // hardware prefetches), then transposed in cache; straight from the stage's derivatives,
     // which are not in cache, the transposing copy waited on its eight column streams
@@ -177,6 +209,15 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
             p,
         )
     };
+}
+
+/// The stacked cost blocks `[c_uu c_ux'; c_ux c_xx]` (lower triangle) and the method's
+/// curvature term into `sc.q` (p×p).
+#[inline(always)]
+fn stack_cost<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
+    let d = inp.d;
     // the stacked cost blocks (lower triangle) and the curvature term
     let (cuu, cux, cxx) = (d.cuu(), d.cux(), d.cxx());
     for j in 0..m {
@@ -215,6 +256,15 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
             }
         }
     }
+}
+
+/// `Q += M'M` (lower), then the Cholesky factor's first `m` columns, `L_uu` and `L_xu`, with
+/// the Schur complement `S_t` left in the trailing block; false if `Q_uu` is not positive
+/// definite.
+#[inline(always)]
+fn update_and_factor<K: Kernels>(sc: &mut Scratch) -> bool {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
     // Q += M'M (lower), then L_uu and L_xu with the Schur complement S_t left in the
     // trailing block
     // SAFETY: the spans are asserted above; B(p, j) = M'(j, p) lies in mt
@@ -235,9 +285,21 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
         )
     };
     // SAFETY: q holds p columns of p
-    if unsafe { K::cholesky(sc.q.as_mut_ptr(), p, p, 0, m, &mut sc.diag0, 0.0) }.is_err() {
-        return Outcome::QuuNotPositiveDefinite;
-    }
+    unsafe { K::cholesky(sc.q.as_mut_ptr(), p, p, 0, m, &mut sc.diag0, 0.0) }.is_ok()
+}
+
+/// From the factor: `Q_x, Q_u`, the feedforward `k`, the value gradient `v_t` and the gain
+/// `K` into `out`; returns the predicted-change terms `(d1, d2)`.
+#[inline(always)]
+fn gains_and_value<K: Kernels>(
+    sc: &mut Scratch,
+    inp: &StageIn<'_>,
+    out: &mut StageOut<'_>,
+) -> (f64, f64) {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
+    let (fx, fu) = (inp.d.fx(), inp.d.fu());
+    let d = inp.d;
     first_order(&mut sc.qx, d.cx(), fx, inp.v_next);
     first_order(&mut sc.qu, d.cu(), fu, inp.v_next);
     let q = &sc.q;
@@ -296,25 +358,7 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
     transpose_into::<K>((n, m), (kt, n), gs, 0, ld);
     let d1 = out.k.iter().zip(&sc.qu).map(|(a, b)| a * b).sum::<f64>();
     let d2 = sc.y.iter().map(|a| a * a).sum::<f64>();
-    // S_t's factor, from the Schur complement
-    let factored = factor_into(
-        sc.isa,
-        |j| &q[(m + j) * p + m + j..(m + j + 1) * p],
-        &mut out.l[..n * n],
-        n,
-        &mut sc.diag0,
-    );
-    if !factored {
-        let q = &sc.q;
-        for j in 0..n {
-            for i in j..n {
-                let v = q[m + i + (m + j) * p];
-                out.s[(i, j)] = v;
-                out.s[(j, i)] = v;
-            }
-        }
-    }
-    Outcome::Done { d1, d2, factored }
+    (d1, d2)
 }
 
 /// `L` with `L L' = A` into `l` (n x n, zeros above the diagonal) from the lower triangle of
@@ -354,7 +398,7 @@ pub(in crate::engine) fn apply_factor(
 ) {
     // tmp = L' x: column j of L dotted with x
     for j in 0..n {
-        tmp[j] = crate::engine::linalg::dot(&l[j * n + j..(j + 1) * n], &x[j..n]);
+        tmp[j] = crate::linalg::factor::dot(&l[j * n + j..(j + 1) * n], &x[j..n]);
     }
     for j in 0..n {
         let c = &l[j * n..(j + 1) * n];

@@ -4,9 +4,9 @@
 //! a sweep).
 
 use super::square_root;
-use crate::engine::linalg::mm;
 use crate::engine::{col, col_mut};
-use crate::model::blocks::MatStack;
+use crate::linalg::blocks::MatStack;
+use crate::linalg::factor::mm;
 use faer::Accum;
 
 /// Which of `S_t` and `L_t` are held.

@@ -27,23 +27,10 @@
 //! the bit (up to the sign of an exact zero), which the tests check. Nothing fuses a
 //! multiply-add, so no instruction-set dispatch is needed for equal results.
 //!
-//! Measured (issue 18; derivatives of every stage at one trajectory, one thread, best of 60,
-//! interleaved with the general code in three rounds, a crate outside the tree built with
-//! default flags):
-//!
-//! | per stage | general | fixed size | flops per substep (hand count) | cycles per substep at 2.6 GHz |
-//! |---|---|---|---|---|
-//! | Test Problem 1 (1x1, 1000 substeps) | 81-83 us | 19.6 us | about 62 | 51 |
-//! | pendulum (2x1, 100 substeps) | 11.5 us | 4.7 us | about 180 and 2 sines | 122 |
-//! | cart-pole (4x1, 100 substeps) | 32.7-32.9 us | 17.0 us | about 1050 and 3 sines | 442 |
-//!
-//! Steps to it: the sizes constant (pendulum 11.5 -> 8.3 us), the stage count constant
-//! (-> 6.4), the built-in models' derivatives `#[inline]` (they are called from generic code
-//! in another crate; -> 4.4), the combined Jacobian-Hessian call (cart-pole 25 -> 17; the
-//! pendulum's `sin_cos` measured 4.33 -> 4.70, a store-forwarding stall in the reordered code,
-//! kept for the cart-pole's gain). Whole solves with the rollouts' step included: Test
-//! Problem 1 iLQR 4.3-4.5 -> 1.5-1.6 s, pendulum DDP 0.13 -> 0.07 s, cart-pole DDP 0.84 ->
-//! 0.47 s.
+//! Why by hand: per stage, this recursion takes 19.6 against 81-83 us on Test Problem 1
+//! (1x1, 1000 substeps), 4.7 against 11.5 us on the pendulum and 17.0 against 32.7 us on the
+//! cart-pole, one thread, best of 60 interleaved runs. The table and the steps that led to
+//! it are in `docs/performance.md`, "The fixed-size substep recursion".
 
 use super::{ContinuousDynamics, RunningCost};
 use super::{CostRule, Discretized, DiscretizedWorkspace, Tableau};

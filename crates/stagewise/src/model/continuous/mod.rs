@@ -34,9 +34,9 @@
 //! weighted Hessian share work overrides
 //! [`jacobians_and_weighted_hessian`](ContinuousDynamics::jacobians_and_weighted_hessian).
 
-use super::small::{gemm, gemm_tn, gemv, gemv_t};
 use super::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::error::ModelError;
+use crate::linalg::small::{gemm, gemm_tn, gemv, gemv_t};
 use crate::model::Scalar;
 use crate::Differentiable;
 use faer::{Mat, MatMut};

@@ -14,23 +14,61 @@
 
 use faer::{MatMut, MatRef};
 
+/// `x` rounded up to a multiple of `m`, saturating.
+fn round_up(x: u128, m: u128) -> u128 {
+    x.div_ceil(m).saturating_mul(m)
+}
+
 /// Column stride of a block with `nrows` rows: tight below 8 rows, else a multiple of 8.
-fn block_stride(nrows: usize) -> usize {
+fn block_stride(nrows: u128) -> u128 {
     if nrows < 8 {
         nrows
     } else {
-        nrows.next_multiple_of(8)
+        round_up(nrows, 8)
     }
 }
 
 /// Where a block with column stride `stride` starts at or after entry `offset`: on a 64-byte
 /// boundary (a multiple of 8 entries from an aligned base) when its columns are padded.
-fn block_start(offset: usize, stride: usize) -> usize {
+fn block_start(offset: u128, stride: u128) -> u128 {
     if stride >= 8 {
-        offset.next_multiple_of(8)
+        round_up(offset, 8)
     } else {
         offset
     }
+}
+
+/// The layout of blocks of `shapes` (rows, columns) in one buffer: each block's column
+/// stride and offset, and the end of the last block, in entries. The one layout behind the
+/// allocation ([`BlockBuffer::zeros`]) and its size ([`buffer_bytes`], which the solver's
+/// memory estimate adds up); in `u128`, saturating, so that sizes beyond the address space
+/// give a huge size rather than an overflow.
+fn layout<const K: usize>(shapes: [(usize, usize); K]) -> ([(u128, u128); K], u128) {
+    let mut at = [(0u128, 0u128); K];
+    let mut end = 0u128;
+    for (a, &(r, c)) in at.iter_mut().zip(&shapes) {
+        let stride = block_stride(r as u128);
+        let off = block_start(end, stride);
+        *a = (stride, off);
+        end = off.saturating_add(stride.saturating_mul(c as u128));
+    }
+    (at, end)
+}
+
+/// Bytes of the buffer [`BlockBuffer::zeros`] allocates for `shapes` (with the 7 spare
+/// entries of its alignment).
+pub(crate) fn buffer_bytes<const K: usize>(shapes: [(usize, usize); K]) -> u128 {
+    layout(shapes).1.saturating_add(7).saturating_mul(8)
+}
+
+/// `(column stride, entries from one matrix to the next)` of a [`MatStack`] of
+/// `rows`×`cols` matrices.
+fn stack_layout(rows: usize, cols: usize) -> (u128, u128) {
+    let stride = block_stride(rows as u128);
+    (
+        stride,
+        block_start(stride.saturating_mul(cols as u128), stride),
+    )
 }
 
 /// A zeroed buffer of `len` entries from a 64-byte aligned offset, and that offset (7 spare
@@ -39,6 +77,11 @@ fn aligned_zeros(len: usize) -> (Vec<f64>, usize) {
     let buf = vec![0.0; len + 7];
     let base = (buf.as_ptr() as usize / 8).wrapping_neg() % 8;
     (buf, base)
+}
+
+/// A size of a buffer that is being allocated (so it fits the address space).
+fn entries(n: u128) -> usize {
+    usize::try_from(n).unwrap_or(usize::MAX)
 }
 
 /// `K` blocks of given shapes in one zero-initialized buffer.
@@ -57,13 +100,13 @@ pub(crate) struct BlockBuffer<const K: usize> {
 impl<const K: usize> BlockBuffer<K> {
     /// Zeroed blocks of the given `(rows, columns)`.
     pub(crate) fn zeros(shapes: [(usize, usize); K]) -> Self {
-        let shape = shapes.map(|(r, c)| (r, c, block_stride(r)));
-        let mut off = [0; K];
-        let mut end = 0usize;
-        for (o, &(_, c, stride)) in off.iter_mut().zip(&shape) {
-            *o = block_start(end, stride);
-            end = *o + stride * c;
+        let (at, end) = layout(shapes);
+        let off = at.map(|(_, o)| entries(o));
+        let mut shape = [(0, 0, 0); K];
+        for ((s, &(r, c)), (stride, _)) in shape.iter_mut().zip(&shapes).zip(at) {
+            *s = (r, c, entries(stride));
         }
+        let end = entries(end);
         let (buf, base) = aligned_zeros(end);
         Self {
             buf,
@@ -143,11 +186,12 @@ impl<const K: usize> BlockBuffer<K> {
     /// The name of the first block (in order) with a non-finite entry: one pass over the
     /// buffer, the blocks searched only when it fails.
     pub(crate) fn first_non_finite(&self, names: [&'static str; K]) -> Option<&'static str> {
-        if super::slice_bits(self.data()) & super::SIGN == 0 {
+        if crate::linalg::slice_bits(self.data()) & crate::linalg::SIGN == 0 {
             return None;
         }
         (0..K).find_map(|i| {
-            (super::slice_bits(self.storage(i)) & super::SIGN != 0).then_some(names[i])
+            (crate::linalg::slice_bits(self.storage(i)) & crate::linalg::SIGN != 0)
+                .then_some(names[i])
         })
     }
 }
@@ -185,8 +229,8 @@ pub(crate) struct MatStack {
 impl MatStack {
     /// `count` zero matrices of `rows`×`cols`.
     pub(crate) fn zeros(count: usize, rows: usize, cols: usize) -> Self {
-        let stride = block_stride(rows);
-        let step = block_start(stride * cols, stride);
+        let (stride, step) = stack_layout(rows, cols);
+        let (stride, step) = (entries(stride), entries(step));
         let (buf, base) = aligned_zeros(count * step);
         Self {
             buf,
@@ -196,6 +240,15 @@ impl MatStack {
             stride,
             step,
         }
+    }
+
+    /// Bytes [`zeros`](Self::zeros) allocates for `count` matrices of `rows`×`cols`.
+    pub(crate) fn allocated_bytes(count: usize, rows: usize, cols: usize) -> u128 {
+        let (_, step) = stack_layout(rows, cols);
+        (count as u128)
+            .saturating_mul(step)
+            .saturating_add(7)
+            .saturating_mul(8)
     }
 
     /// Every entry zero again (as [`zeros`](Self::zeros) made them).

@@ -7,7 +7,7 @@
 //! eigendecomposition (for the eigenvalue trace, the shift schemes and the unregularized
 //! indefinite case) is faer's, with its scratch allocated once.
 
-use crate::model::{col_slice, col_slice_mut, zeros};
+use crate::linalg::{col_slice, col_slice_mut, zeros};
 use dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::{self_adjoint_evd, self_adjoint_evd_scratch, ComputeEigenvectors};
 use faer::linalg::matmul::matmul;

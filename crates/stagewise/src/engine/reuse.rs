@@ -14,7 +14,7 @@
 //! #     }
 //! #     fn terminal<D: Scalar>(&self, x: &[D]) -> D { (x[0] - 1.0) * (x[0] - 1.0) * 10.0 }
 //! # }
-//! use stagewise::engine::mpc::ShiftTail;
+//! use stagewise::engine::reuse::ShiftTail;
 //! use stagewise::{Method, NoObserver, Problem, Solver};
 //! let problem = Problem::new(AutoDiff(Cubic), vec![0.5], 20).unwrap();
 //! let mut solver = Solver::new(&problem, Method::Ddp.options(), &[0.0; 20]).unwrap();

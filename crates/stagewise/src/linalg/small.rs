@@ -8,10 +8,10 @@
 //! the innermost loop up to 8) to a copy of the same loops with those sizes as constants, which
 //! the compiler unrolls and vectorizes; with runtime lengths of 2 to 8 the loops ran in the
 //! vectorizer's scalar remainder. The copies run the same operations in the same order, so the
-//! results are the same to the bit. Pendulum derivatives (50 stages of 100 substeps): 1170
-//! against 795 us per evaluation; cart-pole (30 stages): 1700 against 1160 us. Since issue 18
-//! systems with `nx <= 6`, `nu <= 2` run a fixed-size copy of the recursion instead
-//! (`model/continuous/fixed.rs`), and these products serve the larger ones.
+//! results are the same to the bit. Pendulum derivatives (50 stages of 100 substeps): 795
+//! against 1170 us per evaluation with runtime lengths; cart-pole (30 stages): 1160 against
+//! 1700 us. Systems with `nx <= 6`, `nu <= 2` run a fixed-size copy of the recursion instead
+//! (`model/continuous/fixed.rs`); these products serve the larger ones.
 
 /// Evaluates `$call` with its sizes `$m, $k, $n` rebound to constants where they are common:
 /// all three for the square products of 2 to 6 (`P = D'PD`, `(n+m)`-square), else the length
