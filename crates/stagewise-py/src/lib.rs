@@ -235,6 +235,12 @@ impl PyResult_ {
     fn stationarity(&self) -> Option<f64> {
         self.r.constraints.as_ref().map(|c| c.stationarity)
     }
+    /// Constrained problems: the complementarity `max_j μ_j max(0, -g_j) / max(1, max μ)`,
+    /// how far an inequality under a positive multiplier is slack (None without constraints).
+    #[getter]
+    fn complementarity(&self) -> Option<f64> {
+        self.r.constraints.as_ref().map(|c| c.complementarity)
+    }
     /// Constrained problems: the multipliers `{"eq", "ineq", "bounds"}` (None without).
     #[getter]
     fn multipliers<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {

@@ -194,6 +194,7 @@ def test_constrained_problems_report_violation_and_multipliers():
     # IPOPT's optimum (tools/reference_ipopt.py)
     assert abs(r.cost - 106.336985356120) < 1e-5
     assert r.max_violation <= 1e-6
+    assert 0.0 <= r.complementarity <= 1e-6
     assert r.multipliers["eq"].size > 0
     assert stagewise.solve(stagewise.problem("pendulum"), "ddp").max_violation is None
 

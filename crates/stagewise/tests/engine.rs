@@ -806,6 +806,66 @@ fn the_finite_difference_check_catches_a_gradient_the_model_gets_wrong() {
     }
 }
 
+/// `x_T[0] <= 0.05`: one terminal inequality on the test model, active at its optimum.
+struct TerminalCap;
+impl stagewise::model::AdConstraints for TerminalCap {
+    fn dims(&self, at: stagewise::model::At) -> stagewise::model::ConstraintDims {
+        let ineq = usize::from(at == stagewise::model::At::Terminal);
+        stagewise::model::ConstraintDims { eq: 0, ineq }
+    }
+    fn evaluate<D: Scalar>(
+        &self,
+        _at: stagewise::model::At,
+        x: &[D],
+        _u: &[D],
+        _eq: &mut [D],
+        ineq: &mut [D],
+    ) {
+        if let Some(g) = ineq.first_mut() {
+            *g = x[0] - 0.05;
+        }
+    }
+}
+
+// Issue 26, item 6: the augmented Lagrangian checks the gradient by finite differences once,
+// at its end, instead of in every inner solve. The check still catches the cost term the
+// derivatives leave out (the test above), for every method; and the inner solves run no
+// check of their own: with the check on, the solve takes the same outer iterations and
+// inner iterations as with it off (the check adds rollouts, not iterations), and its status
+// alone differs.
+#[test]
+fn the_augmented_lagrangian_checks_the_gradient_once_at_its_end() {
+    let (nx, nu, horizon) = (3, 2, 12);
+    let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
+    let model = Poisoned {
+        hidden: 1e-3,
+        ..Poisoned::clean(0.0)
+    };
+    let p = Problem::new(model, x0.clone(), horizon)
+        .unwrap()
+        .with_constraints(AutoDiff(TerminalCap))
+        .unwrap();
+    let clean = Problem::new(Poisoned::clean(0.0), x0, horizon)
+        .unwrap()
+        .with_constraints(AutoDiff(TerminalCap))
+        .unwrap();
+    let u0 = vec![0.1; horizon * nu];
+    for method in Method::ALL {
+        let checked = solve(&p, method.options(), &u0, &mut NoObserver).unwrap();
+        let mut o = method.options();
+        o.stopping.check_gradient = false;
+        let unchecked = solve(&p, o, &u0, &mut NoObserver).unwrap();
+        assert_eq!(unchecked.status, Status::Converged, "{method:?}");
+        assert!(unchecked.outer_iterations() >= 2, "{method:?}");
+        assert_eq!(checked.status, Status::DerivativeMismatch, "{method:?}");
+        assert_eq!(checked.iterations, unchecked.iterations, "{method:?}");
+        assert_eq!(checked.outer_iterations(), unchecked.outer_iterations());
+        // with correct derivatives the check passes
+        let r = solve(&clean, method.options(), &u0, &mut NoObserver).unwrap();
+        assert_eq!(r.status, Status::Converged, "{method:?}");
+    }
+}
+
 /// `x' = x + u`, `c = x² - u²`: unbounded below in `u`.
 struct Unbounded;
 impl AdModel for Unbounded {

@@ -206,10 +206,11 @@ fn constrained_summary(
 ) -> Result<(), CliError> {
     writeln!(
         out,
-        "  constraints     {} (limits), max violation {:.3e}, stationarity {:.3e}, {} outer iterations",
+        "  constraints     {} (limits), max violation {:.3e}, stationarity {:.3e}, complementarity {:.3e}, {} outer iterations",
         c.treatment.name(),
         c.max_violation,
         c.stationarity,
+        c.complementarity,
         c.outer.len(),
     )?;
     writeln!(

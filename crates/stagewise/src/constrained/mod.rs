@@ -218,6 +218,7 @@ fn limits_in_stage_qp<M: Differentiable>(
         treatment: BoundsTreatment::StageQp,
         max_violation: 0.0,
         stationarity: r.gradient_norm,
+        complementarity: 0.0,
         multipliers,
         outer: vec![OuterRecord {
             outer: 0,
@@ -227,6 +228,7 @@ fn limits_in_stage_qp<M: Differentiable>(
             cost,
             max_violation: 0.0,
             stationarity: r.gradient_norm,
+            complementarity: 0.0,
             active_inequalities: 0,
             clamped_controls: clamped,
         }],
@@ -246,6 +248,9 @@ struct OuterLoop<'a, 'q, M: Differentiable> {
     al_bounds: Option<&'a ControlBounds>,
     /// the constraint values at the last inner solution (the multipliers' layout)
     values: Multipliers,
+    /// the multipliers and penalty of the last inner solve (before its update): the model
+    /// the final gradient check runs on
+    last_terms: AlTerms,
     prev_violation: f64,
     /// the best report and its merit (`INFINITY` before the first)
     best: SolveResult,
@@ -283,6 +288,7 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             inner_options(options, f64::INFINITY),
             initial_controls,
         )?;
+        let last_terms = params.read().clone();
         let mut best = solver.result();
         // the costate is there once derivatives were taken: its room, so that no update
         // allocates
@@ -291,6 +297,7 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             treatment: options.constraints.bounds,
             max_violation: f64::NAN,
             stationarity: f64::NAN,
+            complementarity: f64::NAN,
             multipliers: values.clone(),
             outer: Vec::new(),
         });
@@ -306,6 +313,7 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             options,
             al_bounds,
             values,
+            last_terms,
             prev_violation: f64::INFINITY,
             best,
             best_merit: f64::INFINITY,
@@ -359,13 +367,19 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             (states, controls),
             &mut self.values,
         )?;
-        let rho = update_multipliers(&mut self.params.write(), &self.values, self.al_bounds);
+        let rho = {
+            let mut terms = self.params.write();
+            self.last_terms.multipliers.copy_from(&terms.multipliers);
+            self.last_terms.penalty = terms.penalty;
+            update_multipliers(&mut terms, &self.values, self.al_bounds)
+        };
         let (xs, costs, ws) = &mut self.rollout;
         let cost = problem.rollout_into(controls, xs, costs, ws)?;
         // ∇_U L with the updated multipliers is the inner gradient (exactly, see the module)
         let stationarity = self.solver.gradient_norm();
         let terms = self.params.read();
         let mult = &terms.multipliers;
+        let complementarity = complementarity(mult, &self.values, self.al_bounds.is_some());
         let active = mult.ineq.iter().chain(&mult.bounds);
         let record = OuterRecord {
             outer: j,
@@ -375,11 +389,12 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             cost,
             max_violation: violation,
             stationarity,
+            complementarity,
             active_inequalities: active.filter(|m| **m > 0.0).count(),
             clamped_controls: qp_bounds.map_or(0, |b| b.active(controls, 0.0)),
         };
         self.outer.push(record);
-        let merit = (violation / c.violation_tol)
+        let merit = (violation.max(complementarity) / c.violation_tol)
             .max(stationarity / (c.stationarity_tol * cost.abs().max(1.0)));
         let merit = if merit.is_nan() { f64::INFINITY } else { merit };
         if j == 0 || merit <= self.best_merit {
@@ -390,6 +405,7 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             let mut report = best.constraints.take().expect("made with constraints");
             report.max_violation = violation;
             report.stationarity = stationarity;
+            report.complementarity = complementarity;
             report.multipliers.copy_from(mult);
             if let Some(b) = qp_bounds {
                 stage_qp_multipliers(problem.nu(), best, &mut report.multipliers, b);
@@ -403,8 +419,7 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
     /// (`ρ ← factor ρ` when the violation did not fall fast enough) and `None`.
     fn stop(&mut self, record: &OuterRecord) -> Option<Status> {
         let c = self.options.constraints;
-        let (violation, stationarity, cost) =
-            (record.max_violation, record.stationarity, record.cost);
+        let violation = record.max_violation;
         let inner_status = record.inner_status;
         let failure = !matches!(
             inner_status,
@@ -413,11 +428,10 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
         if failure {
             return Some(inner_status);
         }
-        let stationary = stationarity <= c.stationarity_tol * cost.abs().max(1.0);
-        let feasible = violation <= c.violation_tol;
-        if feasible && stationary {
+        if first_order_point(&c, record) {
             return Some(Status::Converged);
         }
+        let feasible = violation <= c.violation_tol;
         if !feasible && violation > c.violation_decrease * self.prev_violation {
             let mut terms = self.params.write();
             if terms.penalty >= c.penalty_max {
@@ -439,18 +453,70 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             .constraints
             .as_mut()
             .expect("every outer report has constraints");
-        let met = report.max_violation <= c.violation_tol
-            && report.stationarity <= c.stationarity_tol * result.cost.abs().max(1.0);
+        let at_best = OuterRecord {
+            cost: result.cost,
+            max_violation: report.max_violation,
+            stationarity: report.stationarity,
+            complementarity: report.complementarity,
+            ..self.outer[0]
+        };
+        let met = first_order_point(&c, &at_best);
         result.status = if status == Status::Converged || met {
             Status::Converged
         } else {
             status
         };
+        // the finite-difference check of the inner solves, once: at the last inner solution,
+        // on the model it was solved with, if that solve converged
+        let last_converged = self.outer.last().map(|o| o.inner_status) == Some(Status::Converged);
+        if result.status == Status::Converged
+            && self.options.stopping.check_gradient
+            && last_converged
+        {
+            {
+                let mut terms = self.params.write();
+                terms.multipliers.copy_from(&self.last_terms.multipliers);
+                terms.penalty = self.last_terms.penalty;
+            }
+            let mut solver = self.solver;
+            if solver.check_gradient() == Some(false) {
+                result.status = Status::DerivativeMismatch;
+            }
+        }
         report.outer = self.outer;
         result.iterations = report.outer.iter().map(|o| o.inner_iterations).sum();
         result.trace = self.trace;
         result
     }
+}
+
+/// Whether an outer iterate is a first-order point of the constrained problem, the test of
+/// [`Status::Converged`]: feasible (`violation <= violation_tol`), stationary
+/// (`stationarity <= stationarity_tol · max(1, |J|)`) and complementary (`complementarity
+/// <= violation_tol`: no inequality slack by more than the violation tolerance, relative to
+/// the multipliers' scale, while its multiplier is positive).
+fn first_order_point(c: &ConstraintOptions, r: &OuterRecord) -> bool {
+    r.max_violation <= c.violation_tol
+        && r.stationarity <= c.stationarity_tol * r.cost.abs().max(1.0)
+        && r.complementarity <= c.violation_tol
+}
+
+/// `max_j μ_j max(0, -g_j) / max(1, max_j μ_j)` over the inequalities (and the limits the
+/// augmented Lagrangian treats, `with_limits`) at the constraint values `values`: how far an
+/// inequality with a positive multiplier is slack, relative to the multipliers' scale (a
+/// slack of `s` under the largest multiplier counts `s`).
+fn complementarity(mult: &Multipliers, values: &Multipliers, with_limits: bool) -> f64 {
+    let limits = if with_limits { &mult.bounds[..] } else { &[] };
+    let limit_values = if with_limits { &values.bounds[..] } else { &[] };
+    let pairs = mult
+        .ineq
+        .iter()
+        .zip(&values.ineq)
+        .chain(limits.iter().zip(limit_values));
+    let (product, scale) = pairs.fold((0.0f64, 1.0f64), |(p, s), (m, g)| {
+        (p.max(m * (-g).max(0.0)), s.max(*m))
+    });
+    product / scale
 }
 
 /// The inner solve's options: the gradient tolerance as loose as the last violation `v`
@@ -464,6 +530,8 @@ fn inner_options(options: Options, last_violation: f64) -> Options {
         .gradient_tol
         .min(options.constraints.stationarity_tol);
     inner.stopping.gradient_tol = final_tol.max((0.1 * last_violation).min(1e-3));
+    // the finite-difference check runs once, at the end (`finish`)
+    inner.stopping.check_gradient = false;
     inner
 }
 
@@ -511,5 +579,56 @@ fn stage_qp_multipliers(
         let (lo, hi) = (b.lo(t)[j], b.hi(t)[j]);
         multipliers.bounds[2 * i] = if *u <= lo { g[i].max(0.0) } else { 0.0 };
         multipliers.bounds[2 * i + 1] = if *u >= hi { (-g[i]).max(0.0) } else { 0.0 };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(violation: f64, stationarity: f64, complementarity: f64) -> OuterRecord {
+        OuterRecord {
+            outer: 3,
+            penalty: 10.0,
+            inner_iterations: 5,
+            inner_status: Status::Converged,
+            cost: 2.0,
+            max_violation: violation,
+            stationarity,
+            complementarity,
+            active_inequalities: 1,
+            clamped_controls: 0,
+        }
+    }
+
+    /// The iterate the issue found on a rocket problem: feasible and stationary, with an
+    /// inequality slack by 1.4e-5 under a positive multiplier (μ s = 2e-4, scaled by the
+    /// largest multiplier 14): not a first-order point. Each of the three conditions alone
+    /// fails it; all three within their tolerances pass it.
+    #[test]
+    fn a_slack_inequality_under_a_positive_multiplier_is_not_a_first_order_point() {
+        let c = ConstraintOptions::default();
+        assert!(!first_order_point(&c, &record(0.0, 0.0, 2e-4 / 14.0)));
+        assert!(!first_order_point(&c, &record(2e-6, 0.0, 0.0)));
+        assert!(!first_order_point(&c, &record(0.0, 1e-5, 0.0)));
+        assert!(first_order_point(&c, &record(1e-7, 1e-7, 1e-7)));
+    }
+
+    /// `complementarity` on hand-made values: `μ = (0.5, 14)` on inequalities slack by
+    /// `(0.1, 1.4e-5)` gives `max(0.05, 1.96e-4) / 14`; a violated inequality (g > 0) and a
+    /// zero multiplier count nothing; the control limits count only when the augmented
+    /// Lagrangian treats them.
+    #[test]
+    fn complementarity_is_the_largest_slack_times_its_multiplier_over_their_scale() {
+        let mut mult = Multipliers::zeros(None, 1, 1);
+        let mut values = mult.clone();
+        mult.ineq = vec![0.5, 14.0, 3.0, 0.0];
+        values.ineq = vec![-0.1, -1.4e-5, 0.2, -5.0];
+        mult.bounds = vec![1.0, 0.0];
+        values.bounds = vec![-1.0, 0.0];
+        let c = complementarity(&mult, &values, false);
+        assert!((c - 0.05 / 14.0).abs() < 1e-15, "{c}");
+        let c = complementarity(&mult, &values, true);
+        assert!((c - 1.0 / 14.0).abs() < 1e-15, "{c}");
     }
 }

@@ -255,6 +255,17 @@ impl<'p, M: Differentiable> Solver<'p, M> {
 
     /// [`Stopping::check_gradient`](crate::options::Stopping::check_gradient) at the current
     /// iterate (its derivatives fresh). Leaves the candidate buffers overwritten.
+    /// The finite-difference check a converged solve runs
+    /// ([`Stopping::check_gradient`](crate::options::Stopping::check_gradient)), at the
+    /// current iterate on demand: `None` when the derivatives do not describe the iterate.
+    /// The augmented Lagrangian's outer loop runs it once, at its end, instead of in every
+    /// inner solve.
+    pub fn check_gradient(&mut self) -> Option<bool> {
+        self.lin
+            .fresh
+            .then(|| self.gradient_agrees_with_finite_differences())
+    }
+
     fn gradient_agrees_with_finite_differences(&mut self) -> bool {
         const FULL_CHECK_MAX: usize = 256;
         // the bound of the component check in units of the gradient tolerance: the model's

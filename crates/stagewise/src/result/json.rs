@@ -73,6 +73,7 @@ struct OuterJson {
     cost: f64,
     max_violation: f64,
     stationarity: f64,
+    complementarity: f64,
     active_inequalities: usize,
     clamped_controls: usize,
 }
@@ -87,6 +88,7 @@ impl From<&OuterRecord> for OuterJson {
             cost: o.cost,
             max_violation: o.max_violation,
             stationarity: o.stationarity,
+            complementarity: o.complementarity,
             active_inequalities: o.active_inequalities,
             clamped_controls: o.clamped_controls,
         }
@@ -108,6 +110,7 @@ struct ConstrainedJson<'a> {
     treatment: &'static str,
     max_violation: f64,
     stationarity: f64,
+    complementarity: f64,
     outer_iterations: usize,
     multipliers: MultipliersJson<'a>,
     outer: Vec<OuterJson>,
@@ -169,6 +172,7 @@ impl SolveResult {
                 treatment: c.treatment.name(),
                 max_violation: c.max_violation,
                 stationarity: c.stationarity,
+                complementarity: c.complementarity,
                 outer_iterations: c.outer.len(),
                 multipliers: MultipliersJson {
                     eq: &c.multipliers.eq,

@@ -255,6 +255,10 @@ pub struct ConstraintReport {
     /// `||∇_U L||_∞` at the returned iterate with its multipliers (projected onto the
     /// stage-QP limits)
     pub stationarity: f64,
+    /// `max_j μ_j max(0, -g_j)` over the inequalities (and the limits the augmented
+    /// Lagrangian treats) at the returned iterate: a slack inequality with a positive
+    /// multiplier (0 for limits in the stage QP, whose multipliers are zero off the limits)
+    pub complementarity: f64,
     /// the multipliers at the returned iterate
     pub multipliers: Multipliers,
     /// one record per outer iteration
@@ -294,6 +298,8 @@ pub struct OuterRecord {
     pub max_violation: f64,
     /// `||∇_U L||_∞` with the updated multipliers (projected onto the stage-QP limits)
     pub stationarity: f64,
+    /// `max_j μ_j max(0, -g_j)` with the updated multipliers
+    pub complementarity: f64,
     /// inequalities (limits of the augmented Lagrangian included) with a positive multiplier
     pub active_inequalities: usize,
     /// controls at a limit of the stage QP
