@@ -2,6 +2,30 @@
 
 use clap::{Args, Parser, Subcommand};
 
+/// A count flag's value: a whole number, 0 or more (negative numbers reach this check, which
+/// names the domain, instead of clap's advice to pass them after `--`).
+fn count(s: &str) -> Result<usize, String> {
+    s.trim()
+        .parse::<usize>()
+        .map_err(|_| format!("expected a whole number, 0 or more; got {s}"))
+}
+
+/// A tolerance's, a limit's or a step's value: a finite number greater than 0.
+fn positive(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("expected a finite number greater than 0; got {s}")),
+    }
+}
+
+/// A standard deviation's value: a finite number, 0 or more.
+fn non_negative(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("expected a finite number, 0 or more; got {s}")),
+    }
+}
+
 /// Trajectory optimization: iLQR, DDP, Stagewise Newton and Newton-SQP as one Riccati engine.
 ///
 /// Exit codes: 0 success (for `solve`: converged); 1 a solve that ended without converging
@@ -27,16 +51,16 @@ pub enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
         /// Stages of the nominal rollout of start 1 to check (evenly spaced).
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = count, allow_hyphen_values = true)]
         stages: usize,
         /// Random points (x, u uniform in [-1, 1]) to check besides.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = count, allow_hyphen_values = true)]
         random: usize,
         /// Seed of the random points and weights.
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Fail (exit code 1) when a block's finite-difference error exceeds this.
-        #[arg(long, default_value_t = 1e-4)]
+        #[arg(long, default_value_t = 1e-4, value_parser = positive, allow_hyphen_values = true)]
         tol: f64,
     },
     /// Solve a problem with one of the paper's methods.
@@ -54,7 +78,7 @@ pub enum Command {
         #[arg(long)]
         json: bool,
         /// Threads for the parallel-derivatives case (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = count, allow_hyphen_values = true)]
         threads: Option<usize>,
     },
     /// Regenerate every table and figure of the paper into a report.
@@ -80,7 +104,7 @@ pub struct SolveArgs {
     #[arg(long, default_value = "ilqr")]
     pub method: String,
     /// Numbered starting point (1 is u = 0).
-    #[arg(long, conflicts_with = "random_start")]
+    #[arg(long, conflicts_with = "random_start", value_parser = count, allow_hyphen_values = true)]
     pub start: Option<usize>,
     /// Seeded standard-normal random start.
     #[arg(long, value_name = "SEED")]
@@ -89,16 +113,16 @@ pub struct SolveArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// Iteration limit.
-    #[arg(long)]
+    #[arg(long, value_parser = count, allow_hyphen_values = true)]
     pub max_iter: Option<usize>,
     /// Converged when the largest |entry| of the gradient dJ/du is at most this times max(1, min(|J|, |J_0|)), J_0 the starting cost (default 1e-7).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub grad_tol: Option<f64>,
     /// The cost's relative rounding level and the smallest measurable relative cost change (default 1e-12).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub tol: Option<f64>,
     /// Wall-clock limit in seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub time_limit: Option<f64>,
     /// none, shift (shift-if-indefinite), eigen-shift or lm (Levenberg-Marquardt, the default).
     #[arg(long)]
@@ -123,21 +147,28 @@ pub struct SolveArgs {
     /// thread counts.
     #[arg(long)]
     pub no_timings: bool,
+    /// Record the smallest eigenvalue of Q_uu every iteration (the trace's
+    /// `min_quu_eigenvalue`, the verbose table's `min eig Quu`). A diagnostic: it costs an
+    /// eigendecomposition per stage and takes the stages off the fixed-size and square-root
+    /// kernels, so the solve runs slower than the library's default (without it the column
+    /// is NaN).
+    #[arg(long)]
+    pub quu_eigenvalues: bool,
     /// Threads for the per-stage derivatives (default: all cores if the first evaluation, timed
     /// on one thread, shows they pay off, else one; results are identical).
-    #[arg(long)]
+    #[arg(long, value_parser = count, allow_hyphen_values = true)]
     pub threads: Option<usize>,
     /// Control limits in the stage QP (box, the default) or in the augmented Lagrangian (al).
     #[arg(long, default_value = "box")]
     pub constraints: String,
     /// Constrained problems: converged when the largest violation is at most this (default 1e-6).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub violation_tol: Option<f64>,
     /// Constrained problems: and the Lagrangian's gradient at most this times max(1, |J|) (default 1e-6).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     pub stationarity_tol: Option<f64>,
     /// Constrained problems: the limit on augmented-Lagrangian outer iterations (default 50).
-    #[arg(long)]
+    #[arg(long, value_parser = count, allow_hyphen_values = true)]
     pub max_outer: Option<usize>,
 }
 
@@ -153,28 +184,28 @@ pub struct MpcArgs {
     #[arg(long = "plant-set", value_name = "KEY=VALUE")]
     pub plant_set: Vec<String>,
     /// The controller's horizon N (default: the problem's T).
-    #[arg(long)]
+    #[arg(long, value_parser = count, allow_hyphen_values = true)]
     pub horizon: Option<usize>,
     /// Control steps to simulate (default: the problem's T, the paper's task).
-    #[arg(long)]
+    #[arg(long, value_parser = count, allow_hyphen_values = true)]
     pub steps: Option<usize>,
     /// ilqr, ddp, sn, mixed, sqp or hybrid.
     #[arg(long, default_value = "ddp")]
     pub method: String,
     /// Iteration limit of each tick's solve.
-    #[arg(long, default_value_t = 10, conflicts_with = "rti")]
+    #[arg(long, default_value_t = 10, conflicts_with = "rti", value_parser = count, allow_hyphen_values = true)]
     pub max_iter: usize,
     /// One real-time iteration per tick (acados' SQP-RTI): one sweep, one forward pass.
     #[arg(long)]
     pub rti: bool,
     /// With --rti: a fixed step size instead of the line search.
-    #[arg(long, value_name = "A")]
+    #[arg(long, value_name = "A", value_parser = positive, allow_hyphen_values = true)]
     pub rti_step: Option<f64>,
     /// Wall-clock budget of each tick's solve in milliseconds.
-    #[arg(long, value_name = "B")]
+    #[arg(long, value_name = "B", value_parser = positive, allow_hyphen_values = true)]
     pub budget_ms: Option<f64>,
     /// Standard deviation of the Gaussian state noise added after every step.
-    #[arg(long, default_value_t = 0.0, value_name = "SIGMA")]
+    #[arg(long, default_value_t = 0.0, value_name = "SIGMA", value_parser = non_negative, allow_hyphen_values = true)]
     pub noise: f64,
     /// Seed of the noise.
     #[arg(long, default_value_t = 1, value_name = "S")]

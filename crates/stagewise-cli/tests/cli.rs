@@ -573,3 +573,44 @@ fn mpc_json_has_the_documented_fields_and_the_table_answers_first() {
         assert!(err.contains(what), "{args:?}: {err}");
     }
 }
+
+/// Negative and non-finite numbers reach the check that names the flag and its domain
+/// (before, clap told the user to pass `-5` after `--`), with exit code 2.
+#[test]
+fn numbers_out_of_their_domain_name_the_flag_and_the_domain() {
+    for (args, flag, domain) in [
+        (
+            &["solve", "pendulum", "--max-iter", "-5"][..],
+            "--max-iter",
+            "a whole number, 0 or more",
+        ),
+        (
+            &["solve", "pendulum", "--grad-tol", "-1e-3"][..],
+            "--grad-tol",
+            "greater than 0",
+        ),
+        (
+            &["solve", "pendulum", "--violation-tol", "nan"][..],
+            "--violation-tol",
+            "greater than 0",
+        ),
+        (
+            &["mpc", "pendulum", "--noise", "1e400"][..],
+            "--noise",
+            "finite number, 0 or more",
+        ),
+        (
+            &["mpc", "pendulum", "--steps", "-3"][..],
+            "--steps",
+            "a whole number, 0 or more",
+        ),
+    ] {
+        let (code, _, err) = stagewise(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(
+            err.contains(flag) && err.contains(domain),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("use '--"), "{args:?}: {err}");
+    }
+}

@@ -60,9 +60,13 @@ fn temporary(path: &Path) -> Result<tempfile::NamedTempFile, ReportError> {
         .extension()
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
-    let tmp = tempfile::Builder::new()
-        .prefix(TEMP_PREFIX)
-        .suffix(&suffix)
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(TEMP_PREFIX).suffix(&suffix);
+    // the mode of any file the user creates, 0666 less the umask (tempfile's own is 0600,
+    // which left a shared results folder unreadable to others)
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let tmp = builder
         .tempfile_in(dir)
         .map_err(|e| ReportError::Io(path.to_path_buf(), e))?;
     register(tmp.path());
@@ -275,6 +279,22 @@ mod tests {
 
     // Issue 13: reproduce left `.tmp` files after a failed write and after SIGKILL. Now a
     // failed write leaves nothing and names its file, and a killed run's leftovers are swept.
+    /// The files written have the mode a file the user creates gets (`0666 & !umask`,
+    /// compared with `File::create`'s in the same folder), not tempfile's 0600.
+    #[cfg(unix)]
+    #[test]
+    fn written_files_have_the_users_mode() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let made = dir.path().join("made.txt");
+        std::fs::File::create(&made).unwrap();
+        let written = dir.path().join("written.csv");
+        write_atomic(&written, b"a,b\n").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        // (under a umask of 077 both are 0600 and the test cannot tell)
+        assert_eq!(mode(&written), mode(&made));
+    }
+
     #[test]
     fn writes_are_whole_or_nothing_and_leave_no_temporaries() {
         let dir = tempfile::tempdir().unwrap();

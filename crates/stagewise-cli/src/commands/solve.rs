@@ -82,8 +82,8 @@ fn options(a: &SolveArgs, method: Method) -> Result<Options, CliError> {
         options.line_search.start = AlphaStart::Last;
     }
     options.threads = a.threads;
-    // the table shows the minimum eigenvalue of Q_uu per iteration
-    options.quu_eigenvalues = true;
+    // the diagnostic only when asked: it takes the stages off the kernels the library runs
+    options.quu_eigenvalues = a.quu_eigenvalues;
     if let Some(n) = a.max_iter {
         options.stopping.max_iterations = n;
     }
