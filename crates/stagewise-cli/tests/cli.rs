@@ -503,7 +503,11 @@ fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
     assert!(err.contains("u_max") && err.contains("none"), "{err}");
     let (code, _, err) = stagewise(&["solve", "unicycle-obstacles", "--violation-tol", "0"]);
     assert_eq!(code, 2);
-    assert!(err.contains("violation_tol"), "{err}");
+    // named by the flag the user typed, with its domain
+    assert!(
+        err.contains("--violation-tol") && err.contains("greater than 0"),
+        "{err}"
+    );
 }
 
 // `stagewise mpc`: the documented JSON fields; the closed loop's cost is the plant's cost of

@@ -37,6 +37,9 @@ pub enum ReportError {
     /// Writing a file failed.
     #[error("cannot write {0}: {1}")]
     Io(PathBuf, std::io::Error),
+    /// The output folder names a file.
+    #[error("--out {0} is a file; name a folder for the report (it is created if missing)")]
+    OutIsFile(PathBuf),
     /// Drawing a figure failed.
     #[error("cannot draw a figure: {0}")]
     Plot(String),
@@ -162,6 +165,9 @@ pub fn reproduce(
             v
         }
     };
+    if opts.out.exists() && !opts.out.is_dir() {
+        return Err(ReportError::OutIsFile(opts.out.clone()));
+    }
     std::fs::create_dir_all(&opts.out).map_err(|e| ReportError::Io(opts.out.clone(), e))?;
     write::sweep_stale(&opts.out)?;
     let ctx = experiments::Context {

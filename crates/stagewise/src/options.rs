@@ -551,7 +551,10 @@ impl Options {
         if self.step == StepSolver::Kkt && self.propagation != Propagation::Linear {
             return bad(
                 "step",
-                "the KKT step needs the linear forward propagation".into(),
+                "the sparse KKT step (the CLI's --step kkt) computes the step of the methods \
+                 with linear propagation only, sn and sqp; use the Riccati step (--step \
+                 riccati) with ilqr, ddp, mixed and hybrid"
+                    .into(),
             );
         }
         if self.step == StepSolver::Kkt && self.regularization != Regularization::None {

@@ -274,7 +274,7 @@ fn table(out: &mut dyn Write, a: &MpcArgs, case: &MpcCase, o: &MpcOutcome) -> Re
         o.steps,
         if a.shrinking { "shrinking" } else { "receding" },
         o.horizon,
-        a.noise
+        short(a.noise)
     )?;
     if let (Some(e), Some(t)) = (o.final_error, &o.target) {
         writeln!(
@@ -315,4 +315,14 @@ fn table(out: &mut dyn Write, a: &MpcArgs, case: &MpcCase, o: &MpcOutcome) -> Re
         )?;
     }
     Ok(())
+}
+
+/// A number as it reads best: plain between 1e-4 and 1e6 (and 0), else in scientific
+/// notation (`--noise 1e300` printed 301 digits).
+fn short(x: f64) -> String {
+    if x == 0.0 || (1e-4..1e6).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
 }

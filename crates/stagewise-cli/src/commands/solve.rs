@@ -138,7 +138,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
         serde_json::to_writer(&mut *out, &o).map_err(std::io::Error::from)?;
         writeln!(out)?;
     } else {
-        table(out, &b, method, &r, seconds, a.verbose)?;
+        table(out, (&b, method, &options), &r, seconds, a.verbose)?;
     }
     if r.status.converged() {
         Ok(())
@@ -151,8 +151,7 @@ pub fn run(out: &mut dyn Write, a: &SolveArgs) -> Result<(), CliError> {
 /// constraints' summary, and with `verbose` the table of every iteration.
 fn table(
     out: &mut dyn Write,
-    b: &Builtin,
-    method: Method,
+    (b, method, options): (&Builtin, Method, &Options),
     r: &SolveResult,
     seconds: f64,
     verbose: bool,
@@ -168,7 +167,26 @@ fn table(
     writeln!(out, "  converged       {yes}")?;
     writeln!(out, "  cost J          {:.10}", r.cost)?;
     writeln!(out, "  iterations      {}", r.iterations)?;
-    writeln!(out, "  gradient norm   {:.3e}", r.gradient_norm)?;
+    // the bound the engine's stopping test held the norm to (the last solve's, with
+    // constraints the last inner one's): gradient_tol · max(1, min(|J|, |J_0|))
+    let start = r.trace.first().map_or(r.cost, |t| t.cost);
+    let tol = match &r.constraints {
+        Some(c)
+            if c.outer.len() > 1
+                || c.treatment == stagewise::BoundsTreatment::AugmentedLagrangian =>
+        {
+            None
+        }
+        _ => Some(options.stopping.gradient_tol * r.cost.abs().min(start.abs()).max(1.0)),
+    };
+    match tol {
+        Some(tol) => writeln!(
+            out,
+            "  gradient norm   {:.3e}  (tolerance {tol:.3e}: --grad-tol {:e} x max(1, min(|J|, |J_0|)))",
+            r.gradient_norm, options.stopping.gradient_tol
+        )?,
+        None => writeln!(out, "  gradient norm   {:.3e}  (of the last inner solve)", r.gradient_norm)?,
+    }
     if r.quu_not_pd > 0 {
         writeln!(
             out,
@@ -178,7 +196,7 @@ fn table(
     }
     writeln!(out, "  time            {seconds:.3} s")?;
     if let Some(c) = &r.constraints {
-        constrained_summary(out, c)?;
+        constrained_summary(out, c, options, r.cost)?;
     }
     if verbose {
         writeln!(out)?;
@@ -203,6 +221,8 @@ fn table(
 fn constrained_summary(
     out: &mut dyn Write,
     c: &stagewise::ConstraintReport,
+    options: &Options,
+    cost: f64,
 ) -> Result<(), CliError> {
     writeln!(
         out,
@@ -213,6 +233,16 @@ fn constrained_summary(
         c.complementarity,
         c.outer.len(),
     )?;
+    if c.outer.len() > 1 || c.treatment == stagewise::BoundsTreatment::AugmentedLagrangian {
+        let k = options.constraints;
+        writeln!(
+            out,
+            "  converged when  max violation and complementarity <= {:e}, stationarity <= {:.3e} (--stationarity-tol {:e} x max(1, |J|))",
+            k.violation_tol,
+            k.stationarity_tol * cost.abs().max(1.0),
+            k.stationarity_tol
+        )?;
+    }
     writeln!(
         out,
         " outer   penalty  inner  inner status          cost   max viol   stationarity  active  clamped"
