@@ -618,3 +618,63 @@ fn numbers_out_of_their_domain_name_the_flag_and_the_domain() {
         assert!(!err.contains("use '--"), "{args:?}: {err}");
     }
 }
+
+/// The commands the README and `docs/*.md` show in their shell blocks (`stagewise ...` or
+/// `cargo run --release -- ...`), each run here as the binary and expected to end as those
+/// pages say: exit code 0. Left out, by name: usage lines with placeholders (`PROBLEM`,
+/// `[...]`), `reproduce` (minutes; its quick run is tested above) and the full `bench`
+/// (its quick suite is tested above).
+#[test]
+fn every_documented_command_runs_and_succeeds() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut pages = vec![root.join("README.md")];
+    for e in std::fs::read_dir(root.join("docs")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "md") {
+            pages.push(p);
+        }
+    }
+    let mut ran = 0;
+    for page in pages {
+        let text = std::fs::read_to_string(&page).unwrap();
+        let mut in_shell = false;
+        for line in text.lines() {
+            let t = line.trim();
+            if let Some(lang) = t.strip_prefix("```") {
+                in_shell = !in_shell && matches!(lang, "sh" | "bash" | "console");
+                continue;
+            }
+            if !in_shell {
+                continue;
+            }
+            let command = t.split(" #").next().unwrap().trim();
+            let Some(args) = command
+                .strip_prefix("cargo run --release -- ")
+                .or_else(|| command.strip_prefix("stagewise "))
+            else {
+                continue;
+            };
+            let placeholder = args.contains('[') || args.split(' ').any(|w| w == "PROBLEM");
+            let long = args.starts_with("reproduce") || args == "bench";
+            if placeholder || long {
+                continue;
+            }
+            let args: Vec<&str> = args.split_whitespace().collect();
+            let dir = tempfile::tempdir().unwrap();
+            let out = Command::new(env!("CARGO_BIN_EXE_stagewise"))
+                .args(&args)
+                .current_dir(dir.path())
+                .output()
+                .unwrap();
+            assert_eq!(
+                out.status.code(),
+                Some(0),
+                "{}: `{command}` failed: {}",
+                page.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            ran += 1;
+        }
+    }
+    assert!(ran >= 6, "only {ran} documented commands found");
+}
