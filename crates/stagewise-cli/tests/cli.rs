@@ -174,6 +174,9 @@ fn reproduce_one_item_and_reject_unknown_ids() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("fig:alpha_comp_SN"), "{out}");
+    // stderr is a pipe here, not a terminal: one progress line per step, then the total
+    assert!(err.lines().any(|l| l.starts_with("[1/")), "{err}");
+    assert!(err.contains("done in"), "{err}");
     for f in [
         "report.md",
         "report.html",
@@ -187,6 +190,16 @@ fn reproduce_one_item_and_reject_unknown_ids() {
     let (code, _, err) = stagewise(&["reproduce", "--out", d, "--only", "fig:nope"]);
     assert_eq!(code, 2);
     assert!(err.contains("unknown item `fig:nope`"), "{err}");
+    // an --out that names a file
+    let (code, _, err) = stagewise(&[
+        "reproduce",
+        "--out",
+        "Cargo.toml",
+        "--only",
+        "fig:alpha_comp_SN",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--out Cargo.toml is a file"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -109,12 +109,29 @@ impl Progress for Silent {
     fn finish(&self) {}
 }
 
-/// A terminal progress bar (indicatif; hidden when stderr is not a terminal).
-pub struct Bar(indicatif::ProgressBar);
+/// Progress on stderr: a bar (indicatif) on a terminal, else one line per step, `[k/n] 12 s
+/// fig:Quu_pd`, so that a run whose output goes to a file or a CI log shows where it is.
+pub struct Bar {
+    bar: indicatif::ProgressBar,
+    lines: Option<Lines>,
+}
+
+/// The line-per-step form: steps so far, of how many, since when.
+struct Lines {
+    done: std::sync::atomic::AtomicU64,
+    total: std::sync::atomic::AtomicU64,
+    since: std::time::Instant,
+}
 
 impl Bar {
-    /// A new bar on stderr.
+    /// A new bar on stderr (lines when stderr is not a terminal).
     pub fn new() -> Self {
+        use std::io::IsTerminal;
+        let lines = (!std::io::stderr().is_terminal()).then(|| Lines {
+            done: 0.into(),
+            total: 0.into(),
+            since: std::time::Instant::now(),
+        });
         let b = indicatif::ProgressBar::new(0);
         b.set_style(
             indicatif::ProgressStyle::with_template(
@@ -123,7 +140,7 @@ impl Bar {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
         );
-        Self(b)
+        Self { bar: b, lines }
     }
 }
 
@@ -135,14 +152,26 @@ impl Default for Bar {
 
 impl Progress for Bar {
     fn start(&self, total: u64) {
-        self.0.set_length(total);
+        self.bar.set_length(total);
+        if let Some(l) = &self.lines {
+            l.total.store(total, std::sync::atomic::Ordering::Relaxed);
+        }
     }
     fn step(&self, what: &str) {
-        self.0.set_message(what.to_string());
-        self.0.inc(1);
+        self.bar.set_message(what.to_string());
+        self.bar.inc(1);
+        if let Some(l) = &self.lines {
+            let k = 1 + l.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let n = l.total.load(std::sync::atomic::Ordering::Relaxed);
+            let s = l.since.elapsed().as_secs();
+            eprintln!("[{k}/{n}] {s} s: {what}");
+        }
     }
     fn finish(&self) {
-        self.0.finish_with_message("done");
+        self.bar.finish_with_message("done");
+        if let Some(l) = &self.lines {
+            eprintln!("done in {} s", l.since.elapsed().as_secs());
+        }
     }
 }
 

@@ -227,19 +227,28 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let inp = square_root::StageIn {
             d: &self.lin.derivs[t],
             h: curved.then(|| &self.lin.hess[t]),
-            l_next: &l_hi[..nn],
+            s_next: &l_hi[..nn],
             v_next,
+            mu: 0.0,
+            regularization: self.opts.regularization,
+            record_eigs: false,
+            at: (t, self.iteration),
         };
         let mut out = square_root::StageOut {
             k: &mut self.k[t * nu..(t + 1) * nu],
             gain: self.gains.get_mut(t),
             v: &mut v_lo[t * nx..(t + 1) * nx],
-            l: &mut l_lo[t * nn..],
-            s: self.s.get_mut(t),
+            s: square_root::Value {
+                l: &mut l_lo[t * nn..],
+                s: self.s.get_mut(t),
+            },
+            quu_eigs: &mut [],
         };
         match square_root::stage(&mut self.sqrt, &inp, &mut out) {
             // a step outside the control limits: the classical stage solves the box QP
-            square_root::Outcome::Done { d1, d2, factored } if self.sweep.step_inside(out.k) => {
+            StageOutcome::Done {
+                d1, d2, factored, ..
+            } if self.sweep.step_inside(out.k) => {
                 self.qp_stats.d1 += d1;
                 self.qp_stats.d2 += d2;
                 self.square_root_stages += 1;
@@ -281,25 +290,31 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             s_next,
             v_next,
             mu: self.lm.mu,
+            regularization: self.opts.regularization,
+            record_eigs: false,
+            at: (t, self.iteration),
         };
         let mut out = fixed::StageOut {
             k: &mut self.k[t * nu..(t + 1) * nu],
             gain: self.gains.cols_mut(t),
             v: &mut v_lo[t * nx..],
             s: st.rb(),
+            quu_eigs: &mut [],
         };
         match kernel(&inp, &mut out) {
             // a step outside the control limits: the classical stage solves the box QP
-            fixed::Outcome::Done { .. } if !self.sweep.step_inside(out.k) => Handled::No,
-            fixed::Outcome::Done { d1, d2, quu_not_pd } => {
+            StageOutcome::Done { .. } if !self.sweep.step_inside(out.k) => Handled::No,
+            StageOutcome::Done {
+                d1, d2, quu_not_pd, ..
+            } => {
                 self.qp_stats.d1 += d1;
                 self.qp_stats.d2 += d2;
                 self.qp_stats.not_pd += usize::from(quu_not_pd);
                 Handled::Yes
             }
-            fixed::Outcome::NonFinite => Handled::Stop(SweepOutcome::NonFinite),
+            StageOutcome::NonFinite => Handled::Stop(SweepOutcome::NonFinite),
             // the classical stage handles it (fallbacks, diagnostics)
-            fixed::Outcome::NotPositiveDefinite => Handled::No,
+            StageOutcome::NotPositiveDefinite => Handled::No,
         }
     }
 
@@ -333,7 +348,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         Ok(
             match classical::stage(&mut self.sweep, &inp, &mut out, &mut self.qp_stats)? {
-                StageOutcome::Done => None,
+                StageOutcome::Done { d1, d2, .. } => {
+                    self.qp_stats.d1 += d1;
+                    self.qp_stats.d2 += d2;
+                    None
+                }
                 StageOutcome::NotPositiveDefinite => Some(SweepOutcome::NotPositiveDefinite),
                 StageOutcome::NonFinite => Some(SweepOutcome::NonFinite),
             },

@@ -8,7 +8,7 @@ use super::{inside, StageOutcome, StageStats};
 use crate::engine::{col, col_mut, copy, first_order, symmetrize};
 use crate::error::SolverError;
 use crate::linalg::factor::{mm, Inverse, QuuFactor};
-use crate::model::{zeros, DynamicsHessian, StageDerivatives};
+use crate::model::zeros;
 use crate::options::Regularization;
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef};
@@ -69,37 +69,16 @@ impl Scratch {
     }
 }
 
-/// The inputs of a classical stage.
-pub(in crate::engine) struct StageIn<'a> {
-    pub d: &'a StageDerivatives,
-    /// the curvature term `w·f_zz`, if any
-    pub h: Option<&'a DynamicsHessian>,
-    /// `S_{t+1}` as a matrix
-    pub s_next: MatRef<'a, f64>,
-    /// `v_{t+1}` (with gaps `v_{t+1} + S_{t+1} d_t`)
-    pub v_next: &'a [f64],
-    /// the Levenberg-Marquardt μ in force (0 without)
-    pub mu: f64,
-    pub regularization: Regularization,
-    /// record `Q_uu`'s eigenvalues into `StageOut::quu_eigs`
-    pub record_eigs: bool,
-    /// stage and iteration, for the errors
-    pub at: (usize, usize),
-}
+/// The inputs of a classical stage: `S_{t+1}` as a matrix view.
+pub(in crate::engine) type StageIn<'a> = super::StageIn<'a, MatRef<'a, f64>>;
 
-/// The outputs of a classical stage.
-pub(in crate::engine) struct StageOut<'a> {
-    pub k: &'a mut [f64],
-    pub gain: MatMut<'a, f64>,
-    pub v: &'a mut [f64],
-    /// `S_t` (nx×nx)
-    pub s: MatMut<'a, f64>,
-    /// `Q_uu`'s eigenvalues, ascending (when recorded)
-    pub quu_eigs: &'a mut [f64],
-}
+/// The outputs of a classical stage: the gain and `S_t` as matrix views.
+pub(in crate::engine) type StageOut<'a> = super::StageOut<'a, MatMut<'a, f64>, MatMut<'a, f64>>;
 
 /// One classical stage (the box QP when the limits' box is set in `sw` and the step leaves
-/// it), its contributions added to `stats`.
+/// it): its diagnostics (`Q_uu` not positive definite, its smallest eigenvalue, the controls
+/// clamped, the regularization used) added to `stats`, also when it stops the sweep; its
+/// terms of the predicted change in [`StageOutcome::Done`].
 pub(in crate::engine) fn stage(
     sw: &mut Scratch,
     inp: &StageIn<'_>,
@@ -147,10 +126,7 @@ pub(in crate::engine) fn stage(
     if let Regularized::Stop(outcome) = regularized {
         return Ok(outcome);
     }
-    if let Some(outcome) = gains_and_value(sw, inp, out, (unshifted, chol_ok), stats)? {
-        return Ok(outcome);
-    }
-    Ok(StageOutcome::Done)
+    gains_and_value(sw, inp, out, (unshifted, chol_ok), stats)
 }
 
 /// `Q_x`, `Q_u`, `Q_ux`, `Q_uu` into the scratch and `Q_xx` into `s` (S_t's buffer, which
@@ -257,7 +233,7 @@ fn gains_and_value(
     out: &mut StageOut<'_>,
     (unshifted, chol_ok): (bool, bool),
     stats: &mut StageStats,
-) -> Result<Option<StageOutcome>, SolverError> {
+) -> Result<StageOutcome, SolverError> {
     let nu = out.k.len();
     sw.factor.solve_neg(sw.qu.as_ref(), col_mut(out.k));
     let which = box_matrix(sw, out.k, unshifted, chol_ok);
@@ -276,7 +252,7 @@ fn gains_and_value(
                     inp.regularization,
                     Regularization::LevenbergMarquardt { .. }
                 ) {
-                    return Ok(Some(StageOutcome::NotPositiveDefinite));
+                    return Ok(StageOutcome::NotPositiveDefinite);
                 }
                 return Err(SolverError::SingularQuu {
                     stage: inp.at.0,
@@ -297,12 +273,12 @@ fn gains_and_value(
         sw.factor.quad_form(out.k)
     };
     let k: &[f64] = out.k;
-    stats.d1 += k
+    let d1 = k
         .iter()
         .zip(sw.qu.col_as_slice(0))
         .map(|(a, b)| a * b)
         .sum::<f64>();
-    stats.d2 += quad;
+    let d2 = quad;
     let gk = out.gain.rb();
     let vt = &mut *out.v;
     let mut st = out.s.rb_mut();
@@ -356,5 +332,10 @@ fn gains_and_value(
     mm(col_mut(vt), Accum::Add, sw.qux.transpose(), col(k), 1.0);
     mm(st.rb_mut(), Accum::Add, sw.qux.transpose(), gk, 1.0);
     symmetrize(st);
-    Ok(None)
+    Ok(StageOutcome::Done {
+        d1,
+        d2,
+        quu_not_pd: false,
+        factored: false,
+    })
 }

@@ -24,44 +24,22 @@
 //! it reports so and writes nothing, and the general stage (with its eigenvalue-based
 //! fallbacks) runs instead.
 
+use super::StageOutcome;
 use crate::linalg::blocks::{ColsMut, ColsRef};
-use crate::model::{DynamicsHessian, StageDerivatives};
 use crate::model::{CUU, CUX, CXX, FU, FX, UU, UX, XX};
 
 /// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
 type Cols<const R: usize, const C: usize> = [[f64; R]; C];
 
-/// The inputs of one stage.
-pub(crate) struct StageIn<'a> {
-    pub d: &'a StageDerivatives,
-    /// `w·f_zz`, added to the `Q` blocks when the curvature is not Gauss-Newton
-    pub h: Option<&'a DynamicsHessian>,
-    pub s_next: ColsRef<'a>,
-    pub v_next: &'a [f64],
-    /// Levenberg-Marquardt μ (0: no shift)
-    pub mu: f64,
-}
+/// The inputs of a fixed-size kernel: `S_{t+1}` as column storage (μ shifts `Q_uu`; the
+/// regularization rule, the eigenvalue record and the position are the classical stage's).
+pub(crate) type StageIn<'a> = super::StageIn<'a, ColsRef<'a>>;
 
-/// Where one stage's results go.
-pub(crate) struct StageOut<'a> {
-    pub k: &'a mut [f64],
-    pub gain: ColsMut<'a>,
-    pub v: &'a mut [f64],
-    pub s: ColsMut<'a>,
-}
+/// The outputs of a fixed-size kernel: the gain and `S_t` as column storage.
+pub(crate) type StageOut<'a> = super::StageOut<'a, ColsMut<'a>, ColsMut<'a>>;
 
-/// What a kernel call did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum Outcome {
-    /// Stage done: its terms of `d1 = sum k'Q_u`, `d2 = sum k'Q̃_uu k`, and whether the
-    /// unregularized `Q_uu` is not positive definite (checked only when μ > 0; with μ = 0 it is
-    /// the factorized matrix).
-    Done { d1: f64, d2: f64, quu_not_pd: bool },
-    /// `Q̃_uu` is not positive definite; nothing was written.
-    NotPositiveDefinite,
-    /// `Q_uu` has a non-finite entry; nothing was written.
-    NonFinite,
-}
+/// What a kernel call did: [`StageOutcome`]; nothing is written unless it is `Done`.
+pub(crate) type Outcome = StageOutcome;
 
 /// A stage kernel of some capacity.
 pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> Outcome;
@@ -445,5 +423,10 @@ fn stage<const N: usize, const M: usize, const E: bool>(
     store::<_, _, E>(&gain, out.gain.rb());
     out.v.copy_from_slice(&v[..out.v.len()]);
     store::<_, _, E>(s, out.s.rb());
-    Outcome::Done { d1, d2, quu_not_pd }
+    Outcome::Done {
+        d1,
+        d2,
+        quu_not_pd,
+        factored: false,
+    }
 }

@@ -17,7 +17,10 @@
 //!   (`regularization.rs`), and the box-limited stage QP (`box_qp.rs`) when the step leaves
 //!   the control limits.
 //!
-//! Each reports a [`StageOutcome`]; `value.rs` says in which form `S_t` is held.
+//! Each reads one [`StageIn`], writes one [`StageOut`] and reports one [`StageOutcome`]; they
+//! differ in the form they read `S_{t+1}` in and write the gain and `S_t` in (a faer view, the
+//! fixed-size kernels' column storage, or the factor `L_t` of the square-root stage), which
+//! the type parameters name. `value.rs` says in which form `S_t` is held.
 
 pub(super) mod box_qp;
 pub(super) mod classical;
@@ -25,6 +28,55 @@ pub(super) mod fixed_size;
 pub(super) mod regularization;
 pub(super) mod square_root;
 pub(super) mod value;
+
+/// What every stage reads: the stage's derivatives, the curvature term, `S_{t+1}` in the form
+/// `V` the stage works on (a matrix view, fixed-size columns, or the factor `L_{t+1}` of
+/// `S_{t+1} = L L'`), `v_{t+1}` (with gaps `v_{t+1} + S_{t+1} d_t`), the Levenberg-Marquardt
+/// μ in force (0 without) and, for the classical stage, the regularization rule, whether to
+/// record `Q_uu`'s eigenvalues, and where it is (stage, iteration) for its errors.
+pub(in crate::engine) struct StageIn<'a, V> {
+    pub d: &'a crate::model::StageDerivatives,
+    /// the curvature term `w·f_zz`, if any
+    pub h: Option<&'a crate::model::DynamicsHessian>,
+    pub s_next: V,
+    pub v_next: &'a [f64],
+    pub mu: f64,
+    pub regularization: crate::options::Regularization,
+    /// record `Q_uu`'s eigenvalues into [`StageOut::quu_eigs`]
+    pub record_eigs: bool,
+    pub at: (usize, usize),
+}
+
+/// Where every stage writes: the step `k_t`, the gain `K_t` (in the form `G`), `v_t`, `S_t`
+/// (in the form `S`) and, when recorded, `Q_uu`'s eigenvalues (ascending; empty otherwise).
+pub(in crate::engine) struct StageOut<'a, G, S> {
+    pub k: &'a mut [f64],
+    pub gain: G,
+    pub v: &'a mut [f64],
+    pub s: S,
+    pub quu_eigs: &'a mut [f64],
+}
+
+/// What a stage did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(in crate::engine) enum StageOutcome {
+    /// `k_t`, `K_t`, `v_t`, `S_t` written, with the stage's terms of the predicted change,
+    /// `d1 = k'Q_u` and `d2 = k'Q̃_uu k`; `quu_not_pd`: the unregularized `Q_uu` is not
+    /// positive definite (the kernels' own count; the classical stage counts its diagnostics
+    /// in [`StageStats`] itself, also when it stops the sweep); `factored`: `S_t` is held as
+    /// its factor `L_t`
+    Done {
+        d1: f64,
+        d2: f64,
+        quu_not_pd: bool,
+        factored: bool,
+    },
+    /// `Q̃_uu` is not positive definite (Levenberg-Marquardt: more μ and another sweep; the
+    /// kernels: the classical stage decides)
+    NotPositiveDefinite,
+    /// `Q_uu` has a non-finite entry: the iterates diverged
+    NonFinite,
+}
 
 /// What one stage contributed to the sweep's totals (also when it stopped the sweep: the
 /// trace counts what the stages saw before the stop).
@@ -56,16 +108,6 @@ impl StageStats {
             reg_used: 0.0,
         }
     }
-}
-
-/// How a stage ended.
-pub(super) enum StageOutcome {
-    /// the step, gain and value function written
-    Done,
-    /// Levenberg-Marquardt: `Q̃_uu` not positive definite (more μ and another sweep)
-    NotPositiveDefinite,
-    /// `Q_uu` has a non-finite entry: the iterates diverged
-    NonFinite,
 }
 
 /// Whether `k` lies in the box `[lo, hi]`.

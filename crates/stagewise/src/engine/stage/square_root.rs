@@ -22,9 +22,10 @@
 //! gains stand and `S_t` is kept as the matrix (the Schur complement). The sweep counts the
 //! stages done here ([`IterationRecord::square_root_stages`](crate::IterationRecord::square_root_stages)).
 
+use super::StageOutcome;
 use crate::engine::first_order;
 use crate::linalg::kernels::{self, Isa, Kernels, WithKernels};
-use crate::model::{col_slice, DynamicsHessian, StageDerivatives};
+use crate::model::col_slice;
 use faer::{MatMut, MatRef};
 
 /// Smallest pivot of `S_t`'s factorization, relative to its diagonal entry, for the factor to
@@ -33,14 +34,10 @@ use faer::{MatMut, MatRef};
 /// positive definite cone).
 pub(in crate::engine) const PIVOT_REL: f64 = 1e-10;
 
-/// What one square-root stage did.
-pub(in crate::engine) enum Outcome {
-    /// step, gains and `v_t` written, with the predicted-change terms `k'Q_u` and `k'Q_uu k`;
-    /// `factored`: `S_t = L L'` with `L` written, else `S_t` written as a matrix
-    Done { d1: f64, d2: f64, factored: bool },
-    /// `Q_uu` is not positive definite (or not finite): the classical stage decides
-    QuuNotPositiveDefinite,
-}
+/// What a square-root stage did: [`StageOutcome`] (`factored` in `Done`: `S_t = L L'` with
+/// `L` written, else `S_t` written as a matrix; `NotPositiveDefinite` also for a non-finite
+/// `Q_uu`: the classical stage decides).
+pub(in crate::engine) type Outcome = StageOutcome;
 
 /// Scratch of the square-root stage (`p = m + n`).
 pub(in crate::engine) struct Scratch {
@@ -80,27 +77,19 @@ impl Scratch {
     }
 }
 
-/// Inputs of one stage.
-pub(in crate::engine) struct StageIn<'a> {
-    pub d: &'a StageDerivatives,
-    /// the curvature term `w·f_(xu)(xu)`, if any
-    pub h: Option<&'a DynamicsHessian>,
-    /// `L` with `S_{t+1} = L L'` (n x n, column-major, zeros above the diagonal)
-    pub l_next: &'a [f64],
-    /// `v_{t+1}` (with gaps `v_{t+1} + S_{t+1} d_t`)
-    pub v_next: &'a [f64],
-}
+/// The inputs of a square-root stage: `S_{t+1}` as its factor `L` (n x n, column-major,
+/// zeros above the diagonal); μ is 0 (the sweep runs the stage only without a shift).
+pub(in crate::engine) type StageIn<'a> = super::StageIn<'a, &'a [f64]>;
 
-/// Outputs of one stage.
-pub(in crate::engine) struct StageOut<'a> {
-    pub k: &'a mut [f64],
-    pub gain: MatMut<'a, f64>,
-    pub v: &'a mut [f64],
-    /// `L` of `S_t` (n x n, column-major; zeros above the diagonal when factored)
+/// `S_t` as the square-root stage writes it: the factor `L` (n x n, column-major; zeros above
+/// the diagonal when factored), or the matrix when it could not be factored.
+pub(in crate::engine) struct Value<'a> {
     pub l: &'a mut [f64],
-    /// `S_t` when it could not be factored
     pub s: MatMut<'a, f64>,
 }
+
+/// The outputs of a square-root stage: the gain as a matrix view, `S_t` as [`Value`].
+pub(in crate::engine) type StageOut<'a> = super::StageOut<'a, MatMut<'a, f64>, Value<'a>>;
 
 /// One stage of the square-root sweep (module docs), run inside the kernels' instruction-set
 /// instance: the loops around the kernels are compiled for it too.
@@ -149,11 +138,11 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
     let (n, m) = (sc.n, sc.m);
     let p = n + m;
     assert!(sc.xt.len() >= p * n && sc.mt.len() >= p * n && sc.q.len() >= p * p);
-    assert!(inp.l_next.len() >= n * n && out.l.len() >= n * n && sc.diag0.len() >= p);
+    assert!(inp.s_next.len() >= n * n && out.s.l.len() >= n * n && sc.diag0.len() >= p);
     propagate_factor::<K>(sc, inp);
     stack_cost::<K>(sc, inp);
     if !update_and_factor::<K>(sc) {
-        return Outcome::QuuNotPositiveDefinite;
+        return Outcome::NotPositiveDefinite;
     }
     let (d1, d2) = gains_and_value::<K>(sc, inp, out);
     let q = &sc.q;
@@ -161,7 +150,7 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
     let factored = factor_into(
         sc.isa,
         |j| &q[(m + j) * p + m + j..(m + j + 1) * p],
-        &mut out.l[..n * n],
+        &mut out.s.l[..n * n],
         n,
         &mut sc.diag0,
     );
@@ -170,12 +159,17 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
         for j in 0..n {
             for i in j..n {
                 let v = q[m + i + (m + j) * p];
-                out.s[(i, j)] = v;
-                out.s[(j, i)] = v;
+                out.s.s[(i, j)] = v;
+                out.s.s[(j, i)] = v;
             }
         }
     }
-    Outcome::Done { d1, d2, factored }
+    Outcome::Done {
+        d1,
+        d2,
+        quu_not_pd: false,
+        factored,
+    }
 }
 
 /// `M' = [f_u f_x]' L_{t+1}` (p×n) into `sc.mt`.
@@ -203,7 +197,7 @@ fn propagate_factor<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
             n,
             sc.xt.as_ptr(),
             p,
-            inp.l_next.as_ptr(),
+            inp.s_next.as_ptr(),
             n,
             sc.mt.as_mut_ptr(),
             p,
