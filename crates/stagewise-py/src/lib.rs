@@ -263,18 +263,32 @@ impl PyResult_ {
     }
 }
 
-/// Stops a solve whose Python model raised.
-struct StopOnError<'a>(Option<&'a PyModel>);
+/// Stops a solve whose Python model raised, or on Ctrl-C: after every iteration it takes the
+/// interpreter's lock for a moment and asks it for pending signals (`check_signals`), so a
+/// KeyboardInterrupt ends a solve within one iteration.
+struct StopOnError<'a> {
+    model: Option<&'a PyModel>,
+    interrupted: Option<PyErr>,
+}
 impl Observer for StopOnError<'_> {
     fn on_iteration(&mut self, _: &IterationRecord) -> ControlFlow<()> {
-        match self.0 {
-            Some(m) if m.failed() => ControlFlow::Break(()),
-            _ => ControlFlow::Continue(()),
+        if let Some(m) = self.model {
+            if m.failed() {
+                return ControlFlow::Break(());
+            }
+        }
+        match Python::attach(|py| py.check_signals()) {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                self.interrupted = Some(e);
+                ControlFlow::Break(())
+            }
         }
     }
 }
 
-type Outcome = Result<PyResult_, stagewise::SolverError>;
+/// A solve's result, or the solver's error, or the signal (KeyboardInterrupt) that stopped it.
+type Outcome = Result<Result<PyResult_, stagewise::SolverError>, PyErr>;
 
 fn run<M: Differentiable>(
     p: &stagewise::Problem<M>,
@@ -282,9 +296,15 @@ fn run<M: Differentiable>(
     controls: &[f64],
     model: Option<&PyModel>,
 ) -> Outcome {
-    let mut stop = StopOnError(model);
-    let r = stagewise::solve(p, options, controls, &mut stop)?;
-    Ok(PyResult_ { r })
+    let mut stop = StopOnError {
+        model,
+        interrupted: None,
+    };
+    let r = stagewise::solve(p, options, controls, &mut stop);
+    if let Some(e) = stop.interrupted {
+        return Err(e);
+    }
+    Ok(r.map(|r| PyResult_ { r }))
 }
 
 fn solver_error(e: stagewise::SolverError) -> PyErr {
@@ -296,17 +316,71 @@ fn solver_error(e: stagewise::SolverError) -> PyErr {
     }
 }
 
-/// `solve(problem, method="ddp", start=None, controls=None, **options)`.
+/// solve(problem, method="ddp", start=None, controls=None, **options) -> SolveResult
+///
+/// Solves `problem` (from `stagewise.problem(name, **params)` or `stagewise.Problem(model,
+/// x0, horizon, ...)`) with one of the paper's methods and returns its `SolveResult` (status,
+/// converged, cost, iterations, states, controls, gains, trace; with constraints also
+/// max_violation, stationarity, complementarity and multipliers). Ctrl-C stops the solve
+/// within one iteration and raises KeyboardInterrupt. A bad argument raises ValueError naming
+/// it; a numerical failure is a status of the result, not an exception.
+///
+/// Arguments:
+///     problem: Problem. The problem to solve.
+///     method: str = "ddp". "ilqr", "ddp", "sn" (Stagewise Newton), "mixed", "sqp"
+///         (Newton-SQP) or "hybrid".
+///     start: int | None = None. A built-in problem's numbered start (1 is u = 0, the
+///         default; a Python model has start 1 only).
+///     controls: array (T, nu) | None = None. Initial controls instead of a start.
+///
+/// Options (keywords; the Rust names and defaults of `stagewise::Options`, the method's
+/// preset where it sets one):
+///     max_iterations: int = 1000. Iteration limit.
+///     gradient_tol: float = 1e-7. Converged when max |dJ/du| <= gradient_tol *
+///         max(1, min(|J|, |J_0|)).
+///     predicted_tol: float = 1e-12. The cost's relative rounding level.
+///     cost_change_tol: float = 1e-12. The smallest measurable relative cost change.
+///     stall_iterations: int = 10. Iterations without progress before `stalled`.
+///     min_cost: float = -1e30, max_magnitude: float = 1e15. Divergence bounds (status
+///         `diverged`).
+///     time_limit: float | None = None. Wall-clock limit in seconds.
+///     check_gradient: bool = True. Check the gradient by finite differences at convergence.
+///     gap_tol: float = 1e-9. Multiple shooting: the largest gap a converged iterate keeps.
+///     stopping: dict. The stopping rules above as one dict.
+///     line_search: "default" | "paper" | dict(factor, min_alpha, accept_ratio,
+///         require_decrease, max_trials, start="one"|"last").
+///     curvature: "gauss-newton" | "value-gradient" | "costate" | "multipliers".
+///     propagation: "nonlinear" | "linear".
+///     regularization: "none" | "shift" | "eigen-shift" | "lm" | dict(kind=..., and the
+///         kind's parameters: margin; delta; initial, min, max, factor).
+///     step: "riccati" | "kkt". The sweep, or the sparse KKT solve (sn and sqp only).
+///     switch_to_gauss_newton_below: float | None. Hybrid: switch for good below this step.
+///     gauss_newton_fallback: bool. Exact curvatures: also try the Gauss-Newton step.
+///     quu_eigenvalues: bool = False. Record Q_uu's smallest eigenvalue (a slow diagnostic).
+///     quu_profile_iteration: int | None. Record every stage's Q_uu eigenvalues there.
+///     fixed_size_kernels: bool = True, square_root: bool = True. The fast stages.
+///     threads: int | None = None. Threads for the stage derivatives (None: automatic).
 #[pyfunction]
 #[pyo3(signature = (problem, method="ddp", start=None, controls=None, **options))]
 fn solve(
     py: Python<'_>,
     problem: &PyProblem,
     method: &str,
-    start: Option<usize>,
+    start: Option<Bound<'_, PyAny>>,
     controls: Option<Bound<'_, PyAny>>,
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyResult_> {
+    let start: Option<usize> = match start {
+        None => None,
+        Some(s) if s.is_none() => None,
+        Some(s) => Some(s.extract::<usize>().map_err(|_| {
+            PyValueError::new_err(format!(
+                "invalid option `start`: the number of a built-in start, 1, 2, ... (initial \
+                 controls go in `controls`); got {}",
+                s.repr().map_or_else(|_| "?".into(), |r| r.to_string())
+            ))
+        })?),
+    };
     let m: Method = method
         .parse()
         .map_err(|e| PyValueError::new_err(format!("invalid option `method`: {e}")))?;
@@ -332,7 +406,7 @@ fn solve(
                 None => b.start(start.unwrap_or(1)).map_err(value_error)?,
             };
             let b: &Builtin = b;
-            py.detach(|| stagewise_problems::with_problem!(b, p => run(p, o, &u0, None)))
+            py.detach(|| stagewise_problems::with_problem!(b, p => run(p, o, &u0, None)))?
                 .map_err(solver_error)
         }
         Kind::User {
@@ -386,7 +460,7 @@ fn solve_user<M: model::HasPyModel>(
     if let Some(e) = p.model().py_model().take_error(py) {
         return Err(e);
     }
-    r.map_err(solver_error)
+    r?.map_err(solver_error)
 }
 
 /// `problems()`: every built-in problem as a dict (name, summary, constraints, params).

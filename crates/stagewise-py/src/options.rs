@@ -16,6 +16,13 @@ fn bad(name: &str, reason: impl std::fmt::Display) -> PyErr {
 
 fn get<'py, T: FromPyObjectOwned<'py>>(name: &str, v: &Bound<'py, PyAny>) -> PyResult<T> {
     v.extract::<T>().map_err(|e| {
+        // a negative count is a value out of its domain, not a type error (pyo3 says
+        // "OverflowError: can't convert negative int to unsigned")
+        if let Ok(n) = v.extract::<i64>() {
+            if n < 0 {
+                return bad(name, format!("a whole number, 0 or more; got {n}"));
+            }
+        }
         let e: PyErr = e.into();
         bad(name, format!("wrong type: {e}"))
     })

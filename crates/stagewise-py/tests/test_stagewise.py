@@ -44,8 +44,8 @@ def test_every_builtin_problem_and_method_equals_the_cli_bit_for_bit(name, param
     p = stagewise.problem(name, **params)
     for method in stagewise.METHODS:
         ref = cli_solve(name, method, params)
-        # the CLI records the Q_uu eigenvalues for its table; the same options here
-        r = stagewise.solve(p, method, quu_eigenvalues=True)
+        # the same options as the CLI's (no Q_uu eigenvalue diagnostic in either)
+        r = stagewise.solve(p, method)
         assert r.status == ref["status"], (name, method)
         assert r.iterations == ref["iterations"], (name, method)
         assert r.cost == ref["cost"], (name, method, r.cost, ref["cost"])
@@ -339,3 +339,48 @@ def test_the_sweep_on_dask_equals_the_process_pool():
     import sweep
 
     assert sweep.sweep(range(4), workers=2, executor="dask") == sweep.sweep(range(4), workers=1)
+
+
+def test_ctrl_c_stops_a_solve_within_an_iteration():
+    # SIGINT from a timer thread 0.3 s into a solve that would run until its 30 s time
+    # limit (its tolerance cannot be met); the solve checks for signals after every
+    # iteration, so KeyboardInterrupt comes at once, far before the limit
+    import os
+    import signal
+    import threading
+    import time
+
+    p = stagewise.problem("tp1")
+    timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
+    start = time.monotonic()
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        stagewise.solve(
+            p,
+            "sn",
+            gradient_tol=1e-300,
+            stall_iterations=10**9,
+            max_iterations=10**9,
+            time_limit=30.0,
+            check_gradient=False,
+        )
+    elapsed = time.monotonic() - start
+    timer.join()
+    assert elapsed < 15.0, elapsed
+
+
+def test_bad_arguments_are_value_errors_naming_them():
+    p = stagewise.problem("pendulum")
+    with pytest.raises(ValueError, match="max_iterations.*0 or more; got -5"):
+        stagewise.solve(p, "ddp", max_iterations=-5)
+    with pytest.raises(ValueError, match="`start`.*controls"):
+        stagewise.solve(p, "ddp", start=np.zeros(3))
+    with pytest.raises(ValueError, match="`method`"):
+        stagewise.solve(p, "newton")
+
+
+def test_help_of_solve_lists_every_option():
+    doc = stagewise.solve.__doc__
+    for option in ["method", "start", "controls", "max_iterations", "gradient_tol",
+                   "regularization", "line_search", "curvature", "threads", "KeyboardInterrupt"]:
+        assert option in doc, option
