@@ -40,6 +40,15 @@ fn bytes_allocated() -> usize {
     BYTES.with(|c| c.get())
 }
 
+/// The built-in problem `name` with the parameters `set` (as the CLI's `--set k=v`).
+fn build(name: &str, set: &[(&str, &str)]) -> Builtin {
+    let set: Vec<(String, String)> = set
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    Builtin::build(name, &set).unwrap()
+}
+
 use stagewise::constrained::augmented::{AlParams, Augmented};
 use stagewise::constrained::{BoundsTreatment, Multipliers};
 use stagewise::derivatives::AdModel;
@@ -104,11 +113,7 @@ fn no_allocation_in_the_iteration_loop() {
     ];
     for (name, set) in cases {
         let warm = set.contains(&("n", "20"));
-        let set: Vec<(String, String)> = set
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect();
-        let b = Builtin::build(name, &set).unwrap();
+        let b = build(name, set);
         for m in Method::ALL {
             let (n, iterations) = b.visit(CountSolve(m, warm));
             assert!(
@@ -188,12 +193,8 @@ impl Visitor for Ticks {
 
 #[test]
 fn no_allocation_in_model_predictive_control_ticks() {
-    for (name, set) in [("pendulum", vec![]), ("cartpole", vec![("u_max", "20")])] {
-        let set: Vec<(String, String)> = set
-            .iter()
-            .map(|(k, v): &(&str, &str)| (k.to_string(), v.to_string()))
-            .collect();
-        let b = Builtin::build(name, &set).unwrap();
+    for (name, set) in [("pendulum", &[][..]), ("cartpole", &[("u_max", "20")][..])] {
+        let b = build(name, set);
         for m in Method::ALL {
             let (n, iterations) = b.visit(Ticks(m));
             assert!(
@@ -279,11 +280,7 @@ fn no_allocation_in_the_outer_loop_after_its_first_iteration() {
         ),
     ];
     for (name, set, bounds) in cases {
-        let set: Vec<(String, String)> = set
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect();
-        let b = Builtin::build(name, &set).unwrap();
+        let b = build(name, set);
         for m in Method::ALL {
             let (n, outer, records) = b.visit(CountOuter(m, bounds));
             assert!(
@@ -334,12 +331,8 @@ fn the_memory_estimate_grows_as_the_solver_allocates() {
     for (name, set) in cases {
         let mut at = Vec::new();
         for horizon in ["20", "60"] {
-            let set: Vec<(String, String)> = set
-                .iter()
-                .chain(&[("T", horizon)])
-                .map(|(k, v)| (k.to_string(), v.to_string()))
-                .collect();
-            at.push(Builtin::build(name, &set).unwrap().visit(NewBytes));
+            let set: Vec<(&str, &str)> = set.iter().copied().chain([("T", horizon)]).collect();
+            at.push(build(name, &set).visit(NewBytes));
         }
         let counted = (at[1].0 - at[0].0) as f64;
         let estimate = (at[1].1 - at[0].1) as f64;

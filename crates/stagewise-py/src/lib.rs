@@ -371,8 +371,8 @@ fn solve(
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyResult_> {
     let start: Option<usize> = match start {
+        // (Python's None arrives as None)
         None => None,
-        Some(s) if s.is_none() => None,
         Some(s) => Some(s.extract::<usize>().map_err(|_| {
             PyValueError::new_err(format!(
                 "invalid option `start`: the number of a built-in start, 1, 2, ... (initial \

@@ -277,8 +277,6 @@ mod tests {
             .count()
     }
 
-    // Issue 13: reproduce left `.tmp` files after a failed write and after SIGKILL. Now a
-    // failed write leaves nothing and names its file, and a killed run's leftovers are swept.
     /// The files written have the mode a file the user creates gets (`0666 & !umask`,
     /// compared with `File::create`'s in the same folder), not tempfile's 0600.
     #[cfg(unix)]
@@ -295,6 +293,8 @@ mod tests {
         assert_eq!(mode(&written), mode(&made));
     }
 
+    // Issue 13: reproduce left `.tmp` files after a failed write and after SIGKILL. Now a
+    // failed write leaves nothing and names its file, and a killed run's leftovers are swept.
     #[test]
     fn writes_are_whole_or_nothing_and_leave_no_temporaries() {
         let dir = tempfile::tempdir().unwrap();

@@ -453,12 +453,15 @@ impl ConstraintOptions {
     }
 }
 
-impl Options {
-    /// Checks every setting; the error names the field.
+/// The error of a setting out of its domain, naming the field.
+fn invalid(field: &'static str, reason: String) -> Result<(), SolverError> {
+    Err(SolverError::InvalidOption { field, reason })
+}
+
+impl LineSearch {
+    /// Checks each parameter's domain; the error names the field.
     pub fn validate(&self) -> Result<(), SolverError> {
-        let bad =
-            |field: &'static str, reason: String| Err(SolverError::InvalidOption { field, reason });
-        let ls = &self.line_search;
+        let (ls, bad) = (self, invalid);
         if !(ls.factor > 0.0 && ls.factor < 1.0) {
             return bad(
                 "line_search.factor",
@@ -483,7 +486,14 @@ impl Options {
                 format!("must be in 1..=1000, got {}", ls.max_trials),
             );
         }
-        let st = &self.stopping;
+        Ok(())
+    }
+}
+
+impl Stopping {
+    /// Checks each rule's domain; the error names the field.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        let (st, bad) = (self, invalid);
         for (field, v) in [
             ("stopping.gradient_tol", st.gradient_tol),
             ("stopping.predicted_tol", st.predicted_tol),
@@ -514,7 +524,15 @@ impl Options {
                 return bad("stopping.time_limit", format!("must be > 0, got {t}"));
             }
         }
-        match self.regularization {
+        Ok(())
+    }
+}
+
+impl Regularization {
+    /// Checks the rule's parameters; the error names the field.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        let bad = invalid;
+        match *self {
             Regularization::ShiftIfIndefinite { margin }
                 if !(margin > 0.0 && margin.is_finite()) =>
             {
@@ -548,6 +566,17 @@ impl Options {
             }
             _ => {}
         }
+        Ok(())
+    }
+}
+
+impl Options {
+    /// Checks every setting; the error names the field.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        let bad = invalid;
+        self.line_search.validate()?;
+        self.stopping.validate()?;
+        self.regularization.validate()?;
         if self.step == StepSolver::Kkt && self.propagation != Propagation::Linear {
             return bad(
                 "step",

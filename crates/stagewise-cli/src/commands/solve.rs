@@ -171,12 +171,7 @@ fn table(
     // constraints the last inner one's): gradient_tol · max(1, min(|J|, |J_0|))
     let start = r.trace.first().map_or(r.cost, |t| t.cost);
     let tol = match &r.constraints {
-        Some(c)
-            if c.outer.len() > 1
-                || c.treatment == stagewise::BoundsTreatment::AugmentedLagrangian =>
-        {
-            None
-        }
+        Some(c) if outer_loop_ran(c) => None,
         _ => Some(options.stopping.gradient_tol * r.cost.abs().min(start.abs()).max(1.0)),
     };
     match tol {
@@ -217,6 +212,14 @@ fn table(
     Ok(())
 }
 
+/// Whether the augmented-Lagrangian loop ran (general constraints, or limits in it), rather
+/// than one engine solve with the limits in the stage QP, which reports no multipliers of
+/// equalities or inequalities.
+fn outer_loop_ran(c: &stagewise::ConstraintReport) -> bool {
+    c.treatment == stagewise::BoundsTreatment::AugmentedLagrangian
+        || !(c.multipliers.eq.is_empty() && c.multipliers.ineq.is_empty())
+}
+
 /// The text report of a constrained solve: one line per outer iteration and the totals.
 fn constrained_summary(
     out: &mut dyn Write,
@@ -233,7 +236,7 @@ fn constrained_summary(
         c.complementarity,
         c.outer.len(),
     )?;
-    if c.outer.len() > 1 || c.treatment == stagewise::BoundsTreatment::AugmentedLagrangian {
+    if outer_loop_ran(c) {
         let k = options.constraints;
         writeln!(
             out,

@@ -245,18 +245,12 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
     if !settings.check_gradient_every_tick {
         tick_options.stopping.check_gradient = false;
     }
-    let budget = TickBudget {
-        max_iter,
-        time: budget,
-        check_gradient: tick_options.stopping.check_gradient,
-    };
     let (states, controls, cost, ticks) = match settings.horizon {
         MpcHorizon::Receding => receding(
             controller,
             solver,
-            initial_controls,
+            (tick_options, initial_controls),
             (plant, settings),
-            budget,
             noise,
             on_tick,
         )?,
@@ -265,7 +259,6 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
             solver,
             (tick_options, initial_controls),
             (plant, settings),
-            budget,
             noise,
             on_tick,
         )?,
@@ -279,12 +272,12 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
     })
 }
 
-/// What each tick's solve may spend, and whether it checks its gradient at convergence.
-#[derive(Clone, Copy)]
-struct TickBudget {
-    max_iter: Option<usize>,
-    time: Option<f64>,
-    check_gradient: bool,
+/// A solver that served the initial solve, given each tick's budget and gradient check
+/// (`tick`'s iteration and time limits and `check_gradient`).
+fn for_ticks<M: Differentiable>(s: &mut Solver<'_, M>, tick: &Options) -> Result<(), SolverError> {
+    s.set_budget(Some(tick.stopping.max_iterations), tick.stopping.time_limit)?;
+    s.set_gradient_check(tick.stopping.check_gradient);
+    Ok(())
 }
 
 /// The tick of a start the model cannot evaluate: no solve, the last plan's next control.
@@ -303,16 +296,14 @@ fn diverged_tick(start: Instant) -> MpcTick {
 fn receding<M: Differentiable, P: Model>(
     controller: &Problem<M>,
     mut solver: Solver<'_, M>,
-    initial_controls: &[f64],
+    (tick_options, initial_controls): (Options, &[f64]),
     (plant, settings): (&P, &MpcSettings),
-    budget: TickBudget,
     noise: impl FnMut(usize, &mut [f64]),
     on_tick: impl FnMut(usize, &MpcTick),
 ) -> Result<Driven, SolverError> {
     let nu = controller.nu();
-    solver.set_budget(budget.max_iter, budget.time)?;
+    for_ticks(&mut solver, &tick_options)?;
     solver.set_warm_start(settings.warm)?;
-    solver.set_gradient_check(budget.check_gradient);
     drive(
         plant,
         controller.x0(),
@@ -354,7 +345,6 @@ fn shrinking<M: Differentiable, P: Model>(
     solver: Solver<'_, M>,
     (tick_options, initial_controls): (Options, &[f64]),
     (plant, settings): (&P, &MpcSettings),
-    budget: TickBudget,
     noise: impl FnMut(usize, &mut [f64]),
     on_tick: impl FnMut(usize, &MpcTick),
 ) -> Result<Driven, SolverError> {
@@ -368,8 +358,7 @@ fn shrinking<M: Differentiable, P: Model>(
         let start = Instant::now();
         if let Some(mut s) = first.take() {
             // tick 0: the initial solve's solver, at the task's own x_0
-            s.set_budget(budget.max_iter, budget.time)?;
-            s.set_gradient_check(budget.check_gradient);
+            for_ticks(&mut s, &tick_options)?;
             let status = solve_tick(&mut s, settings.mode)?;
             u.copy_from_slice(&s.controls()[..nu]);
             xs = s.states().to_vec();

@@ -33,7 +33,7 @@ pub use crate::options::{BoundsTreatment, ConstraintOptions};
 pub use crate::result::{ConstraintReport, Multipliers, OuterRecord};
 
 use crate::error::{ModelError, SolverError};
-use crate::model::{ConstraintJacobians, ConstraintSet, ControlBounds, Problem};
+use crate::model::{ConstraintJacobians, ConstraintSet, ControlBounds, Problem, Rollout};
 use crate::observer::Observer;
 use crate::result::{SolveResult, Status};
 use crate::{Differentiable, Options, Solver};
@@ -255,8 +255,10 @@ struct OuterLoop<'a, 'q, M: Differentiable> {
     /// the best report and its merit (`INFINITY` before the first)
     best: SolveResult,
     best_merit: f64,
-    /// the problem's own rollout of the inner solution: states, stage costs, workspace
-    rollout: (Vec<f64>, Vec<f64>, M::Workspace),
+    /// the problem's own rollout of the inner solution (its cost without the penalty terms)
+    /// and the workspace it runs in
+    own: Rollout,
+    own_ws: M::Workspace,
     trace: Vec<crate::IterationRecord>,
     outer: Vec<OuterRecord>,
 }
@@ -317,7 +319,8 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             prev_violation: f64::INFINITY,
             best,
             best_merit: f64::INFINITY,
-            rollout: (start.states, start.stage_costs, problem.model().workspace()),
+            own: start,
+            own_ws: problem.model().workspace(),
             trace: Vec::with_capacity(records),
             outer: Vec::with_capacity(c.max_outer_iterations),
         })
@@ -342,8 +345,7 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             let at = (self.solver.states(), self.solver.controls());
             check_jacobians(set, dims(self.problem), at)?;
         }
-        let inner_status = solved?;
-        Ok(inner_status)
+        solved
     }
     /// After inner solve `j`: the multiplier update `λ ← λ + ρ h`, `μ ← max(0, μ + ρ g)`, the
     /// outer record (kept, and returned for the stopping test), and the report of this
@@ -373,8 +375,14 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             self.last_terms.penalty = terms.penalty;
             update_multipliers(&mut terms, &self.values, self.al_bounds)
         };
-        let (xs, costs, ws) = &mut self.rollout;
-        let cost = problem.rollout_into(controls, xs, costs, ws)?;
+        let own = &mut self.own;
+        own.cost = problem.rollout_into(
+            controls,
+            &mut own.states,
+            &mut own.stage_costs,
+            &mut self.own_ws,
+        )?;
+        let cost = own.cost;
         // ∇_U L with the updated multipliers is the inner gradient (exactly, see the module)
         let stationarity = self.solver.gradient_norm();
         let terms = self.params.read();
@@ -428,7 +436,12 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
         if failure {
             return Some(inner_status);
         }
-        if first_order_point(&c, record) {
+        let measures = [
+            record.max_violation,
+            record.stationarity,
+            record.complementarity,
+        ];
+        if first_order_point(&c, record.cost, measures) {
             return Some(Status::Converged);
         }
         let feasible = violation <= c.violation_tol;
@@ -453,14 +466,15 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             .constraints
             .as_mut()
             .expect("every outer report has constraints");
-        let at_best = OuterRecord {
-            cost: result.cost,
-            max_violation: report.max_violation,
-            stationarity: report.stationarity,
-            complementarity: report.complementarity,
-            ..self.outer[0]
-        };
-        let met = first_order_point(&c, &at_best);
+        let met = first_order_point(
+            &c,
+            result.cost,
+            [
+                report.max_violation,
+                report.stationarity,
+                report.complementarity,
+            ],
+        );
         result.status = if status == Status::Converged || met {
             Status::Converged
         } else {
@@ -490,15 +504,20 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
     }
 }
 
-/// Whether an outer iterate is a first-order point of the constrained problem, the test of
-/// [`Status::Converged`]: feasible (`violation <= violation_tol`), stationary
-/// (`stationarity <= stationarity_tol · max(1, |J|)`) and complementary (`complementarity
-/// <= violation_tol`: no inequality slack by more than the violation tolerance, relative to
-/// the multipliers' scale, while its multiplier is positive).
-fn first_order_point(c: &ConstraintOptions, r: &OuterRecord) -> bool {
-    r.max_violation <= c.violation_tol
-        && r.stationarity <= c.stationarity_tol * r.cost.abs().max(1.0)
-        && r.complementarity <= c.violation_tol
+/// Whether an iterate of cost `cost` with `[violation, stationarity, complementarity]` is a
+/// first-order point of the constrained problem, the test of [`Status::Converged`]: feasible
+/// (`violation <= violation_tol`), stationary (`stationarity <= stationarity_tol · max(1,
+/// |J|)`) and complementary (`complementarity <= violation_tol`: no inequality slack by more
+/// than the violation tolerance, relative to the multipliers' scale, while its multiplier is
+/// positive).
+fn first_order_point(
+    c: &ConstraintOptions,
+    cost: f64,
+    [violation, stationarity, complementarity]: [f64; 3],
+) -> bool {
+    violation <= c.violation_tol
+        && stationarity <= c.stationarity_tol * cost.abs().max(1.0)
+        && complementarity <= c.violation_tol
 }
 
 /// `max_j μ_j max(0, -g_j) / max(1, max_j μ_j)` over the inequalities (and the limits the
@@ -586,21 +605,6 @@ fn stage_qp_multipliers(
 mod tests {
     use super::*;
 
-    fn record(violation: f64, stationarity: f64, complementarity: f64) -> OuterRecord {
-        OuterRecord {
-            outer: 3,
-            penalty: 10.0,
-            inner_iterations: 5,
-            inner_status: Status::Converged,
-            cost: 2.0,
-            max_violation: violation,
-            stationarity,
-            complementarity,
-            active_inequalities: 1,
-            clamped_controls: 0,
-        }
-    }
-
     /// The iterate the issue found on a rocket problem: feasible and stationary, with an
     /// inequality slack by 1.4e-5 under a positive multiplier (μ s = 2e-4, scaled by the
     /// largest multiplier 14): not a first-order point. Each of the three conditions alone
@@ -608,10 +612,11 @@ mod tests {
     #[test]
     fn a_slack_inequality_under_a_positive_multiplier_is_not_a_first_order_point() {
         let c = ConstraintOptions::default();
-        assert!(!first_order_point(&c, &record(0.0, 0.0, 2e-4 / 14.0)));
-        assert!(!first_order_point(&c, &record(2e-6, 0.0, 0.0)));
-        assert!(!first_order_point(&c, &record(0.0, 1e-5, 0.0)));
-        assert!(first_order_point(&c, &record(1e-7, 1e-7, 1e-7)));
+        let cost = 2.0;
+        assert!(!first_order_point(&c, cost, [0.0, 0.0, 2e-4 / 14.0]));
+        assert!(!first_order_point(&c, cost, [2e-6, 0.0, 0.0]));
+        assert!(!first_order_point(&c, cost, [0.0, 1e-5, 0.0]));
+        assert!(first_order_point(&c, cost, [1e-7, 1e-7, 1e-7]));
     }
 
     /// `complementarity` on hand-made values: `μ = (0.5, 14)` on inequalities slack by

@@ -111,9 +111,6 @@ pub(super) struct Linearization {
 }
 
 impl Linearization {
-    /// Buffers for `horizon` stages; the dynamics Hessians only `with_hessians` (iLQR never
-    /// reads them: at nx = 4 their three blocks were a quarter of the solver's memory per
-    /// stage).
     /// Bytes [`new`](Self::new) allocates: every stage's derivatives (and dynamics Hessians),
     /// the terminal derivatives, the failure marks and the costate.
     pub fn allocated_bytes(nx: usize, nu: usize, horizon: usize, with_hessians: bool) -> u128 {
@@ -138,6 +135,9 @@ impl Linearization {
             .saturating_add(costate)
     }
 
+    /// Buffers for `horizon` stages; the dynamics Hessians only `with_hessians` (iLQR never
+    /// reads them: at nx = 4 their three blocks were a quarter of the solver's memory per
+    /// stage).
     pub fn new(nx: usize, nu: usize, horizon: usize, with_hessians: bool) -> Self {
         Self {
             derivs: (0..horizon)

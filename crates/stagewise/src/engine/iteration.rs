@@ -253,8 +253,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             .ok()
     }
 
-    /// [`Stopping::check_gradient`](crate::options::Stopping::check_gradient) at the current
-    /// iterate (its derivatives fresh). Leaves the candidate buffers overwritten.
     /// The finite-difference check a converged solve runs
     /// ([`Stopping::check_gradient`](crate::options::Stopping::check_gradient)), at the
     /// current iterate on demand: `None` when the derivatives do not describe the iterate.
@@ -266,6 +264,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             .then(|| self.gradient_agrees_with_finite_differences())
     }
 
+    /// [`Stopping::check_gradient`](crate::options::Stopping::check_gradient) at the current
+    /// iterate (its derivatives fresh). Leaves the candidate buffers overwritten.
     fn gradient_agrees_with_finite_differences(&mut self) -> bool {
         const FULL_CHECK_MAX: usize = 256;
         // the bound of the component check in units of the gradient tolerance: the model's
@@ -563,7 +563,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     /// [`result`](Self::result) into `out` but for the trace (left as it is) and
     /// [`SolveResult::constraints`] (left as it is): the iterate, its gradient, costate and
     /// gains, the status and counts. Allocates nothing once `out` has held a result of this
-    /// solver (its vectors keep their capacity).
+    /// solver (`Vec::clone_from` keeps the capacity).
     pub fn result_into(&self, out: &mut SolveResult) {
         let (nx, nu, horizon) = (self.nx, self.nu, self.horizon);
         out.status = self.status.unwrap_or(Status::MaxIterations);
@@ -579,32 +579,19 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             out.gradient.fill(f64::NAN);
         }
         out.quu_not_pd = self.qp_stats.not_pd;
-        copy_into(&mut out.states, &self.cur.xs);
-        copy_into(&mut out.controls, &self.cur.us);
+        out.states.clone_from(&self.cur.xs);
+        out.controls.clone_from(&self.cur.us);
         out.feedback.clear();
         for t in 0..horizon {
             for j in 0..nx {
                 out.feedback.extend_from_slice(self.gains.col(t, j));
             }
         }
-        copy_into(&mut out.feedforward, &self.k);
-        copy_into(
-            &mut out.costate,
-            if self.lin.fresh {
-                &self.lin.costate
-            } else {
-                &[]
-            },
-        );
-        match (&mut out.quu_profile, &self.quu_profile) {
-            (Some(o), Some(p)) => copy_into(o, p),
-            (o, p) => o.clone_from(p),
+        out.feedforward.clone_from(&self.k);
+        out.costate.clear();
+        if self.lin.fresh {
+            out.costate.extend_from_slice(&self.lin.costate);
         }
+        out.quu_profile.clone_from(&self.quu_profile);
     }
-}
-
-/// `out` becomes a copy of `from`, in its own buffer (no allocation if it is large enough).
-fn copy_into(out: &mut Vec<f64>, from: &[f64]) {
-    out.clear();
-    out.extend_from_slice(from);
 }

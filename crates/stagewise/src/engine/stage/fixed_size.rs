@@ -38,11 +38,8 @@ pub(crate) type StageIn<'a> = super::StageIn<'a, ColsRef<'a>>;
 /// The outputs of a fixed-size kernel: the gain and `S_t` as column storage.
 pub(crate) type StageOut<'a> = super::StageOut<'a, ColsMut<'a>, ColsMut<'a>>;
 
-/// What a kernel call did: [`StageOutcome`]; nothing is written unless it is `Done`.
-pub(crate) type Outcome = StageOutcome;
-
 /// A stage kernel of some capacity.
-pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> Outcome;
+pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> StageOutcome;
 
 /// The stage compiled for an instruction set (the compiler vectorizes the fixed-size loops
 /// with its registers; no multiply-add is fused, so results equal the baseline's bit for bit),
@@ -53,12 +50,12 @@ macro_rules! instance {
         fn $name<const N: usize, const M: usize, const E: bool>(
             inp: &StageIn<'_>,
             out: &mut StageOut<'_>,
-        ) -> Outcome {
+        ) -> StageOutcome {
             #[target_feature(enable = $feat)]
             unsafe fn inner<const N: usize, const M: usize, const E: bool>(
                 inp: &StageIn<'_>,
                 out: &mut StageOut<'_>,
-            ) -> Outcome {
+            ) -> StageOutcome {
                 stage::<N, M, E>(inp, out)
             }
             // SAFETY: `kernel` hands this out only when the CPU has the features
@@ -319,7 +316,7 @@ fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
 fn stage<const N: usize, const M: usize, const E: bool>(
     inp: &StageIn<'_>,
     out: &mut StageOut<'_>,
-) -> Outcome {
+) -> StageOutcome {
     let d = inp.d;
     let nu = d.nu();
     let fx: Cols<N, N> = load::<_, _, E>(d.cols(FX));
@@ -352,7 +349,7 @@ fn stage<const N: usize, const M: usize, const E: bool>(
     symmetrize(&mut qxx);
     symmetrize(&mut quu);
     if !crate::model::all_finite_slice(quu.as_flattened()) {
-        return Outcome::NonFinite;
+        return StageOutcome::NonFinite;
     }
     // padded controls get a unit diagonal (their gains are zero, so the value update does
     // not see it); then the regularized blocks
@@ -377,7 +374,7 @@ fn stage<const N: usize, const M: usize, const E: bool>(
         None => (&quu, &qux),
     };
     let Some(l) = cholesky(quu_r) else {
-        return Outcome::NotPositiveDefinite;
+        return StageOutcome::NotPositiveDefinite;
     };
     // gains
     let k = solve_neg(&l, &qu);
@@ -423,7 +420,7 @@ fn stage<const N: usize, const M: usize, const E: bool>(
     store::<_, _, E>(&gain, out.gain.rb());
     out.v.copy_from_slice(&v[..out.v.len()]);
     store::<_, _, E>(s, out.s.rb());
-    Outcome::Done {
+    StageOutcome::Done {
         d1,
         d2,
         quu_not_pd,

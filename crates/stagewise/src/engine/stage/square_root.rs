@@ -34,11 +34,6 @@ use faer::{MatMut, MatRef};
 /// positive definite cone).
 pub(in crate::engine) const PIVOT_REL: f64 = 1e-10;
 
-/// What a square-root stage did: [`StageOutcome`] (`factored` in `Done`: `S_t = L L'` with
-/// `L` written, else `S_t` written as a matrix; `NotPositiveDefinite` also for a non-finite
-/// `Q_uu`: the classical stage decides).
-pub(in crate::engine) type Outcome = StageOutcome;
-
 /// Scratch of the square-root stage (`p = m + n`).
 pub(in crate::engine) struct Scratch {
     n: usize,
@@ -97,16 +92,16 @@ pub(in crate::engine) fn stage(
     sc: &mut Scratch,
     inp: &StageIn<'_>,
     out: &mut StageOut<'_>,
-) -> Outcome {
+) -> StageOutcome {
     struct Work<'s, 'a, 'b> {
         sc: &'s mut Scratch,
         inp: &'s StageIn<'a>,
         out: &'s mut StageOut<'b>,
     }
     impl WithKernels for Work<'_, '_, '_> {
-        type Output = Outcome;
+        type Output = StageOutcome;
         #[inline(always)]
-        fn run<K: Kernels>(self) -> Outcome {
+        fn run<K: Kernels>(self) -> StageOutcome {
             stage_in::<K>(self.sc, self.inp, self.out)
         }
     }
@@ -134,7 +129,11 @@ fn transpose_into<K: Kernels>(
 }
 
 #[inline(always)]
-fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<'_>) -> Outcome {
+fn stage_in<K: Kernels>(
+    sc: &mut Scratch,
+    inp: &StageIn<'_>,
+    out: &mut StageOut<'_>,
+) -> StageOutcome {
     let (n, m) = (sc.n, sc.m);
     let p = n + m;
     assert!(sc.xt.len() >= p * n && sc.mt.len() >= p * n && sc.q.len() >= p * p);
@@ -142,7 +141,7 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
     propagate_factor::<K>(sc, inp);
     stack_cost::<K>(sc, inp);
     if !update_and_factor::<K>(sc) {
-        return Outcome::NotPositiveDefinite;
+        return StageOutcome::NotPositiveDefinite;
     }
     let (d1, d2) = gains_and_value::<K>(sc, inp, out);
     let q = &sc.q;
@@ -164,7 +163,7 @@ fn stage_in<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, out: &mut StageOut<
             }
         }
     }
-    Outcome::Done {
+    StageOutcome::Done {
         d1,
         d2,
         quu_not_pd: false,
