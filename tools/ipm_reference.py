@@ -153,7 +153,10 @@ def run(name, solver, tol, controls=None, repeats=1):
         opts = {"ipopt.tol": tol, "ipopt.print_level": 0, "print_time": False,
                 "ipopt.max_iter": 3000, "expand": True}
         if tol < 1e-10:
+            # the reference: feasibility at tol, and the bounds not relaxed (IPOPT's default
+            # bound_relax_factor 1e-8 moves them by 1e-8 relative, the optimum with them)
             opts["ipopt.constr_viol_tol"] = tol
+            opts["ipopt.bound_relax_factor"] = 0.0
     S = ca.nlpsol("S", solver, prob, opts)
     best = math.inf
     for _ in range(repeats):

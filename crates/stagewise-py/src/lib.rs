@@ -4,6 +4,7 @@
 //! docstrings and type stubs. The interpreter is released while Rust runs; a model written in
 //! Python re-attaches for each of its calls ([`model`]).
 
+mod constraints;
 mod model;
 mod options;
 
@@ -27,12 +28,62 @@ pub struct PyProblem {
 
 enum Kind {
     Builtin(Box<Builtin>),
-    User {
-        model: Py<PyAny>,
-        x0: Vec<f64>,
-        horizon: usize,
-        bounds: Option<(Vec<f64>, Vec<f64>)>,
-    },
+    User(User),
+}
+
+/// A problem around a Python model: what `Problem(...)` was given, validated.
+struct User {
+    model: Py<PyAny>,
+    x0: Vec<f64>,
+    horizon: usize,
+    /// control limits `(lo, hi)`
+    bounds: Option<(Vec<f64>, Vec<f64>)>,
+    /// state bounds `(lo, hi)`
+    state_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    /// general constraints (see [`constraints`])
+    constraints: Option<Py<PyAny>>,
+}
+
+impl User {
+    /// The Rust problem of model `m` (whose error slot the constraints share) with this
+    /// problem's limits, bounds and constraints; a Python exception raised while reading the
+    /// constraints' dimensions or ranges is raised here.
+    fn problem<M: model::HasPyModel>(
+        &self,
+        py: Python<'_>,
+        m: M,
+    ) -> PyResult<stagewise::Problem<M>> {
+        let slot = m.py_model().error.clone();
+        let mut p =
+            stagewise::Problem::new(m, self.x0.clone(), self.horizon).map_err(value_error)?;
+        if let Some((lo, hi)) = &self.bounds {
+            p = p.with_control_bounds(lo, hi).map_err(value_error)?;
+        }
+        if let Some((lo, hi)) = &self.state_bounds {
+            p = p.with_state_bounds(lo, hi).map_err(value_error)?;
+        }
+        if let Some(c) = &self.constraints {
+            let c =
+                constraints::PyConstraints::new(py, c.clone_ref(py), self.horizon, slot.clone())?;
+            let built = p.with_constraints(c);
+            if let Some(e) = model::take_error(py, &slot) {
+                return Err(e);
+            }
+            p = built.map_err(value_error)?;
+        }
+        Ok(p)
+    }
+}
+
+/// `lo`, `hi` with the missing side infinite (`None` when both are missing).
+fn sides(lo: Option<Vec<f64>>, hi: Option<Vec<f64>>, n: usize) -> Option<(Vec<f64>, Vec<f64>)> {
+    match (lo, hi) {
+        (None, None) => None,
+        (lo, hi) => Some((
+            lo.unwrap_or_else(|| vec![f64::NEG_INFINITY; n]),
+            hi.unwrap_or_else(|| vec![f64::INFINITY; n]),
+        )),
+    }
 }
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
@@ -41,11 +92,15 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
 
 #[pymethods]
 impl PyProblem {
-    /// `Problem(model, x0, horizon, u_min=None, u_max=None)`: a model written in Python (see
-    /// the package docstring) from `x0` over `horizon` stages, with optional control limits
-    /// (`nu` entries, the same at every stage, or `horizon * nu`).
+    /// `Problem(model, x0, horizon, u_min=None, u_max=None, x_min=None, x_max=None,
+    /// constraints=None)`: a model written in Python (see the package docstring) from `x0`
+    /// over `horizon` stages, with optional control limits and state bounds (`nu` or `nx`
+    /// entries, the same at every stage, or `horizon` times as many; the state bounds apply
+    /// to `x_1..x_T`) and general constraints (an object with `dims(t)` and
+    /// `evaluate(t, x, u)`, see the package docstring).
     #[new]
-    #[pyo3(signature = (model, x0, horizon, u_min=None, u_max=None))]
+    #[pyo3(signature = (model, x0, horizon, u_min=None, u_max=None, x_min=None, x_max=None, constraints=None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         model: Py<PyAny>,
@@ -53,27 +108,23 @@ impl PyProblem {
         horizon: usize,
         u_min: Option<Vec<f64>>,
         u_max: Option<Vec<f64>>,
+        x_min: Option<Vec<f64>>,
+        x_max: Option<Vec<f64>>,
+        constraints: Option<Py<PyAny>>,
     ) -> PyResult<Self> {
         let m = PyModel::new(py, model.clone_ref(py))?;
-        // the checks of the Rust constructor
-        stagewise::Problem::new(FiniteDiff(&m), x0.clone(), horizon).map_err(value_error)?;
-        let bounds = match (u_min, u_max) {
-            (None, None) => None,
-            (lo, hi) => {
-                let lo = lo.unwrap_or_else(|| vec![f64::NEG_INFINITY; m.nu]);
-                let hi = hi.unwrap_or_else(|| vec![f64::INFINITY; m.nu]);
-                stagewise::model::ControlBounds::new(m.nu, horizon, &lo, &hi)
-                    .map_err(value_error)?;
-                Some((lo, hi))
-            }
+        let user = User {
+            bounds: sides(u_min, u_max, m.nu),
+            state_bounds: sides(x_min, x_max, m.nx),
+            model,
+            x0,
+            horizon,
+            constraints,
         };
+        // the checks of the Rust constructors
+        user.problem(py, FiniteDiff(m))?;
         Ok(Self {
-            kind: Kind::User {
-                model,
-                x0,
-                horizon,
-                bounds,
-            },
+            kind: Kind::User(user),
         })
     }
     /// States per stage.
@@ -81,7 +132,7 @@ impl PyProblem {
     fn nx(&self, py: Python<'_>) -> PyResult<usize> {
         Ok(match &self.kind {
             Kind::Builtin(b) => b.nx(),
-            Kind::User { model, .. } => PyModel::new(py, model.clone_ref(py))?.nx,
+            Kind::User(u) => PyModel::new(py, u.model.clone_ref(py))?.nx,
         })
     }
     /// Controls per stage.
@@ -89,7 +140,7 @@ impl PyProblem {
     fn nu(&self, py: Python<'_>) -> PyResult<usize> {
         Ok(match &self.kind {
             Kind::Builtin(b) => b.nu(),
-            Kind::User { model, .. } => PyModel::new(py, model.clone_ref(py))?.nu,
+            Kind::User(u) => PyModel::new(py, u.model.clone_ref(py))?.nu,
         })
     }
     /// Stages T.
@@ -97,7 +148,7 @@ impl PyProblem {
     fn horizon(&self) -> usize {
         match &self.kind {
             Kind::Builtin(b) => b.horizon(),
-            Kind::User { horizon, .. } => *horizon,
+            Kind::User(u) => u.horizon,
         }
     }
     /// The built-in problem's name (None for a Python model).
@@ -105,7 +156,7 @@ impl PyProblem {
     fn name(&self) -> Option<&'static str> {
         match &self.kind {
             Kind::Builtin(b) => Some(b.name()),
-            Kind::User { .. } => None,
+            Kind::User(_) => None,
         }
     }
     fn __repr__(&self) -> String {
@@ -117,8 +168,8 @@ impl PyProblem {
                 b.nu(),
                 b.horizon()
             ),
-            Kind::User { horizon, .. } => {
-                format!("stagewise.Problem(<python model>, T = {horizon})")
+            Kind::User(u) => {
+                format!("stagewise.Problem(<python model>, T = {})", u.horizon)
             }
         }
     }
@@ -424,32 +475,26 @@ fn solve(
             py.detach(|| stagewise_problems::with_problem!(b, p => run(p, o, &u0, None)))?
                 .map_err(solver_error)
         }
-        Kind::User {
-            model,
-            x0,
-            horizon,
-            bounds,
-        } => {
-            let pm = PyModel::new(py, model.clone_ref(py))?;
+        Kind::User(user) => {
+            let pm = PyModel::new(py, user.model.clone_ref(py))?;
             // a Python model is called under the interpreter's lock: one thread
             o.threads = Some(1);
             let u0 = match (controls, start) {
                 (Some(u), _) => u,
-                (None, None | Some(1)) => vec![0.0; horizon * pm.nu],
+                (None, None | Some(1)) => vec![0.0; user.horizon * pm.nu],
                 (None, Some(k)) => {
                     return Err(PyValueError::new_err(format!(
                         "invalid option `start`: a Python model has start 1 (u = 0) only, got {k}"
                     )))
                 }
             };
-            let horizon = *horizon;
             if pm.has_vectorized {
-                let m = model::Vectorized::new(pm, horizon);
-                solve_user(py, m, x0, horizon, bounds, o, &u0)
+                let m = model::Vectorized::new(pm, user.horizon);
+                solve_user(py, user.problem(py, m)?, o, &u0)
             } else if pm.has_derivatives {
-                solve_user(py, WithDerivatives(pm), x0, horizon, bounds, o, &u0)
+                solve_user(py, user.problem(py, WithDerivatives(pm))?, o, &u0)
             } else {
-                solve_user(py, FiniteDiff(pm), x0, horizon, bounds, o, &u0)
+                solve_user(py, user.problem(py, FiniteDiff(pm))?, o, &u0)
             }
         }
     }
@@ -459,18 +504,10 @@ fn solve(
 /// wrong, and where), then the solver's error.
 fn solve_user<M: model::HasPyModel>(
     py: Python<'_>,
-    m: M,
-    x0: &[f64],
-    horizon: usize,
-    bounds: &Option<(Vec<f64>, Vec<f64>)>,
+    p: stagewise::Problem<M>,
     o: Options,
     u0: &[f64],
 ) -> PyResult<PyResult_> {
-    let p = stagewise::Problem::new(m, x0.to_vec(), horizon).map_err(value_error)?;
-    let p = match bounds {
-        Some((lo, hi)) => p.with_control_bounds(lo, hi).map_err(value_error)?,
-        None => p,
-    };
     let r = py.detach(|| run(&p, o, u0, Some(p.model().py_model())));
     if let Some(e) = p.model().py_model().take_error(py) {
         return Err(e);
@@ -575,8 +612,8 @@ fn check_derivatives<'py>(
             stagewise_problems::with_problem!(b, p => check(p.model(), t, &x, &u, &w))
                 .map_err(value_error)?
         }
-        Kind::User { model, .. } => {
-            let pm = PyModel::new(py, model.clone_ref(py))?;
+        Kind::User(user) => {
+            let pm = PyModel::new(py, user.model.clone_ref(py))?;
             let r = if pm.has_derivatives {
                 let m = WithDerivatives(pm);
                 let r = check(&m, t, &x, &u, &w);
@@ -649,11 +686,10 @@ fn closed_loop<'py>(
             stagewise_problems::with_problem!(b, p => simulate_with_workspace(p, policy, noise))
                 .map_err(value_error)?
         }
-        Kind::User {
-            model, x0, horizon, ..
-        } => {
-            let pm = PyModel::new(py, model.clone_ref(py))?;
-            let p = stagewise::Problem::new(pm, x0.clone(), *horizon).map_err(value_error)?;
+        Kind::User(user) => {
+            let pm = PyModel::new(py, user.model.clone_ref(py))?;
+            let p =
+                stagewise::Problem::new(pm, user.x0.clone(), user.horizon).map_err(value_error)?;
             let r = simulate(&p, policy, noise, &mut ());
             if let Some(e) = p.model().take_error(py) {
                 return Err(e);

@@ -16,7 +16,8 @@ use stagewise::model::{DynamicsHessian, StageDerivatives, TerminalDerivatives};
 use stagewise::{Differentiable, Model};
 use std::sync::{Arc, Mutex};
 
-/// The first error a Python model raised, with where (`"stage 3"`, `"the terminal cost"`).
+/// The first error a Python model or its constraints raised, with the note that says where
+/// (`"raised by the model at stage 3"`).
 pub type ErrorSlot = Arc<Mutex<Option<(String, PyErr)>>>;
 
 /// A Python object as a [`Model`].
@@ -67,7 +68,7 @@ impl PyModel {
     fn fail(&self, at: String, e: PyErr) {
         let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
         if slot.is_none() {
-            *slot = Some((at, e));
+            *slot = Some((format!("raised by the model at {at}"), e));
         }
     }
 
@@ -80,14 +81,17 @@ impl PyModel {
 
     /// Takes the first error as a Python exception naming where it happened.
     pub fn take_error(&self, py: Python<'_>) -> Option<PyErr> {
-        let taken = self.error.lock().unwrap_or_else(|p| p.into_inner()).take();
-        taken.map(|(at, e)| {
-            let _ = e
-                .value(py)
-                .call_method1("add_note", (format!("raised by the model at {at}"),));
-            e
-        })
+        take_error(py, &self.error)
     }
+}
+
+/// Takes the first error of `slot` as a Python exception with its note (where it happened).
+pub fn take_error(py: Python<'_>, slot: &ErrorSlot) -> Option<PyErr> {
+    let taken = slot.lock().unwrap_or_else(|p| p.into_inner()).take();
+    taken.map(|(note, e)| {
+        let _ = e.value(py).call_method1("add_note", (note,));
+        e
+    })
 }
 
 fn vec1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
@@ -95,7 +99,7 @@ fn vec1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
 }
 
 /// `out` from a 1-D array of `out.len()` entries.
-fn read1(what: &str, v: &Bound<'_, PyAny>, out: &mut [f64]) -> PyResult<()> {
+pub(crate) fn read1(what: &str, v: &Bound<'_, PyAny>, out: &mut [f64]) -> PyResult<()> {
     let a: PyReadonlyArray1<f64> = v.extract().map_err(|_| {
         pyo3::exceptions::PyTypeError::new_err(format!("{what} must be a 1-D float array"))
     })?;
@@ -112,7 +116,7 @@ fn read1(what: &str, v: &Bound<'_, PyAny>, out: &mut [f64]) -> PyResult<()> {
 }
 
 /// A `rows x cols` block from a 2-D array into `set(i, j, v)`.
-fn read2(
+pub(crate) fn read2(
     what: &str,
     v: &Bound<'_, PyAny>,
     rows: usize,

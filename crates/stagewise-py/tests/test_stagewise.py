@@ -401,3 +401,83 @@ def test_help_of_solve_lists_every_option():
     for option in ["method", "start", "controls", "max_iterations", "gradient_tol",
                    "regularization", "line_search", "curvature", "threads", "KeyboardInterrupt"]:
         assert option in doc, option
+
+
+class DoubleIntegrator:
+    """x = (p, v), dt = 0.05: the double integrator of docs/constraints.md."""
+
+    nx, nu = 2, 1
+    dt = 0.05
+
+    def step(self, t, x, u):
+        dt = self.dt
+        nxt = np.array([x[0] + dt * x[1] + 0.5 * dt * dt * u[0], x[1] + dt * u[0]])
+        return nxt, 0.5 * u[0] ** 2 * dt
+
+    def terminal(self, x):
+        return 0.0
+
+
+class Reach:
+    """x_T = (1, 0), and the two-sided row -0.3 <= u_t <= 0.2 at every stage."""
+
+    def __init__(self, horizon, jacobians=False, fail_at=None):
+        self.horizon, self.fail_at = horizon, fail_at
+        if jacobians:
+            self.jacobians = self._jacobians
+
+    def dims(self, t):
+        return (2, 0) if t == self.horizon else (0, 1)
+
+    def evaluate(self, t, x, u):
+        if t == self.fail_at:
+            raise RuntimeError("constraint evaluation failed on purpose")
+        if t == self.horizon:
+            return np.array([x[0] - 1.0, x[1]]), np.zeros(0)
+        return np.zeros(0), np.array([u[0]])
+
+    def bounds(self, t):
+        return np.array([-0.3]), np.array([0.2])
+
+    def _jacobians(self, t, x, u):
+        if t == self.horizon:
+            return {"eq_x": np.eye(2)}  # the empty blocks need no entry
+        return {"ineq_x": np.zeros((1, 2)), "ineq_u": np.ones((1, 1))}
+
+
+def test_constraints_written_in_python_reach_ipopts_optimum():
+    # IPOPT's optimum of the "active" double integrator (tools/double_integrator_reference.py,
+    # tol 1e-12, bounds not relaxed): 14 control rows and 19 velocity rows active
+    j_star = 0.0493327092398461
+    for jac in [False, True]:
+        p = stagewise.Problem(
+            DoubleIntegrator(), [0.0, 0.0], 100, x_min=[-np.inf, -0.28], x_max=[np.inf, 0.28],
+            constraints=Reach(100, jacobians=jac),
+        )
+        r = stagewise.solve(p, "sqp", constraints="ipm", ipm_tol=1e-10)
+        assert r.status == "converged", r.status
+        assert abs(r.cost - j_star) <= 1e-8 * j_star, r.cost
+        assert r.max_violation <= 1e-8
+        assert np.abs(r.states[:, 1]).max() <= 0.28 + 1e-8
+        assert r.controls.max() <= 0.2 + 1e-8
+    # the augmented Lagrangian on the same problem, to its violation tolerance 1e-6
+    r = stagewise.solve(p, "ddp")
+    assert r.converged and abs(r.cost - j_star) <= 1e-4 * j_star, (r.status, r.cost)
+
+
+def test_constraints_written_in_python_report_their_errors():
+    with pytest.raises(RuntimeError, match="on purpose") as e:
+        p = stagewise.Problem(DoubleIntegrator(), [0.0, 0.0], 10, constraints=Reach(10, fail_at=3))
+        stagewise.solve(p, "ddp", constraints="ipm")
+    assert "raised by the constraints' `evaluate` at stage 3" in e.value.__notes__
+    with pytest.raises(ValueError, match="dims"):
+        stagewise.Problem(DoubleIntegrator(), [0.0, 0.0], 10, constraints=object())
+
+    class BadRange(Reach):
+        def bounds(self, t):
+            return np.array([1.0]), np.array([1.0])
+
+    with pytest.raises(ValueError, match="equality"):
+        stagewise.Problem(DoubleIntegrator(), [0.0, 0.0], 10, constraints=BadRange(10))
+    with pytest.raises(ValueError, match="state bounds"):
+        stagewise.Problem(DoubleIntegrator(), [0.0, 0.0], 10, x_min=[0.0])

@@ -120,6 +120,19 @@ pub enum ModelError {
         /// what is wrong
         reason: &'static str,
     },
+    /// A range `lo <= g <= hi` of an inequality row or a state bound is NaN, reversed, empty,
+    /// a single point (an equality) or unbounded on both sides.
+    #[error("{what}: {reason} (lo = {lo}, hi = {hi})")]
+    InvalidRange {
+        /// the row or bound (`"g[1] at stage 3"`, `"x_4[0]"`)
+        what: String,
+        /// the lower side
+        lo: f64,
+        /// the upper side
+        hi: f64,
+        /// what is wrong
+        reason: &'static str,
+    },
     /// More equality constraints at a stage than can be independent.
     #[error(
         "{count} equality constraints at {at}, more than the {limit} variables they constrain"

@@ -6,7 +6,10 @@ Suman Chakravorty. The functions mirror the Rust API:
 
 * ``problems()``: the built-in problems (name, summary, constraints, parameters and defaults);
 * ``problem(name, **params)``: one of them, e.g. ``problem("pendulum", u_max=4)``;
-* ``Problem(model, x0, horizon, u_min=None, u_max=None)``: a model written in Python;
+* ``Problem(model, x0, horizon, u_min=None, u_max=None, x_min=None, x_max=None,
+  constraints=None)``: a model written in Python, with control limits, bounds on the states
+  ``x_1..x_T`` (``nu`` or ``nx`` entries, the same at every stage, or ``horizon`` times as
+  many) and general constraints;
 * ``solve(problem, method="ddp", start=None, controls=None, **options)``: a ``SolveResult``;
 * ``check_derivatives(problem, t, x, u, w=None)``: the model's derivatives against finite
   differences, the relative error of every block;
@@ -28,6 +31,18 @@ nu); the same keys stacked along a first axis of K), called once per iteration. 
 are central finite differences: ``2 (nx + nu)`` calls of ``step`` per stage and iteration,
 each a Python call (see the docs on what that costs). An exception raised in the model ends
 the solve and reaches the caller with its traceback and a note naming the stage.
+
+General constraints (``Problem(..., constraints=c)``) are an object with methods
+
+* ``dims(t) -> (n_eq, n_ineq)`` for ``t = 0..T-1`` and ``t = T`` (the terminal stage),
+* ``evaluate(t, x, u) -> (eq, ineq)``: ``h(x, u) = 0`` and ``g(x, u) <= 0`` (``u`` empty at
+  ``t = T``),
+
+and optionally ``bounds(t) -> (lo, hi)``, the ranges ``lo <= g <= hi`` of the inequality rows
+(either side infinite; ``(-inf, 0]`` without it), and ``jacobians(t, x, u)`` returning a dict
+with ``eq_x`` (n_eq, nx), ``eq_u`` (n_eq, nu), ``ineq_x``, ``ineq_u``; missing Jacobians are
+central finite differences. They are solved by the augmented Lagrangian or, with
+``constraints="ipm"``, the interior-point method.
 
 Options are the Rust ``Options`` by keyword with the same names and defaults:
 ``curvature``, ``propagation``, ``regularization`` (``"none"``, ``"shift"``, ``"eigen-shift"``,

@@ -17,6 +17,15 @@ class Model(Protocol):
     def step(self, t: int, x: npt.NDArray[np.float64], u: npt.NDArray[np.float64]) -> Tuple[npt.ArrayLike, float]: ...
     def terminal(self, x: npt.NDArray[np.float64]) -> float: ...
 
+class Constraints(Protocol):
+    """General constraints written in Python (see the package docstring); ``t = T`` is the
+    terminal stage. Optional: ``bounds(t) -> (lo, hi)`` and ``jacobians(t, x, u)``."""
+
+    def dims(self, t: int) -> Tuple[int, int]: ...
+    def evaluate(
+        self, t: int, x: npt.NDArray[np.float64], u: npt.NDArray[np.float64]
+    ) -> Tuple[npt.ArrayLike, npt.ArrayLike]: ...
+
 class Problem:
     """A built-in problem (``problem(name)``) or a model written in Python."""
 
@@ -27,6 +36,9 @@ class Problem:
         horizon: int,
         u_min: Optional[Sequence[float]] = None,
         u_max: Optional[Sequence[float]] = None,
+        x_min: Optional[Sequence[float]] = None,
+        x_max: Optional[Sequence[float]] = None,
+        constraints: Optional[Constraints] = None,
     ) -> None: ...
     @property
     def nx(self) -> int: ...

@@ -87,4 +87,7 @@ impl<C: AdConstraints> Constraints for AutoDiff<C> {
     fn name(&self, at: At, eq: bool, index: usize) -> String {
         self.0.name(at, eq, index)
     }
+    fn ineq_bounds(&self, at: At, lo: &mut [f64], hi: &mut [f64]) {
+        self.0.ineq_bounds(at, lo, hi)
+    }
 }

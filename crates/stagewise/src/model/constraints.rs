@@ -7,6 +7,10 @@
 //!     h_T(x_T) = 0,        g_T(x_T) <= 0                            (Constraints, At::Terminal)
 //! ```
 //!
+//! with ranges `lo <= g <= hi` in place of `g <= 0` where [`Constraints::ineq_bounds`] gives
+//! them, and bounds on the states ([`StateBounds`](super::StateBounds)): the problem's
+//! [`ConstraintSet`](super::ConstraintSet) turns both into one-sided rows.
+//!
 //! Box limits are solved inside the stage QP (`engine/stage/box_qp.rs`) or, on request, by the
 //! augmented Lagrangian of [`crate::constrained`], which handles the general constraints.
 //!
@@ -118,6 +122,14 @@ pub trait Constraints: Send + Sync {
         let _ = at;
         format!("{}[{index}]", if eq { "h" } else { "g" })
     }
+    /// The ranges of the inequality rows at `at`: row `i` reads `lo[i] <= g_i(x, u) <= hi[i]`,
+    /// either side infinite. Read once per stage when the problem is built
+    /// ([`Problem::with_constraints`](crate::Problem::with_constraints)), with `lo = -inf`
+    /// and `hi = 0` filled in: the default keeps every row one-sided, `g <= 0`. A row needs
+    /// one finite side, and `lo < hi` (a single point is an equality: declare it one).
+    fn ineq_bounds(&self, at: At, lo: &mut [f64], hi: &mut [f64]) {
+        let _ = (at, lo, hi);
+    }
 }
 
 /// Constraints written once over a [`Scalar`], for [`AutoDiff`](crate::derivatives::AutoDiff) to differentiate exactly
@@ -150,6 +162,10 @@ pub trait AdConstraints: Send + Sync {
         let _ = at;
         format!("{}[{index}]", if eq { "h" } else { "g" })
     }
+    /// As [`Constraints::ineq_bounds`].
+    fn ineq_bounds(&self, at: At, lo: &mut [f64], hi: &mut [f64]) {
+        let _ = (at, lo, hi);
+    }
 }
 
 /// The Jacobians `h_x` (n_eq×nx), `h_u` (n_eq×nu), `g_x` (n_ineq×nx), `g_u` (n_ineq×nu) of
@@ -172,6 +188,8 @@ pub struct ConstraintJacobians {
     pub(crate) hess: Mat<f64>,
     pub(crate) hd: Vec<HyperDual64>,
     hess_dim: usize,
+    /// the weights of the user's rows behind two-sided ranges (`model/constraint_set.rs`)
+    pub(crate) weights: Vec<f64>,
 }
 
 /// Mutable views of the four blocks of a [`ConstraintJacobians`] at the current dimensions.
@@ -204,6 +222,7 @@ impl ConstraintJacobians {
             hess: Mat::zeros(nx + nu, nx + nu),
             hd: vec![HyperDual64::from(0.0); nx + nu + ne + ni],
             hess_dim: 0,
+            weights: vec![0.0; ni],
         }
     }
 
@@ -514,100 +533,5 @@ impl ControlBounds {
                     || (**h - **u).abs() <= tol * h.abs().max(1.0)
             })
             .count()
-    }
-}
-
-/// The general constraints of a [`Problem`](crate::Problem), with their dimensions per stage
-/// (index T for the terminal stage).
-#[derive(Clone)]
-pub struct ConstraintSet {
-    imp: std::sync::Arc<dyn Constraints>,
-    dims: Vec<ConstraintDims>,
-    max: ConstraintDims,
-}
-
-impl core::fmt::Debug for ConstraintSet {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("ConstraintSet")
-            .field("eq", &self.total().eq)
-            .field("ineq", &self.total().ineq)
-            .finish()
-    }
-}
-
-impl ConstraintSet {
-    /// Reads and validates the dimensions of `c` for `horizon` stages of `nx` states and `nu`
-    /// controls: at most `nx` terminal equalities, at most `nx + nu` at a stage (more cannot be
-    /// independent).
-    pub fn new(
-        c: impl Constraints + 'static,
-        nx: usize,
-        nu: usize,
-        horizon: usize,
-    ) -> Result<Self, ModelError> {
-        let dims: Vec<ConstraintDims> = (0..=horizon)
-            .map(|t| {
-                c.dims(if t == horizon {
-                    At::Terminal
-                } else {
-                    At::Stage(t)
-                })
-            })
-            .collect();
-        for (t, d) in dims.iter().enumerate() {
-            let (at, limit) = if t == horizon {
-                (At::Terminal, nx)
-            } else {
-                (At::Stage(t), nx + nu)
-            };
-            if d.eq > limit {
-                return Err(ModelError::TooManyEqualities {
-                    at: at.to_string(),
-                    count: d.eq,
-                    limit,
-                });
-            }
-        }
-        let max = dims
-            .iter()
-            .fold(ConstraintDims::default(), |a, d| ConstraintDims {
-                eq: a.eq.max(d.eq),
-                ineq: a.ineq.max(d.ineq),
-            });
-        Ok(Self {
-            imp: std::sync::Arc::new(c),
-            dims,
-            max,
-        })
-    }
-
-    /// The constraints.
-    pub fn constraints(&self) -> &dyn Constraints {
-        &*self.imp
-    }
-    /// The dimensions at stage `t` (`t = T` for the terminal stage).
-    pub fn dims(&self, t: usize) -> ConstraintDims {
-        self.dims[t]
-    }
-    /// The largest dimensions of any stage.
-    pub fn max_dims(&self) -> ConstraintDims {
-        self.max
-    }
-    /// The total number of each kind over all stages.
-    pub fn total(&self) -> ConstraintDims {
-        self.dims
-            .iter()
-            .fold(ConstraintDims::default(), |a, d| ConstraintDims {
-                eq: a.eq + d.eq,
-                ineq: a.ineq + d.ineq,
-            })
-    }
-    /// `At` for stage index `t` of a horizon `T`.
-    pub fn at(&self, t: usize) -> At {
-        if t + 1 == self.dims.len() {
-            At::Terminal
-        } else {
-            At::Stage(t)
-        }
     }
 }

@@ -24,6 +24,7 @@
 //! hand-written (implement the trait), automatic ([`crate::derivatives::AutoDiff`]) and central
 //! finite differences ([`crate::derivatives::FiniteDiff`]).
 
+pub mod constraint_set;
 pub mod constraints;
 pub mod continuous;
 mod problem;
@@ -31,9 +32,10 @@ mod scalar;
 pub mod stage_data;
 pub mod window;
 
+pub use constraint_set::{ConstraintSet, StateBounds};
 pub use constraints::{
-    AdConstraints, At, ConstraintDims, ConstraintJacobians, ConstraintJacobiansMut, ConstraintSet,
-    Constraints, ControlBounds,
+    AdConstraints, At, ConstraintDims, ConstraintJacobians, ConstraintJacobiansMut, Constraints,
+    ControlBounds,
 };
 pub use continuous::{
     ContinuousDynamics, CostRule, Discretized, QuadraticCost, RunningCost, Scheme,

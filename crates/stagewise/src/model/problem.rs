@@ -1,8 +1,10 @@
 //! A validated problem: a model, the initial state `x_0` and the horizon `T`.
 
-use super::constraints::{ConstraintSet, Constraints, ControlBounds};
+use super::constraint_set::{ConstraintSet, StateBounds};
+use super::constraints::{Constraints, ControlBounds};
 use super::Model;
 use crate::error::ModelError;
+use std::sync::Arc;
 
 /// A finite-horizon problem `min sum_{t<T} c_t(x_t,u_t) + C_T(x_T)`, `x_{t+1} = f_t(x_t,u_t)`,
 /// with `x_0` given, and optionally control limits `u_lo <= u_t <= u_hi`
@@ -86,10 +88,45 @@ impl<M: Model> Problem<M> {
         Ok(self)
     }
 
-    /// Adds general constraints `h_t = 0`, `g_t <= 0` (see [`Constraints`]); their dimensions
-    /// are read and validated now ([`ModelError::TooManyEqualities`]).
+    /// Adds general constraints `h_t = 0`, `lo <= g_t <= hi` (see [`Constraints`] and its
+    /// [`ineq_bounds`](Constraints::ineq_bounds); `g_t <= 0` by default), replacing any given
+    /// before; their dimensions and ranges are read and validated now
+    /// ([`ModelError::TooManyEqualities`], [`ModelError::InvalidRange`]).
     pub fn with_constraints(mut self, c: impl Constraints + 'static) -> Result<Self, ModelError> {
-        self.constraints = Some(ConstraintSet::new(c, self.nx(), self.nu(), self.horizon)?);
+        let dims = (self.nx(), self.nu(), self.horizon);
+        let set = ConstraintSet::with_user(self.constraints.as_ref(), Arc::new(c), dims)?;
+        self.constraints = Some(set);
+        Ok(self)
+    }
+
+    /// Adds bounds `lo <= x_t <= hi` on the states at `t = 1..T` (`x_0` is given): `nx`
+    /// entries each (the same at every stage) or `T*nx` (stage-major from `x_1`), `±inf` for
+    /// no bound, replacing any given before. They are general inequality rows with exact
+    /// Jacobians and no curvature (for the augmented Lagrangian and the interior-point method;
+    /// see [`StateBounds`]). Validated: lengths, no NaN, `lo < hi`.
+    ///
+    /// ```
+    /// # use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+    /// # #[derive(Clone)]
+    /// # struct M;
+    /// # impl AdModel for M {
+    /// #     fn nx(&self) -> usize { 1 }
+    /// #     fn nu(&self) -> usize { 1 }
+    /// #     fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], n: &mut [D]) -> D { n[0] = x[0] + u[0]; u[0] * u[0] }
+    /// #     fn terminal<D: Scalar>(&self, x: &[D]) -> D { (x[0] - 1.0) * (x[0] - 1.0) }
+    /// # }
+    /// use stagewise::Problem;
+    /// let p = Problem::new(AutoDiff(M), vec![0.0], 10).unwrap();
+    /// let bounded = p.clone().with_state_bounds(&[f64::NEG_INFINITY], &[0.8]).unwrap();
+    /// // one row x_t <= 0.8 at each of x_1..x_10
+    /// assert_eq!(bounded.constraints().unwrap().total().ineq, 10);
+    /// assert!(p.with_state_bounds(&[1.0], &[1.0]).is_err()); // an equality, not a bound
+    /// ```
+    pub fn with_state_bounds(mut self, lo: &[f64], hi: &[f64]) -> Result<Self, ModelError> {
+        let dims = (self.nx(), self.nu(), self.horizon);
+        let bounds = StateBounds::new(self.nx(), self.horizon, lo, hi)?;
+        let set = ConstraintSet::with_states(self.constraints.as_ref(), bounds, dims)?;
+        self.constraints = Some(set);
         Ok(self)
     }
 
