@@ -343,3 +343,51 @@ fn the_memory_estimate_grows_as_the_solver_allocates() {
         );
     }
 }
+
+/// Allocations of one interior-point solve of at most `.1` iterations (its setup and result
+/// included) and the iterations it ran.
+struct CountIpm(Method, usize);
+
+impl Visitor for CountIpm {
+    type Output = (usize, usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(
+        self,
+        p: &Problem<M>,
+    ) -> (usize, usize) {
+        let mut o = self.0.options();
+        o.threads = Some(1);
+        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        o.constraints.ipm.max_iterations = self.1;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        let before = allocations();
+        let sol = stagewise::constrained::ipm::solve(p, &o, &u0, &mut NoObserver).unwrap();
+        (allocations() - before, sol.result.iterations)
+    }
+}
+
+/// Issue 26: the interior-point iteration allocates nothing: a solve of 30 iterations makes
+/// exactly as many allocations as one of 10 (its setup and its result), with equality rows
+/// (the generalized recursion's SVDs, at every stage where terminal rows are carried), state
+/// and control rows, the second-order correction and the restoration phase.
+#[test]
+fn no_allocation_per_interior_point_iteration() {
+    let cases: [(&str, &[(&str, &str)]); 5] = [
+        ("unicycle-obstacles", &[]),
+        ("pendulum", &[("u_max", "4")]),
+        ("pendulum-reach", &[]),
+        ("cartpole-swingup", &[]),
+        ("unicycle-min-time", &[]),
+    ];
+    for (name, set) in cases {
+        let b = build(name, set);
+        for m in Method::ALL {
+            let (short, k1) = b.visit(CountIpm(m, 10));
+            let (long, k2) = b.visit(CountIpm(m, 30));
+            assert!(k1 == 10 && k2 > k1, "{name} {m:?}: {k1}, {k2} iterations");
+            assert_eq!(
+                long, short,
+                "{name} {m:?}: {short} allocations in {k1} iterations, {long} in {k2}"
+            );
+        }
+    }
+}

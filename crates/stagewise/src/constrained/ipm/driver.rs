@@ -121,8 +121,15 @@ pub(super) struct Ipm<'a, M: Differentiable> {
     pub(super) trace: Vec<IterationRecord>,
     /// the restoration phase, while it runs
     pub(super) resto: Option<Restoration>,
+    /// the buffers of the last restoration phase, for the next
+    pub(super) resto_spare: Option<Restoration>,
     /// the residuals of the second-order correction
     soc: Values,
+    /// the step the second-order correction falls back to
+    saved_step: Step,
+    /// the rollout's `x_{t+1}` and deviation `x_t - x̄_t - α dx_t`
+    rollout_next: Vec<f64>,
+    rollout_dev: Vec<f64>,
 }
 
 impl<'a, M: Differentiable> Ipm<'a, M> {
@@ -183,7 +190,11 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             grad: vec![0.0; (horizon + 1) * nx + horizon * nu],
             trace: Vec::with_capacity(opts.max_iterations.min(10_000) + 1),
             resto: None,
+            resto_spare: Some(Restoration::buffers(&point, &values)),
             soc: values.clone(),
+            saved_step: Step::zeros(&layout),
+            rollout_next: vec![0.0; nx],
+            rollout_dev: vec![0.0; nx],
             layout,
             ws,
             point,
@@ -328,15 +339,15 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             BarrierUpdate::Adaptive => {
                 let m = self.point.slacks.len();
                 if m > 0 {
-                    let sz: Vec<f64> = self
-                        .point
-                        .slacks
-                        .iter()
-                        .zip(&self.point.ineq)
-                        .map(|(s, z)| s * z)
-                        .collect();
-                    let avg = sz.iter().sum::<f64>() / m as f64;
-                    let xi = sz.iter().fold(f64::INFINITY, |a, b| a.min(*b)) / avg;
+                    let sz = || {
+                        self.point
+                            .slacks
+                            .iter()
+                            .zip(&self.point.ineq)
+                            .map(|(s, z)| s * z)
+                    };
+                    let avg = sz().sum::<f64>() / m as f64;
+                    let xi = sz().fold(f64::INFINITY, f64::min) / avg;
                     let sigma = 0.1 * (0.05 * (1.0 - xi) / xi).min(2.0).powi(3);
                     self.mu = (sigma * avg).max(floor);
                 }
@@ -512,7 +523,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         if theta_prev < theta_k || !self.trial_values.cost.is_finite() {
             return false;
         }
-        let saved = self.step.clone();
+        self.saved_step.copy_from(&self.step);
         self.soc.copy_residuals(&self.values, &self.point, 1.0);
         let mut alpha_soc = alpha;
         let mut accepted = false;
@@ -546,7 +557,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             theta_prev = th;
         }
         if !accepted {
-            self.step = saved;
+            std::mem::swap(&mut self.step, &mut self.saved_step);
         }
         accepted
     }
@@ -625,8 +636,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         let (nx, nu) = (l.nx, l.nu);
         let (p, d, tr) = (&self.point, &self.step, &mut self.trial);
         tr.states[..nx].copy_from_slice(&p.states[..nx]);
-        let mut next = vec![0.0; nx];
-        let mut dev = vec![0.0; nx];
+        let (next, dev) = (&mut self.rollout_next, &mut self.rollout_dev);
         for t in 0..l.horizon {
             for i in 0..nx {
                 dev[i] = tr.states[t * nx + i] - p.states[t * nx + i] - alpha * d.dx[t * nx + i];
@@ -640,9 +650,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 &tr.states[t * nx..(t + 1) * nx],
                 &tr.controls[t * nu..(t + 1) * nu],
             );
-            self.problem
-                .model()
-                .step(t, xt, ut, &mut next, &mut self.ws);
+            self.problem.model().step(t, xt, ut, next, &mut self.ws);
             if next.iter().any(|v| !v.is_finite()) {
                 return false;
             }

@@ -55,6 +55,12 @@ impl Filter {
             theta_max: 1e4 * theta0.max(1.0),
         }
     }
+    /// An empty filter for the initial infeasibility `theta0`, in this one's buffer.
+    pub fn restart(&mut self, theta0: f64) {
+        self.entries.clear();
+        self.theta_min = 1e-4 * theta0.max(1.0);
+        self.theta_max = 1e4 * theta0.max(1.0);
+    }
     /// Empties the filter (after a change of `μ`).
     pub fn reset(&mut self) {
         self.entries.clear();

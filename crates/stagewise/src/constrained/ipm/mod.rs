@@ -38,6 +38,7 @@ pub mod point;
 pub mod residual;
 mod restoration;
 pub mod riccati;
+mod rows;
 
 pub use driver::{newton_step, solve, solve_from};
 pub use point::Point;

@@ -123,13 +123,18 @@ impl Restoration {
 }
 
 impl Restoration {
-    /// The phase from the point `p` with values `v` at the main phase's `μ`.
-    fn start(p: &Point, v: &Values, mu: f64) -> Self {
+    /// The phase's buffers for the points of `p`'s layout, allocated before the first
+    /// iteration so that entering the phase allocates nothing.
+    pub(super) fn buffers(p: &Point, v: &Values) -> Self {
+        Self::start(None, p, v, 1.0)
+    }
+    /// The phase from the point `p` with values `v` at the main phase's `μ`, in the buffers
+    /// of `spare` (a phase run before) when given: a second entry allocates nothing.
+    fn start(spare: Option<Restoration>, p: &Point, v: &Values, mu: f64) -> Self {
         let zeta = mu.sqrt();
-        let weight = |z: &[f64]| -> Vec<f64> {
-            z.iter()
-                .map(|z| zeta * (1.0f64).min(1.0 / z.abs()).powi(2))
-                .collect()
+        let weight = |w: &mut Vec<f64>, z: &[f64]| {
+            w.clear();
+            w.extend(z.iter().map(|z| zeta * (1.0f64).min(1.0 / z.abs()).powi(2)));
         };
         let c_max = v
             .gaps
@@ -141,24 +146,35 @@ impl Restoration {
             .iter()
             .zip(&p.slacks)
             .fold(c_max, |m, (g, s)| m.max((g + s).abs()));
-        let current_mu = mu.max(r_max);
-        let elastic = vec![0.0; v.ineq.len()];
-        Self {
+        let mut r = spare.unwrap_or_else(|| Self {
             proximal: Proximal {
-                states: p.states.clone(),
-                controls: p.controls.clone(),
-                wx: weight(&p.states),
-                wu: weight(&p.controls),
+                states: Vec::new(),
+                controls: Vec::new(),
+                wx: Vec::new(),
+                wu: Vec::new(),
             },
-            trial_elastic: elastic.clone(),
-            dp: vec![0.0; elastic.len()],
-            elastic,
+            trial_elastic: Vec::new(),
+            dp: Vec::new(),
+            elastic: Vec::new(),
             filter: Filter::new(0.0),
-            mu_main: mu,
-            theta_start: theta(p, v),
-            phi_start: barrier_objective(p, v, mu),
-            current_mu,
+            mu_main: 0.0,
+            theta_start: 0.0,
+            phi_start: 0.0,
+            current_mu: 0.0,
+        });
+        r.proximal.states.clone_from(&p.states);
+        r.proximal.controls.clone_from(&p.controls);
+        weight(&mut r.proximal.wx, &p.states);
+        weight(&mut r.proximal.wu, &p.controls);
+        for b in [&mut r.elastic, &mut r.trial_elastic, &mut r.dp] {
+            b.clear();
+            b.resize(v.ineq.len(), 0.0);
         }
+        r.mu_main = mu;
+        r.theta_start = theta(p, v);
+        r.phi_start = barrier_objective(p, v, mu);
+        r.current_mu = mu.max(r_max);
+        r
     }
 }
 
@@ -169,7 +185,8 @@ impl<M: Differentiable> Ipm<'_, M> {
         k: &mut usize,
         observer: &mut dyn Observer,
     ) -> Result<Restored, SolverError> {
-        let mut r = Restoration::start(&self.point, &self.values, self.mu);
+        let spare = self.resto_spare.take();
+        let mut r = Restoration::start(spare, &self.point, &self.values, self.mu);
         for i in 0..r.elastic.len() {
             // on the row and centred: s - p = -g, s y = μ, p (ρ - y) = μ
             let (mu, g) = (r.current_mu, self.values.ineq[i]);
@@ -182,7 +199,8 @@ impl<M: Differentiable> Ipm<'_, M> {
         // main phase's, from steps that got nowhere, say nothing about it
         self.point.dynamics.fill(0.0);
         self.point.eq.fill(0.0);
-        r.filter = Filter::new(r.theta(&self.point, &self.values, &r.elastic));
+        r.filter
+            .restart(r.theta(&self.point, &self.values, &r.elastic));
         self.filter.augment(r.theta_start, r.phi_start);
         self.resto = Some(r);
         // Gauss-Newton curvature: the phase's multipliers start at zero and its objective is a
@@ -194,6 +212,7 @@ impl<M: Differentiable> Ipm<'_, M> {
         self.curvature = curvature;
         let r = self.resto.take().expect("the phase's state");
         self.mu = r.mu_main;
+        self.resto_spare = Some(r);
         if matches!(outcome, Ok(Restored::Feasible)) {
             for (z, s) in self.point.ineq.iter_mut().zip(&self.point.slacks) {
                 *z = z.clamp(self.mu / (1e10 * s), 1e10 * self.mu / s);
@@ -299,10 +318,21 @@ impl<M: Differentiable> Ipm<'_, M> {
         let d = &self.step;
         let alpha_max = boundary_step(&self.point.slacks, &d.ds, tau)
             .min(boundary_step(&r.elastic, &r.dp, tau));
-        let upper: Vec<f64> = self.point.ineq.iter().map(|y| RHO - y).collect();
-        let minus: Vec<f64> = d.dz.iter().map(|d| -d).collect();
-        let alpha_y =
-            boundary_step(&self.point.ineq, &d.dz, tau).min(boundary_step(&upper, &minus, tau));
+        // the boundary rule on ρ - y, whose step is -dy (in place, allocation-free)
+        let upper = self
+            .point
+            .ineq
+            .iter()
+            .zip(&d.dz)
+            .fold(1.0f64, |a, (y, dy)| {
+                let (v, dv) = (RHO - y, -dy);
+                if dv < 0.0 {
+                    a.min(-tau * v / dv)
+                } else {
+                    a
+                }
+            });
+        let alpha_y = boundary_step(&self.point.ineq, &d.dz, tau).min(upper);
         let theta_k = r.theta(&self.point, &self.values, &r.elastic);
         let phi_k = r.phi(&self.point, &r.elastic);
 

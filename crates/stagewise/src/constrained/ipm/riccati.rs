@@ -29,33 +29,30 @@
 
 use super::linearize::{add_times, add_transpose_times, StageLin};
 use super::point::{Layout, Point, Values};
+use super::rows::{resize, RowScratch};
 use crate::linalg::factor::QuuFactor;
-use faer::linalg::solvers::Solve;
-use faer::{Mat, MatMut, MatRef, Side};
-
-/// A singular value counts toward the rank above `RANK_TOL · max(1, σ_max)`.
-const RANK_TOL: f64 = 1e-10;
+use faer::{Mat, MatMut, MatRef};
 
 /// What the backward sweep keeps of one stage.
 #[derive(Debug, Clone)]
-struct StageFactor {
+pub(super) struct StageFactor {
     /// `du = K dx + k`
-    gain: Mat<f64>,
-    ff: Vec<f64>,
+    pub(super) gain: Mat<f64>,
+    pub(super) ff: Vec<f64>,
     /// `Q_uu`, `Q_ux`, `q_u` (for the multipliers)
-    quu: Mat<f64>,
-    qux: Mat<f64>,
-    qu: Vec<f64>,
+    pub(super) quu: Mat<f64>,
+    pub(super) qux: Mat<f64>,
+    pub(super) qu: Vec<f64>,
     /// `U_r Σ_r⁻¹` (m×r) and `V_r` (nu×r)
-    ur_inv: Mat<f64>,
-    vr: Mat<f64>,
+    pub(super) ur_inv: Mat<f64>,
+    pub(super) vr: Mat<f64>,
     /// `T_t` (m×ρ): the carried rows `C̃_t = T' G_x`, `c̃_t = T' g`
-    carry: Mat<f64>,
+    pub(super) carry: Mat<f64>,
     /// value function and the carried rows
-    s_mat: Mat<f64>,
-    s_vec: Vec<f64>,
-    c_mat: Mat<f64>,
-    c_vec: Vec<f64>,
+    pub(super) s_mat: Mat<f64>,
+    pub(super) s_vec: Vec<f64>,
+    pub(super) c_mat: Mat<f64>,
+    pub(super) c_vec: Vec<f64>,
 }
 
 impl StageFactor {
@@ -98,6 +95,16 @@ pub struct Step {
 }
 
 impl Step {
+    /// `self = o` (of the same layout), without allocating.
+    pub(crate) fn copy_from(&mut self, o: &Step) {
+        self.dx.copy_from_slice(&o.dx);
+        self.du.copy_from_slice(&o.du);
+        self.dlam.copy_from_slice(&o.dlam);
+        self.deq.copy_from_slice(&o.deq);
+        self.ds.copy_from_slice(&o.ds);
+        self.dz.copy_from_slice(&o.dz);
+        self.gdz.copy_from_slice(&o.gdz);
+    }
     pub(crate) fn zeros(l: &Layout) -> Self {
         Self {
             dx: vec![0.0; (l.horizon + 1) * l.nx],
@@ -120,9 +127,34 @@ pub(crate) enum SweepError {
     NonFinite { stage: usize },
 }
 
+/// Products of the backward sweep, allocated once: `S A`, `S B`, `s + S d`, `Q_uu K`,
+/// `K'Q_ux`, `Q_uu k + q_u`.
+pub(super) struct SweepScratch {
+    sa: Mat<f64>,
+    sb: Mat<f64>,
+    grad: Vec<f64>,
+    quu_k: Mat<f64>,
+    cross: Mat<f64>,
+    quu_kk: Vec<f64>,
+}
+
+/// The forward recursion's vectors, allocated once: `dx_t`, `du_t`, the control-gradient
+/// residual `ρ`, the range part `a`, the stage's multipliers and those carried (`π`).
+struct ForwardScratch {
+    dx: Vec<f64>,
+    du: Vec<f64>,
+    rho: Vec<f64>,
+    a: Vec<f64>,
+    mult: Vec<f64>,
+    pi: Vec<f64>,
+}
+
 /// The Riccati recursion's buffers and results.
 pub(crate) struct Riccati {
     factors: Vec<StageFactor>,
+    sweep: SweepScratch,
+    rows: RowScratch,
+    fwd: ForwardScratch,
     /// `H̃`, `q̃` of the stage being processed
     hxx: Mat<f64>,
     hux: Mat<f64>,
@@ -148,8 +180,28 @@ pub(crate) type DynamicsTerm<'a> = dyn FnMut(usize, &[f64], &mut [&mut Mat<f64>;
 
 impl Riccati {
     pub fn new(l: &Layout) -> Self {
+        let (nx, nu) = (l.nx, l.nu);
+        // at most nx + nu rows at a stage (its equalities and those carried, each <= nx)
+        let rows = 2 * nx + nu;
         Self {
             factors: vec![StageFactor::empty(); l.horizon + 1],
+            rows: RowScratch::new(l),
+            sweep: SweepScratch {
+                sa: Mat::zeros(nx, nx),
+                sb: Mat::zeros(nx, nu),
+                grad: vec![0.0; nx],
+                quu_k: Mat::zeros(nu, nx),
+                cross: Mat::zeros(nx, nx),
+                quu_kk: vec![0.0; nu],
+            },
+            fwd: ForwardScratch {
+                dx: Vec::with_capacity(nx),
+                du: Vec::with_capacity(nu),
+                rho: Vec::with_capacity(nu),
+                a: Vec::with_capacity(rows),
+                mult: Vec::with_capacity(rows),
+                pi: Vec::with_capacity(rows),
+            },
             hxx: Mat::zeros(l.nx, l.nx),
             hux: Mat::zeros(l.nu, l.nx),
             huu: Mat::zeros(l.nu, l.nu),
@@ -202,7 +254,8 @@ impl Riccati {
                     return Err(SweepError::NonFinite { stage: t });
                 }
                 let gap = &v.gaps[t * l.nx..(t + 1) * l.nx];
-                propagate(here, next, (a, bb, gap), (&self.hxx, &self.hux, &self.huu));
+                let blocks = (&self.hxx, &self.hux, &self.huu);
+                propagate(here, next, (a, bb, gap), blocks, &mut self.sweep);
                 let (qx, qu) = (&self.qx, &self.qu);
                 for (o, q) in here.s_vec.iter_mut().zip(qx) {
                     *o += q;
@@ -212,21 +265,26 @@ impl Riccati {
                 }
             } else {
                 let f = &mut self.factors[t];
-                f.s_mat = self.hxx.clone();
-                f.s_vec = self.qx.clone();
-                f.quu = Mat::zeros(0, 0);
-                f.qux = Mat::zeros(0, l.nx);
-                f.qu = Vec::new();
+                assign(&mut f.s_mat, &self.hxx);
+                f.s_vec.clone_from(&self.qx);
+                resize(&mut f.quu, 0, 0);
+                resize(&mut f.qux, 0, l.nx);
+                f.qu.clear();
             }
-            let rows = stage_rows(
-                l,
-                &lin[t],
-                t,
-                v,
-                (t < l.horizon).then(|| &self.factors[t + 1]),
-            );
-            let incons = eliminate(&mut self.factors[t], rows, (t, &mut self.chol))?;
-            self.inconsistency = self.inconsistency.max(incons);
+            let carried = match t < l.horizon {
+                true => self.factors[t + 1].c_vec.len(),
+                false => 0,
+            };
+            if l.n_eq(t) + carried == 0 {
+                // no rows: the Cholesky factorization, allocation-free
+                let f = &mut self.factors[t];
+                free_stage(f, (t, &mut self.chol), &mut self.sweep)?;
+            } else {
+                let (next, here) = split_next_opt(&mut self.factors, t, l.horizon);
+                let m = self.rows.stage_rows((l, &lin[t], v), t, next);
+                let incons = self.rows.eliminate(here, (m, t), &mut self.sweep)?;
+                self.inconsistency = self.inconsistency.max(incons);
+            }
         }
         self.dependent_rows = self.factors[0].c_vec.len();
         Ok(())
@@ -273,52 +331,62 @@ impl Riccati {
 
     /// The forward recursion of the linear step and the multipliers, and `G dz` of every
     /// inequality row (the phase turns it into the slacks' and multipliers' steps).
-    pub fn forward(&self, (l, lin, p, v): (&Layout, &[StageLin], &Point, &Values), out: &mut Step) {
+    pub fn forward(
+        &mut self,
+        (l, lin, p, v): (&Layout, &[StageLin], &Point, &Values),
+        out: &mut Step,
+    ) {
         let (nx, nu) = (l.nx, l.nu);
         out.dx[..nx].fill(0.0);
-        let mut pi: Vec<f64> = vec![0.0; self.factors[0].carry.ncols()];
+        let w = &mut self.fwd;
+        w.pi.clear();
+        w.pi.resize(self.factors[0].carry.ncols(), 0.0);
         for t in 0..=l.horizon {
             let f = &self.factors[t];
-            let dx = out.dx[t * nx..(t + 1) * nx].to_vec();
+            w.dx.clear();
+            w.dx.extend_from_slice(&out.dx[t * nx..(t + 1) * nx]);
             // residual of the Q-function's control gradient at the step
-            let mut rho = f.qu.clone();
-            let mut du = vec![0.0; l.nu_at(t)];
+            w.rho.clone_from(&f.qu);
+            w.du.clear();
             if t < l.horizon {
-                du.copy_from_slice(&f.ff);
-                add_times(&mut du, &f.gain, &dx);
-                add_times(&mut rho, &f.quu, &du);
-                add_times(&mut rho, &f.qux, &dx);
-                out.du[t * nu..(t + 1) * nu].copy_from_slice(&du);
-                let mut next = v.gaps[t * nx..(t + 1) * nx].to_vec();
-                add_times(&mut next, &lin[t].a, &dx);
-                add_times(&mut next, &lin[t].b, &du);
-                out.dx[(t + 1) * nx..(t + 2) * nx].copy_from_slice(&next);
+                w.du.extend_from_slice(&f.ff);
+                add_times(&mut w.du, &f.gain, &w.dx);
+                add_times(&mut w.rho, &f.quu, &w.du);
+                add_times(&mut w.rho, &f.qux, &w.dx);
+                out.du[t * nu..(t + 1) * nu].copy_from_slice(&w.du);
+                let next = &mut out.dx[(t + 1) * nx..(t + 2) * nx];
+                next.copy_from_slice(&v.gaps[t * nx..(t + 1) * nx]);
+                add_times(next, &lin[t].a, &w.dx);
+                add_times(next, &lin[t].b, &w.du);
             }
             // μ_t = U_r Σ_r⁻¹ (-V_r' ρ) + T π_t
-            let mut a = vec![0.0; f.vr.ncols()];
-            add_transpose_times(&mut a, &f.vr, &rho);
-            a.iter_mut().for_each(|x| *x = -*x);
-            let mut mult = vec![0.0; f.ur_inv.nrows()];
-            add_times(&mut mult, &f.ur_inv, &a);
-            add_times(&mut mult, &f.carry, &pi);
+            w.a.clear();
+            w.a.resize(f.vr.ncols(), 0.0);
+            add_transpose_times(&mut w.a, &f.vr, &w.rho);
+            w.a.iter_mut().for_each(|x| *x = -*x);
+            w.mult.clear();
+            w.mult.resize(f.ur_inv.nrows(), 0.0);
+            add_times(&mut w.mult, &f.ur_inv, &w.a);
+            add_times(&mut w.mult, &f.carry, &w.pi);
             // λ_t = S dx + s + C̃'π
             let lam = &mut out.dlam[t * nx..(t + 1) * nx];
             lam.copy_from_slice(&f.s_vec);
-            add_times(lam, &f.s_mat, &dx);
-            add_transpose_times(lam, &f.c_mat, &pi);
+            add_times(lam, &f.s_mat, &w.dx);
+            add_transpose_times(lam, &f.c_mat, &w.pi);
             for (d, old) in lam.iter_mut().zip(&p.dynamics[t * nx..(t + 1) * nx]) {
                 *d -= old;
             }
             let ne = l.n_eq(t);
             let e0 = l.eq_off[t];
-            for (k, m) in mult[..ne].iter().enumerate() {
+            for (k, m) in w.mult[..ne].iter().enumerate() {
                 out.deq[e0 + k] = m - p.eq[e0 + k];
             }
-            pi = mult[ne..].to_vec();
+            w.pi.clear();
+            w.pi.extend_from_slice(&w.mult[ne..]);
             let (s, i0) = (&lin[t], l.ineq_off[t]);
             for r in 0..l.n_ineq(t) {
-                out.gdz[i0 + r] = (0..l.nx).map(|j| s.gx[(r, j)] * dx[j]).sum::<f64>()
-                    + (0..du.len()).map(|j| s.gu[(r, j)] * du[j]).sum::<f64>();
+                out.gdz[i0 + r] = (0..l.nx).map(|j| s.gx[(r, j)] * w.dx[j]).sum::<f64>()
+                    + (0..w.du.len()).map(|j| s.gu[(r, j)] * w.du[j]).sum::<f64>();
             }
         }
     }
@@ -326,6 +394,20 @@ impl Riccati {
     /// The gains `K_t` (nu×nx) and `k_t` of the last sweep.
     pub fn gains(&self, t: usize) -> (MatRef<'_, f64>, &[f64]) {
         (self.factors[t].gain.as_ref(), &self.factors[t].ff)
+    }
+}
+
+/// `(factors[t + 1] unless t = T, &mut factors[t])`.
+fn split_next_opt(
+    f: &mut [StageFactor],
+    t: usize,
+    horizon: usize,
+) -> (Option<&StageFactor>, &mut StageFactor) {
+    if t < horizon {
+        let (next, here) = split_next(f, t);
+        (Some(next), here)
+    } else {
+        (None, &mut f[t])
     }
 }
 
@@ -342,24 +424,25 @@ fn propagate(
     next: &StageFactor,
     (a, b, gap): (&Mat<f64>, &Mat<f64>, &[f64]),
     (hxx, hux, huu): (&Mat<f64>, &Mat<f64>, &Mat<f64>),
+    w: &mut SweepScratch,
 ) {
     let (nx, nu) = (a.ncols(), b.ncols());
-    let sa = &next.s_mat * a;
-    let sb = &next.s_mat * b;
+    gemm_set(&mut w.sa, next.s_mat.as_ref(), a.as_ref());
+    gemm_set(&mut w.sb, next.s_mat.as_ref(), b.as_ref());
     assign(&mut here.s_mat, hxx);
-    gemm_add(&mut here.s_mat, a.transpose(), sa.as_ref());
+    gemm_add(&mut here.s_mat, a.transpose(), w.sa.as_ref());
     assign(&mut here.qux, hux);
-    gemm_add(&mut here.qux, b.transpose(), sa.as_ref());
+    gemm_add(&mut here.qux, b.transpose(), w.sa.as_ref());
     assign(&mut here.quu, huu);
-    gemm_add(&mut here.quu, b.transpose(), sb.as_ref());
-    let mut grad = next.s_vec.clone();
-    add_times(&mut grad, &next.s_mat, gap);
+    gemm_add(&mut here.quu, b.transpose(), w.sb.as_ref());
+    w.grad.copy_from_slice(&next.s_vec);
+    add_times(&mut w.grad, &next.s_mat, gap);
     here.s_vec.clear();
     here.s_vec.resize(nx, 0.0);
-    add_transpose_times(&mut here.s_vec, a, &grad);
+    add_transpose_times(&mut here.s_vec, a, &w.grad);
     here.qu.clear();
     here.qu.resize(nu, 0.0);
-    add_transpose_times(&mut here.qu, b, &grad);
+    add_transpose_times(&mut here.qu, b, &w.grad);
 }
 
 /// `dst = src`, reallocating only when the shape changes.
@@ -371,160 +454,72 @@ fn assign(dst: &mut Mat<f64>, src: &Mat<f64>) {
     }
 }
 
+/// `dst = a b` in place (`dst` already of the product's shape).
+fn gemm_set(dst: &mut Mat<f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
+    faer::linalg::matmul::matmul(
+        dst.as_mut(),
+        faer::Accum::Replace,
+        a,
+        b,
+        1.0,
+        faer::Par::Seq,
+    );
+}
+
 /// `dst += a b` in place.
 fn gemm_add(dst: &mut Mat<f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
     faer::linalg::matmul::matmul(dst.as_mut(), faer::Accum::Add, a, b, 1.0, faer::Par::Seq);
 }
 
-/// The rows `[E; C̃_{t+1} A] dx + [F; C̃_{t+1} B] du + [h; C̃_{t+1} d + c̃_{t+1}]` of stage `t`.
-fn stage_rows(
-    l: &Layout,
-    s: &StageLin,
-    t: usize,
-    v: &Values,
-    next: Option<&StageFactor>,
-) -> (Mat<f64>, Mat<f64>, Vec<f64>) {
-    let (ne, nx, nu) = (l.n_eq(t), l.nx, l.nu_at(t));
-    let carried = next.map_or(0, |n| n.c_vec.len());
-    let m = ne + carried;
-    let mut gx = Mat::zeros(m, nx);
-    let mut gu = Mat::zeros(m, nu);
-    let mut g = vec![0.0; m];
-    gx.as_mut().subrows_mut(0, ne).copy_from(&s.ex);
-    gu.as_mut().subrows_mut(0, ne).copy_from(&s.eu);
-    g[..ne].copy_from_slice(&v.eq[l.eq_off[t]..l.eq_off[t + 1]]);
-    if let Some(n) = next.filter(|_| carried > 0) {
-        gx.as_mut()
-            .subrows_mut(ne, carried)
-            .copy_from(&n.c_mat * &s.a);
-        gu.as_mut()
-            .subrows_mut(ne, carried)
-            .copy_from(&n.c_mat * &s.b);
-        let mut cg = n.c_vec.clone();
-        add_times(&mut cg, &n.c_mat, &v.gaps[t * nx..(t + 1) * nx]);
-        g[ne..].copy_from_slice(&cg);
-    }
-    (gx, gu, g)
-}
-
-/// Eliminates the stage's rows and control (see the module's documentation): the gains, the
-/// value function and the rows carried back. Returns the largest residual of a dropped
-/// inconsistent row.
-fn eliminate(
-    f: &mut StageFactor,
-    (gx, gu, g): (Mat<f64>, Mat<f64>, Vec<f64>),
-    (t, chol): (usize, &mut QuuFactor),
-) -> Result<f64, SweepError> {
-    let (m, nu, nx) = (gu.nrows(), gu.ncols(), gx.ncols());
-    if m == 0 && nu > 0 {
-        return unconstrained_stage(f, (t, chol));
-    }
-    let (u, sv, v) = svd(gu.as_ref()).ok_or(SweepError::NonFinite { stage: t })?;
-    let smax = sv.first().copied().unwrap_or(0.0);
-    let r = sv
-        .iter()
-        .take_while(|s| **s > RANK_TOL * smax.max(1.0))
-        .count();
-    let ur = u.as_ref().subcols(0, r);
-    let uperp = u.as_ref().subcols(r, m - r);
-    let vr = v.as_ref().subcols(0, r);
-    let z = v.as_ref().subcols(r, nu - r);
-    // V_r' du = -Σ_r⁻¹ U_r'(G_x dx + g): du_r = P dx + p in the range coordinates
-    let mut ur_inv = ur.to_owned();
-    for j in 0..r {
-        ur_inv.col_mut(j).iter_mut().for_each(|x| *x /= sv[j]);
-    }
-    let p_mat = -(ur_inv.transpose() * &gx);
-    let mut p_vec = vec![0.0; r];
-    add_transpose_times(&mut p_vec, &ur_inv, &g);
-    p_vec.iter_mut().for_each(|x| *x = -*x);
-    // the null-space part minimizes the Q-function: (Z'Q_uu Z) w = -Z'(Q_uu V_r P + Q_ux) dx ...
-    let quu_vr = &f.quu * vr;
-    let rhs_k = z.transpose() * (&quu_vr * &p_mat + &f.qux);
-    let mut qv = f.qu.clone();
-    add_times(&mut qv, &quu_vr.to_owned(), &p_vec);
-    let mut rhs_kk = vec![0.0; nu - r];
-    add_transpose_times(&mut rhs_kk, &z.to_owned(), &qv);
-    let (wk, wkk) = if nu > r {
-        let red = z.transpose() * &f.quu * z;
-        if !all_finite(red.as_ref()) {
-            return Err(SweepError::NonFinite { stage: t });
-        }
-        let llt = red
-            .llt(Side::Lower)
-            .map_err(|_| SweepError::NotPositiveDefinite { stage: t })?;
-        let wk = -llt.solve(&rhs_k);
-        let mut wkk = Mat::from_fn(nu - r, 1, |i, _| rhs_kk[i]);
-        wkk = -llt.solve(&wkk);
-        (wk, (0..nu - r).map(|i| wkk[(i, 0)]).collect::<Vec<_>>())
-    } else {
-        (Mat::zeros(0, nx), Vec::new())
-    };
-    f.gain = vr * &p_mat + z * &wk;
-    f.ff = vec![0.0; nu];
-    add_times(&mut f.ff, &vr.to_owned(), &p_vec);
-    add_times(&mut f.ff, &z.to_owned(), &wkk);
-    value_function(f);
-    if !all_finite(f.s_mat.as_ref()) || f.s_vec.iter().any(|x| !x.is_finite()) {
-        return Err(SweepError::NonFinite { stage: t });
-    }
-    f.ur_inv = ur_inv;
-    f.vr = vr.to_owned();
-    Ok(carry_rows(f, uperp, (&gx, &g)))
-}
-
 /// A stage without equality rows (most of them): `K = -Q_uu⁻¹ Q_ux`, `k = -Q_uu⁻¹ q_u` by
 /// the engine's allocation-free Cholesky factorization, no SVD (on unicycle-min-time the
-/// general path's allocations were 40% of the solve's time).
-fn unconstrained_stage(
+/// general path's allocations were 40% of the solve's time); the terminal stage without rows
+/// keeps its value function `S_T = H̃_T`, `s_T = q̃_T`. Allocates nothing once the stage's
+/// buffers have their shapes.
+fn free_stage(
     f: &mut StageFactor,
     (t, chol): (usize, &mut QuuFactor),
+    w: &mut SweepScratch,
 ) -> Result<f64, SweepError> {
     let (nu, nx) = (f.quu.nrows(), f.qux.ncols());
-    if !all_finite(f.quu.as_ref()) {
-        return Err(SweepError::NonFinite { stage: t });
-    }
-    if !chol.cholesky(&f.quu) {
-        return Err(SweepError::NotPositiveDefinite { stage: t });
-    }
-    if f.gain.nrows() != nu || f.gain.ncols() != nx {
-        f.gain = Mat::zeros(nu, nx);
-    }
-    chol.solve_neg(f.qux.as_ref(), f.gain.as_mut());
+    resize(&mut f.gain, nu, nx);
     f.ff.resize(nu, 0.0);
-    let qu = MatRef::from_column_major_slice(&f.qu, nu, 1);
-    chol.solve_neg(qu, MatMut::from_column_major_slice_mut(&mut f.ff, nu, 1));
-    value_function(f);
+    if nu > 0 {
+        if !all_finite(f.quu.as_ref()) {
+            return Err(SweepError::NonFinite { stage: t });
+        }
+        if !chol.cholesky(&f.quu) {
+            return Err(SweepError::NotPositiveDefinite { stage: t });
+        }
+        chol.solve_neg(f.qux.as_ref(), f.gain.as_mut());
+        let qu = MatRef::from_column_major_slice(&f.qu, nu, 1);
+        chol.solve_neg(qu, MatMut::from_column_major_slice_mut(&mut f.ff, nu, 1));
+    }
+    value_function(f, w);
     if !all_finite(f.s_mat.as_ref()) || f.s_vec.iter().any(|x| !x.is_finite()) {
         return Err(SweepError::NonFinite { stage: t });
     }
-    for (m, r, c) in [
-        (&mut f.ur_inv, 0, 0),
-        (&mut f.vr, nu, 0),
-        (&mut f.carry, 0, 0),
-        (&mut f.c_mat, 0, nx),
-    ] {
-        if m.nrows() != r || m.ncols() != c {
-            *m = Mat::zeros(r, c);
-        }
-    }
+    resize(&mut f.ur_inv, 0, 0);
+    resize(&mut f.vr, nu, 0);
+    resize(&mut f.carry, 0, 0);
+    resize(&mut f.c_mat, 0, nx);
     f.c_vec.clear();
     Ok(0.0)
 }
 
 /// `S_t = Q_xx + K'Q_uu K + K'Q_ux + Q_ux'K` (symmetrized), `s_t = q_x + K'Q_uu k + K'q_u + Q_ux'k`
 /// (`f.s_mat`, `f.s_vec` hold `Q_xx`, `q_x` on entry).
-fn value_function(f: &mut StageFactor) {
+pub(super) fn value_function(f: &mut StageFactor, w: &mut SweepScratch) {
     let (k, kk) = (&f.gain, &f.ff);
     if k.nrows() > 0 {
-        let quu_k = &f.quu * k;
-        let cross = k.transpose() * &f.qux;
-        gemm_add(&mut f.s_mat, k.transpose(), quu_k.as_ref());
-        f.s_mat += &cross;
-        f.s_mat += cross.transpose();
-        let mut quu_kk = f.qu.clone();
-        add_times(&mut quu_kk, &f.quu, kk);
-        add_transpose_times(&mut f.s_vec, k, &quu_kk);
+        gemm_set(&mut w.quu_k, f.quu.as_ref(), k.as_ref());
+        gemm_set(&mut w.cross, k.transpose(), f.qux.as_ref());
+        gemm_add(&mut f.s_mat, k.transpose(), w.quu_k.as_ref());
+        f.s_mat += &w.cross;
+        f.s_mat += w.cross.transpose();
+        w.quu_kk.copy_from_slice(&f.qu);
+        add_times(&mut w.quu_kk, &f.quu, kk);
+        add_transpose_times(&mut f.s_vec, k, &w.quu_kk);
         add_transpose_times(&mut f.s_vec, &f.qux, kk);
     }
     let n = f.s_mat.nrows();
@@ -537,58 +532,6 @@ fn value_function(f: &mut StageFactor) {
     }
 }
 
-/// The rows left, `U_⊥'(G_x dx + g) = 0`, compressed to their rank: `T = U_⊥ P_ρ`,
-/// `C̃ = T'G_x`, `c̃ = T'g`. Returns the largest residual of a dropped row.
-fn carry_rows(f: &mut StageFactor, uperp: MatRef<'_, f64>, (gx, g): (&Mat<f64>, &[f64])) -> f64 {
-    let left = uperp.ncols();
-    let nx = gx.ncols();
-    if left == 0 {
-        f.carry = Mat::zeros(uperp.nrows(), 0);
-        f.c_mat = Mat::zeros(0, nx);
-        f.c_vec = Vec::new();
-        return 0.0;
-    }
-    let cr = uperp.transpose() * gx;
-    let (pc, sv, _) =
-        svd(cr.as_ref()).unwrap_or((Mat::identity(left, left), vec![], Mat::zeros(0, 0)));
-    let smax = sv.first().copied().unwrap_or(0.0);
-    let rho = sv
-        .iter()
-        .take_while(|s| **s > RANK_TOL * smax.max(1.0))
-        .count();
-    let carry = uperp * pc.as_ref().subcols(0, rho);
-    let mut dropped = 0.0f64;
-    let drop_t = uperp * pc.as_ref().subcols(rho, left - rho);
-    for j in 0..left - rho {
-        let res: f64 = drop_t
-            .col_as_slice(j)
-            .iter()
-            .zip(g)
-            .map(|(a, b)| a * b)
-            .sum();
-        dropped = dropped.max(res.abs());
-    }
-    f.c_mat = carry.transpose() * gx;
-    f.c_vec = vec![0.0; rho];
-    add_transpose_times(&mut f.c_vec, &carry, g);
-    f.carry = carry;
-    dropped
-}
-
-/// `(U, σ, V)` of `a` (full), `σ` descending; `None` when it does not converge.
-fn svd(a: MatRef<'_, f64>) -> Option<(Mat<f64>, Vec<f64>, Mat<f64>)> {
-    let (m, n) = (a.nrows(), a.ncols());
-    if m == 0 || n == 0 {
-        return Some((Mat::identity(m, m), Vec::new(), Mat::identity(n, n)));
-    }
-    if !all_finite(a) {
-        return None;
-    }
-    let s = a.svd().ok()?;
-    let sv = (0..m.min(n)).map(|i| s.S()[i]).collect();
-    Some((s.U().to_owned(), sv, s.V().to_owned()))
-}
-
-fn all_finite(a: MatRef<'_, f64>) -> bool {
+pub(super) fn all_finite(a: MatRef<'_, f64>) -> bool {
     (0..a.ncols()).all(|j| (0..a.nrows()).all(|i| a[(i, j)].is_finite()))
 }
