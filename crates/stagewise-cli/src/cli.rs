@@ -232,6 +232,11 @@ pub struct MpcArgs {
     /// or open-loop (roll out the controls).
     #[arg(long, default_value = "gap")]
     pub warm: String,
+    /// Control limits in the stage QP (box) or every constraint in the primal-dual
+    /// interior-point method (ipm; receding horizon, warm-started ticks). Default: ipm for a
+    /// problem with general constraints, else box.
+    #[arg(long)]
+    pub constraints: Option<String>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,

@@ -591,6 +591,44 @@ fn mpc_json_has_the_documented_fields_and_the_table_answers_first() {
     }
 }
 
+/// `stagewise mpc` on a problem with general constraints runs the interior-point ticks (the
+/// default there): every tick converged, the plant out of the obstacles (the constraints'
+/// definition in `stagewise problems`); the engine's box treatment refuses them by name.
+#[test]
+fn mpc_runs_the_interior_point_method_on_general_constraints() {
+    let args = [
+        "mpc",
+        "unicycle-obstacles",
+        "--method",
+        "sqp",
+        "--max-iter",
+        "30",
+        "--steps",
+        "15",
+        "--json",
+    ];
+    let (code, out, err) = stagewise(&args);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    assert_eq!(v["constraints"], "ipm");
+    for t in v["ticks"].as_array().unwrap() {
+        assert_eq!(t["status"], "converged", "{t}");
+    }
+    let states: Vec<f64> = serde_json::from_value(v["states"].clone()).unwrap();
+    for x in states.chunks(3) {
+        for (cx, cy) in [(1.0, 0.2), (2.0, -0.2)] {
+            let d = ((x[0] - cx) * (x[0] - cx) + (x[1] - cy) * (x[1] - cy)).sqrt();
+            assert!(d >= 0.4 - 1e-8, "{x:?} inside the obstacle at ({cx}, {cy})");
+        }
+    }
+    let (code, _, err) = stagewise(&["mpc", "unicycle-obstacles", "--constraints", "box"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--constraints ipm"), "{err}");
+    let (code, _, err) = stagewise(&["mpc", "pendulum", "--constraints", "al"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--constraints al"), "{err}");
+}
+
 /// Negative and non-finite numbers reach the check that names the flag and its domain
 /// (before, clap told the user to pass `-5` after `--`), with exit code 2.
 #[test]

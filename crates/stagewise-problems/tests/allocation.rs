@@ -391,3 +391,59 @@ fn no_allocation_per_interior_point_iteration() {
         }
     }
 }
+
+/// Allocations of 40 warm-started interior-point ticks (shift, a measured state off the
+/// plan, at most 5 iterations) after the initial solve, and the iterations they ran.
+struct IpmTicks(Method);
+
+impl Visitor for IpmTicks {
+    type Output = (usize, usize);
+    fn visit<M: Differentiable + AdModel + Clone + 'static>(
+        self,
+        p: &Problem<M>,
+    ) -> (usize, usize) {
+        let mut o = self.0.options();
+        o.threads = Some(1);
+        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        let u0 = vec![0.1; p.horizon() * p.nu()];
+        let mut s = stagewise::constrained::ipm::IpmSolver::new(p, &o, &u0).unwrap();
+        s.solve(&mut NoObserver).unwrap();
+        s.set_budget(5);
+        let nx = p.nx();
+        let mut x = vec![0.0; nx];
+        let before = allocations();
+        let mut iterations = 0;
+        for tick in 0..40 {
+            x.copy_from_slice(&s.states()[nx..2 * nx]);
+            x[0] += 1e-3 * (tick % 5) as f64;
+            s.shift().unwrap();
+            s.set_initial_state(&x).unwrap();
+            s.solve(&mut NoObserver).unwrap();
+            iterations += s.last_solve().1;
+        }
+        (allocations() - before, iterations)
+    }
+}
+
+#[test]
+fn no_allocation_in_interior_point_mpc_ticks() {
+    let cases: [(&str, &[(&str, &str)]); 3] = [
+        ("unicycle-obstacles", &[]),
+        ("pendulum", &[("u_max", "4")]),
+        ("cartpole-swingup", &[]),
+    ];
+    for (name, set) in cases {
+        let b = build(name, set);
+        for m in Method::ALL {
+            let (n, iterations) = b.visit(IpmTicks(m));
+            assert!(
+                iterations >= 40,
+                "{name} {m:?}: only {iterations} iterations ran"
+            );
+            assert_eq!(
+                n, 0,
+                "{name} {m:?}: {n} allocations in {iterations} iterations"
+            );
+        }
+    }
+}

@@ -4,8 +4,9 @@
 //! optimum (noise-free, a shrinking horizon reproduces it), and the plant's own cost.
 
 use stagewise::closed_loop::{simulate_mpc, MpcHorizon, MpcMode, MpcRun, MpcSettings};
+use stagewise::constrained::ipm;
 use stagewise::engine::reuse::{RtiStep, WarmStart};
-use stagewise::{Differentiable, Method, NoObserver, Problem, Solver, Status};
+use stagewise::{BoundsTreatment, Differentiable, Method, NoObserver, Problem, Solver, Status};
 use stagewise_problems::{Builtin, Visitor};
 
 /// Standard normal samples (xorshift64* and Box-Muller), seeded.
@@ -162,5 +163,102 @@ fn warm_started_ticks_need_fewer_iterations_than_cold_ones() {
             count(&c),
             count(&r)
         );
+    }
+}
+
+/// The interior-point closed loop on `unicycle-obstacles` (noise-free, the plant the
+/// controller's model), `steps` ticks of at most `budget` iterations.
+struct IpmLoop(Method, usize, usize);
+
+impl Visitor for IpmLoop {
+    type Output = MpcRun;
+    fn visit<M: Differentiable + Clone + 'static>(self, p: &Problem<M>) -> MpcRun {
+        let IpmLoop(method, steps, budget) = self;
+        let mut o = method.options();
+        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        let settings = MpcSettings {
+            steps,
+            ..MpcSettings::new(MpcMode::Iterations(budget))
+        };
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        simulate_mpc(p, o, &u0, p.model(), &settings, |_, _| {}, |_, _| {}).unwrap()
+    }
+}
+
+/// Ticks of the [`IpmSolver`] (shift, a measured state off the plan, a warm-started solve)
+/// against cold interior-point solves of the same horizon from the tick's controls (fresh
+/// slacks, multipliers and barrier): `(warm cost, cold cost)` per tick.
+struct WarmAgainstCold(Method);
+
+impl Visitor for WarmAgainstCold {
+    type Output = Vec<(f64, f64)>;
+    fn visit<M: Differentiable + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        let mut o = self.0.options();
+        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        let u0 = vec![0.0; p.horizon() * p.nu()];
+        let mut s = ipm::IpmSolver::new(p, &o, &u0).unwrap();
+        assert_eq!(s.solve(&mut NoObserver).unwrap(), Status::Converged);
+        s.set_budget(50);
+        let mut pairs = Vec::new();
+        for k in 0..8 {
+            let mut x = s.states()[3..6].to_vec();
+            x[1] += 0.01 * (k % 3) as f64 - 0.01;
+            s.shift().unwrap();
+            s.set_initial_state(&x).unwrap();
+            assert_eq!(
+                s.solve(&mut NoObserver).unwrap(),
+                Status::Converged,
+                "tick {k}"
+            );
+            let q = p.clone().with_initial_state(&x).unwrap();
+            let cold = ipm::solve(&q, &o, s.controls(), &mut NoObserver).unwrap();
+            assert_eq!(
+                cold.result.status,
+                Status::Converged,
+                "cold solve at tick {k}"
+            );
+            pairs.push((s.cost(), cold.result.cost));
+        }
+        pairs
+    }
+}
+
+#[test]
+fn interior_point_ticks_keep_the_constraints() {
+    let b = Builtin::build("unicycle-obstacles", &[]).unwrap();
+    for method in [Method::Sqp, Method::Ddp] {
+        let run = b.visit(IpmLoop(method, 20, 30));
+        let who = method.name();
+        for (k, t) in run.ticks.iter().enumerate() {
+            assert_eq!(t.status, Status::Converged, "{who}: tick {k}");
+        }
+        // warm-started ticks from the shifted solution need a fraction of the cold solve's
+        // 139 (SQP) and 162 (DDP) iterations: 11 and 20 a tick here
+        let its: usize = run.ticks[1..].iter().map(|t| t.iterations).sum();
+        assert!(its <= 25 * (run.ticks.len() - 1), "{who}: {its} iterations");
+        // the plant (noise-free, the plan's first step) keeps out of both obstacles
+        for x in run.states.chunks(3) {
+            for (c, r) in [((1.0, 0.2), 0.4), ((2.0, -0.2), 0.4)] {
+                let d = ((x[0] - c.0).powi(2) + (x[1] - c.1).powi(2)).sqrt();
+                assert!(
+                    d >= r - 1e-8,
+                    "{who}: the plant at {x:?} is inside an obstacle"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn warm_started_interior_point_ticks_reach_the_points_cold_solves_reach() {
+    let b = Builtin::build("unicycle-obstacles", &[]).unwrap();
+    for method in [Method::Sqp, Method::Ddp] {
+        for (warm, cold) in b.visit(WarmAgainstCold(method)) {
+            let who = method.name();
+            assert!(
+                (warm - cold).abs() <= 1e-7 * cold.abs(),
+                "{who}: {warm} against {cold}"
+            );
+        }
     }
 }

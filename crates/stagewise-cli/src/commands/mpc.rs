@@ -7,8 +7,9 @@ use crate::error::CliError;
 use serde::Serialize;
 use stagewise::closed_loop::{MpcHorizon, MpcMode, MpcTick};
 use stagewise::engine::reuse::RtiStep;
-use stagewise::Method;
+use stagewise::{BoundsTreatment, Method};
 use stagewise_problems::params::parse_overrides;
+use stagewise_problems::Builtin;
 use stagewise_report::{run_case, MpcCase, MpcOutcome};
 use std::io::Write;
 
@@ -56,6 +57,8 @@ struct Report<'a> {
     seed: u64,
     warm_start: bool,
     warm: &'a str,
+    /// where the constraints went: box (the stage QP) or ipm
+    constraints: &'static str,
     success: Option<bool>,
     final_error: Option<f64>,
     closed_loop_cost: f64,
@@ -173,8 +176,35 @@ fn case(a: &MpcArgs) -> Result<MpcCase, CliError> {
             MpcHorizon::Receding
         },
         warm: a.warm.parse().map_err(usage)?,
+        constraints: treatment(a)?,
     };
     Ok(case)
+}
+
+/// `--constraints`: box or ipm; by default ipm where the problem has general constraints
+/// (the engine's ticks take control limits only).
+fn treatment(a: &MpcArgs) -> Result<BoundsTreatment, CliError> {
+    let usage = |e: stagewise::ParseNameError| CliError::Usage(e.to_string());
+    let b = Builtin::build(&a.problem, &parse_overrides(&a.set)?)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let general = stagewise_problems::with_problem!(b, p => p.constraints().is_some());
+    match (a.constraints.as_deref(), general) {
+        (None, true) => Ok(BoundsTreatment::InteriorPoint),
+        (None, false) => Ok(BoundsTreatment::StageQp),
+        (Some(c), _) => match c.parse().map_err(usage)? {
+            BoundsTreatment::AugmentedLagrangian => Err(CliError::Usage(
+                "--constraints al is not available in mpc: use box (control limits in the \
+                 stage QP) or ipm (every constraint, interior point)"
+                    .into(),
+            )),
+            BoundsTreatment::StageQp if general => Err(CliError::Usage(format!(
+                "--constraints box takes control limits only, and {} has general \
+                 constraints: use --constraints ipm",
+                a.problem
+            ))),
+            t => Ok(t),
+        },
+    }
 }
 
 pub fn run(out: &mut dyn Write, a: &MpcArgs) -> Result<(), CliError> {
@@ -223,6 +253,7 @@ fn json(out: &mut dyn Write, a: &MpcArgs, case: &MpcCase, o: &MpcOutcome) -> Res
         seed: a.seed,
         warm_start: !a.cold,
         warm: &a.warm,
+        constraints: case.constraints.name(),
         success: o.success,
         final_error: o.final_error,
         closed_loop_cost: o.run.cost,
@@ -268,9 +299,13 @@ fn table(out: &mut dyn Write, a: &MpcArgs, case: &MpcCase, o: &MpcOutcome) -> Re
     };
     writeln!(
         out,
-        "{} MPC with {}: {verdict} ({} steps, {} horizon {}, {mode}, noise sigma {})",
+        "{} MPC with {}{}: {verdict} ({} steps, {} horizon {}, {mode}, noise sigma {})",
         a.problem,
         method.name(),
+        match case.constraints {
+            BoundsTreatment::InteriorPoint => " (interior point)",
+            _ => "",
+        },
         o.steps,
         if a.shrinking { "shrinking" } else { "receding" },
         o.horizon,

@@ -10,7 +10,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use stagewise::closed_loop::{simulate_mpc, MpcHorizon, MpcMode, MpcRun, MpcSettings, MpcTick};
 use stagewise::engine::reuse::WarmStart;
-use stagewise::{Differentiable, Method, Problem};
+use stagewise::{BoundsTreatment, Differentiable, Method, Problem};
 use stagewise_problems::{with_problem, Builtin};
 
 /// One closed loop on a built-in problem.
@@ -44,6 +44,9 @@ pub struct MpcCase {
     pub horizon_rule: MpcHorizon,
     /// the controls the solve before the first tick starts from (default: start 1)
     pub initial_controls: Option<Vec<f64>>,
+    /// where the constraints go: the stage QP (control limits only) or the interior-point
+    /// method (every constraint)
+    pub constraints: BoundsTreatment,
 }
 
 impl MpcCase {
@@ -65,6 +68,7 @@ impl MpcCase {
             warm: WarmStart::Gap,
             horizon_rule: MpcHorizon::Receding,
             initial_controls: None,
+            constraints: BoundsTreatment::StageQp,
         }
     }
 }
@@ -179,9 +183,11 @@ fn typed<M: Differentiable + 'static>(
         )
     })?;
     let sigma = case.sigma;
+    let mut options = case.method.options();
+    options.constraints.bounds = case.constraints;
     simulate_mpc(
         p,
-        case.method.options(),
+        options,
         u0,
         plant.model(),
         settings,

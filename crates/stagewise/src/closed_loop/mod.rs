@@ -143,5 +143,6 @@ pub fn simulate<M: Model>(
     })
 }
 
+mod interior;
 pub mod mpc;
 pub use mpc::{simulate_mpc, MpcHorizon, MpcMode, MpcRun, MpcSettings, MpcTick, SolveTimes};

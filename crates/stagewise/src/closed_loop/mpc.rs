@@ -39,6 +39,7 @@ use crate::engine::reuse::{RtiStep, ShiftTail, WarmStart};
 use crate::error::{ModelError, SolverError};
 use crate::model::Problem;
 use crate::observer::NoObserver;
+use crate::options::BoundsTreatment;
 use crate::result::Status;
 use crate::{Differentiable, Model, Options, Solver};
 use std::time::Instant;
@@ -202,6 +203,9 @@ pub enum MpcHorizon {
 /// plant's stage `k` is the control step `k`), `noise(k, w)` fills `w_k` (nx entries, zeroed
 /// before) and `on_tick(k, tick)` sees every tick as it ends (a progress bar).
 ///
+/// With [`BoundsTreatment::InteriorPoint`] in `options` the ticks run the interior-point
+/// method, which takes general constraints ([`super::interior`]).
+///
 /// A solve's numerical trouble is its tick's status (the best iterate's first control is
 /// applied; a tick whose start the model cannot evaluate applies the last plan's next control,
 /// with [`Status::Diverged`]); a plant state that leaves the finite numbers is [`ModelError::NonFinite`]
@@ -229,6 +233,16 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
             field: "mpc iterations",
             reason: "at least 1 iteration per tick".into(),
         });
+    }
+    if options.constraints.bounds == BoundsTreatment::InteriorPoint {
+        return super::interior::simulate_ipm(
+            controller,
+            options,
+            initial_controls,
+            (plant, settings),
+            noise,
+            on_tick,
+        );
     }
     let (max_iter, budget) = match settings.mode {
         MpcMode::Iterations(i) => (Some(i), settings.time_budget),
@@ -281,7 +295,7 @@ fn for_ticks<M: Differentiable>(s: &mut Solver<'_, M>, tick: &Options) -> Result
 }
 
 /// The tick of a start the model cannot evaluate: no solve, the last plan's next control.
-fn diverged_tick(start: Instant) -> MpcTick {
+pub(super) fn diverged_tick(start: Instant) -> MpcTick {
     MpcTick {
         status: Status::Diverged,
         iterations: 0,
@@ -404,11 +418,11 @@ fn solve_tick<M: Differentiable>(
     }
 }
 
-type Driven = (Vec<f64>, Vec<f64>, f64, Vec<MpcTick>);
+pub(super) type Driven = (Vec<f64>, Vec<f64>, f64, Vec<MpcTick>);
 
 /// The plant's side of the loop: `steps` ticks from `x0`, `tick(k, x_k, u_k)` choosing the
 /// control, then `x_{k+1} = f_plant,k(x_k, u_k) + w_k`.
-fn drive<P: Model>(
+pub(super) fn drive<P: Model>(
     plant: &P,
     x0: &[f64],
     nu: usize,

@@ -130,6 +130,22 @@ impl<M: Model> Problem<M> {
         Ok(self)
     }
 
+    /// This problem from another initial state `x0` (`nx` finite entries), its limits and
+    /// constraints kept: the problem a receding-horizon controller solves at a measured state.
+    pub fn with_initial_state(mut self, x0: &[f64]) -> Result<Self, ModelError> {
+        if x0.len() != self.nx() {
+            return Err(ModelError::X0Length {
+                expected: self.nx(),
+                got: x0.len(),
+            });
+        }
+        if let Some((index, &value)) = x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(ModelError::NonFiniteX0 { index, value });
+        }
+        self.x0.copy_from_slice(x0);
+        Ok(self)
+    }
+
     /// The control limits, if any.
     pub fn bounds(&self) -> Option<&ControlBounds> {
         self.bounds.as_ref()

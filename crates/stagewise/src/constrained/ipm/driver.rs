@@ -99,7 +99,7 @@ pub fn newton_step<M: Differentiable>(
 /// The state of one interior-point solve.
 pub(super) struct Ipm<'a, M: Differentiable> {
     pub(super) problem: &'a Problem<M>,
-    pub(super) opts: &'a IpmOptions,
+    pub(super) opts: IpmOptions,
     pub(super) layout: Layout,
     pub(super) curvature: Curvature,
     pub(super) propagation: Propagation,
@@ -133,10 +133,10 @@ pub(super) struct Ipm<'a, M: Differentiable> {
 }
 
 impl<'a, M: Differentiable> Ipm<'a, M> {
-    fn new(
+    pub(super) fn new(
         problem: &'a Problem<M>,
         options: &Options,
-        opts: &'a IpmOptions,
+        opts: &IpmOptions,
         states: Option<&[f64]>,
         controls: &[f64],
     ) -> Result<Self, SolverError> {
@@ -174,7 +174,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         let hybrid = options.switch_to_gauss_newton_below;
         Ok(Self {
             problem,
-            opts,
+            opts: *opts,
             curvature: options.curvature,
             propagation: options.propagation,
             hybrid,
@@ -204,17 +204,28 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
 
     /// The main loop.
     fn iterate(&mut self, observer: &mut dyn Observer) -> Result<IpmSolution, SolverError> {
-        self.filter = Filter::new(theta(&self.point, &self.values));
+        let (status, k) = self.run(observer)?;
+        self.finish(status, k)
+    }
+
+    /// The main loop from the current point: its status and iterations, the point left
+    /// linearized (allocation-free: the ticks of model predictive control run this).
+    pub(super) fn run(
+        &mut self,
+        observer: &mut dyn Observer,
+    ) -> Result<(Status, usize), SolverError> {
+        self.trace.clear();
+        self.filter.restart(theta(&self.point, &self.values));
         let mut acceptable = 0;
         let mut k = 0;
         loop {
             let clock = Instant::now();
             if let Err(e) = self.linearize(k) {
-                return self.finish(non_finite_status(e)?, k);
+                return Ok((non_finite_status(e)?, k));
             }
             let mut err = self.error();
             if err.within(self.opts.tol) {
-                return self.finish(Status::Converged, k);
+                return Ok((Status::Converged, k));
             }
             acceptable = if err.within(self.opts.acceptable_tol) {
                 acceptable + 1
@@ -222,7 +233,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 0
             };
             if acceptable >= self.opts.acceptable_iter {
-                return self.finish(Status::Acceptable, k);
+                return Ok((Status::Acceptable, k));
             }
             if k >= self.opts.max_iterations {
                 let s = if acceptable > 0 {
@@ -230,7 +241,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 } else {
                     Status::MaxIterations
                 };
-                return self.finish(s, k);
+                return Ok((s, k));
             }
             self.update_barrier(&mut err);
             let mut rec = self.new_record(k, &err);
@@ -238,7 +249,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             let clock = Instant::now();
             match self.compute_step(k, &mut rec)? {
                 Some(d) => rec.regularization = d,
-                None => return self.finish(Status::RegularizationLimit, k),
+                None => return Ok((Status::RegularizationLimit, k)),
             };
             rec.timings.backward = clock.elapsed().as_secs_f64();
             let clock = Instant::now();
@@ -251,23 +262,21 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             k += 1;
             if flow.is_break() {
                 self.linearize(k).ok();
-                return self.finish(Status::StoppedByObserver, k);
+                return Ok((Status::StoppedByObserver, k));
             }
             if !accepted && err.within(self.opts.acceptable_tol) {
                 // IPOPT's rule: no restoration from a point at the acceptable level (its
                 // infeasibility is already negligible; the Gauss-Newton steps end here)
-                return self.finish(Status::Acceptable, k);
+                return Ok((Status::Acceptable, k));
             }
             if !accepted {
                 match self.restore(&mut k, observer)? {
                     Restored::Feasible => {}
                     Restored::LocallyInfeasible => {
-                        return self.finish_linearized(Status::LocallyInfeasible, k)
+                        return self.relinearized(Status::LocallyInfeasible, k)
                     }
-                    Restored::Failed => {
-                        return self.finish_linearized(Status::RestorationFailed, k)
-                    }
-                    Restored::Stopped(s) => return self.finish_linearized(s, k),
+                    Restored::Failed => return self.relinearized(Status::RestorationFailed, k),
+                    Restored::Stopped(s) => return self.relinearized(s, k),
                 }
             }
             if self.hybrid.is_some_and(|a| rec.alpha < a) {
@@ -276,12 +285,12 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         }
     }
 
-    /// [`finish`](Self::finish) after linearizing at the point (which the restoration phase
-    /// left linearized for its own objective).
-    fn finish_linearized(&mut self, status: Status, k: usize) -> Result<IpmSolution, SolverError> {
+    /// The status after linearizing at the point (which the restoration phase left
+    /// linearized for its own objective).
+    fn relinearized(&mut self, status: Status, k: usize) -> Result<(Status, usize), SolverError> {
         match self.linearize(k) {
-            Ok(()) => self.finish(status, k),
-            Err(e) => self.finish(non_finite_status(e)?, k),
+            Ok(()) => Ok((status, k)),
+            Err(e) => Ok((non_finite_status(e)?, k)),
         }
     }
 
@@ -679,7 +688,11 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
 
     /// The result at the current point (linearized there): its KKT measures, the gains of a
     /// sweep at it, its multipliers.
-    fn finish(&mut self, status: Status, iterations: usize) -> Result<IpmSolution, SolverError> {
+    pub(super) fn finish(
+        &mut self,
+        status: Status,
+        iterations: usize,
+    ) -> Result<IpmSolution, SolverError> {
         let err = self.error();
         let l = &self.layout;
         let (nx, nu, horizon) = (l.nx, l.nu, l.horizon);

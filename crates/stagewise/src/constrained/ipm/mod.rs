@@ -39,10 +39,12 @@ pub mod residual;
 mod restoration;
 pub mod riccati;
 mod rows;
+mod ticks;
 
 pub use driver::{newton_step, solve, solve_from};
 pub use point::Point;
 pub use riccati::Step;
+pub use ticks::IpmSolver;
 
 pub use crate::options::{BarrierUpdate, IpmOptions};
 
