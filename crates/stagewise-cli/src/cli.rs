@@ -89,9 +89,13 @@ pub enum Command {
         /// Only these items (the paper's labels, comma-separated), e.g. `tab:iterations,fig:Quu_pd`.
         #[arg(long, value_delimiter = ',')]
         only: Option<Vec<String>>,
-        /// Fewer Monte Carlo runs and iterations (about 48 s here; the full run about 4 minutes).
+        /// Fewer Monte Carlo runs and iterations (about 37 s here; the full run about 2.5 minutes).
         #[arg(long)]
         quick: bool,
+        /// Run the experiment groups one after another (in parallel by default; the same
+        /// files but for the wall-clock times).
+        #[arg(long)]
+        serial: bool,
     },
 }
 

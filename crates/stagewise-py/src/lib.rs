@@ -180,6 +180,9 @@ impl PyProblem {
 #[pyclass(name = "SolveResult", module = "stagewise", frozen)]
 pub struct PyResult_ {
     r: stagewise::SolveResult,
+    /// the model's derivatives were finite differences of its values (a Python model
+    /// without `derivatives`): a non-finite "derivative" is a non-finite value it returned
+    by_differences: bool,
 }
 
 /// One trace record as a dict: the core's serialization of it
@@ -201,10 +204,18 @@ fn matrix<'py>(
 
 #[pymethods]
 impl PyResult_ {
-    /// How the solve ended (`"converged"`, `"max iterations"`, ...).
+    /// How the solve ended (`"converged"`, `"max iterations"`, ...). A Python model without
+    /// `derivatives` whose step or cost turned NaN or infinite near the iterate (where its
+    /// finite differences evaluate it) reports `"non-finite model values at stage t (in its
+    /// finite differences)"`, not derivatives it never supplied.
     #[getter]
     fn status(&self) -> String {
-        self.r.status.name().to_string()
+        match self.r.status {
+            stagewise::Status::NonFiniteDerivatives { stage } if self.by_differences => {
+                format!("non-finite model values at stage {stage} (in its finite differences)")
+            }
+            s => s.name().to_string(),
+        }
     }
     /// Whether first-order optimality (and, with constraints, feasibility) holds at the
     /// returned iterate.
@@ -363,7 +374,8 @@ fn run<M: Differentiable>(
     if let Some(e) = stop.interrupted {
         return Err(e);
     }
-    Ok(r.map(|r| PyResult_ { r }))
+    let by_differences = model.is_some_and(|m| !m.has_derivatives && !m.has_vectorized);
+    Ok(r.map(|r| PyResult_ { r, by_differences }))
 }
 
 fn solver_error(e: stagewise::SolverError) -> PyErr {
@@ -570,6 +582,7 @@ fn reproduce(
         out: out.into(),
         only,
         quick,
+        serial: false,
     };
     py.detach(|| {
         stagewise_report::reproduce(&opts, &stagewise_report::Silent)

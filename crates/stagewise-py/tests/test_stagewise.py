@@ -481,3 +481,26 @@ def test_constraints_written_in_python_report_their_errors():
         stagewise.Problem(DoubleIntegrator(), [0.0, 0.0], 10, constraints=BadRange(10))
     with pytest.raises(ValueError, match="state bounds"):
         stagewise.Problem(DoubleIntegrator(), [0.0, 0.0], 10, x_min=[0.0])
+
+
+class SqrtCost:
+    """x+ = x + u, cost sqrt(x - 1) + u^2 from x0 = 1: finite at the iterate, NaN just left of
+    it, where central differences evaluate the step."""
+
+    nx, nu = 1, 1
+
+    def step(self, t, x, u):
+        return x + u, float(np.sqrt(x[0] - 1.0)) + u[0] ** 2
+
+    def terminal(self, x):
+        return 0.0
+
+
+def test_a_model_without_derivatives_is_told_about_its_values_not_derivatives():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's sqrt of a negative number
+        r = stagewise.solve(stagewise.Problem(SqrtCost(), [1.0], 3), "ilqr")
+    assert r.status == "non-finite model values at stage 0 (in its finite differences)", r.status
+    assert not r.converged

@@ -89,6 +89,9 @@ pub struct ReproduceOptions {
     pub only: Option<Vec<String>>,
     /// fewer Monte Carlo runs and iterations (see the report header)
     pub quick: bool,
+    /// the experiment groups one after another instead of in parallel (the same files but
+    /// for the wall-clock times: tested)
+    pub serial: bool,
 }
 
 /// Progress of a run: called from the experiments.
@@ -202,6 +205,7 @@ pub fn reproduce(
     let ctx = experiments::Context {
         quick: opts.quick,
         progress,
+        serial: opts.serial,
     };
     let items = experiments::run(&ctx, &wanted)?;
     let left = earlier_items(&opts.out, &wanted);

@@ -1,17 +1,18 @@
 //! `stagewise reproduce --quick` end to end, its determinism, and the closed-loop simulator.
 
-use stagewise::closed_loop::{simulate, FeedbackPolicy};
+use stagewise::closed_loop::{simulate, simulate_states, FeedbackPolicy};
 use stagewise::Model;
 use stagewise_problems::{Builtin, Instance};
 use stagewise_report::{optimum, reproduce, success_rates, ReproduceOptions, Silent, ITEMS};
 use std::path::{Path, PathBuf};
 
-fn run_quick(dir: &Path) {
+fn run_quick(dir: &Path, serial: bool) {
     let _ = std::fs::remove_dir_all(dir);
     let opts = ReproduceOptions {
         out: dir.to_path_buf(),
         only: None,
         quick: true,
+        serial,
     };
     let items = reproduce(&opts, &Silent).expect("reproduce --quick");
     assert_eq!(items.len(), ITEMS.len());
@@ -31,7 +32,7 @@ fn csv_files(dir: &Path) -> Vec<PathBuf> {
 fn quick_run_writes_every_item_and_is_deterministic() {
     let base = std::env::temp_dir().join(format!("stagewise-reproduce-{}", std::process::id()));
     let (a, b) = (base.join("a"), base.join("b"));
-    run_quick(&a);
+    run_quick(&a, false);
     // every id produced its files
     for id in ITEMS {
         let slug = id.replace(':', "_");
@@ -85,8 +86,8 @@ fn quick_run_writes_every_item_and_is_deterministic() {
     assert!((j - 58.32139).abs() < 1e-5, "J* = {j}");
     assert_eq!(cols[1], "6 / 10", "iterations to 7 digits / solver");
     assert_eq!(cols[3], "no", "no regularization needed");
-    // same seeds, same bytes
-    run_quick(&b);
+    // same seeds, same bytes: the parallel run above against a serial one
+    run_quick(&b, true);
     let fa = csv_files(&a);
     let fb = csv_files(&b);
     assert_eq!(fa.len(), fb.len());
@@ -131,6 +132,26 @@ fn closed_loop_without_noise_reproduces_the_optimal_trajectory_exactly() {
     };
     let e = simulate(p, short, |_, _| {}, &mut p.model().workspace()).unwrap_err();
     assert!(e.to_string().contains("policy gains"), "{e}");
+    // without the cost (the report's Monte Carlo runs): the same states to the bit, with
+    // noise, on the pendulum and the cart-pole (substepped models, their own next_state)
+    let noise = |t: usize, w: &mut [f64]| w[0] = 1e-3 * (t as f64).sin();
+    let run = simulate(p, policy, noise, &mut p.model().workspace()).unwrap();
+    let states = simulate_states(p, policy, noise, &mut p.model().workspace()).unwrap();
+    assert_eq!((states.states, states.controls), (run.states, run.controls));
+    assert!(states.cost.is_nan());
+    let opt = optimum("cartpole").unwrap();
+    let b = Builtin::build("cartpole", &[]).unwrap();
+    let Instance::CartPole(p) = b.instance() else {
+        unreachable!()
+    };
+    let policy = FeedbackPolicy {
+        states: &opt.states,
+        controls: &opt.controls,
+        gains: &opt.ddp_gains,
+    };
+    let run = simulate(p, policy, noise, &mut p.model().workspace()).unwrap();
+    let states = simulate_states(p, policy, noise, &mut p.model().workspace()).unwrap();
+    assert_eq!(states.states, run.states);
 }
 
 #[test]

@@ -29,7 +29,12 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
             json,
             threads,
         } => bench::run(output, &suite, json, threads),
-        Command::Reproduce { out, only, quick } => reproduce::run(out, only, quick, output),
+        Command::Reproduce {
+            out,
+            only,
+            quick,
+            serial,
+        } => reproduce::run(out, only, (quick, serial), output),
         Command::Solve(args) => solve::run(output, &args),
         Command::Mpc(args) => mpc::run(output, &args),
     }

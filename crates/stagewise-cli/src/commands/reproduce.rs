@@ -8,13 +8,14 @@ use std::path::PathBuf;
 pub fn run(
     out_dir: PathBuf,
     only: Option<Vec<String>>,
-    quick: bool,
+    (quick, serial): (bool, bool),
     out: &mut dyn Write,
 ) -> Result<(), CliError> {
     let opts = ReproduceOptions {
         out: out_dir.clone(),
         only,
         quick,
+        serial,
     };
     let started = std::time::Instant::now();
     // SIGINT/SIGTERM: remove the temporary files in flight, then exit (130, as a shell does)

@@ -8,7 +8,7 @@ use crate::{Item, ReportError, Table};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
-use stagewise::closed_loop::{simulate, ClosedLoopRun, FeedbackPolicy};
+use stagewise::closed_loop::{simulate_states, ClosedLoopRun, FeedbackPolicy};
 use stagewise::{Differentiable, Method, Model, Problem, Solver};
 use stagewise_problems::with_problem;
 use stagewise_problems::Builtin;
@@ -75,7 +75,7 @@ fn run_one<M: Model>(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, sigma.max(0.0)).map_err(|e| ReportError::Plot(e.to_string()))?;
     let mut ws = p.model().workspace();
-    simulate(
+    simulate_states(
         p,
         policy,
         |_, w| {
@@ -170,8 +170,10 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
     let sigmas = [0.0, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.075, 0.1];
     let runs = if ctx.quick { 100 } else { 1000 };
     let band_runs = if ctx.quick { 20 } else { 100 };
-    // a closed loop of MPC solves at every step: fewer runs
-    let mpc_runs = if ctx.quick { 20 } else { 100 };
+    // a closed loop of MPC solves at every step, beyond the paper's figure: fewer runs. 40
+    // (2.5% resolution; 100 before) took this item from 249 to about 130 s of the full run
+    // (2 cores), where the RTI loops were four fifths of it (perf)
+    let mpc_runs = if ctx.quick { 20 } else { 40 };
     let base = 2026;
     let mut panels = Vec::new();
     let mut t = Table::new(

@@ -20,36 +20,53 @@ use stagewise::{
 pub(crate) struct Context<'a> {
     pub quick: bool,
     pub progress: &'a dyn Progress,
+    /// the groups one after another (else in parallel on rayon's pool)
+    pub serial: bool,
 }
 
 /// Runs the experiment groups that produce any of `wanted`, returns the wanted items in order.
 pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item>, ReportError> {
+    /// the items, the experiment, its progress steps, and whether it reports wall-clock
+    /// times (then it runs alone, after the others)
     type Group = (
         &'static [&'static str],
         fn(&Context<'_>) -> Result<Vec<Item>, ReportError>,
         u64,
+        bool,
     );
-    // contiguous ranges of ITEMS (the paper's order), so that every id is written once
+    // contiguous ranges of ITEMS (the paper's order), so that every id is written once; the
+    // longest group first
     let ids = &crate::ITEMS;
     let groups: [Group; 9] = [
-        (&ids[0..3], tables::run, 3),
-        (&ids[3..4], quu::run, 1),
-        (&ids[4..11], cooling::run, 4),
-        (&ids[11..12], near_optimum::run, 1),
-        (&ids[12..13], forward_pass::run, 1),
-        (&ids[13..16], feedback::run, 2),
-        (&ids[16..17], convergence::run, 2),
-        (&ids[17..19], constrained::run, 2),
-        (&ids[19..21], mpc::run, 1),
+        (&ids[13..16], feedback::run, 2, false),
+        (&ids[0..3], tables::run, 3, false),
+        (&ids[3..4], quu::run, 1, false),
+        (&ids[4..11], cooling::run, 4, false),
+        (&ids[11..12], near_optimum::run, 1, false),
+        (&ids[12..13], forward_pass::run, 1, false),
+        (&ids[16..17], convergence::run, 2, false),
+        (&ids[17..19], constrained::run, 2, true),
+        (&ids[19..21], mpc::run, 1, true),
     ];
     let needed: Vec<&Group> = groups
         .iter()
         .filter(|g| g.0.iter().any(|id| wanted.contains(id)))
         .collect();
     ctx.progress.start(needed.iter().map(|g| g.2).sum());
+    // the groups are independent (each its own problems, seeds and files), and the solves'
+    // results do not depend on the threads they run on: the untimed ones in parallel, the
+    // same items; the timed ones alone, one after another, after them
+    let (timed, untimed): (Vec<&Group>, Vec<&Group>) = needed.iter().partition(|g| g.3);
+    let mut runs: Vec<Result<Vec<Item>, ReportError>> = if ctx.serial {
+        untimed.iter().map(|g| g.1(ctx)).collect()
+    } else {
+        use rayon::prelude::*;
+        untimed.par_iter().map(|g| g.1(ctx)).collect()
+    };
+    runs.extend(timed.iter().map(|g| g.1(ctx)));
     let mut items = Vec::new();
-    for g in needed {
-        items.extend(g.1(ctx)?);
+    for r in runs {
+        items.extend(r?);
     }
     let mut out = Vec::new();
     for id in crate::ITEMS {

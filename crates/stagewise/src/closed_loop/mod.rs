@@ -69,6 +69,18 @@ pub(crate) fn plant_step<P: Model>(
     ws: &mut P::Workspace,
 ) -> Result<f64, ModelError> {
     let cost = plant.step(t, x, u, next, ws);
+    add_noise(t, next, w, noise)?;
+    Ok(cost)
+}
+
+/// `next += w_t` (`noise(t, w)` fills `w`, zeroed before); `Err` when the state left the
+/// finite numbers.
+fn add_noise(
+    t: usize,
+    next: &mut [f64],
+    w: &mut [f64],
+    noise: &mut impl FnMut(usize, &mut [f64]),
+) -> Result<(), ModelError> {
     w.fill(0.0);
     noise(t, w);
     for (n, wi) in next.iter_mut().zip(w.iter()) {
@@ -80,7 +92,7 @@ pub(crate) fn plant_step<P: Model>(
             stage: t,
         });
     }
-    Ok(cost)
+    Ok(())
 }
 
 /// Simulates `policy` on `problem` from its `x_0`; `noise(t, w)` fills `w_t` (nx entries)
@@ -89,10 +101,28 @@ pub(crate) fn plant_step<P: Model>(
 pub fn simulate<M: Model>(
     problem: &Problem<M>,
     policy: FeedbackPolicy<'_>,
-    mut noise: impl FnMut(usize, &mut [f64]),
+    noise: impl FnMut(usize, &mut [f64]),
     ws: &mut M::Workspace,
 ) -> Result<ClosedLoopRun, ModelError> {
-    let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+    run_policy(problem, policy, noise, ws, true)
+}
+
+/// As [`simulate`] without the cost ([`Model::next_state`]; the run's `cost` is NaN): the
+/// same states and controls to the bit, for experiments that judge the states alone (the
+/// report's success rates and state bands).
+pub fn simulate_states<M: Model>(
+    problem: &Problem<M>,
+    policy: FeedbackPolicy<'_>,
+    noise: impl FnMut(usize, &mut [f64]),
+    ws: &mut M::Workspace,
+) -> Result<ClosedLoopRun, ModelError> {
+    run_policy(problem, policy, noise, ws, false)
+}
+
+fn check_policy(
+    policy: &FeedbackPolicy<'_>,
+    (nx, nu, horizon): (usize, usize, usize),
+) -> Result<(), ModelError> {
     let checks = [
         ("policy states", policy.states.len(), (horizon + 1) * nx),
         ("policy controls", policy.controls.len(), horizon * nu),
@@ -107,6 +137,18 @@ pub fn simulate<M: Model>(
             });
         }
     }
+    Ok(())
+}
+
+fn run_policy<M: Model>(
+    problem: &Problem<M>,
+    policy: FeedbackPolicy<'_>,
+    mut noise: impl FnMut(usize, &mut [f64]),
+    ws: &mut M::Workspace,
+    with_cost: bool,
+) -> Result<ClosedLoopRun, ModelError> {
+    let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+    check_policy(&policy, (nx, nu, horizon))?;
     let mut states = vec![0.0; (horizon + 1) * nx];
     let mut controls = vec![0.0; horizon * nu];
     let mut w = vec![0.0; nx];
@@ -124,18 +166,18 @@ pub fn simulate<M: Model>(
             }
             u[i] = v;
         }
-        cost += plant_step(
-            problem.model(),
-            t,
-            x,
-            u,
-            &mut tail[..nx],
-            &mut w,
-            &mut noise,
-            ws,
-        )?;
+        let next = &mut tail[..nx];
+        if with_cost {
+            cost += plant_step(problem.model(), t, x, u, next, &mut w, &mut noise, ws)?;
+        } else {
+            problem.model().next_state(t, x, u, next, ws);
+            add_noise(t, next, &mut w, &mut noise)?;
+        }
     }
-    cost += problem.model().terminal_cost(&states[horizon * nx..], ws);
+    cost = match with_cost {
+        true => cost + problem.model().terminal_cost(&states[horizon * nx..], ws),
+        false => f64::NAN,
+    };
     Ok(ClosedLoopRun {
         states,
         controls,

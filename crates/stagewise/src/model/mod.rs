@@ -419,6 +419,21 @@ pub trait Model: Send + Sync {
 
     /// The terminal cost `C_T(x)`.
     fn terminal_cost(&self, x: &[f64], ws: &mut Self::Workspace) -> f64;
+
+    /// Writes `x_{t+1} = f_t(x, u)` into `next` without the stage cost, for simulations that
+    /// need the states alone ([`crate::closed_loop::simulate_states`]): [`step`](Self::step)'s
+    /// state by default; a model whose cost is expensive overrides it (a discretized model
+    /// skips its running cost at every substep), with the same state to the bit.
+    fn next_state(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut Self::Workspace,
+    ) {
+        let _ = self.step(t, x, u, next, ws);
+    }
 }
 
 /// The derivatives of a [`Model`] that the Riccati engine needs.

@@ -968,6 +968,32 @@ impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
     fn terminal_cost(&self, x: &[f64], _ws: &mut DiscretizedWorkspace) -> f64 {
         self.cost.terminal(x)
     }
+
+    /// As [`step`](Model::step) without the running cost's quadrature (a quarter of a
+    /// closed-loop simulation of the pendulum and the cart-pole, measured by `perf` on the
+    /// report's Monte Carlo runs).
+    fn next_state(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let t0 = self.start_time(t);
+        macro_rules! fixed {
+            ($n:literal, $m:literal, $p:literal, $s:literal) => {
+                self.integrate_fixed::<$n, $s>(t0, (x, u), next, None, false)
+            };
+        }
+        let dims = (self.ode.nx(), self.ode.nu());
+        let _ = with_fixed_size!(
+            dims,
+            self.scheme,
+            fixed,
+            self.integrate(t0, (x, u), next, (&mut ws.stage_k, &mut ws.s), None, false)
+        );
+    }
 }
 
 impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L> {
