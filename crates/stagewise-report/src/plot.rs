@@ -64,6 +64,9 @@ pub struct Panel {
     pub log_y: bool,
     /// the curves
     pub series: Vec<Series>,
+    /// one unit on the x axis as long as one on the y axis (a path in the plane: a circle
+    /// drawn round); the shorter range is widened about its centre
+    pub equal_aspect: bool,
 }
 
 impl Panel {
@@ -75,7 +78,13 @@ impl Panel {
             y_label: y_label.into(),
             log_y,
             series: Vec::new(),
+            equal_aspect: false,
         }
+    }
+    /// The same units on both axes (see [`Panel::equal_aspect`]).
+    pub fn with_equal_aspect(mut self) -> Self {
+        self.equal_aspect = true;
+        self
     }
     /// Adds a curve.
     pub fn with(mut self, s: Series) -> Self {
@@ -157,7 +166,7 @@ fn tick(v: f64) -> String {
     }
 }
 
-fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
+fn ranges(p: &Panel) -> Ranges {
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
         f64::NEG_INFINITY,
@@ -209,10 +218,29 @@ fn ranges(p: &Panel) -> ((f64, f64), (f64, f64)) {
     }
 }
 
+/// `ranges` widened so that a unit spans as many pixels on x as on y in a chart of
+/// `(width, height)` pixels (less its label areas, margins and caption, as `draw_panel!`
+/// lays them out).
+fn equal_aspect(((x0, x1), (y0, y1)): Ranges, (width, height): (u32, u32)) -> Ranges {
+    let plot_w = (f64::from(width) - 70.0 - 24.0).max(1.0);
+    let plot_h = (f64::from(height) - 38.0 - 24.0 - 30.0).max(1.0);
+    let (dx, dy) = (x1 - x0, y1 - y0);
+    if dx / plot_w > dy / plot_h {
+        let (c, half) = (0.5 * (y0 + y1), 0.5 * dx * plot_h / plot_w);
+        ((x0, x1), (c - half, c + half))
+    } else {
+        let (c, half) = (0.5 * (x0 + x1), 0.5 * dy * plot_w / plot_h);
+        ((c - half, c + half), (y0, y1))
+    }
+}
+
+/// The x and y ranges of a panel.
+type Ranges = ((f64, f64), (f64, f64));
+
 macro_rules! draw_panel {
-    ($area:expr, $legend:expr, $panel:expr, $ycoord:expr) => {{
+    ($area:expr, $legend:expr, $panel:expr, $ranges:expr, $ycoord:expr, $pieces:expr) => {{
         let p: &Panel = $panel;
-        let ((x0, x1), (y0, y1)) = ranges(p);
+        let ((x0, x1), (y0, y1)) = $ranges;
         // a tick at zero on a linear axis comes out as rounding noise (-1.1e-16)
         let (xspan, yspan) = (x1 - x0, if p.log_y { 0.0 } else { y1 - y0 });
         let x_tick = move |v: &f64| tick(if v.abs() < 1e-9 * xspan { 0.0 } else { *v });
@@ -277,20 +305,35 @@ macro_rules! draw_panel {
                     .filter(|q| q.0.is_finite() && ok(q.1))
                     .collect::<Vec<_>>()
             });
-            for (i, seg) in segments.enumerate() {
-                let drawn = chart
-                    .draw_series(LineSeries::new(seg, c.stroke_width(2)))
-                    .map_err(err)?;
-                if i == 0 {
-                    drawn.label(s.name.as_str()).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
+            for seg in segments {
+                if $pieces {
+                    // the raster backend strokes a wide polyline with mitred joins, and a
+                    // sharp turn (Q_uu's sign changes in fig:Quu_pd) spiked out of the panel:
+                    // one piece per segment has no joins
+                    for w in seg.windows(2) {
+                        let piece = LineSeries::new(w.iter().copied(), c.stroke_width(2));
+                        chart.draw_series(piece).map_err(err)?;
+                    }
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(seg, c.stroke_width(2)))
+                        .map_err(err)?;
                 }
             }
+            // the marker's shape changes with the series (dot, ring, cross), so that a
+            // curve under another one (fig:feedback_comp's DDP and iLQR) stays visible
             if s.markers {
-                chart
-                    .draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled())))
-                    .map_err(err)?;
+                match k % 3 {
+                    0 => chart
+                        .draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled())))
+                        .map_err(err)?,
+                    1 => chart
+                        .draw_series(pts.iter().map(|q| Circle::new(*q, 6, c.stroke_width(2))))
+                        .map_err(err)?,
+                    _ => chart
+                        .draw_series(pts.iter().map(|q| Cross::new(*q, 5, c.stroke_width(2))))
+                        .map_err(err)?,
+                };
             }
         }
         // the legend beside the chart, in its own strip: it never hides a curve
@@ -309,6 +352,15 @@ macro_rules! draw_panel {
                 legend
                     .draw(&PathElement::new(vec![(4, y), (24, y)], c.stroke_width(2)))
                     .map_err(err)?;
+                if sr.markers {
+                    let at = (14, y);
+                    match k % 3 {
+                        0 => legend.draw(&Circle::new(at, 3, c.filled())),
+                        1 => legend.draw(&Circle::new(at, 6, c.stroke_width(2))),
+                        _ => legend.draw(&Cross::new(at, 5, c.stroke_width(2))),
+                    }
+                    .map_err(err)?;
+                }
             }
             legend
                 .draw(&Text::new(
@@ -321,7 +373,13 @@ macro_rules! draw_panel {
     }};
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> Result<(), ReportError>
+/// Draws `fig` on `root`; `pieces`: each line segment on its own (the raster backend, whose
+/// wide polylines spike at sharp turns).
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    fig: &Figure,
+    pieces: bool,
+) -> Result<(), ReportError>
 where
     DB::ErrorType: 'static,
 {
@@ -348,14 +406,25 @@ where
         } else {
             panel
         };
-        let (_, (y0, y1)) = ranges(panel);
         // the chart and, at its right, the legend's strip
-        let width = area.dim_in_pixel().0;
+        let (width, height) = area.dim_in_pixel();
         let (chart_area, legend_area) = area.split_horizontally(width - LEGEND_WIDTH);
+        let r = match panel.equal_aspect && !panel.log_y {
+            true => equal_aspect(ranges(panel), (width - LEGEND_WIDTH, height)),
+            false => ranges(panel),
+        };
+        let (y0, y1) = r.1;
         if panel.log_y {
-            draw_panel!(&chart_area, &legend_area, panel, (y0..y1).log_scale());
+            draw_panel!(
+                &chart_area,
+                &legend_area,
+                panel,
+                r,
+                (y0..y1).log_scale(),
+                pieces
+            );
         } else {
-            draw_panel!(&chart_area, &legend_area, panel, y0..y1);
+            draw_panel!(&chart_area, &legend_area, panel, r, y0..y1, pieces);
         }
     }
     root.present().map_err(err)?;
@@ -377,7 +446,7 @@ pub fn to_svg(fig: &Figure) -> Result<String, ReportError> {
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, size(fig)).into_drawing_area();
-        draw(root, fig)?;
+        draw(root, fig, false)?;
     }
     Ok(s)
 }
@@ -386,5 +455,5 @@ pub fn to_svg(fig: &Figure) -> Result<String, ReportError> {
 pub fn to_png(fig: &Figure, path: &std::path::Path) -> Result<(), ReportError> {
     register_font();
     let root = BitMapBackend::new(path, size(fig)).into_drawing_area();
-    draw(root, fig)
+    draw(root, fig, true)
 }

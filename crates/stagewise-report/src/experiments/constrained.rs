@@ -174,9 +174,12 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                 .to_vec()
         }
     };
-    let mut panel = Panel::new("Unicycle between two obstacles", "p_x", "p_y", false).with(
-        Series::marked("path (DDP)", path.chunks(3).map(|x| (x[0], x[1])).collect()),
-    );
+    let mut panel = Panel::new("Unicycle between two obstacles", "p_x", "p_y", false)
+        .with_equal_aspect()
+        .with(Series::marked(
+            "path (DDP)",
+            path.chunks(3).map(|x| (x[0], x[1])).collect(),
+        ));
     // on which side of each obstacle the path passes: p_y at the state nearest to c_x
     let mut sides = Vec::new();
     for (k, (cx, cy, _)) in unicycle::OBSTACLES.iter().enumerate() {
@@ -224,7 +227,8 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         title: "Beyond the paper: limited and unlimited swing-up controls, and the unicycle's path".into(),
         settings: vec!["DDP with the default options; limits in the stage QP".into()],
         tables: vec![],
-        figures: vec![Figure { suffix: String::new(), panels, cols: 3 }],
+        // two columns: three in a row made a figure 2280 px wide whose text a page shrinks
+        figures: vec![Figure { suffix: String::new(), panels, cols: 2 }],
         paper: "not in the paper.".into(),
         agreement: format!(
             "{}; the unicycle's path passes {}.",

@@ -30,9 +30,12 @@ struct Runs {
     notes: Vec<String>,
 }
 
+/// The accepted step size per iteration; the last row of a converged solve, which only
+/// checked convergence (no forward pass tried), is left out: its `a = 0` read as a collapse.
 fn alpha_curve(r: &SolveResult) -> Vec<(f64, f64)> {
     r.trace
         .iter()
+        .filter(|t| t.line_search_trials > 0)
         .map(|t| (t.iteration as f64, t.alpha))
         .collect()
 }

@@ -49,6 +49,7 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         ],
     );
     let mut panels = Vec::new();
+    let mut scales = Vec::new();
     let mut ddp_indefinite = 0;
     let mut ilqr_pd = 0;
     let o_ilqr = paper(Method::Ilqr, 1);
@@ -94,11 +95,16 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
                 .map(|(k, v)| (k as f64, symlog(*v)))
                 .collect::<Vec<_>>()
         };
+        scales.push(format!("{title}: c = {}", num(c)));
         panels.push(
             Panel::new(
-                format!("{title}: last stage {} / {}", num(qi[last]), num(qd[last]),),
-                "stage t (the last stage not drawn)",
-                &format!("sign(Q_uu) log10(1 + |Q_uu| / {})", num(c)),
+                format!(
+                    "{title} (Q_uu at T-1: iLQR {}, DDP {})",
+                    num(qi[last]),
+                    num(qd[last]),
+                ),
+                "stage t (T-1, where Q_f enters, in the title)",
+                "Q_uu, signed log scale",
                 false,
             )
             .with(Series::line("iLQR", pts(&qi)))
@@ -114,6 +120,10 @@ pub(crate) fn run(ctx: &Context<'_>) -> Result<Vec<Item>, ReportError> {
         title: "Q_uu along the horizon at the first iteration from a random start, iLQR vs DDP, with the predicted dJ".into(),
         settings: vec![
             format!("start: N(0,1) controls, seed {seed}; one backward sweep, unregularized"),
+            format!(
+                "the y axis is y = sign(Q_uu) log10(1 + |Q_uu| / c), c the median |Q_uu| of the panel: 0 at Q_uu = 0, about log10 of the magnitude above c, so the sign changes stay visible beside values a thousand times larger ({})",
+                scales.join("; ")
+            ),
             format!("iLQR: {}", describe(&o_ilqr)),
             format!("DDP: {}", describe(&o_ddp)),
         ],
