@@ -84,9 +84,10 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
     }
 
     /// Moves the horizon one stage: every stage takes the next one's states, controls,
-    /// multipliers and slacks (where the two stages have the same rows; otherwise its rows
-    /// start again as in [`new`](Self::new)), the last control is repeated and `x_T` is its
-    /// step from the new `x_{T-1}`; then the barrier restarts (see the [module](self)).
+    /// multipliers and slacks (the rows' where the two stages have the same number of them;
+    /// otherwise, and at the last stage and the terminal one, a stage keeps its own), the
+    /// last control is repeated and `x_T` is its step from the new `x_{T-1}`; then the
+    /// barrier restarts (see the [module](self)).
     pub fn shift(&mut self) -> Result<(), SolverError> {
         let r = &mut self.run;
         let (l, p) = (&r.layout, &mut r.point);
