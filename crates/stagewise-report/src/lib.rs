@@ -100,6 +100,10 @@ pub trait Progress: Sync {
     fn start(&self, total: u64);
     /// A step is starting, described by `what`.
     fn step(&self, what: &str);
+    /// The item `id` is finished (its group ran; the files are written at the end).
+    fn item_done(&self, id: &str) {
+        let _ = id;
+    }
     /// Done.
     fn finish(&self);
 }
@@ -112,8 +116,9 @@ impl Progress for Silent {
     fn finish(&self) {}
 }
 
-/// Progress on stderr: a bar (indicatif) on a terminal, else one line per step, `[k/n] 12 s
-/// fig:Quu_pd`, so that a run whose output goes to a file or a CI log shows where it is.
+/// Progress on stderr: a bar (indicatif) on a terminal, else one line per step, `[k/n] 12 s:
+/// fig:Quu_pd`, and one per finished item, `40 s: fig:Quu_pd finished`, so that a run whose
+/// output goes to a file or a CI log shows where it is.
 pub struct Bar {
     bar: indicatif::ProgressBar,
     lines: Option<Lines>,
@@ -168,6 +173,11 @@ impl Progress for Bar {
             let n = l.total.load(std::sync::atomic::Ordering::Relaxed);
             let s = l.since.elapsed().as_secs();
             eprintln!("[{k}/{n}] {s} s: {what}");
+        }
+    }
+    fn item_done(&self, id: &str) {
+        if let Some(l) = &self.lines {
+            eprintln!("{} s: {id} finished", l.since.elapsed().as_secs());
         }
     }
     fn finish(&self) {

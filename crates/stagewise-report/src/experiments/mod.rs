@@ -57,13 +57,20 @@ pub(crate) fn run(ctx: &Context<'_>, wanted: &[&'static str]) -> Result<Vec<Item
     // results do not depend on the threads they run on: the untimed ones in parallel, the
     // same items; the timed ones alone, one after another, after them
     let (timed, untimed): (Vec<&Group>, Vec<&Group>) = needed.iter().partition(|g| g.3);
+    let run_group = |g: &&Group| {
+        let items = g.1(ctx)?;
+        for i in &items {
+            ctx.progress.item_done(i.id);
+        }
+        Ok(items)
+    };
     let mut runs: Vec<Result<Vec<Item>, ReportError>> = if ctx.serial {
-        untimed.iter().map(|g| g.1(ctx)).collect()
+        untimed.iter().map(run_group).collect()
     } else {
         use rayon::prelude::*;
-        untimed.par_iter().map(|g| g.1(ctx)).collect()
+        untimed.par_iter().map(run_group).collect()
     };
-    runs.extend(timed.iter().map(|g| g.1(ctx)));
+    runs.extend(timed.iter().map(run_group));
     let mut items = Vec::new();
     for r in runs {
         items.extend(r?);
