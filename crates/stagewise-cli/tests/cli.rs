@@ -174,8 +174,10 @@ fn reproduce_one_item_and_reject_unknown_ids() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("fig:alpha_comp_SN"), "{out}");
-    // stderr is a pipe here, not a terminal: one progress line per step, then the total
+    // stderr is a pipe here, not a terminal: one progress line per step and per finished
+    // item, then the total
     assert!(err.lines().any(|l| l.starts_with("[1/")), "{err}");
+    assert!(err.contains("fig:alpha_comp_SN finished"), "{err}");
     assert!(err.contains("done in"), "{err}");
     for f in [
         "report.md",
