@@ -368,21 +368,28 @@ def test_ctrl_c_stops_a_solve_within_an_iteration():
     import time
 
     p = stagewise.problem("tp1")
+    # Python's own Ctrl-C handler, whatever the process inherited: a shell starts background
+    # jobs with SIGINT ignored, and Python then installs none (a CI run in the background
+    # failed so)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
     start = time.monotonic()
     timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        stagewise.solve(
-            p,
-            "sn",
-            gradient_tol=1e-300,
-            stall_iterations=10**9,
-            max_iterations=10**9,
-            time_limit=30.0,
-            check_gradient=False,
-        )
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            stagewise.solve(
+                p,
+                "sn",
+                gradient_tol=1e-300,
+                stall_iterations=10**9,
+                max_iterations=10**9,
+                time_limit=30.0,
+                check_gradient=False,
+            )
+    finally:
+        timer.join()
+        signal.signal(signal.SIGINT, previous)
     elapsed = time.monotonic() - start
-    timer.join()
     assert elapsed < 15.0, elapsed
 
 
