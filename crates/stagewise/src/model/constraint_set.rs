@@ -12,7 +12,7 @@
 //! constraints directly. The state bounds' rows have their Jacobians written directly (a
 //! `±1` entry) and no curvature: they take no differentiation.
 
-use super::constraints::{At, ConstraintDims, ConstraintJacobians, Constraints};
+use super::constraints::{per_stage, At, ConstraintDims, ConstraintJacobians, Constraints};
 use crate::error::ModelError;
 use std::sync::Arc;
 
@@ -31,17 +31,11 @@ impl StateBounds {
     /// sides are an equality: write it as one), `lo < +inf`, `hi > -inf` ([`ModelError::Shape`], [`ModelError::InvalidRange`]).
     pub fn new(nx: usize, horizon: usize, lo: &[f64], hi: &[f64]) -> Result<Self, ModelError> {
         let expand = |v: &[f64], what: &'static str| -> Result<Vec<f64>, ModelError> {
-            if v.len() == nx {
-                Ok(v.iter().copied().cycle().take(nx * horizon).collect())
-            } else if v.len() == nx * horizon {
-                Ok(v.to_vec())
-            } else {
-                Err(ModelError::Shape {
-                    what,
-                    expected: format!("nx = {nx} (every stage) or T*nx = {horizon}*{nx} entries"),
-                    got: format!("{} entries", v.len()),
-                })
-            }
+            per_stage(v, nx, horizon).ok_or_else(|| ModelError::Shape {
+                what,
+                expected: format!("nx = {nx} (every stage) or T*nx = {horizon}*{nx} entries"),
+                got: format!("{} entries", v.len()),
+            })
         };
         let (lo, hi) = (
             expand(lo, "lower state bounds")?,
@@ -90,13 +84,14 @@ fn check_range(lo: f64, hi: f64, what: impl FnOnce() -> String) -> Result<(), Mo
 }
 
 /// One one-sided row made from a range or a bound: `sign (v - limit) <= 0`, `v` the user's
-/// row `source` or the state `x_source`.
+/// row `source`, the state `x_source` or (the interior-point method's limit rows) the control
+/// `u_source`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Side {
-    source: usize,
+pub(crate) struct Side {
+    pub source: usize,
     /// `+1` for an upper side, `-1` for a lower one
-    sign: f64,
-    limit: f64,
+    pub sign: f64,
+    pub limit: f64,
 }
 
 /// One stage's rows beyond the user's own: the sides of its ranges (`None` when every row
@@ -107,7 +102,8 @@ struct StageRows {
     states: Vec<Side>,
 }
 
-fn sides_of(lo: &[f64], hi: &[f64]) -> Vec<Side> {
+/// The rows of each finite side of `lo_i <= v_i <= hi_i`, the upper side first.
+pub(crate) fn sides_of(lo: &[f64], hi: &[f64]) -> Vec<Side> {
     let mut rows = Vec::new();
     for (i, (&l, &h)) in lo.iter().zip(hi).enumerate() {
         if h.is_finite() {

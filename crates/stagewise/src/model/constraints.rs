@@ -418,6 +418,18 @@ fn check_box(nu: usize, first: usize, lo: &[f64], hi: &[f64]) -> Result<(), Mode
     Ok(())
 }
 
+/// `v` for `stages` stages of `n` entries: `n` entries repeated at every stage, or
+/// `stages * n` as they are; `None` for any other length.
+pub(crate) fn per_stage(v: &[f64], n: usize, stages: usize) -> Option<Vec<f64>> {
+    if v.len() == n {
+        Some(v.iter().copied().cycle().take(n * stages).collect())
+    } else if v.len() == n * stages {
+        Some(v.to_vec())
+    } else {
+        None
+    }
+}
+
 /// Box limits `u_lo,t <= u_t <= u_hi,t` on the controls, per stage (`T*nu` each, stage-major);
 /// an infinite side is no limit.
 #[derive(Debug, Clone, PartialEq)]
@@ -432,18 +444,12 @@ impl ControlBounds {
     /// stage) or `T*nu`; no NaN, `lo <= hi`, `lo < +inf`, `hi > -inf`.
     pub fn new(nu: usize, horizon: usize, lo: &[f64], hi: &[f64]) -> Result<Self, ModelError> {
         let expand = |v: &[f64], which: &'static str| -> Result<Vec<f64>, ModelError> {
-            if v.len() == nu {
-                Ok(v.iter().copied().cycle().take(nu * horizon).collect())
-            } else if v.len() == nu * horizon {
-                Ok(v.to_vec())
-            } else {
-                Err(ModelError::BoundsLength {
-                    which,
-                    nu,
-                    horizon,
-                    got: v.len(),
-                })
-            }
+            per_stage(v, nu, horizon).ok_or(ModelError::BoundsLength {
+                which,
+                nu,
+                horizon,
+                got: v.len(),
+            })
         };
         let (lo, hi) = (expand(lo, "lower")?, expand(hi, "upper")?);
         check_box(nu, 0, &lo, &hi)?;

@@ -762,7 +762,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             m.ineq[general..general + ng].copy_from_slice(&p.ineq[i0..i0 + ng]);
             for (k, b) in l.bound_rows[t].iter().enumerate() {
                 let side = usize::from(b.sign > 0.0);
-                m.bounds[2 * (t * l.nu + b.index) + side] = p.ineq[i0 + ng + k];
+                m.bounds[2 * (t * l.nu + b.source) + side] = p.ineq[i0 + ng + k];
             }
             for r in 0..l.n_ineq(t) {
                 compl = compl.max(p.ineq[i0 + r] * (-self.values.ineq[i0 + r]).max(0.0));

@@ -214,7 +214,7 @@ impl Linearization {
                 }
             }
             for (k, b) in l.bound_rows[t].iter().enumerate() {
-                s.gu[(ng + k, b.index)] = b.sign;
+                s.gu[(ng + k, b.source)] = b.sign;
             }
         }
         Ok(())

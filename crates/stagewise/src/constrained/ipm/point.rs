@@ -8,16 +8,11 @@
 //! (`u_i - hi_i <= 0`, `lo_i - u_i <= 0`).
 
 use crate::error::ModelError;
+use crate::model::constraint_set::sides_of;
 use crate::model::{ConstraintSet, Model, Problem};
 
-/// One control-limit row of the inequalities: `sign (u_index - limit) <= 0`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct BoundRow {
-    pub index: usize,
-    /// `+1` for an upper limit, `-1` for a lower one
-    pub sign: f64,
-    pub limit: f64,
-}
+/// One control-limit row of the inequalities: `sign (u_source - limit) <= 0`.
+pub(crate) use crate::model::constraint_set::Side as BoundRow;
 
 /// Where each stage's rows are in the flat vectors of a [`Point`].
 #[derive(Debug, Clone)]
@@ -43,26 +38,10 @@ impl Layout {
         let (mut general, mut bound_rows) = (Vec::new(), Vec::new());
         for t in 0..=horizon {
             let d = set.map(|s| s.dims(t)).unwrap_or_default();
-            let mut rows = Vec::new();
-            if let (Some(b), true) = (problem.bounds(), t < horizon) {
-                for i in 0..nu {
-                    let (lo, hi) = (b.lo(t)[i], b.hi(t)[i]);
-                    if hi.is_finite() {
-                        rows.push(BoundRow {
-                            index: i,
-                            sign: 1.0,
-                            limit: hi,
-                        });
-                    }
-                    if lo.is_finite() {
-                        rows.push(BoundRow {
-                            index: i,
-                            sign: -1.0,
-                            limit: lo,
-                        });
-                    }
-                }
-            }
+            let rows = match (problem.bounds(), t < horizon) {
+                (Some(b), true) => sides_of(b.lo(t), b.hi(t)),
+                _ => Vec::new(),
+            };
             eq_off.push(eq_off[t] + d.eq);
             ineq_off.push(ineq_off[t] + d.ineq + rows.len());
             general.push(d.ineq);
@@ -277,7 +256,7 @@ impl Values {
                 }
             }
             for (k, b) in l.bound_rows[t].iter().enumerate() {
-                self.ineq[i0 + ng + k] = b.sign * (p.u(l, t)[b.index] - b.limit);
+                self.ineq[i0 + ng + k] = b.sign * (p.u(l, t)[b.source] - b.limit);
             }
         }
         Ok(())

@@ -950,19 +950,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
         next: &mut [f64],
         ws: &mut DiscretizedWorkspace,
     ) -> f64 {
-        let t0 = self.start_time(t);
-        macro_rules! fixed {
-            ($n:literal, $m:literal, $p:literal, $s:literal) => {
-                self.integrate_fixed::<$n, $s>(t0, (x, u), next, None, true)
-            };
-        }
-        let dims = (self.ode.nx(), self.ode.nu());
-        with_fixed_size!(
-            dims,
-            self.scheme,
-            fixed,
-            self.integrate(t0, (x, u), next, (&mut ws.stage_k, &mut ws.s), None, true)
-        )
+        self.interval(t, (x, u), next, ws, true)
     }
 
     fn terminal_cost(&self, x: &[f64], _ws: &mut DiscretizedWorkspace) -> f64 {
@@ -980,19 +968,42 @@ impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
         next: &mut [f64],
         ws: &mut DiscretizedWorkspace,
     ) {
+        self.interval(t, (x, u), next, ws, false);
+    }
+}
+
+impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
+    /// The control interval `t`'s substeps from `x` under `u` into `next` (the fixed-size
+    /// recursion where the sizes allow), with the running cost's quadrature when `with_cost`
+    /// (else 0): [`Model::step`] and [`Model::next_state`].
+    fn interval(
+        &self,
+        t: usize,
+        (x, u): (&[f64], &[f64]),
+        next: &mut [f64],
+        ws: &mut DiscretizedWorkspace,
+        with_cost: bool,
+    ) -> f64 {
         let t0 = self.start_time(t);
         macro_rules! fixed {
             ($n:literal, $m:literal, $p:literal, $s:literal) => {
-                self.integrate_fixed::<$n, $s>(t0, (x, u), next, None, false)
+                self.integrate_fixed::<$n, $s>(t0, (x, u), next, None, with_cost)
             };
         }
         let dims = (self.ode.nx(), self.ode.nu());
-        let _ = with_fixed_size!(
+        with_fixed_size!(
             dims,
             self.scheme,
             fixed,
-            self.integrate(t0, (x, u), next, (&mut ws.stage_k, &mut ws.s), None, false)
-        );
+            self.integrate(
+                t0,
+                (x, u),
+                next,
+                (&mut ws.stage_k, &mut ws.s),
+                None,
+                with_cost
+            )
+        )
     }
 }
 
