@@ -356,6 +356,10 @@ fn build(name: &str, set: &[(&str, String)]) -> Result<Builtin, BenchError> {
     Ok(Builtin::build(name, &s)?)
 }
 
+/// The square sizes the product kernel is also timed at (beside the peak's 256), the sizes
+/// of issue 27's target against BLASFEO's dgemm.
+const KERNEL_SIZES: [usize; 2] = [64, 128];
+
 /// The LQR sizes, each with its phases, the general stage's backward pass where a fixed-size
 /// kernel covers it, the in-cache sweep and the peers' figures; and the dgemm peak, measured
 /// before each size and after them (the largest measurement is the one the fractions are
@@ -364,6 +368,7 @@ pub(crate) fn lqr_phases(quick: bool, peers: &Peers) -> Result<(Vec<PhaseCase>, 
     let (peak_size, peak_reps) = if quick { (256, 3) } else { (256, 15) };
     let mut peaks = Vec::new();
     let (mut faer_best, mut kernel_best) = (0.0f64, 0.0f64);
+    let mut kernel_sizes: Vec<(usize, f64)> = KERNEL_SIZES.iter().map(|&n| (n, 0.0)).collect();
     let mut measure_peak = |peaks: &mut Vec<f64>| {
         let (f, k) = (
             peak(peak_size, peak_reps),
@@ -372,6 +377,9 @@ pub(crate) fn lqr_phases(quick: bool, peers: &Peers) -> Result<(Vec<PhaseCase>, 
         faer_best = faer_best.max(f);
         kernel_best = kernel_best.max(k);
         peaks.push(f.max(k));
+        for (n, best) in &mut kernel_sizes {
+            *best = best.max(kernel_peak(*n, peak_reps * (256 / *n).pow(2)));
+        }
     };
     let all = [(4, 1), (12, 4), (50, 25), (100, 50)];
     let sizes = if quick { &all[..2] } else { &all[..] };
@@ -387,6 +395,7 @@ pub(crate) fn lqr_phases(quick: bool, peers: &Peers) -> Result<(Vec<PhaseCase>, 
         measurements: peaks,
         faer_gflops: faer_best,
         kernel_gflops: kernel_best,
+        kernel_sizes,
         kernel_isa: stagewise::linalg::kernels::isa().name().into(),
     };
     for p in &mut phases {

@@ -82,6 +82,17 @@ fn print_peak(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
             .collect::<Vec<_>>()
             .join(", ")
     )?;
+    writeln!(
+        out,
+        "stagewise's kernel [{}] at smaller sizes: {}",
+        r.peak.kernel_isa,
+        r.peak
+            .kernel_sizes
+            .iter()
+            .map(|(n, g)| format!("{n}x{n} {g:.1} GFLOP/s"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
     Ok(())
 }
 

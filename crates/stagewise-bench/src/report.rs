@@ -19,6 +19,8 @@ pub(crate) struct Peak {
     /// the best of faer's dgemm and of stagewise's kernel over the run
     pub(crate) faer_gflops: f64,
     pub(crate) kernel_gflops: f64,
+    /// stagewise's kernel at smaller square sizes `(n, GFLOP/s)`, the best over the run
+    pub(crate) kernel_sizes: Vec<(usize, f64)>,
     /// the instruction set the kernels run (`avx512`, `avx2`, `baseline`)
     pub(crate) kernel_isa: String,
 }

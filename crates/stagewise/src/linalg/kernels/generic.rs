@@ -113,8 +113,8 @@ unsafe fn rows<const MR: usize, const NR: usize, const FMA: bool>(
     }
 }
 
-/// [`rows`], or for the AVX-512 instance (the only one with 24-row blocks) the intrinsic
-/// blocks of `avx512.rs`.
+/// [`rows`], or for the AVX-512 instance (the only one with 24-row blocks) and the AVX2 one
+/// (8-row blocks) the intrinsic blocks of `avx512.rs` and `avx2.rs`.
 ///
 /// # Safety
 /// As [`rows`].
@@ -136,6 +136,12 @@ unsafe fn block_column<const MR: usize, const NR: usize, const FMA: bool>(
     if MR == super::avx512::MR {
         // SAFETY: the caller's
         unsafe { super::avx512::rows::<NR>(i0, m, k, alpha, a, lda, b, rsb, csb, c, ldc) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx2::MR && FMA {
+        // SAFETY: the caller's (the AVX2 instance, the only one with 8-row blocks)
+        unsafe { super::avx2::rows::<NR>(i0, m, k, alpha, a, lda, b, rsb, csb, c, ldc) };
         return;
     }
     // SAFETY: the caller's
@@ -365,6 +371,12 @@ unsafe fn trsm_panel<const MR: usize, const FMA: bool>(
     if MR == super::avx512::MR && FMA {
         // SAFETY: the caller's
         unsafe { super::avx512::trsm_panel(a, lda, n, k0, k1) };
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx2::MR && FMA {
+        // SAFETY: the caller's
+        unsafe { super::avx2::trsm_panel(a, lda, n, k0, k1) };
         return;
     }
     let w = k1 - k0;

@@ -14,25 +14,24 @@
 //! `#[target_feature]` instances.
 //!
 //! **Run-time dispatch.** [`isa`] picks, once per process, the best instance the CPU runs:
-//! AVX-512 (8 doubles a register, 16x4 register blocks), AVX2 with FMA (4 doubles, 8x4) or
+//! AVX-512 (8 doubles a register, 24x8 register blocks), AVX2 with FMA (4 doubles, 8x6) or
 //! the x86-64 baseline (SSE2, 4x4, no FMA). A crate that depends on stagewise gets the fast
 //! path without `-C target-cpu`; the instances are compiled in every build.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 mod generic;
 
 use std::sync::OnceLock;
 
-/// Columns per panel of the blocked Cholesky factorization.
-pub(crate) const PANEL: usize = 8;
-
 /// The instruction sets the kernels are compiled for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Isa {
     /// AVX-512F with FMA: 16x4 register blocks of 8-double registers.
     Avx512,
-    /// AVX2 with FMA: 8x4 register blocks of 4-double registers.
+    /// AVX2 with FMA: 8x6 register blocks of 4-double registers.
     Avx2,
     /// The x86-64 baseline or another architecture: 4x4 blocks, no fused multiply-add.
     Baseline,
@@ -166,6 +165,9 @@ pub(crate) trait Kernels {
     ) -> Result<(), usize>;
 }
 
+/// Columns per panel of the blocked Cholesky factorization.
+pub(crate) const PANEL: usize = 8;
+
 macro_rules! instance {
     ($name:ident, $mr:literal, $nr:literal, $fma:literal) => {
         pub(crate) struct $name;
@@ -237,7 +239,8 @@ macro_rules! instance {
 
 // (24 rows: the intrinsic blocks of `avx512.rs`)
 instance!(Avx512, 24, 8, true);
-instance!(Avx2, 8, 4, true);
+// (8 rows by 6 columns: the intrinsic blocks of `avx2.rs`)
+instance!(Avx2, 8, 6, true);
 instance!(Baseline, 4, 4, false);
 
 /// Work run inside one instruction set's `#[target_feature]` context: `run` and everything it

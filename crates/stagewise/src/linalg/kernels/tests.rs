@@ -222,3 +222,52 @@ fn transpose_matches_the_definition() {
         }
     }
 }
+
+/// The generic FMA arithmetic written out as a plain loop: each entry accumulated over `p`
+/// in increasing order with one fused multiply-add per term, then `C += alpha acc` fused.
+fn fused_reference(
+    (m, n, k): (usize, usize, usize),
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    c: &mut [f64],
+) {
+    for j in 0..n {
+        for i in 0..m {
+            let mut acc = 0.0f64;
+            for p in 0..k {
+                acc = a[i + p * m].mul_add(b[p + j * k], acc);
+            }
+            c[i + j * m] = alpha.mul_add(acc, c[i + j * m]);
+        }
+    }
+}
+
+// Reference: the plain loop above (independent of the register blocks). Every row count
+// 1..=130 (each remainder of the 24-, 8- and 4-row blocks, and the masked rows), against
+// column counts that leave each remainder of the 8-, 6- and 4-column blocks: the fused
+// instances equal it bit for bit, the baseline (two roundings a term) within 1e-13 relative.
+#[test]
+fn every_instance_against_the_plain_loop_at_sizes_1_to_130() {
+    for isa in Isa::available() {
+        for m in 1..=130usize {
+            let (n, k) = (1 + (m * 7) % 15, 1 + (m * 13) % 37);
+            let (a, b) = (flat(&random(m, k, 11), m), flat(&random(k, n, 12), k));
+            let c0 = flat(&random(m, n, 13), m);
+            let mut want = c0.clone();
+            fused_reference((m, n, k), -0.9, &a, &b, &mut want);
+            let mut got = c0.clone();
+            gemm(isa, (m, n, k), -0.9, (&a, m), (&b, k), (&mut got, m));
+            if isa == Isa::Baseline {
+                let e = got
+                    .iter()
+                    .zip(&want)
+                    .map(|(g, w)| (g - w).abs() / w.abs().max(1.0))
+                    .fold(0.0f64, f64::max);
+                assert!(e < 1e-13, "{isa:?} {m}x{n}x{k}: {e:e}");
+            } else {
+                assert_eq!(got, want, "{isa:?} {m}x{n}x{k}");
+            }
+        }
+    }
+}

@@ -1,0 +1,177 @@
+//! The AVX2 register block written with `std::arch` intrinsics. The compiler's vectorization
+//! of the generic 8x4 block ran at 21-25 GFLOP/s on an AMD EPYC (Zen 3) core where BLASFEO's
+//! hand-written Haswell kernels reach 45-50 (n = 64..256). Written out, an 8x6 block keeps
+//! its 12 accumulators, two 4-double columns of `A` and one broadcast of `B` in 15 of the 16
+//! ymm registers: 8 loads per 12 fused multiply-adds. (BLASFEO's 12x4 block needs all 16;
+//! written so here, the compiler spilled one accumulator to the stack in the inner loop, a
+//! store-to-load chain per iteration: 21-23 GFLOP/s.) Rows past a block's end are masked
+//! (`vmaskmovpd`), so one block shape covers every remainder of rows.
+//!
+//! Each entry is accumulated over `p` in increasing order with one fused multiply-add per
+//! term and `C += alpha acc` fused at the end: the same arithmetic as the generic FMA block
+//! and the AVX-512 block, bit for bit.
+
+use core::arch::x86_64::*;
+
+/// Rows of the full block (two 4-double registers).
+pub(super) const MR: usize = 8;
+
+/// The mask of the lanes `0..rows` of a 4-double register (`rows` saturating at 4).
+#[inline(always)]
+fn mask(rows: usize) -> __m256i {
+    let r = rows.min(4) as i64;
+    // SAFETY: AVX2 is enabled in every context these kernels are inlined into
+    unsafe { _mm256_cmpgt_epi64(_mm256_set1_epi64x(r), _mm256_setr_epi64x(0, 1, 2, 3)) }
+}
+
+/// `C[0..rows, 0..C_] += alpha sum_{p<k} A[0..rows, p] B(p, 0..C_)` with `rows <= 4 V`;
+/// `FULL`: `rows == 4 V` (unmasked loads and stores).
+///
+/// # Safety
+/// AVX2 and FMA available; rows `0..rows` of every `A` column `p < k`, `B(p, j)` for `j <
+/// C_`, and rows `0..rows` of every `C` column `j < C_` inside their allocations (masked-off
+/// rows are not accessed).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn block<const V: usize, const C_: usize, const FULL: bool>(
+    rows: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    lda: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    c: *mut f64,
+    ldc: usize,
+) {
+    unsafe {
+        let mut m = [_mm256_setzero_si256(); V];
+        if !FULL {
+            for (v, mv) in m.iter_mut().enumerate() {
+                *mv = mask(rows.saturating_sub(4 * v));
+            }
+        }
+        let load = |p: *const f64, v: usize| {
+            if FULL {
+                _mm256_loadu_pd(p)
+            } else {
+                _mm256_maskload_pd(p, m[v])
+            }
+        };
+        let mut acc = [[_mm256_setzero_pd(); V]; C_];
+        for p in 0..k {
+            let ap = a.add(p * lda);
+            let mut av = [_mm256_setzero_pd(); V];
+            for (v, x) in av.iter_mut().enumerate() {
+                *x = load(ap.add(4 * v), v);
+            }
+            let bp = b.add(p * rsb);
+            for (j, accj) in acc.iter_mut().enumerate() {
+                let bj = _mm256_broadcast_sd(&*bp.add(j * csb));
+                for v in 0..V {
+                    accj[v] = _mm256_fmadd_pd(av[v], bj, accj[v]);
+                }
+            }
+        }
+        let al = _mm256_set1_pd(alpha);
+        for (j, accj) in acc.iter().enumerate() {
+            let cj = c.add(j * ldc);
+            for (v, &x) in accj.iter().enumerate() {
+                let cv = _mm256_fmadd_pd(al, x, load(cj.add(4 * v), v));
+                if FULL {
+                    _mm256_storeu_pd(cj.add(4 * v), cv);
+                } else {
+                    _mm256_maskstore_pd(cj.add(4 * v), m[v], cv);
+                }
+            }
+        }
+    }
+}
+
+/// Rows `i0..m` of one block column of `C_` columns: full blocks of 8 rows, then one block
+/// of 4 rows or one masked block of 4 or 8 rows for the remainder.
+///
+/// # Safety
+/// As [`block`] for rows `i0..m`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn rows<const C_: usize>(
+    i0: usize,
+    m: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    lda: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    c: *mut f64,
+    ldc: usize,
+) {
+    let mut i = i0;
+    unsafe {
+        while i + MR <= m {
+            block::<2, C_, true>(MR, k, alpha, a.add(i), lda, b, rsb, csb, c.add(i), ldc);
+            i += MR;
+        }
+        let r = m - i;
+        let (ai, ci) = (a.add(i), c.add(i));
+        match r {
+            0 => {}
+            4 => block::<1, C_, true>(r, k, alpha, ai, lda, b, rsb, csb, ci, ldc),
+            5.. => block::<2, C_, false>(r, k, alpha, ai, lda, b, rsb, csb, ci, ldc),
+            _ => block::<1, C_, false>(r, k, alpha, ai, lda, b, rsb, csb, ci, ldc),
+        }
+    }
+}
+
+use super::PANEL;
+
+/// `L21 = A21 L11^{-T}` in place for rows `k1..n` of the panel `k0..k1` (at most
+/// [`PANEL`] columns; 12-column panels, two whole 8x6 blocks in the left-looking update,
+/// measured no faster: Cholesky of 100, 16.3-18.5 us either way): each block of 4 rows (masked at the end) is loaded into registers once (one
+/// register a column), solved column by column against the diagonal block, and stored once.
+/// Column `j` is `(a_j - sum_{c<j} L_jc l_c) / L_jj`, accumulated over `c` in increasing
+/// order with fused multiply-adds: the generic panel solve's arithmetic.
+///
+/// # Safety
+/// AVX2 and FMA available; rows `k0..n` of columns `k0..k1` inside `a`.
+#[inline(always)]
+pub(super) unsafe fn trsm_panel(a: *mut f64, lda: usize, n: usize, k0: usize, k1: usize) {
+    let w = k1 - k0;
+    let mut inv = [0.0f64; PANEL];
+    let mut l = [[0.0f64; PANEL]; PANEL];
+    unsafe {
+        for j in 0..w {
+            inv[j] = 1.0 / *a.add(k0 + j + (k0 + j) * lda);
+            for c in 0..j {
+                l[j][c] = -*a.add(k0 + j + (k0 + c) * lda);
+            }
+        }
+        let mut i = k1;
+        while i < n {
+            let r = (n - i).min(4);
+            let m = mask(r);
+            let mut x = [_mm256_setzero_pd(); PANEL];
+            for j in 0..w {
+                let cj = a.add(i + (k0 + j) * lda);
+                let mut acc = if r == 4 {
+                    _mm256_loadu_pd(cj)
+                } else {
+                    _mm256_maskload_pd(cj, m)
+                };
+                for c in 0..j {
+                    acc = _mm256_fmadd_pd(_mm256_broadcast_sd(&l[j][c]), x[c], acc);
+                }
+                x[j] = _mm256_mul_pd(acc, _mm256_set1_pd(inv[j]));
+                if r == 4 {
+                    _mm256_storeu_pd(cj, x[j]);
+                } else {
+                    _mm256_maskstore_pd(cj, m, x[j]);
+                }
+            }
+            i += r;
+        }
+    }
+}
