@@ -73,7 +73,12 @@ pub fn run(
         scaling: cases::scaling_cases(quick)?,
         threads: cases::thread_cases(quick, threads)?,
         limits: cases::limit_cases(quick)?,
-        hpipm_source: peers.hpipm.source.clone(),
+        hpipm_source: peers
+            .hpipm_for(stagewise::linalg::kernels::isa().name())
+            .map_or_else(
+                || "no HPIPM figures for this instruction set".into(),
+                |h| h.source.clone(),
+            ),
     };
     if json {
         serde_json::to_writer_pretty(&mut *out, &report).map_err(std::io::Error::from)?;

@@ -25,9 +25,12 @@ pub struct SolveFigure {
     pub seconds: f64,
 }
 
-/// HPIPM's figures.
+/// HPIPM's figures on one machine type.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Hpipm {
+    /// the kernels' instruction set on that machine type (`avx512`, `avx2`): the figures
+    /// the bench compares with are those of the instance it runs
+    pub isa: String,
     /// where the figures come from (printed with the table)
     pub source: String,
     /// what was measured
@@ -50,8 +53,8 @@ pub struct Crocoddyl {
 /// Every peer figure.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Peers {
-    /// HPIPM on BLASFEO
-    pub hpipm: Hpipm,
+    /// HPIPM on BLASFEO, one entry per machine type
+    pub hpipm: Vec<Hpipm>,
     /// Crocoddyl
     pub crocoddyl: Crocoddyl,
 }
@@ -62,9 +65,16 @@ impl Peers {
         serde_json::from_str(include_str!("../peers.json"))
             .map_err(|e| BenchError::Case(format!("peers.json: {e}")))
     }
-    /// HPIPM's factorization + solve at `(nx, nu)`, if measured.
+    /// HPIPM's figures measured on the machine type whose kernels are `isa` (`avx512`,
+    /// `avx2`), if any.
+    pub fn hpipm_for(&self, isa: &str) -> Option<&Hpipm> {
+        self.hpipm.iter().find(|h| h.isa == isa)
+    }
+    /// HPIPM's factorization + solve at `(nx, nu)` on the machine type of the kernels this
+    /// process runs ([`stagewise::linalg::kernels::isa`]), if measured.
     pub fn hpipm(&self, nx: usize, nu: usize) -> Option<f64> {
-        find(&self.hpipm.lqr, nx, nu)
+        let isa = stagewise::linalg::kernels::isa().name();
+        find(&self.hpipm_for(isa)?.lqr, nx, nu)
     }
     /// Crocoddyl's backward pass at `(nx, nu)`, if measured.
     pub fn crocoddyl_backward(&self, nx: usize, nu: usize) -> Option<f64> {
@@ -91,18 +101,26 @@ fn find(figures: &[LqrFigure], nx: usize, nu: usize) -> Option<f64> {
 mod tests {
     use super::*;
 
-    // Reference: the figures of the issue that measured them (issue 18's HPIPM table, the
-    // Crocoddyl figures of the performance issue), as they were in the code before.
+    // Reference: the figures of the issue that measured them (issue 18's HPIPM table on
+    // AVX-512, issue 27's on AVX2, the Crocoddyl figures of the performance issue).
     #[test]
     fn the_data_file_holds_the_measured_figures() {
         let p = Peers::load().unwrap();
-        assert_eq!(p.hpipm(4, 1), Some(18.7e-6));
-        assert_eq!(p.hpipm(100, 50), Some(8.3e-3));
-        assert_eq!(p.hpipm(7, 7), None);
+        let find_at = |isa, nx, nu| find(&p.hpipm_for(isa).unwrap().lqr, nx, nu);
+        assert_eq!(find_at("avx512", 4, 1), Some(18.7e-6));
+        assert_eq!(find_at("avx512", 100, 50), Some(8.3e-3));
+        assert_eq!(find_at("avx2", 12, 4), Some(90.8e-6));
+        assert_eq!(find_at("avx2", 7, 7), None);
+        assert!(p.hpipm_for("baseline").is_none());
+        let here = stagewise::linalg::kernels::isa().name();
+        assert_eq!(
+            p.hpipm(50, 25),
+            p.hpipm_for(here).map(|h| find_at(here, 50, 25).unwrap())
+        );
         assert_eq!(p.crocoddyl_backward(50, 25), Some(8.1e-3));
         assert_eq!(p.crocoddyl_per_iteration("tp4"), Some(35e-3));
         assert_eq!(p.crocoddyl_per_iteration("pendulum"), None);
-        assert_eq!(p.hpipm.lqr.len(), 4);
+        assert!(p.hpipm.iter().all(|h| h.lqr.len() == 4));
         assert_eq!(p.crocoddyl.lqr_backward.len(), 4);
     }
 }

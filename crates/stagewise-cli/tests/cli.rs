@@ -246,6 +246,11 @@ fn bench_quick_suite_runs_end_to_end() {
     assert!(faer > 0.0 && kernel > 0.0);
     assert!((faer.max(kernel) / largest - 1.0).abs() < 1e-12);
     assert!(["avx512", "avx2", "baseline"].contains(&v["peak"]["kernel_isa"].as_str().unwrap()));
+    // the kernel also at 64 and 128 (issue 27's sizes against BLASFEO's dgemm)
+    let sizes = v["peak"]["kernel_sizes"].as_array().unwrap();
+    let ns: Vec<u64> = sizes.iter().map(|s| s[0].as_u64().unwrap()).collect();
+    assert_eq!(ns, [64, 128]);
+    assert!(sizes.iter().all(|s| finite_pos(&s[1])), "{sizes:?}");
     let phases = v["phases"].as_array().unwrap();
     assert_eq!(phases.len(), 2);
     // flops per stage by hand, classical 4n³+6mn²+4m²n+m³/3+2n²+4nm+2m² and square-root
@@ -254,14 +259,24 @@ fn bench_quick_suite_runs_end_to_end() {
         (418.0 + 1.0 / 3.0, 275.0 + 2.0 / 3.0),
         (11669.0 + 1.0 / 3.0, 7445.0 + 1.0 / 3.0),
     ];
-    // HPIPM's figures (issue 18) and their ratio to backward + forward
-    for (p, (hpipm, (fc, fs))) in phases.iter().zip([18.7e-6, 53.5e-6].into_iter().zip(flops)) {
-        assert_eq!(p["hpipm"].as_f64(), Some(hpipm), "{p}");
+    // HPIPM's figures on the machine type of the instance the bench ran (issue 18's on
+    // AVX-512, issue 27's on AVX2, none for the baseline) and their ratio to backward + forward
+    let hpipm_here = match v["peak"]["kernel_isa"].as_str().unwrap() {
+        "avx512" => [18.7e-6, 53.5e-6],
+        "avx2" => [29.0e-6, 90.8e-6],
+        _ => [f64::NAN; 2],
+    };
+    for (p, (hpipm, (fc, fs))) in phases.iter().zip(hpipm_here.into_iter().zip(flops)) {
         let bf = p["backward_forward"].as_f64().unwrap();
         let want =
             p["backward"]["median"].as_f64().unwrap() + p["forward"]["median"].as_f64().unwrap();
         assert!((bf / want - 1.0).abs() < 1e-12, "{p}");
-        assert!((p["hpipm_ratio"].as_f64().unwrap() * bf / hpipm - 1.0).abs() < 1e-12);
+        if hpipm.is_nan() {
+            assert!(p["hpipm"].is_null() && p["hpipm_ratio"].is_null(), "{p}");
+        } else {
+            assert_eq!(p["hpipm"].as_f64(), Some(hpipm), "{p}");
+            assert!((p["hpipm_ratio"].as_f64().unwrap() * bf / hpipm - 1.0).abs() < 1e-12);
+        }
         let ratio = p["backward_gflops_square_root"].as_f64().unwrap()
             / p["backward_gflops"].as_f64().unwrap();
         assert!(

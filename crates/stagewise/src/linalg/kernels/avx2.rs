@@ -175,3 +175,44 @@ pub(super) unsafe fn trsm_panel(a: *mut f64, lda: usize, n: usize, k0: usize, k1
         }
     }
 }
+
+/// `dst[i + r ldd] = src[r + i lds]` for `r < rows`, `i < cols`: the transpose of the
+/// column-major `rows x cols` matrix at `src` into `dst`, by 4x4 tiles transposed in
+/// registers (4 unpacks and 4 lane permutes per 16 entries). The generic 8x8-tile copy,
+/// compiled for AVX2, took 11% of the 100x50 sweep (about 25 us a stage) in scalar moves.
+///
+/// # Safety
+/// AVX2 available; every index named inside the allocations, `dst` not overlapping `src`.
+#[inline(always)]
+pub(super) unsafe fn transpose(
+    rows: usize,
+    cols: usize,
+    src: *const f64,
+    lds: usize,
+    dst: *mut f64,
+    ldd: usize,
+) {
+    unsafe {
+        let (rf, cf) = (rows / 4 * 4, cols / 4 * 4);
+        for i in (0..cf).step_by(4) {
+            for r in (0..rf).step_by(4) {
+                let s = |q: usize| _mm256_loadu_pd(src.add(r + (i + q) * lds));
+                let (c0, c1, c2, c3) = (s(0), s(1), s(2), s(3));
+                // t0 = (c0[0], c1[0], c0[2], c1[2]), t1 = (c0[1], c1[1], c0[3], c1[3]), ...
+                let (t0, t1) = (_mm256_unpacklo_pd(c0, c1), _mm256_unpackhi_pd(c0, c1));
+                let (t2, t3) = (_mm256_unpacklo_pd(c2, c3), _mm256_unpackhi_pd(c2, c3));
+                let d = dst.add(i + r * ldd);
+                _mm256_storeu_pd(d, _mm256_permute2f128_pd(t0, t2, 0x20));
+                _mm256_storeu_pd(d.add(ldd), _mm256_permute2f128_pd(t1, t3, 0x20));
+                _mm256_storeu_pd(d.add(2 * ldd), _mm256_permute2f128_pd(t0, t2, 0x31));
+                _mm256_storeu_pd(d.add(3 * ldd), _mm256_permute2f128_pd(t1, t3, 0x31));
+            }
+        }
+        for i in 0..cols {
+            let r0 = if i < cf { rf } else { 0 };
+            for r in r0..rows {
+                *dst.add(i + r * ldd) = *src.add(r + i * lds);
+            }
+        }
+    }
+}

@@ -423,6 +423,12 @@ pub(super) unsafe fn transpose<const MR: usize>(
         unsafe { super::avx512::transpose(rows, cols, src, lds, dst, ldd) };
         return;
     }
+    #[cfg(target_arch = "x86_64")]
+    if MR == super::avx2::MR {
+        // SAFETY: the caller's; the AVX2 instance
+        unsafe { super::avx2::transpose(rows, cols, src, lds, dst, ldd) };
+        return;
+    }
     const T: usize = 8;
     let (rf, cf) = (rows / T * T, cols / T * T);
     // SAFETY (every access): the caller's
