@@ -320,27 +320,9 @@ fn gains_and_value<K: Kernels>(
             *v -= l * yj;
         }
     }
-    // K' = -L_xu L_uu^{-1}, column i from the last: K'_i = (-L_xu,i - sum_{r>i} L_ri K'_r) / L_ii
-    // (axpys along contiguous columns of n; a row-by-row substitution is a chain of
-    // dependent subtractions: 50x25 stage 25 us against 2 us)
+    // K' = -L_xu L_uu^{-1}
     let kt = &mut sc.mt[..n * m];
-    for i in (0..m).rev() {
-        let (head, tail) = kt.split_at_mut((i + 1) * n);
-        let ki = &mut head[i * n..];
-        for (kv, l) in ki.iter_mut().zip(&q[i * p + m..(i + 1) * p]) {
-            *kv = -l;
-        }
-        for r in i + 1..m {
-            let lri = q[r + i * p];
-            for (kv, kr) in ki.iter_mut().zip(&tail[(r - i - 1) * n..(r - i) * n]) {
-                *kv -= lri * kr;
-            }
-        }
-        let inv = 1.0 / q[i + i * p];
-        for kv in ki.iter_mut() {
-            *kv *= inv;
-        }
-    }
+    gain_rows(q, (n, m), kt);
     // K (m x n) from K'
     assert!(out.gain.row_stride() == 1 && out.gain.col_stride() >= m as isize);
     assert!(out.gain.nrows() == m && out.gain.ncols() == n);
@@ -352,6 +334,58 @@ fn gains_and_value<K: Kernels>(
     let d1 = out.k.iter().zip(&sc.qu).map(|(a, b)| a * b).sum::<f64>();
     let d2 = sc.y.iter().map(|a| a * a).sum::<f64>();
     (d1, d2)
+}
+
+/// `K' = -L_xu L_uu^{-1}` (n x m, column-major, into `kt`) from the factor `q` (p x p, `L_uu`
+/// its leading m x m block, `L_xu` the n x m block below it), column `i` from the last:
+/// `K'_i = (-L_xu,i - sum_{r>i} L_ri K'_r) / L_ii`. Each row of `K'` (one state) is
+/// independent of the others: the rows are taken in chunks of 16, 8, 4, 2 and 1 whose
+/// partial sums stay in registers over the whole sum (a row-by-row substitution is one chain
+/// of dependent subtractions, 50x25 stage 25 us; axpys along whole columns, which load and
+/// store the column once per term, 16.8% of the 50x25 sweep on AVX2). Every entry takes the
+/// same operations in the same order in each form (a multiply, then a subtraction).
+#[inline(always)]
+fn gain_rows(q: &[f64], (n, m): (usize, usize), kt: &mut [f64]) {
+    let mut r0 = 0;
+    while r0 < n {
+        r0 += match n - r0 {
+            16.. => gain_chunk::<16>(q, (n, m), kt, r0),
+            8.. => gain_chunk::<8>(q, (n, m), kt, r0),
+            4.. => gain_chunk::<4>(q, (n, m), kt, r0),
+            2.. => gain_chunk::<2>(q, (n, m), kt, r0),
+            _ => gain_chunk::<1>(q, (n, m), kt, r0),
+        };
+    }
+}
+
+/// Rows `r0..r0 + W` of `K'` ([`gain_rows`]); returns `W`.
+#[inline(always)]
+fn gain_chunk<const W: usize>(
+    q: &[f64],
+    (n, m): (usize, usize),
+    kt: &mut [f64],
+    r0: usize,
+) -> usize {
+    let p = n + m;
+    for i in (0..m).rev() {
+        let mut acc = [0.0f64; W];
+        let li = &q[i * p + m + r0..i * p + m + r0 + W];
+        for (a, l) in acc.iter_mut().zip(li) {
+            *a = -l;
+        }
+        for r in i + 1..m {
+            let lri = q[r + i * p];
+            let kr = &kt[r * n + r0..r * n + r0 + W];
+            for (a, k) in acc.iter_mut().zip(kr) {
+                *a -= lri * k;
+            }
+        }
+        let inv = 1.0 / q[i + i * p];
+        for (o, a) in kt[i * n + r0..i * n + r0 + W].iter_mut().zip(acc) {
+            *o = a * inv;
+        }
+    }
+    W
 }
 
 /// `L` with `L L' = A` into `l` (n x n, zeros above the diagonal) from the lower triangle of
