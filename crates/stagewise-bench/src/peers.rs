@@ -115,7 +115,7 @@ mod tests {
         let here = stagewise::linalg::kernels::isa().name();
         assert_eq!(
             p.hpipm(50, 25),
-            p.hpipm_for(here).map(|h| find_at(here, 50, 25).unwrap())
+            p.hpipm_for(here).map(|h| find(&h.lqr, 50, 25).unwrap())
         );
         assert_eq!(p.crocoddyl_backward(50, 25), Some(8.1e-3));
         assert_eq!(p.crocoddyl_per_iteration("tp4"), Some(35e-3));
