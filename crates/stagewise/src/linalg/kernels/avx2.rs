@@ -208,11 +208,6 @@ pub(super) unsafe fn transpose(
                 _mm256_storeu_pd(d.add(3 * ldd), _mm256_permute2f128_pd(t1, t3, 0x31));
             }
         }
-        for i in 0..cols {
-            let r0 = if i < cf { rf } else { 0 };
-            for r in r0..rows {
-                *dst.add(i + r * ldd) = *src.add(r + i * lds);
-            }
-        }
+        super::generic::transpose_edges((rows, cols), (rf, cf), src, lds, dst, ldd);
     }
 }

@@ -224,11 +224,6 @@ pub(super) unsafe fn transpose(
                 }
             }
         }
-        for i in 0..cols {
-            let r0 = if i < cf { rf } else { 0 };
-            for r in r0..rows {
-                *dst.add(i + r * ldd) = *src.add(r + i * lds);
-            }
-        }
+        super::generic::transpose_edges((rows, cols), (rf, cf), src, lds, dst, ldd);
     }
 }

@@ -447,9 +447,29 @@ pub(super) unsafe fn transpose<const MR: usize>(
             }
         }
     }
+    // SAFETY: the caller's
+    unsafe { transpose_edges((rows, cols), (rf, cf), src, lds, dst, ldd) };
+}
+
+/// The entries a tiled transpose leaves: rows `rf..rows` of the first `cf` columns and every
+/// row of the columns `cf..cols` (the tiles covered rows `0..rf` of columns `0..cf`), copied
+/// one by one. Shared by every instance's transpose.
+///
+/// # Safety
+/// As [`transpose`].
+#[inline(always)]
+pub(super) unsafe fn transpose_edges(
+    (rows, cols): (usize, usize),
+    (rf, cf): (usize, usize),
+    src: *const f64,
+    lds: usize,
+    dst: *mut f64,
+    ldd: usize,
+) {
     for i in 0..cols {
         let r0 = if i < cf { rf } else { 0 };
         for r in r0..rows {
+            // SAFETY: inside both matrices by the caller's contract
             unsafe { *dst.add(i + r * ldd) = *src.add(r + i * lds) };
         }
     }
