@@ -360,17 +360,85 @@ impl Observer for StopOnError<'_> {
 /// A solve's result, or the solver's error, or the signal (KeyboardInterrupt) that stopped it.
 type Outcome = Result<Result<PyResult_, stagewise::SolverError>, PyErr>;
 
+/// Where a solve from Python starts: the controls, and the states and multipliers
+/// (`eq`, `ineq`, `bounds`) when given.
+struct PyStart {
+    controls: Vec<f64>,
+    states: Option<Vec<f64>>,
+    multipliers: Option<[Vec<f64>; 3]>,
+}
+
+impl PyStart {
+    /// The arguments `states` (an array `(T+1, nx)`) and `multipliers` (a dict of arrays
+    /// `eq`, `ineq`, `bounds`, as `SolveResult.multipliers` returns them) read into floats.
+    fn new(
+        controls: Vec<f64>,
+        states: Option<Bound<'_, PyAny>>,
+        multipliers: Option<Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let states = match states {
+            None => None,
+            Some(x) => Some(floats(&x, "states", "a float array of shape (T+1, nx)")?),
+        };
+        let multipliers = match multipliers {
+            None => None,
+            Some(m) => {
+                let what =
+                    "a dict of float arrays eq, ineq and bounds (as SolveResult.multipliers)";
+                let d = m.cast::<PyDict>().map_err(|_| {
+                    PyValueError::new_err(format!("invalid option `multipliers`: {what}"))
+                })?;
+                let mut lists: [Vec<f64>; 3] = Default::default();
+                for (list, key) in lists.iter_mut().zip(["eq", "ineq", "bounds"]) {
+                    let v = d.get_item(key)?.ok_or_else(|| {
+                        PyValueError::new_err(format!(
+                            "invalid option `multipliers`: no `{key}` ({what})"
+                        ))
+                    })?;
+                    *list = floats(&v, &format!("multipliers[\"{key}\"]"), "a float array")?;
+                }
+                Some(lists)
+            }
+        };
+        Ok(Self {
+            controls,
+            states,
+            multipliers,
+        })
+    }
+}
+
+/// The entries of a float array, row-major; `ValueError` naming `name` otherwise.
+fn floats(a: &Bound<'_, PyAny>, name: &str, what: &str) -> PyResult<Vec<f64>> {
+    let a = numpy::PyReadonlyArrayDyn::<f64>::extract(a.as_borrowed())
+        .map_err(|_| PyValueError::new_err(format!("invalid option `{name}`: {what}")))?;
+    Ok(a.as_array().iter().copied().collect())
+}
+
 fn run<M: Differentiable>(
     p: &stagewise::Problem<M>,
     options: Options,
-    controls: &[f64],
+    start: &PyStart,
     model: Option<&PyModel>,
 ) -> Outcome {
     let mut stop = StopOnError {
         model,
         interrupted: None,
     };
-    let r = stagewise::solve(p, options, controls, &mut stop);
+    let mut multipliers = None;
+    if let Some([eq, ineq, bounds]) = &start.multipliers {
+        let mut m = stagewise::Multipliers::for_problem(p);
+        (m.eq, m.ineq, m.bounds) = (eq.clone(), ineq.clone(), bounds.clone());
+        multipliers = Some(m);
+    }
+    let mut from = stagewise::Start::controls(&start.controls);
+    if let Some(x) = &start.states {
+        from = from.with_states(x);
+    }
+    if let Some(m) = &multipliers {
+        from = from.with_multipliers(m);
+    }
+    let r = stagewise::solve_from(p, options, from, &mut stop);
     if let Some(e) = stop.interrupted {
         return Err(e);
     }
@@ -387,7 +455,8 @@ fn solver_error(e: stagewise::SolverError) -> PyErr {
     }
 }
 
-/// solve(problem, method="ddp", start=None, controls=None, **options) -> SolveResult
+/// solve(problem, method="ddp", start=None, controls=None, states=None, multipliers=None,
+///       **options) -> SolveResult
 ///
 /// Solves `problem` (from `stagewise.problem(name, **params)` or `stagewise.Problem(model,
 /// x0, horizon, ...)`) with one of the paper's methods and returns its `SolveResult` (status,
@@ -403,6 +472,13 @@ fn solver_error(e: stagewise::SolverError) -> PyErr {
 ///     start: int | None = None. A built-in problem's numbered start (1 is u = 0, the
 ///         default; a Python model has start 1 only).
 ///     controls: array (T, nu) | None = None. Initial controls instead of a start.
+///     states: array (T+1, nx) | None = None. Initial states (multiple shooting): the
+///         iterate is (states, controls) as they are, its gaps f(x_t, u_t) - x_{t+1}
+///         closed by the steps; without them the states are the controls' rollout.
+///     multipliers: dict | None = None. Initial multipliers of the constraints, the dict
+///         of arrays "eq", "ineq", "bounds" a constrained SolveResult.multipliers returns:
+///         the augmented Lagrangian's first estimate, the interior point's warm start
+///         (see `stagewise::Start`). ValueError when they do not fit the problem.
 ///
 /// Options (keywords; the Rust names and defaults of `stagewise::Options`, the method's
 /// preset where it sets one):
@@ -439,13 +515,15 @@ fn solver_error(e: stagewise::SolverError) -> PyErr {
 ///     ipm_max_iterations: int = 500. constraints="ipm": its iteration limit.
 ///     barrier: "monotone" | "adaptive" = "monotone". constraints="ipm": how mu falls.
 #[pyfunction]
-#[pyo3(signature = (problem, method="ddp", start=None, controls=None, **options))]
+#[pyo3(signature = (problem, method="ddp", start=None, controls=None, states=None, multipliers=None, **options))]
 fn solve(
     py: Python<'_>,
     problem: &PyProblem,
     method: &str,
     start: Option<Bound<'_, PyAny>>,
     controls: Option<Bound<'_, PyAny>>,
+    states: Option<Bound<'_, PyAny>>,
+    multipliers: Option<Bound<'_, PyAny>>,
     options: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyResult_> {
     let start: Option<usize> = match start {
@@ -465,12 +543,7 @@ fn solve(
     let mut o = options::options(m, options)?;
     let controls: Option<Vec<f64>> = match controls {
         None => None,
-        Some(c) => {
-            let a = numpy::PyReadonlyArrayDyn::<f64>::extract(c.as_borrowed()).map_err(|_| {
-                PyValueError::new_err("invalid option `controls`: a float array of shape (T, nu)")
-            })?;
-            Some(a.as_array().iter().copied().collect())
-        }
+        Some(c) => Some(floats(&c, "controls", "a float array of shape (T, nu)")?),
     };
     if controls.is_some() && start.is_some() {
         return Err(PyValueError::new_err(
@@ -484,7 +557,8 @@ fn solve(
                 None => b.start(start.unwrap_or(1)).map_err(value_error)?,
             };
             let b: &Builtin = b;
-            py.detach(|| stagewise_problems::with_problem!(b, p => run(p, o, &u0, None)))?
+            let from = PyStart::new(u0, states, multipliers)?;
+            py.detach(|| stagewise_problems::with_problem!(b, p => run(p, o, &from, None)))?
                 .map_err(solver_error)
         }
         Kind::User(user) => {
@@ -500,13 +574,14 @@ fn solve(
                     )))
                 }
             };
+            let from = PyStart::new(u0, states, multipliers)?;
             if pm.has_vectorized {
                 let m = model::Vectorized::new(pm, user.horizon);
-                solve_user(py, user.problem(py, m)?, o, &u0)
+                solve_user(py, user.problem(py, m)?, o, &from)
             } else if pm.has_derivatives {
-                solve_user(py, user.problem(py, WithDerivatives(pm))?, o, &u0)
+                solve_user(py, user.problem(py, WithDerivatives(pm))?, o, &from)
             } else {
-                solve_user(py, user.problem(py, FiniteDiff(pm))?, o, &u0)
+                solve_user(py, user.problem(py, FiniteDiff(pm))?, o, &from)
             }
         }
     }
@@ -518,9 +593,9 @@ fn solve_user<M: model::HasPyModel>(
     py: Python<'_>,
     p: stagewise::Problem<M>,
     o: Options,
-    u0: &[f64],
+    from: &PyStart,
 ) -> PyResult<PyResult_> {
-    let r = py.detach(|| run(&p, o, u0, Some(p.model().py_model())));
+    let r = py.detach(|| run(&p, o, from, Some(p.model().py_model())));
     if let Some(e) = p.model().py_model().take_error(py) {
         return Err(e);
     }

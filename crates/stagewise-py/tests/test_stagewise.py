@@ -199,6 +199,33 @@ def test_constrained_problems_report_violation_and_multipliers():
     assert stagewise.solve(stagewise.problem("pendulum"), "ddp").max_violation is None
 
 
+def test_starts_from_states_and_multipliers():
+    p = stagewise.problem("pendulum-reach")
+    # the straight line of states from (0, 0) to the target (pi, 0): gaps at every stage
+    n = p.horizon + 1
+    line = np.stack([np.linspace(0.0, np.pi, n), np.zeros(n)], axis=1)
+    for constraints in ["box", "ipm"]:
+        r = stagewise.solve(p, "ddp", states=line, constraints=constraints)
+        assert r.converged, (constraints, r.status)
+        # IPOPT's optimum (tools/reference_ipopt.py)
+        assert abs(r.cost - 106.336985356120) < 1e-5
+        assert r.max_violation <= 1e-6
+        # warm: the solution's controls and multipliers
+        w = stagewise.solve(
+            p, "ddp", controls=r.controls, multipliers=r.multipliers, constraints=constraints
+        )
+        assert w.converged and abs(w.cost - r.cost) < 1e-6
+        assert w.iterations < r.iterations
+    bad = dict(r.multipliers)
+    bad["eq"] = bad["eq"][:1]
+    with pytest.raises(ValueError, match="eq: 1 entries, the problem has 2"):
+        stagewise.solve(p, "ddp", multipliers=bad)
+    with pytest.raises(ValueError, match="multipliers"):
+        stagewise.solve(p, "ddp", multipliers={"eq": bad["eq"]})
+    with pytest.raises(ValueError, match=r"states have 2 entries, expected \(T\+1\)\*nx = 102"):
+        stagewise.solve(p, "ddp", states=np.array([1.0, 2.0]))
+
+
 def test_the_interior_point_method_through_python():
     p = stagewise.problem("cartpole-swingup")
     r = stagewise.solve(p, "sqp", constraints="ipm")

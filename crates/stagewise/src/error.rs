@@ -70,6 +70,15 @@ pub enum ModelError {
         /// the offending value
         value: f64,
     },
+    /// Initial multipliers that do not fit the problem: a list of the wrong length, a
+    /// non-finite entry or a negative inequality multiplier.
+    #[error("initial multipliers: {what}: {reason}")]
+    InvalidMultipliers {
+        /// the list or entry (`"ineq"`, `"μ of g[0] at stage 3"`)
+        what: String,
+        /// what is wrong with it
+        reason: String,
+    },
     /// A stage index beyond the horizon.
     #[error("stage {stage} is out of range: the horizon has stages 0..{horizon}")]
     StageOutOfRange {

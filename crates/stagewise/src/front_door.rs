@@ -1,9 +1,10 @@
-//! The front door: [`solve`] takes every problem the model can state.
+//! The front door: [`solve`] takes every problem the model can state, [`solve_from`] the
+//! same from a [`Start`] with states (multiple shooting) and multipliers.
 
 use crate::error::SolverError;
 use crate::model::Problem;
 use crate::observer::Observer;
-use crate::result::SolveResult;
+use crate::result::{SolveResult, Start};
 use crate::{Differentiable, Options, Solver};
 
 /// Solves `problem` from `initial_controls` (`T*nu`, stage-major) with `options`, whatever
@@ -78,10 +79,80 @@ pub fn solve<M: Differentiable>(
     initial_controls: &[f64],
     observer: &mut dyn Observer,
 ) -> Result<SolveResult, SolverError> {
-    if problem.constraints().is_some() || problem.bounds().is_some() {
-        return crate::constrained::solve(problem, options, initial_controls, observer);
+    solve_from(
+        problem,
+        options,
+        Start::controls(initial_controls),
+        observer,
+    )
+}
+
+/// [`solve`] from `start`: controls, and states (multiple shooting) or multipliers where
+/// given (see [`Start`]). A start that does not fit the problem (lengths, non-finite
+/// entries, negative inequality multipliers) is an error naming the entry; with states,
+/// `converged` also needs every gap within [`Stopping::gap_tol`](crate::Stopping::gap_tol)
+/// (the engine) or the constraint tolerance (the augmented Lagrangian counts the gaps in
+/// its violation; the interior-point method in its primal infeasibility).
+///
+/// A double integrator (`x = (p, v)`, `dt = 0.1`, `T = 20`, cost `sum 0.5 u² dt`) that must
+/// reach `x_T = (1, 0)`, started from the straight line of states from `(0, 0)` to `(1, 0)`
+/// and zero controls, then again from the solution and its multipliers:
+///
+/// ```
+/// use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
+/// use stagewise::model::{AdConstraints, At, ConstraintDims};
+/// use stagewise::{solve_from, Method, NoObserver, Problem, Start};
+///
+/// struct DoubleIntegrator;
+/// impl AdModel for DoubleIntegrator {
+///     fn nx(&self) -> usize { 2 }
+///     fn nu(&self) -> usize { 1 }
+///     fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+///         next[0] = x[0] + x[1] * 0.1;
+///         next[1] = x[1] + u[0] * 0.1;
+///         u[0] * u[0] * 0.05
+///     }
+///     fn terminal<D: Scalar>(&self, _x: &[D]) -> D { D::from(0.0) }
+/// }
+/// struct Reach;
+/// impl AdConstraints for Reach {
+///     fn dims(&self, at: At) -> ConstraintDims {
+///         let eq = if at == At::Terminal { 2 } else { 0 };
+///         ConstraintDims { eq, ineq: 0 }
+///     }
+///     fn evaluate<D: Scalar>(&self, at: At, x: &[D], _u: &[D], eq: &mut [D], _g: &mut [D]) {
+///         if at == At::Terminal {
+///             eq[0] = x[0] - 1.0;
+///             eq[1] = x[1];
+///         }
+///     }
+/// }
+/// let problem = Problem::new(AutoDiff(DoubleIntegrator), vec![0.0, 0.0], 20).unwrap()
+///     .with_constraints(AutoDiff(Reach)).unwrap();
+/// let line: Vec<f64> = (0..=20).flat_map(|t| [t as f64 / 20.0, 0.0]).collect();
+/// let u0 = [0.0; 20];
+/// let start = Start::controls(&u0).with_states(&line);
+/// let r = solve_from(&problem, Method::Ddp.options(), start, &mut NoObserver).unwrap();
+/// assert!(r.status.converged(), "{}", r.status);
+/// assert!((r.states[40] - 1.0).abs() < 1e-6 && r.max_violation() <= 1e-6);
+/// // warm: the solution's controls, states and multipliers, one outer iteration
+/// let w = solve_from(&problem, Method::Ddp.options(), r.warm_start(), &mut NoObserver).unwrap();
+/// assert!(w.status.converged() && w.outer_iterations() == 1, "{}", w.status);
+/// assert!((w.cost - r.cost).abs() <= 1e-6 * r.cost);
+/// ```
+pub fn solve_from<M: Differentiable>(
+    problem: &Problem<M>,
+    options: Options,
+    start: Start<'_>,
+    observer: &mut dyn Observer,
+) -> Result<SolveResult, SolverError> {
+    if let Some(m) = start.multipliers {
+        m.check_for(problem)?;
     }
-    let mut solver = Solver::new(problem, options, initial_controls)?;
+    if problem.constraints().is_some() || problem.bounds().is_some() {
+        return crate::constrained::solve(problem, options, start, observer);
+    }
+    let mut solver = Solver::from_start(problem, options, start)?;
     solver.solve(observer)?;
     Ok(solver.result())
 }

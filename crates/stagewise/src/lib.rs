@@ -63,7 +63,7 @@ pub mod result;
 
 pub use engine::Solver;
 pub use error::{ModelError, SolverError};
-pub use front_door::solve;
+pub use front_door::{solve, solve_from};
 pub use methods::Method;
 pub use model::{
     Differentiable, DynamicsHessian, Model, Problem, Rollout, StageDerivatives, TerminalDerivatives,
@@ -74,7 +74,7 @@ pub use options::{
 };
 pub use options::{BarrierUpdate, BoundsTreatment, ConstraintOptions, IpmOptions, ParseNameError};
 pub use result::{BarrierRecord, IterationRecord, SolveResult, Status, Timings};
-pub use result::{ConstraintReport, Multipliers, OuterRecord};
+pub use result::{ConstraintReport, Multipliers, OuterRecord, Start};
 
 /// The README's Rust example, compiled and run as a doc test.
 #[cfg(doctest)]

@@ -101,9 +101,12 @@ def solve(
     method: str = "ddp",
     start: Optional[int] = None,
     controls: Optional[npt.ArrayLike] = None,
+    states: Optional[npt.ArrayLike] = None,
+    multipliers: Optional[Dict[str, npt.ArrayLike]] = None,
     **options: Any,
 ) -> SolveResult:
-    """Solves ``problem`` by ``method`` from a numbered start or given controls (T, nu)."""
+    """Solves ``problem`` by ``method`` from a numbered start or given controls (T, nu),
+    and given states (T+1, nx, multiple shooting) and multipliers (a result's dict)."""
 
 def reproduce(out: str = "results", quick: bool = False, only: Optional[List[str]] = None) -> List[str]:
     """Writes the report of ``stagewise reproduce`` into ``out``; returns the item ids."""

@@ -36,7 +36,7 @@ pub use crate::result::{ConstraintReport, Multipliers, OuterRecord};
 use crate::error::{ModelError, SolverError};
 use crate::model::{ConstraintJacobians, ConstraintSet, ControlBounds, Problem, Rollout};
 use crate::observer::Observer;
-use crate::result::{SolveResult, Status};
+use crate::result::{SolveResult, Start, Status};
 use crate::{Differentiable, Options, Solver};
 use augmented::{weight, AlParams, AlTerms, Augmented};
 
@@ -158,33 +158,34 @@ fn check_jacobians(
 pub(crate) fn solve<M: Differentiable>(
     problem: &Problem<M>,
     options: Options,
-    initial_controls: &[f64],
+    start: Start<'_>,
     observer: &mut dyn Observer,
 ) -> Result<SolveResult, SolverError> {
     options.validate()?;
-    problem.check_controls(initial_controls)?;
+    problem.check_controls(start.controls)?;
     let c = options.constraints;
     let (qp_bounds, al_bounds) = match c.bounds {
         BoundsTreatment::StageQp => (problem.bounds(), None),
         BoundsTreatment::AugmentedLagrangian => (None, problem.bounds()),
         BoundsTreatment::InteriorPoint => {
-            return ipm::solve(problem, &options, initial_controls, observer).map(|s| s.result)
+            return ipm::solve_start(problem, &options, start, observer).map(|s| s.result)
         }
     };
     if problem.constraints().is_none() && al_bounds.is_none() {
-        return limits_in_stage_qp(problem, options, initial_controls, observer);
+        return limits_in_stage_qp(problem, options, start, observer);
     }
     let set = problem.constraints();
-    let params = AlParams::new(
-        Multipliers::zeros(set, problem.nu(), problem.horizon()),
-        c.initial_penalty,
-    );
+    let first = match start.multipliers {
+        Some(m) => m.clone(),
+        None => Multipliers::zeros(set, problem.nu(), problem.horizon()),
+    };
+    let params = AlParams::new(first, c.initial_penalty);
     let model = Augmented::new(problem, &params, c.bounds);
     let mut inner_problem = Problem::new(model, problem.x0().to_vec(), problem.horizon())?;
     if let Some(b) = qp_bounds {
         inner_problem = inner_problem.with_control_bounds(b.all_lo(), b.all_hi())?;
     }
-    let mut outer = OuterLoop::new(problem, &inner_problem, &params, options, initial_controls)?;
+    let mut outer = OuterLoop::new(problem, &inner_problem, &params, options, start)?;
     let mut status = Status::OuterIterationLimit;
     for j in 0..c.max_outer_iterations {
         let inner_status = outer.inner_solve(j, observer)?;
@@ -203,10 +204,10 @@ pub(crate) fn solve<M: Differentiable>(
 fn limits_in_stage_qp<M: Differentiable>(
     problem: &Problem<M>,
     options: Options,
-    initial_controls: &[f64],
+    start: Start<'_>,
     observer: &mut dyn Observer,
 ) -> Result<SolveResult, SolverError> {
-    let mut solver = Solver::new(problem, options, initial_controls)?;
+    let mut solver = Solver::from_start(problem, options, start)?;
     let status = solver.solve(observer)?;
     let mut r = solver.result();
     drop(solver);
@@ -264,6 +265,8 @@ struct OuterLoop<'a, 'q, M: Differentiable> {
     /// and the workspace it runs in
     own: Rollout,
     own_ws: M::Workspace,
+    /// the model's next state, scratch of the cost at a multiple-shooting iterate
+    own_next: Vec<f64>,
     trace: Vec<crate::IterationRecord>,
     outer: Vec<OuterRecord>,
 }
@@ -277,23 +280,28 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
         inner_problem: &'q Problem<Augmented<'a, M>>,
         params: &'a AlParams,
         options: Options,
-        initial_controls: &[f64],
+        start: Start<'_>,
     ) -> Result<Self, SolverError> {
         let set = problem.constraints();
         let al_bounds = inner_problem.model().bounds;
         let mut values = params.read().multipliers.clone();
-        let start = problem.rollout(initial_controls)?;
+        let solver =
+            Solver::from_start(inner_problem, inner_options(options, f64::INFINITY), start)?;
+        let own = match start.states {
+            None => problem.rollout(start.controls)?,
+            // the buffers of the problem's own cost (the iterate is the solver's)
+            Some(_) => Rollout {
+                states: solver.states().to_vec(),
+                stage_costs: vec![0.0; problem.horizon() + 1],
+                cost: f64::NAN,
+            },
+        };
         evaluate_all(
             set,
             al_bounds,
             dims(problem),
-            (&start.states, initial_controls),
+            (&own.states, start.controls),
             &mut values,
-        )?;
-        let solver = Solver::new(
-            inner_problem,
-            inner_options(options, f64::INFINITY),
-            initial_controls,
         )?;
         let last_terms = params.read().clone();
         let mut best = solver.result();
@@ -325,8 +333,9 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             prev_violation: f64::INFINITY,
             best,
             best_merit: f64::INFINITY,
-            own: start,
+            own,
             own_ws: problem.model().workspace(),
+            own_next: vec![0.0; problem.nx()],
             trace: Vec::with_capacity(records),
             outer: Vec::with_capacity(c.max_outer_iterations),
         })
@@ -368,13 +377,15 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
         let problem = self.problem;
         self.trace.extend_from_slice(self.solver.trace());
         let (states, controls) = (self.solver.states(), self.solver.controls());
+        // the dynamics' gaps count as violated constraints (multiple shooting)
         let violation = evaluate_all(
             problem.constraints(),
             self.al_bounds,
             dims(problem),
             (states, controls),
             &mut self.values,
-        )?;
+        )?
+        .max(self.solver.max_gap());
         let rho = {
             let mut terms = self.params.write();
             self.last_terms.multipliers.copy_from(&terms.multipliers);
@@ -382,12 +393,19 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             update_multipliers(&mut terms, &self.values, self.al_bounds)
         };
         let own = &mut self.own;
-        own.cost = problem.rollout_into(
-            controls,
-            &mut own.states,
-            &mut own.stage_costs,
-            &mut self.own_ws,
-        )?;
+        own.cost = if self.solver.max_gap() == 0.0 {
+            let (xs, costs) = (&mut own.states, &mut own.stage_costs);
+            problem.rollout_into(controls, xs, costs, &mut self.own_ws)?
+        } else {
+            // the iterate's states as they are (their gaps open)
+            let next = &mut self.own_next;
+            problem.cost_along(
+                (states, controls),
+                &mut own.stage_costs,
+                next,
+                &mut self.own_ws,
+            )?
+        };
         let cost = own.cost;
         // ∇_U L with the updated multipliers is the inner gradient (exactly, see the module)
         let stationarity = self.solver.gradient_norm();

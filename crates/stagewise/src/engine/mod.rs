@@ -55,7 +55,7 @@ use crate::linalg::blocks::MatStack;
 use crate::linalg::factor::{self as linalg, mm};
 use crate::model::{Problem, StageDerivatives};
 use crate::options::{BoundsTreatment, Curvature, Options, StepSolver};
-use crate::result::{IterationRecord, Status};
+use crate::result::{IterationRecord, Start, Status};
 use crate::Differentiable;
 use faer::{Accum, Mat, MatMut, MatRef};
 use iterate::{Iterate, Linearization, LmState};
@@ -301,6 +301,46 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         options: Options,
         initial_controls: &[f64],
     ) -> Result<Self, SolverError> {
+        Self::build(problem, options, initial_controls, true)
+    }
+
+    /// As [`new`](Self::new), with the iterate `(states, controls)` as they are (multiple
+    /// shooting, [`set_trajectory`](Self::set_trajectory)) instead of the controls' rollout,
+    /// which is never computed: a start whose rollout leaves the finite numbers (an unstable
+    /// system's) is a start here.
+    pub fn from_trajectory(
+        problem: &'p Problem<M>,
+        options: Options,
+        states: &[f64],
+        controls: &[f64],
+    ) -> Result<Self, SolverError> {
+        let mut solver = Self::build(problem, options, controls, false)?;
+        solver.set_trajectory(states, controls)?;
+        Ok(solver)
+    }
+
+    /// The solver at `start`'s controls, and at its states when given
+    /// ([`from_trajectory`](Self::from_trajectory)); its multipliers are not the engine's
+    /// (the constraints' treatments take them).
+    pub fn from_start(
+        problem: &'p Problem<M>,
+        options: Options,
+        start: Start<'_>,
+    ) -> Result<Self, SolverError> {
+        match start.states {
+            Some(states) => Self::from_trajectory(problem, options, states, start.controls),
+            None => Self::new(problem, options, start.controls),
+        }
+    }
+
+    /// The solver at `initial_controls`, their rollout its iterate if `roll_out` (else the
+    /// iterate's states and cost are left for [`set_trajectory`](Self::set_trajectory)).
+    fn build(
+        problem: &'p Problem<M>,
+        options: Options,
+        initial_controls: &[f64],
+        roll_out: bool,
+    ) -> Result<Self, SolverError> {
         options.validate()?;
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
@@ -336,8 +376,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                     reason,
                 })?;
         let mut cur = Iterate::new(nx, horizon, initial_controls);
-        cur.cost =
-            problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?;
+        cur.cost = if roll_out {
+            problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?
+        } else {
+            f64::NAN
+        };
         let lm = LmState::initial(options.regularization);
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
         let max_iter = options.stopping.max_iterations;

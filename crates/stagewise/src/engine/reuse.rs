@@ -163,7 +163,8 @@ impl<M: Differentiable> Solver<'_, M> {
     /// Restarts the solver as [`Solver::new`] would start it from the current controls, with
     /// `options`: the Levenberg-Marquardt state, the step memory of the line search, the
     /// switch to Gauss-Newton, the gains and the Newton-SQP multipliers at their initial
-    /// values, and the iterate rolled out again (the model's cost may have changed since the
+    /// values, and the iterate rolled out again, or re-evaluated as it is while it has gaps
+    /// (the model's cost may have changed since the
     /// last solve: the augmented Lagrangian's outer loop updates its multipliers and reuses
     /// one solver). `options` may differ from the solver's in the stopping rules, the line
     /// search and the regularization's constants; a change of what the buffers were sized for
@@ -206,7 +207,8 @@ impl<M: Differentiable> Solver<'_, M> {
         self.gains.clear();
         self.quu_profile = None;
         self.sweeps = 0;
-        self.reroll()
+        // a multiple-shooting iterate keeps its states (their gaps re-evaluated)
+        self.model_changed()
     }
 
     /// The iterations of the last solve.

@@ -240,33 +240,73 @@ impl<M: Model> Problem<M> {
             let (head, tail) = states.split_at_mut((t + 1) * nx);
             let x = &head[t * nx..];
             let next = &mut tail[..nx];
-            let c = self
-                .model
-                .step(t, x, &controls[t * nu..(t + 1) * nu], next, ws);
-            if !c.is_finite() {
-                return Err(ModelError::NonFinite {
-                    what: "stage cost",
-                    stage: t,
-                });
-            }
-            if next.iter().any(|v| !v.is_finite()) {
-                return Err(ModelError::NonFinite {
-                    what: "next state",
-                    stage: t,
-                });
-            }
+            let c = self.checked_step(t, x, &controls[t * nu..(t + 1) * nu], next, ws)?;
             stage_costs[t] = c;
             total += c;
         }
-        let ct = self.model.terminal_cost(&states[t_max * nx..], ws);
+        let ct = self.terminal_cost(&states[t_max * nx..], ws)?;
+        stage_costs[t_max] = ct;
+        Ok(total + ct)
+    }
+
+    /// `J = sum_t c_t(x_t, u_t) + C_T(x_T)` at `(states, controls)` as they are (whether or
+    /// not they satisfy the dynamics: a multiple-shooting iterate), the stage costs into
+    /// `stage_costs` (`T+1`, terminal last); `next` (`nx`) is scratch for the model's step.
+    /// A non-finite cost or next state is reported with its stage. Does not allocate.
+    pub fn cost_along(
+        &self,
+        (states, controls): (&[f64], &[f64]),
+        stage_costs: &mut [f64],
+        next: &mut [f64],
+        ws: &mut M::Workspace,
+    ) -> Result<f64, ModelError> {
+        let (nx, nu, t_max) = (self.nx(), self.nu(), self.horizon);
+        let mut total = 0.0;
+        for t in 0..t_max {
+            let (x, u) = (
+                &states[t * nx..(t + 1) * nx],
+                &controls[t * nu..(t + 1) * nu],
+            );
+            let c = self.checked_step(t, x, u, next, ws)?;
+            stage_costs[t] = c;
+            total += c;
+        }
+        let ct = self.terminal_cost(&states[t_max * nx..], ws)?;
+        stage_costs[t_max] = ct;
+        Ok(total + ct)
+    }
+
+    /// The model's step `next = f_t(x, u)`, returning `c_t(x, u)`; a non-finite cost or next
+    /// state is an error naming the stage.
+    fn checked_step(
+        &self,
+        t: usize,
+        x: &[f64],
+        u: &[f64],
+        next: &mut [f64],
+        ws: &mut M::Workspace,
+    ) -> Result<f64, ModelError> {
+        let c = self.model.step(t, x, u, next, ws);
+        let what = if !c.is_finite() {
+            "stage cost"
+        } else if next.iter().any(|v| !v.is_finite()) {
+            "next state"
+        } else {
+            return Ok(c);
+        };
+        Err(ModelError::NonFinite { what, stage: t })
+    }
+
+    /// `C_T(x_T)`, an error naming the terminal stage if it is not finite.
+    fn terminal_cost(&self, x: &[f64], ws: &mut M::Workspace) -> Result<f64, ModelError> {
+        let ct = self.model.terminal_cost(x, ws);
         if !ct.is_finite() {
             return Err(ModelError::NonFinite {
                 what: "terminal cost",
-                stage: t_max,
+                stage: self.horizon,
             });
         }
-        stage_costs[t_max] = ct;
-        Ok(total + ct)
+        Ok(ct)
     }
 
     /// Simulates `controls` (validated first) and returns the states and costs.

@@ -5,6 +5,7 @@
 //! and every front end (the CLI's `--json`, Python) use them, and `SolveResult::to_json`
 //! (feature `serde`) is the one serialization.
 
+use crate::error::ModelError;
 use crate::model::{ConstraintSet, Model, Problem};
 use crate::options::BoundsTreatment;
 
@@ -287,7 +288,8 @@ pub struct SolveResult {
 pub struct ConstraintReport {
     /// where the control limits went
     pub treatment: BoundsTreatment,
-    /// `max(|h|, max(g, 0))` at the returned iterate, control limits included
+    /// `max(|h|, max(g, 0))` at the returned iterate, control limits included, and the
+    /// largest |gap| of the dynamics where the iterate has gaps (a multiple-shooting start)
     pub max_violation: f64,
     /// `||∇_U L||_∞` at the returned iterate with its multipliers (projected onto the
     /// stage-QP limits)
@@ -335,7 +337,8 @@ pub struct OuterRecord {
     pub inner_status: Status,
     /// `J` (without the penalty terms) at the inner solution
     pub cost: f64,
-    /// `max(|h|, max(g, 0))` over every constraint, the limits included
+    /// `max(|h|, max(g, 0))` over every constraint, the limits included, and the dynamics'
+    /// largest |gap| (multiple shooting)
     pub max_violation: f64,
     /// `||∇_U L||_∞` with the updated multipliers (projected onto the stage-QP limits)
     pub stationarity: f64,
@@ -392,6 +395,65 @@ impl Multipliers {
         self.ineq.copy_from_slice(&other.ineq);
         self.bounds.copy_from_slice(&other.bounds);
     }
+    /// Checks that these multipliers can start a solve of `problem`: the layout of
+    /// [`for_problem`](Self::for_problem) (the lists' lengths and the rows of each stage),
+    /// finite entries, and `μ >= 0` for every inequality and limit. The error names the list
+    /// or the entry (its constraint and stage).
+    pub fn check_for<M: Model>(&self, problem: &Problem<M>) -> Result<(), ModelError> {
+        let want = Self::for_problem(problem);
+        let lists = [
+            ("eq", self.eq.len(), want.eq.len()),
+            ("ineq", self.ineq.len(), want.ineq.len()),
+            ("bounds", self.bounds.len(), want.bounds.len()),
+        ];
+        for (what, got, expected) in lists {
+            if got != expected {
+                let reason = format!("{got} entries, the problem has {expected}");
+                return Err(invalid_multipliers(what.into(), reason));
+            }
+        }
+        if self.eq_off != want.eq_off || self.ineq_off != want.ineq_off || self.nu != want.nu {
+            let reason = "made for a problem with other rows per stage (start from \
+                          Multipliers::for_problem)";
+            return Err(invalid_multipliers("the layout".into(), reason.into()));
+        }
+        let set = problem.constraints();
+        let name = |eq: bool, i: usize| -> String {
+            let off = if eq { &self.eq_off } else { &self.ineq_off };
+            let t = off.partition_point(|&o| o <= i) - 1;
+            let (sym, row) = (if eq { "λ" } else { "μ" }, i - off[t]);
+            match set {
+                Some(s) => format!(
+                    "{sym} of {} at {}",
+                    s.constraints().name(s.at(t), eq, row),
+                    s.at(t)
+                ),
+                None => format!("{sym}[{row}] at stage {t}"),
+            }
+        };
+        if let Some(i) = self.eq.iter().position(|v| !v.is_finite()) {
+            return Err(invalid_multipliers(
+                name(true, i),
+                format!("{} is not finite", self.eq[i]),
+            ));
+        }
+        if let Some(i) = self.ineq.iter().position(|v| !(*v >= 0.0 && v.is_finite())) {
+            let reason = format!("{} is not a finite value >= 0", self.ineq[i]);
+            return Err(invalid_multipliers(name(false, i), reason));
+        }
+        if let Some(i) = self
+            .bounds
+            .iter()
+            .position(|v| !(*v >= 0.0 && v.is_finite()))
+        {
+            let side = if i % 2 == 0 { "lower" } else { "upper" };
+            let (t, j) = (i / 2 / self.nu, i / 2 % self.nu);
+            let what = format!("μ of the {side} limit of u_{t}[{j}]");
+            let reason = format!("{} is not a finite value >= 0", self.bounds[i]);
+            return Err(invalid_multipliers(what, reason));
+        }
+        Ok(())
+    }
     /// `λ` at stage `t` (T: terminal).
     pub fn eq(&self, t: usize) -> &[f64] {
         &self.eq[self.eq_off[t]..self.eq_off[t + 1]]
@@ -404,6 +466,10 @@ impl Multipliers {
     pub fn bounds(&self, t: usize) -> &[f64] {
         &self.bounds[2 * self.nu * t..2 * self.nu * (t + 1)]
     }
+}
+
+fn invalid_multipliers(what: String, reason: String) -> ModelError {
+    ModelError::InvalidMultipliers { what, reason }
 }
 
 impl SolveResult {
@@ -421,6 +487,9 @@ impl SolveResult {
             .unwrap_or(self.trace.len())
     }
 }
+
+mod start;
+pub use start::Start;
 
 #[cfg(feature = "serde")]
 mod json;

@@ -12,7 +12,7 @@ use crate::model::{DynamicsHessian, Problem};
 use crate::observer::Observer;
 use crate::options::{BoundsTreatment, Curvature, Options, Propagation};
 use crate::result::{
-    BarrierRecord, ConstraintReport, IterationRecord, Multipliers, SolveResult, Status,
+    BarrierRecord, ConstraintReport, IterationRecord, Multipliers, SolveResult, Start, Status,
 };
 use crate::Differentiable;
 use faer::Mat;
@@ -48,11 +48,45 @@ pub fn solve_from<M: Differentiable>(
     controls: &[f64],
     observer: &mut dyn Observer,
 ) -> Result<IpmSolution, SolverError> {
+    let start = Start {
+        controls,
+        states,
+        multipliers: None,
+    };
+    solve_start(problem, options, start, observer)
+}
+
+/// As [`solve_from`], from a [`Start`]: with its multipliers a warm start in IPOPT's manner
+/// (`warm_start_init_point`): `ν = λ`, each inequality row's `z` the given `μ` but at least
+/// [`WARM_PUSH`], its slack `s = max(-g, WARM_PUSH max(1, |g|))`, and the barrier restarted
+/// at the point's average complementarity ([`Ipm::restart_barrier`]).
+pub fn solve_start<M: Differentiable>(
+    problem: &Problem<M>,
+    options: &Options,
+    start: Start<'_>,
+    observer: &mut dyn Observer,
+) -> Result<IpmSolution, SolverError> {
     options.validate()?;
     let ipm = options.constraints.ipm;
-    let mut run = Ipm::new(problem, options, &ipm, states, controls)?;
+    let mut run = Ipm::new(problem, options, &ipm, start.states, start.controls)?;
+    if let Some(m) = start.multipliers {
+        m.check_for(problem)?;
+        run.warm_duals(m);
+    }
     run.iterate(observer)
 }
+
+/// A warm start's least slack (relative to `max(1, |g|)`) and least multiplier: IPOPT's
+/// `warm_start_bound_push` and `warm_start_mult_bound_push`.
+pub const WARM_PUSH: f64 = 1e-3;
+
+/// The warm start's barrier parameter is at least this. Measured on 19 noise-free ticks of
+/// `unicycle-obstacles` (`crates/stagewise-problems/tests/mpc_loop.rs`, 30 iterations a
+/// tick), total iterations and ticks not converged, SQP / DDP: floor 1e-9: 191, 0 / 521, 8;
+/// 1e-7: 211, 0 / 428, 1; 1e-6: 218, 0 / 386, 0; 1e-5: 257, 0 / 362, 0; 1e-4: 297, 0 / DDP
+/// ticks failing. A barrier at the converged solve's `μ` leaves no room to move the active
+/// set; one far above it walks the central path again.
+const WARM_MU_FLOOR: f64 = 1e-6;
 
 /// The Newton step of the barrier KKT system at the primal-dual point `point` for the
 /// barrier parameter `mu`, without inertia correction (`δ_w = 0`), with the curvature of
@@ -200,6 +234,46 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             point,
             values,
         })
+    }
+
+    /// The multipliers of a warm start (see [`solve_start`]) at the point's values, then the
+    /// barrier restart.
+    fn warm_duals(&mut self, m: &Multipliers) {
+        let (l, p) = (&self.layout, &mut self.point);
+        p.eq.copy_from_slice(&m.eq);
+        for t in 0..=l.horizon {
+            let (i0, ng) = (l.ineq_off[t], l.general[t]);
+            let general = &m.ineq[m.ineq_off[t]..m.ineq_off[t] + ng];
+            p.ineq[i0..i0 + ng].copy_from_slice(general);
+            for (k, b) in l.bound_rows[t].iter().enumerate() {
+                let side = usize::from(b.sign > 0.0);
+                p.ineq[i0 + ng + k] = m.bounds[2 * (t * l.nu + b.source) + side];
+            }
+        }
+        for (i, g) in self.values.ineq.iter().enumerate() {
+            p.slacks[i] = (-g).max(WARM_PUSH * g.abs().max(1.0));
+            p.ineq[i] = p.ineq[i].max(WARM_PUSH);
+        }
+        self.restart_barrier();
+    }
+
+    /// A warm start's barrier parameter: the point's average complementarity
+    /// `μ = clamp(s'z / m, max(1e-6, tol / 10), μ_init)` (a warm start needs no central path
+    /// from `μ_init`, but room to move its active set); unchanged without inequality rows.
+    pub(super) fn restart_barrier(&mut self) {
+        let m = self.point.slacks.len();
+        if m > 0 {
+            let p = &self.point;
+            let avg = p
+                .slacks
+                .iter()
+                .zip(&p.ineq)
+                .map(|(s, z)| s * z)
+                .sum::<f64>()
+                / m as f64;
+            let floor = WARM_MU_FLOOR.max(self.opts.tol / 10.0);
+            self.mu = avg.clamp(floor, self.opts.mu_init.max(floor));
+        }
     }
 
     /// The main loop.

@@ -41,7 +41,7 @@ pub mod riccati;
 mod rows;
 mod ticks;
 
-pub use driver::{newton_step, solve, solve_from};
+pub use driver::{newton_step, solve, solve_from, solve_start, WARM_PUSH};
 pub use point::Point;
 pub use riccati::Step;
 pub use ticks::IpmSolver;

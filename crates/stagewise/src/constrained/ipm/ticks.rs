@@ -15,14 +15,6 @@ use crate::options::{Curvature, Options};
 use crate::result::Status;
 use crate::Differentiable;
 
-/// The warm start's barrier parameter is at least this. Measured on 19 noise-free ticks of
-/// `unicycle-obstacles` (`crates/stagewise-problems/tests/mpc_loop.rs`, 30 iterations a
-/// tick), total iterations and ticks not converged, SQP / DDP: floor 1e-9: 191, 0 / 521, 8;
-/// 1e-7: 211, 0 / 428, 1; 1e-6: 218, 0 / 386, 0; 1e-5: 257, 0 / 362, 0; 1e-4: 297, 0 / DDP
-/// ticks failing. A barrier at the converged solve's `μ` leaves no room to move the active
-/// set; one far above it walks the central path again.
-const WARM_MU_FLOOR: f64 = 1e-6;
-
 /// A reusable interior-point solve (see the [module](self)).
 pub struct IpmSolver<'a, M: Differentiable> {
     run: Ipm<'a, M>,
@@ -111,20 +103,7 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
         let u = &p.controls[(horizon - 1) * nu..];
         model.step(horizon - 1, &last[(horizon - 1) * nx..], u, next, &mut r.ws);
         self.evaluate()?;
-        let r = &mut self.run;
-        let m = r.point.slacks.len();
-        if m > 0 {
-            let avg = r
-                .point
-                .slacks
-                .iter()
-                .zip(&r.point.ineq)
-                .map(|(s, z)| s * z)
-                .sum::<f64>()
-                / m as f64;
-            let floor = WARM_MU_FLOOR.max(r.opts.tol / 10.0);
-            r.mu = avg.clamp(floor, r.opts.mu_init.max(floor));
-        }
+        self.run.restart_barrier();
         Ok(())
     }
 
