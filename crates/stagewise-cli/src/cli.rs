@@ -162,10 +162,12 @@ pub struct SolveArgs {
     /// on one thread, shows they pay off, else one; results are identical).
     #[arg(long, value_parser = count, allow_hyphen_values = true)]
     pub threads: Option<usize>,
-    /// Control limits in the stage QP with general constraints by the augmented Lagrangian
-    /// (box, the default), everything in the augmented Lagrangian (al), or everything in the
-    /// primal-dual interior-point method (ipm).
-    #[arg(long, default_value = "box")]
+    /// auto (the default): control limits alone in the stage QP; general constraints by the
+    /// interior-point method for ddp, sn, mixed and sqp and by the augmented Lagrangian for
+    /// ilqr and hybrid. Or: control limits in the stage QP with general constraints by the
+    /// augmented Lagrangian (box), everything in the augmented Lagrangian (al), everything in
+    /// the primal-dual interior-point method (ipm).
+    #[arg(long, default_value = "auto")]
     pub constraints: String,
     /// --constraints ipm: the KKT error to reach (primal infeasibility, scaled dual
     /// infeasibility, scaled complementarity; default 1e-8).
@@ -237,8 +239,8 @@ pub struct MpcArgs {
     #[arg(long, default_value = "gap")]
     pub warm: String,
     /// Control limits in the stage QP (box) or every constraint in the primal-dual
-    /// interior-point method (ipm; receding horizon, warm-started ticks). Default: ipm for a
-    /// problem with general constraints, else box.
+    /// interior-point method (ipm; receding horizon, warm-started ticks). Default (auto): ipm
+    /// for a problem with general constraints, else box.
     #[arg(long)]
     pub constraints: Option<String>,
     /// Print one JSON object instead of the table.

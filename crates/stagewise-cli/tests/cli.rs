@@ -463,16 +463,35 @@ fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
     assert!(out.contains("constraints: x_T = (3, 0, 0)"), "{out}");
     assert!(out.contains("u_max      = none"), "{out}");
     // JSON: the constrained fields, converged with both tolerances
-    let (code, out, err) = stagewise(&[
-        "solve",
+    let json = |args: &[&str]| -> serde_json::Value {
+        let mut all = vec!["solve"];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--json", "--no-timings"]);
+        let (code, out, err) = stagewise(&all);
+        assert_eq!(code, 0, "{err}");
+        serde_json::from_str(&out).unwrap()
+    };
+    // the default treatment (auto): the interior point for ddp with general constraints, to
+    // IPOPT's optimum (tools/reference_ipopt.py) at violation 1e-8; the augmented Lagrangian
+    // for ilqr; the stage QP for limits alone
+    let v = json(&["unicycle-obstacles", "--method", "ddp"]);
+    assert_eq!(
+        (&v["treatment"], &v["converged"]),
+        (&"ipm".into(), &true.into())
+    );
+    assert!(v["max_violation"].as_f64().unwrap() <= 1e-8);
+    assert!((v["cost"].as_f64().unwrap() - 1.641774511789).abs() < 2e-8);
+    let v = json(&["unicycle-obstacles", "--method", "ilqr"]);
+    assert_eq!(v["treatment"], "box");
+    let v = json(&["pendulum", "--set", "u_max=4", "--method", "ddp"]);
+    assert_eq!(v["treatment"], "box");
+    let v = json(&[
         "unicycle-obstacles",
         "--method",
         "ddp",
-        "--json",
-        "--no-timings",
+        "--constraints",
+        "box",
     ]);
-    assert_eq!(code, 0, "{err}");
-    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["converged"], true);
     assert_eq!(v["treatment"], "box");
     assert!(v["max_violation"].as_f64().unwrap() <= 1e-6);
@@ -492,7 +511,14 @@ fn constrained_problems_report_violation_multipliers_and_outer_iterations() {
         .sum();
     assert_eq!(inner, v["iterations"].as_u64().unwrap());
     // the table: the outer iterations and the multipliers
-    let (code, out, _) = stagewise(&["solve", "pendulum-reach", "--method", "ddp"]);
+    let (code, out, _) = stagewise(&[
+        "solve",
+        "pendulum-reach",
+        "--method",
+        "ddp",
+        "--constraints",
+        "box",
+    ]);
     assert_eq!(code, 0);
     assert!(
         out.contains("constraints     box") && out.contains("outer   penalty"),

@@ -435,22 +435,26 @@ fn bad_input_is_a_typed_error_naming_the_stage_and_the_constraint() {
         .clone()
         .with_constraints(Poisoned { value: true })
         .unwrap();
-    let o = Method::Ddp.options();
-    let e = stagewise::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
-    assert!(
-        matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { name, what: "value", at }) if name == "x <= 1" && at == "stage 3"),
-        "{e}"
-    );
-    // a NaN Jacobian: named too
-    let bad = p
-        .clone()
-        .with_constraints(Poisoned { value: false })
-        .unwrap();
-    let e = stagewise::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
-    assert!(
-        matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { what: "g_x", at, .. }) if at == "stage 3"),
-        "{e}"
-    );
+    // (both treatments of general constraints)
+    for treatment in [BoundsTreatment::StageQp, BoundsTreatment::InteriorPoint] {
+        let mut o = Method::Ddp.options();
+        o.constraints.bounds = treatment;
+        let e = stagewise::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+        assert!(
+            matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { name, what: "value", at }) if name == "x <= 1" && at == "stage 3"),
+            "{treatment:?}: {e}"
+        );
+        // a NaN Jacobian: named too
+        let bad = p
+            .clone()
+            .with_constraints(Poisoned { value: false })
+            .unwrap();
+        let e = stagewise::solve(&bad, o, &[0.0; 10], &mut NoObserver).unwrap_err();
+        assert!(
+            matches!(&e, SolverError::Model(ModelError::NonFiniteConstraint { what: "g_x", at, .. }) if at == "stage 3"),
+            "{treatment:?}: {e}"
+        );
+    }
     // options
     let limited = p.clone().with_control_bounds(&[-1.0], &[1.0]).unwrap();
     let mut kkt = Method::StagewiseNewton.options();
@@ -511,7 +515,10 @@ fn infeasible_constraints_end_at_the_penalty_limit_with_the_best_iterate() {
         .unwrap()
         .with_constraints(AutoDiff(Reach))
         .unwrap();
-    let r = stagewise::solve(&p, Method::Ddp.options(), &[0.0; 5], &mut NoObserver).unwrap();
+    // the augmented Lagrangian's (the interior point's locally infeasible status is ipm.rs's)
+    let mut o = Method::Ddp.options();
+    o.constraints.bounds = BoundsTreatment::StageQp;
+    let r = stagewise::solve(&p, o, &[0.0; 5], &mut NoObserver).unwrap();
     assert_eq!(r.status, Status::PenaltyLimit);
     // the best iterate: as close as the limits allow, u = 1 throughout, violation 0.5
     assert!(

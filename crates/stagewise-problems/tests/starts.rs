@@ -156,7 +156,8 @@ fn from_a_solutions_multipliers_both_treatments_restart_where_they_ended() {
         let u0 = b.start(1).unwrap();
         for m in [Method::Ddp, Method::StagewiseNewton, Method::Sqp] {
             let name = b.name();
-            let o = m.options();
+            let mut o = m.options();
+            o.constraints.bounds = BoundsTreatment::StageQp;
             let cold = solve_from(&b, o, &u0, None, None).unwrap();
             let mult = cold.multipliers().unwrap();
             let warm = solve_from(&b, o, &cold.controls, None, Some(mult)).unwrap();
@@ -197,6 +198,7 @@ fn open_gaps_are_violations_of_the_augmented_lagrangian() {
     let xs = line(&[0.0, 0.0], &target, b.horizon());
     let u0 = b.start(1).unwrap();
     let mut o = Method::Ddp.options();
+    o.constraints.bounds = BoundsTreatment::StageQp;
     o.stopping.max_iterations = 0;
     o.constraints.max_outer_iterations = 1;
     let r = solve_from(&b, o, &u0, Some(&xs), None).unwrap();

@@ -507,10 +507,13 @@ fn solver_error(e: stagewise::SolverError) -> PyErr {
 ///     quu_profile_iteration: int | None. Record every stage's Q_uu eigenvalues there.
 ///     fixed_size_kernels: bool = True, square_root: bool = True. The fast stages.
 ///     threads: int | None = None. Threads for the stage derivatives (None: automatic).
-///     constraints: "box" | "al" | "ipm" = "box". Control limits in the stage QP and general
-///         constraints by the augmented Lagrangian; everything in the augmented Lagrangian;
-///         or everything in the primal-dual interior-point method (its trace rows carry
-///         inf_pr, inf_du, complementarity, mu, alpha_du, restoration).
+///     constraints: "auto" | "box" | "al" | "ipm" = "auto". auto: control limits alone in
+///         the stage QP, general constraints by the interior-point method for ddp, sn, mixed
+///         and sqp and by the augmented Lagrangian for ilqr and hybrid. box: control limits
+///         in the stage QP and general constraints by the augmented Lagrangian; al:
+///         everything in the augmented Lagrangian; ipm: everything in the primal-dual
+///         interior-point method (its trace rows carry inf_pr, inf_du, complementarity, mu,
+///         alpha_du, restoration).
 ///     ipm_tol: float = 1e-8. constraints="ipm": the KKT error to reach.
 ///     ipm_max_iterations: int = 500. constraints="ipm": its iteration limit.
 ///     barrier: "monotone" | "adaptive" = "monotone". constraints="ipm": how mu falls.

@@ -236,7 +236,10 @@ def test_the_interior_point_method_through_python():
     assert "mu" in r.trace[0] and "inf_pr" in r.trace[0]
     assert r.multipliers["eq"].size == 4
     assert r.slacks.size == 30 * 2 + 30 * 2 and (r.slacks > 0).all()
-    assert stagewise.solve(p, "sqp").slacks is None
+    # the default (auto) is the interior point for sqp, the augmented Lagrangian for ilqr
+    assert stagewise.solve(p, "sqp").slacks.size == r.slacks.size
+    assert stagewise.solve(p, "sqp", constraints="box").slacks is None
+    assert stagewise.solve(p, "ilqr").slacks is None
     with pytest.raises(ValueError, match="barrier"):
         stagewise.solve(p, "sqp", constraints="ipm", barrier="sideways")
     with pytest.raises(ValueError, match="constraints"):

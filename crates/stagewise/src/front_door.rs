@@ -11,16 +11,21 @@ use crate::{Differentiable, Options, Solver};
 /// constraints it has:
 ///
 /// * none: one engine solve ([`Solver::new`], [`Solver::solve`], [`Solver::result`]);
-/// * control limits only, in the stage QP (the default
-///   [`ConstraintOptions::bounds`](crate::ConstraintOptions::bounds)): one engine solve with
-///   the box QP in every stage, reported with the limits' multipliers;
-/// * general constraints (or limits in the augmented Lagrangian): the augmented-Lagrangian
-///   outer loop of [`crate::constrained`] around the engine, with
-///   [`Options::constraints`]' tolerances; `converged` means the violation and the
-///   Lagrangian's stationarity are within them at the returned iterate.
+/// * control limits only, in the stage QP (where the default
+///   [`BoundsTreatment::Automatic`](crate::BoundsTreatment::Automatic) puts them): one
+///   engine solve with the box QP in every stage, reported with the limits' multipliers;
+/// * general constraints, by the treatment
+///   [`ConstraintOptions::bounds`](crate::ConstraintOptions::bounds) resolves to
+///   ([`BoundsTreatment::resolve`](crate::BoundsTreatment::resolve)): by default the
+///   interior-point method of [`crate::constrained::ipm`] for the exact-curvature methods
+///   (`converged`: IPOPT's scaled KKT error within [`IpmOptions::tol`](crate::IpmOptions::tol))
+///   and the augmented-Lagrangian outer loop of [`crate::constrained`] around the engine
+///   for iLQR and Hybrid (`converged`: the violation, the Lagrangian's stationarity and the
+///   complementarity within [`Options::constraints`]' tolerances), at the returned iterate.
 ///
-/// The result's [`SolveResult::constraints`] carries the violation, stationarity,
-/// multipliers and outer records whenever the problem has constraints. An option that cannot
+/// The result's [`SolveResult::constraints`] carries the treatment, the violation,
+/// stationarity, multipliers (and the augmented Lagrangian's outer records) whenever the
+/// problem has constraints. An option that cannot
 /// honour the problem's constraints (the sparse KKT step with control limits in the stage
 /// QP) is an error naming it ([`SolverError::Unsupported`]).
 ///
@@ -31,7 +36,7 @@ use crate::{Differentiable, Options, Solver};
 /// ```
 /// use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
 /// use stagewise::model::{AdConstraints, At, ConstraintDims};
-/// use stagewise::{solve, Method, NoObserver, Problem};
+/// use stagewise::{solve, BoundsTreatment, Method, NoObserver, Problem};
 ///
 /// const DT: f64 = 0.05;
 /// /// x = (position, velocity), x' = (p + dt v, v + dt u), c = 0.5 u² dt
@@ -71,7 +76,9 @@ use crate::{Differentiable, Options, Solver};
 /// let x_t = &r.states[200..202];
 /// assert!((x_t[0] - 1.0).abs() < 1e-6 && x_t[1].abs() < 1e-6);
 /// assert!((r.cost - 0.048).abs() < 2e-3, "J = {}", r.cost);
-/// assert!(r.max_violation() <= 1e-6 && r.outer_iterations() >= 1);
+/// // DDP: the interior point by default, to its tolerance 1e-8
+/// assert_eq!(r.constraints.as_ref().unwrap().treatment, BoundsTreatment::InteriorPoint);
+/// assert!(r.max_violation() <= 1e-8);
 /// ```
 pub fn solve<M: Differentiable>(
     problem: &Problem<M>,
@@ -135,9 +142,9 @@ pub fn solve<M: Differentiable>(
 /// let r = solve_from(&problem, Method::Ddp.options(), start, &mut NoObserver).unwrap();
 /// assert!(r.status.converged(), "{}", r.status);
 /// assert!((r.states[40] - 1.0).abs() < 1e-6 && r.max_violation() <= 1e-6);
-/// // warm: the solution's controls, states and multipliers, one outer iteration
+/// // warm: the solution's controls, states and multipliers
 /// let w = solve_from(&problem, Method::Ddp.options(), r.warm_start(), &mut NoObserver).unwrap();
-/// assert!(w.status.converged() && w.outer_iterations() == 1, "{}", w.status);
+/// assert!(w.status.converged() && w.iterations <= r.iterations, "{}", w.status);
 /// assert!((w.cost - r.cost).abs() <= 1e-6 * r.cost);
 /// ```
 pub fn solve_from<M: Differentiable>(

@@ -319,12 +319,19 @@ pub struct Options {
     pub constraints: ConstraintOptions,
 }
 
-/// How control limits are handled.
+/// How control limits and general constraints are handled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BoundsTreatment {
-    /// in the stage QP of every backward sweep (projected Newton, control-limited DDP); every
-    /// iterate is feasible
+    /// the default, chosen per problem and method by [`resolve`](Self::resolve): control
+    /// limits alone in the stage QP; general constraints by the interior-point method for
+    /// the exact-curvature methods (DDP, SN, Mixed, SQP) and by the augmented Lagrangian for
+    /// the Gauss-Newton ones (iLQR, Hybrid), whose interior-point iterations converge only
+    /// linearly (docs/constraints.md, "The default treatment", has the measurements)
     #[default]
+    Automatic,
+    /// control limits in the stage QP of every backward sweep (projected Newton,
+    /// control-limited DDP; every iterate is feasible), general constraints by the
+    /// augmented Lagrangian
     StageQp,
     /// as the inequalities `u_lo - u <= 0`, `u - u_hi <= 0` of the augmented Lagrangian
     AugmentedLagrangian,
@@ -334,9 +341,23 @@ pub enum BoundsTreatment {
 }
 
 impl BoundsTreatment {
-    /// The CLI name: `box` or `al`.
+    /// The treatment a solve uses: itself, or for [`Automatic`](Self::Automatic) the stage
+    /// QP without general constraints and, with them, the interior-point method unless the
+    /// method's curvature is Gauss-Newton at any point of the solve (`gauss_newton`: iLQR,
+    /// and Hybrid, which switches to it), which get the augmented Lagrangian.
+    pub fn resolve(self, general_constraints: bool, gauss_newton: bool) -> Self {
+        match self {
+            BoundsTreatment::Automatic if general_constraints && !gauss_newton => {
+                BoundsTreatment::InteriorPoint
+            }
+            BoundsTreatment::Automatic => BoundsTreatment::StageQp,
+            t => t,
+        }
+    }
+    /// The CLI name: `auto`, `box`, `al` or `ipm`.
     pub fn name(self) -> &'static str {
         match self {
+            BoundsTreatment::Automatic => "auto",
             BoundsTreatment::StageQp => "box",
             BoundsTreatment::AugmentedLagrangian => "al",
             BoundsTreatment::InteriorPoint => "ipm",
@@ -346,17 +367,18 @@ impl BoundsTreatment {
 
 impl std::str::FromStr for BoundsTreatment {
     type Err = ParseNameError;
-    /// `box` (the stage QP), `al` (the augmented Lagrangian) or `ipm` (the interior-point
-    /// method).
+    /// `auto` (the default, [`BoundsTreatment::resolve`]), `box` (the stage QP), `al` (the
+    /// augmented Lagrangian) or `ipm` (the interior-point method).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
+            "auto" => Ok(BoundsTreatment::Automatic),
             "box" => Ok(BoundsTreatment::StageQp),
             "al" => Ok(BoundsTreatment::AugmentedLagrangian),
             "ipm" => Ok(BoundsTreatment::InteriorPoint),
             _ => Err(ParseNameError::new(
                 "constraint treatment",
                 s,
-                "box, al or ipm",
+                "auto, box, al or ipm",
             )),
         }
     }
@@ -389,7 +411,8 @@ impl ParseNameError {
 /// constraints (see [`crate::constrained`]), and where control limits go.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ConstraintOptions {
-    /// control limits in the stage QP or in the augmented Lagrangian
+    /// where control limits and general constraints go ([`BoundsTreatment::Automatic`] by
+    /// default)
     pub bounds: BoundsTreatment,
     /// converged when the largest violation `max(|h|, max(g, 0))` is at most this (1e-6)
     pub violation_tol: f64,
@@ -415,7 +438,7 @@ pub struct ConstraintOptions {
 impl Default for ConstraintOptions {
     fn default() -> Self {
         Self {
-            bounds: BoundsTreatment::StageQp,
+            bounds: BoundsTreatment::Automatic,
             violation_tol: 1e-6,
             stationarity_tol: 1e-6,
             initial_penalty: 1.0,

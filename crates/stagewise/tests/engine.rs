@@ -6,8 +6,8 @@ use faer::Mat;
 use proptest::prelude::*;
 use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
 use stagewise::{
-    solve, Curvature, Method, Model, NoObserver, Options, Problem, Propagation, Regularization,
-    Solver, Status, StepSolver,
+    solve, BoundsTreatment, Curvature, Method, Model, NoObserver, Options, Problem, Propagation,
+    Regularization, Solver, Status, StepSolver,
 };
 
 /// Deterministic pseudo-random numbers in [-1, 1] (a hash of the index), for test data.
@@ -832,9 +832,11 @@ impl stagewise::model::AdConstraints for TerminalCap {
 // derivatives leave out (the test above), for every method; and the inner solves run no
 // check of their own: with the check on, the solve takes the same outer iterations and
 // inner iterations as with it off (the check adds rollouts, not iterations), and its status
-// alone differs.
+// alone differs. The interior-point method checks its converged solves too
+// (`constrained/ipm/check.rs`): the same cost term ends in a mismatch there, the clean model
+// passes.
 #[test]
-fn the_augmented_lagrangian_checks_the_gradient_once_at_its_end() {
+fn both_treatments_check_the_gradient_once_at_their_end() {
     let (nx, nu, horizon) = (3, 2, 12);
     let x0: Vec<f64> = (0..nx).map(|i| rnd(5, i as u64)).collect();
     let model = Poisoned {
@@ -851,18 +853,45 @@ fn the_augmented_lagrangian_checks_the_gradient_once_at_its_end() {
         .unwrap();
     let u0 = vec![0.1; horizon * nu];
     for method in Method::ALL {
-        let checked = solve(&p, method.options(), &u0, &mut NoObserver).unwrap();
-        let mut o = method.options();
-        o.stopping.check_gradient = false;
-        let unchecked = solve(&p, o, &u0, &mut NoObserver).unwrap();
-        assert_eq!(unchecked.status, Status::Converged, "{method:?}");
-        assert!(unchecked.outer_iterations() >= 2, "{method:?}");
-        assert_eq!(checked.status, Status::DerivativeMismatch, "{method:?}");
-        assert_eq!(checked.iterations, unchecked.iterations, "{method:?}");
-        assert_eq!(checked.outer_iterations(), unchecked.outer_iterations());
-        // with correct derivatives the check passes
-        let r = solve(&clean, method.options(), &u0, &mut NoObserver).unwrap();
-        assert_eq!(r.status, Status::Converged, "{method:?}");
+        for treatment in [BoundsTreatment::StageQp, BoundsTreatment::InteriorPoint] {
+            let mut o = method.options();
+            o.constraints.bounds = treatment;
+            let checked = solve(&p, o, &u0, &mut NoObserver).unwrap();
+            o.stopping.check_gradient = false;
+            let unchecked = solve(&p, o, &u0, &mut NoObserver).unwrap();
+            let case = format!("{method:?} {treatment:?}");
+            if treatment == BoundsTreatment::StageQp {
+                assert_eq!(unchecked.status, Status::Converged, "{case}");
+                assert!(unchecked.outer_iterations() >= 2, "{case}");
+                assert_eq!(checked.outer_iterations(), unchecked.outer_iterations());
+            } else {
+                // the interior point's Gauss-Newton methods may end at the acceptable level,
+                // which is not checked
+                let s = unchecked.status;
+                assert!(
+                    matches!(s, Status::Converged | Status::Acceptable),
+                    "{case}: {s}"
+                );
+                if !matches!(method, Method::Ilqr | Method::Hybrid) {
+                    assert_eq!(s, Status::Converged, "{case}");
+                }
+            }
+            if unchecked.status == Status::Converged {
+                assert_eq!(checked.status, Status::DerivativeMismatch, "{case}");
+            }
+            assert_eq!(checked.iterations, unchecked.iterations, "{case}");
+            // with correct derivatives the check passes
+            o.stopping.check_gradient = true;
+            let r = solve(&clean, o, &u0, &mut NoObserver).unwrap();
+            let s = r.status;
+            assert!(
+                matches!(s, Status::Converged | Status::Acceptable),
+                "{case}: {s}"
+            );
+            if treatment == BoundsTreatment::StageQp {
+                assert_eq!(s, Status::Converged, "{case}");
+            }
+        }
     }
 }
 

@@ -139,6 +139,57 @@ fn general_constraints_through_solve_reach_the_dense_optimum_with_every_method()
     }
 }
 
+/// The default treatment (`BoundsTreatment::Automatic`): the interior point for the
+/// exact-curvature methods, to the dense optimum at its tolerance (controls to 1e-6, cost to
+/// 1e-9 relative), the augmented Lagrangian for iLQR and Hybrid; the stage QP for a problem
+/// with limits only (the same problem without its general constraints).
+#[test]
+fn the_default_treatment_is_the_interior_point_for_exact_curvature_methods() {
+    let p = problem();
+    let limits_only = Problem::new(AutoDiff(DoubleIntegrator), vec![0.0, 0.0], T)
+        .unwrap()
+        .with_control_bounds(&[-2.0], &[2.0])
+        .unwrap();
+    let (u_ref, j_ref, _) = reference();
+    for m in Method::ALL {
+        let gauss_newton = matches!(m, Method::Ilqr | Method::Hybrid);
+        let r = solve(&p, m.options(), &[0.0; T], &mut NoObserver).unwrap();
+        assert_eq!(r.status, Status::Converged, "{m}: {}", r.status);
+        let c = r.constraints.as_ref().unwrap();
+        let expected = if gauss_newton {
+            BoundsTreatment::StageQp
+        } else {
+            BoundsTreatment::InteriorPoint
+        };
+        assert_eq!(c.treatment, expected, "{m}");
+        if !gauss_newton {
+            assert!(c.max_violation <= 1e-8, "{m}");
+            assert!(
+                (r.cost - j_ref).abs() <= 1e-9 * j_ref,
+                "{m}: {} vs {j_ref}",
+                r.cost
+            );
+            let du = r
+                .controls
+                .iter()
+                .zip(&u_ref)
+                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+            assert!(du < 1e-6, "{m}: controls off by {du}");
+        }
+        let r = solve(&limits_only, m.options(), &[0.0; T], &mut NoObserver).unwrap();
+        assert_eq!(
+            r.constraints.unwrap().treatment,
+            BoundsTreatment::StageQp,
+            "{m}"
+        );
+    }
+    // "auto" names it
+    assert_eq!(
+        "auto".parse::<BoundsTreatment>(),
+        Ok(BoundsTreatment::Automatic)
+    );
+}
+
 #[test]
 fn the_engine_solver_refuses_general_constraints_for_every_method() {
     let p = problem();

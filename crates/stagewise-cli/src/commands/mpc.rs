@@ -181,17 +181,17 @@ fn case(a: &MpcArgs) -> Result<MpcCase, CliError> {
     Ok(case)
 }
 
-/// `--constraints`: box or ipm; by default ipm where the problem has general constraints
-/// (the engine's ticks take control limits only).
+/// `--constraints`: box or ipm; by default (auto) ipm where the problem has general
+/// constraints (the engine's ticks take control limits only).
 fn treatment(a: &MpcArgs) -> Result<BoundsTreatment, CliError> {
     let usage = |e: stagewise::ParseNameError| CliError::Usage(e.to_string());
     let b = Builtin::build(&a.problem, &parse_overrides(&a.set)?)
         .map_err(|e| CliError::Usage(e.to_string()))?;
     let general = stagewise_problems::with_problem!(b, p => p.constraints().is_some());
-    match (a.constraints.as_deref(), general) {
-        (None, true) => Ok(BoundsTreatment::InteriorPoint),
-        (None, false) => Ok(BoundsTreatment::StageQp),
-        (Some(c), _) => match c.parse().map_err(usage)? {
+    let auto = BoundsTreatment::Automatic;
+    match a.constraints.as_deref() {
+        None => Ok(auto.resolve(general, false)),
+        Some(c) => match c.parse().map_err(usage)? {
             BoundsTreatment::AugmentedLagrangian => Err(CliError::Usage(
                 "--constraints al is not available in mpc: use box (control limits in the \
                  stage QP) or ipm (every constraint, interior point)"
@@ -202,7 +202,7 @@ fn treatment(a: &MpcArgs) -> Result<BoundsTreatment, CliError> {
                  constraints: use --constraints ipm",
                 a.problem
             ))),
-            t => Ok(t),
+            t => Ok(t.resolve(general, false)),
         },
     }
 }

@@ -203,8 +203,10 @@ pub enum MpcHorizon {
 /// plant's stage `k` is the control step `k`), `noise(k, w)` fills `w_k` (nx entries, zeroed
 /// before) and `on_tick(k, tick)` sees every tick as it ends (a progress bar).
 ///
-/// With [`BoundsTreatment::InteriorPoint`] in `options` the ticks run the interior-point
-/// method, which takes general constraints ([`super::interior`]).
+/// With [`BoundsTreatment::InteriorPoint`] in `options`, or the default
+/// [`BoundsTreatment::Automatic`] and general constraints (for every method: the augmented
+/// Lagrangian has no ticks), the ticks run the interior-point method
+/// ([`super::interior`]).
 ///
 /// A solve's numerical trouble is its tick's status (the best iterate's first control is
 /// applied; a tick whose start the model cannot evaluate applies the last plan's next control,
@@ -234,7 +236,9 @@ pub fn simulate_mpc<M: Differentiable, P: Model>(
             reason: "at least 1 iteration per tick".into(),
         });
     }
-    if options.constraints.bounds == BoundsTreatment::InteriorPoint {
+    // the augmented Lagrangian has no ticks: general constraints are the interior point's
+    let general = controller.constraints().is_some();
+    if options.constraints.bounds.resolve(general, false) == BoundsTreatment::InteriorPoint {
         return super::interior::simulate_ipm(
             controller,
             options,

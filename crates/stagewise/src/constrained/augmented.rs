@@ -123,7 +123,7 @@ impl<'a, M: Model> Augmented<'a, M> {
             inner: problem.model(),
             set: problem.constraints(),
             bounds: match bounds {
-                super::BoundsTreatment::StageQp => None,
+                super::BoundsTreatment::StageQp | super::BoundsTreatment::Automatic => None,
                 // the interior-point method does not run on this model; its limits would be
                 // inequalities here as in the augmented Lagrangian
                 super::BoundsTreatment::AugmentedLagrangian

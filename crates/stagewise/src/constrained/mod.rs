@@ -1,6 +1,9 @@
 //! Constrained problems: control limits in the stage QP and general constraints by an
 //! augmented Lagrangian around the engine (the scheme of ALTRO: Howell, Jackson and
-//! Manchester, "ALTRO: a fast solver for constrained trajectory optimization", IROS 2019).
+//! Manchester, "ALTRO: a fast solver for constrained trajectory optimization", IROS 2019),
+//! or by the interior-point method of [`ipm`]; which one a solve takes is
+//! [`BoundsTreatment::resolve`]'s decision (by default the interior point for the
+//! exact-curvature methods, this module's loop for the Gauss-Newton ones).
 //!
 //! For the problem `min J(U)` subject to `h(x_t, u_t) = 0`, `g(x_t, u_t) <= 0` (and
 //! `u_lo <= u_t <= u_hi`), each outer iteration `j`:
@@ -101,7 +104,7 @@ fn evaluate_all(
 
 /// Checks the constraint Jacobians along a trajectory for non-finite entries (run when an
 /// inner solve met non-finite derivatives, to name the constraint).
-fn check_jacobians(
+pub(crate) fn check_jacobians(
     set: &ConstraintSet,
     (nx, nu, horizon): (usize, usize, usize),
     (states, controls): (&[f64], &[f64]),
@@ -163,6 +166,8 @@ pub(crate) fn solve<M: Differentiable>(
 ) -> Result<SolveResult, SolverError> {
     options.validate()?;
     problem.check_controls(start.controls)?;
+    let mut options = options;
+    options.constraints.bounds = treatment(problem, &options);
     let c = options.constraints;
     let (qp_bounds, al_bounds) = match c.bounds {
         BoundsTreatment::StageQp => (problem.bounds(), None),
@@ -170,6 +175,7 @@ pub(crate) fn solve<M: Differentiable>(
         BoundsTreatment::InteriorPoint => {
             return ipm::solve_start(problem, &options, start, observer).map(|s| s.result)
         }
+        BoundsTreatment::Automatic => unreachable!("resolved above"),
     };
     if problem.constraints().is_none() && al_bounds.is_none() {
         return limits_in_stage_qp(problem, options, start, observer);
@@ -196,6 +202,18 @@ pub(crate) fn solve<M: Differentiable>(
         }
     }
     Ok(outer.finish(status))
+}
+
+/// The treatment `options` give `problem` ([`BoundsTreatment::resolve`]): Gauss-Newton
+/// at some point of the solve for iLQR's curvature and for Hybrid's switch.
+pub(crate) fn treatment<M: crate::Model>(
+    problem: &Problem<M>,
+    options: &Options,
+) -> BoundsTreatment {
+    let gauss_newton = options.curvature == crate::Curvature::GaussNewton
+        || options.switch_to_gauss_newton_below.is_some();
+    let general = problem.constraints().is_some();
+    options.constraints.bounds.resolve(general, gauss_newton)
 }
 
 /// Control limits alone, in the stage QP: one engine solve, whose status (first-order

@@ -56,7 +56,10 @@ pub fn solve_from<M: Differentiable>(
     solve_start(problem, options, start, observer)
 }
 
-/// As [`solve_from`], from a [`Start`]: with its multipliers a warm start in IPOPT's manner
+/// As [`solve_from`], from a [`Start`]. A converged solve is checked by finite differences
+/// where [`Stopping::check_gradient`](crate::options::Stopping::check_gradient) asks
+/// ([`Status::DerivativeMismatch`] if the derivatives do not describe the model, `check.rs`).
+/// With the start's multipliers a warm start in IPOPT's manner
 /// (`warm_start_init_point`): `ν = λ`, each inequality row's `z` the given `μ` but at least
 /// [`WARM_PUSH`], its slack `s = max(-g, WARM_PUSH max(1, |g|))`, and the barrier restarted
 /// at the point's average complementarity ([`Ipm::restart_barrier`]).
@@ -73,7 +76,19 @@ pub fn solve_start<M: Differentiable>(
         m.check_for(problem)?;
         run.warm_duals(m);
     }
-    run.iterate(observer)
+    let mut solution = run.iterate(observer)?;
+    let r = &mut solution.result;
+    if let (Status::NonFiniteDerivatives { .. }, Some(set)) = (r.status, problem.constraints()) {
+        // a constraint's Jacobian, named as the augmented Lagrangian names it
+        let dims = (problem.nx(), problem.nu(), problem.horizon());
+        super::super::check_jacobians(set, dims, (&r.states, &r.controls))?;
+    }
+    if r.status == Status::Converged && options.stopping.check_gradient {
+        if let Some(false) = super::check::derivatives_agree(problem, options, r)? {
+            r.status = Status::DerivativeMismatch;
+        }
+    }
+    Ok(solution)
 }
 
 /// A warm start's least slack (relative to `max(1, |g|)`) and least multiplier: IPOPT's

@@ -31,6 +31,7 @@
 //! [`IpmOptions::acceptable_tol`] for [`IpmOptions::acceptable_iter`] iterations in a row
 //! ([`Status::Acceptable`](crate::Status::Acceptable)).
 
+mod check;
 mod driver;
 pub mod filter;
 pub mod linearize;
