@@ -251,6 +251,37 @@ fn multipliers_of_the_wrong_shape_or_sign_are_typed_errors() {
     check(other.multipliers().unwrap(), "entries, the problem has");
 }
 
+/// States of the wrong length or with a non-finite entry are refused, naming the stage, by
+/// every treatment.
+#[test]
+fn bad_states_are_typed_errors() {
+    let [(b, target, _), _] = reach_problems();
+    let u0 = b.start(1).unwrap();
+    let mut xs = line(&[0.0, 0.0], &target, b.horizon());
+    xs[7] = f64::NAN; // x_3[1]
+    for c in [BoundsTreatment::StageQp, BoundsTreatment::InteriorPoint] {
+        let mut o = Method::Ddp.options();
+        o.constraints.bounds = c;
+        let e = solve_from(&b, o, &u0, Some(&xs), None).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                SolverError::Model(ModelError::NonFiniteState {
+                    stage: 3,
+                    index: 1,
+                    ..
+                })
+            ),
+            "{c:?}: {e}"
+        );
+        let e = solve_from(&b, o, &u0, Some(&xs[1..]), None).unwrap_err();
+        assert!(
+            matches!(e, SolverError::Model(ModelError::StatesLength { .. })),
+            "{c:?}: {e}"
+        );
+    }
+}
+
 /// `x_{t+1} = x_t² + u_t`, cost `sum x_t² + u_t²` (+ `x_T²`), `x_0 = 2`, `T = 20`: the
 /// rollout of zero controls overflows (`2^(2^20)`), so single shooting cannot start there;
 /// from states (zero after `x_0`) the engine converges, to the optimum that single shooting

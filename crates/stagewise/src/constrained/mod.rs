@@ -303,17 +303,20 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
         let set = problem.constraints();
         let al_bounds = inner_problem.model().bounds;
         let mut values = params.read().multipliers.clone();
-        let solver =
-            Solver::from_start(inner_problem, inner_options(options, f64::INFINITY), start)?;
         let own = match start.states {
             None => problem.rollout(start.controls)?,
-            // the buffers of the problem's own cost (the iterate is the solver's)
-            Some(_) => Rollout {
-                states: solver.states().to_vec(),
-                stage_costs: vec![0.0; problem.horizon() + 1],
-                cost: f64::NAN,
-            },
+            // the start's states, and the buffers of the problem's own cost
+            Some(states) => {
+                problem.check_states(states)?;
+                Rollout {
+                    states: states.to_vec(),
+                    stage_costs: vec![0.0; problem.horizon() + 1],
+                    cost: f64::NAN,
+                }
+            }
         };
+        // a constraint that is not finite at the start: named, before the augmented model
+        // meets it
         evaluate_all(
             set,
             al_bounds,
@@ -321,6 +324,8 @@ impl<'a, 'q, M: Differentiable> OuterLoop<'a, 'q, M> {
             (&own.states, start.controls),
             &mut values,
         )?;
+        let solver =
+            Solver::from_start(inner_problem, inner_options(options, f64::INFINITY), start)?;
         let last_terms = params.read().clone();
         let mut best = solver.result();
         // the costate is there once derivatives were taken: its room, so that no update

@@ -163,21 +163,7 @@ impl<M: Differentiable> Solver<'_, M> {
     /// dynamics terms).
     pub fn set_trajectory(&mut self, states: &[f64], controls: &[f64]) -> Result<(), SolverError> {
         let (nx, nu, t_end) = (self.nx, self.nu, self.horizon);
-        if states.len() != (t_end + 1) * nx {
-            return Err(ModelError::StatesLength {
-                expected: (t_end + 1) * nx,
-                got: states.len(),
-            }
-            .into());
-        }
-        if let Some((i, &value)) = states.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(ModelError::NonFiniteState {
-                stage: i / nx,
-                index: i % nx,
-                value,
-            }
-            .into());
-        }
+        self.problem.check_states(states)?;
         self.problem.check_controls(controls)?;
         // the candidate's buffers first, the iterate after (an error changes nothing)
         self.cand.us.copy_from_slice(controls);

@@ -206,6 +206,26 @@ impl<M: Model> Problem<M> {
         Ok(())
     }
 
+    /// Checks that `states` has `(T+1)*nx` finite entries.
+    pub fn check_states(&self, states: &[f64]) -> Result<(), ModelError> {
+        let nx = self.nx();
+        let expected = (self.horizon + 1) * nx;
+        if states.len() != expected {
+            return Err(ModelError::StatesLength {
+                expected,
+                got: states.len(),
+            });
+        }
+        if let Some((i, &value)) = states.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(ModelError::NonFiniteState {
+                stage: i / nx,
+                index: i % nx,
+                value,
+            });
+        }
+        Ok(())
+    }
+
     /// Simulates `controls` from `x_0` into `states` (length `(T+1)*nx`) and `stage_costs`
     /// (length `T+1`, terminal last); returns the total cost. Does not allocate.
     ///

@@ -198,12 +198,8 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             };
             return Err(e.into());
         }
-        if let Some(s) = states.filter(|s| s.len() != (horizon + 1) * nx) {
-            let e = ModelError::StatesLength {
-                expected: (horizon + 1) * nx,
-                got: s.len(),
-            };
-            return Err(e.into());
+        if let Some(s) = states {
+            problem.check_states(s)?;
         }
         let mut point = Point::zeros(&layout);
         point.controls.copy_from_slice(controls);
