@@ -76,6 +76,13 @@ fn reference() -> (Vec<f64>, f64, [f64; 2]) {
     (u, cost, [y[(0, 0)], y[(1, 0)]])
 }
 
+/// `max_i |a_i - b_i|`.
+fn max_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+}
+
 #[test]
 fn the_reference_is_the_continuous_transfer_to_discretization_error() {
     let (u, cost, _) = reference();
@@ -112,11 +119,7 @@ fn general_constraints_through_solve_reach_the_dense_optimum_with_every_method()
                 "{what}: {} vs {j_ref} (bound {bound:e})",
                 r.cost
             );
-            let du = r
-                .controls
-                .iter()
-                .zip(&u_ref)
-                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+            let du = max_difference(&r.controls, &u_ref);
             assert!(du < 1e-3, "{what}: controls off by {du}");
             let x_t = &r.states[2 * T..2 * T + 2];
             assert!(
@@ -169,11 +172,7 @@ fn the_default_treatment_is_the_interior_point_for_exact_curvature_methods() {
                 "{m}: {} vs {j_ref}",
                 r.cost
             );
-            let du = r
-                .controls
-                .iter()
-                .zip(&u_ref)
-                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+            let du = max_difference(&r.controls, &u_ref);
             assert!(du < 1e-6, "{m}: controls off by {du}");
         }
         let r = solve(&limits_only, m.options(), &[0.0; T], &mut NoObserver).unwrap();

@@ -148,8 +148,8 @@ fn check_supported<M: crate::Model>(
         return Err(SolverError::Unsupported {
             what: "general constraints",
             by: "the engine's Solver",
-            hint: "solve the problem with stagewise::solve, which runs the augmented \
-                   Lagrangian around the engine",
+            hint: "solve the problem with stagewise::solve, which runs the interior-point \
+                   method or the augmented Lagrangian around the engine",
         });
     }
     if problem.bounds().is_some() {
@@ -172,6 +172,23 @@ fn check_supported<M: crate::Model>(
         }
     }
     Ok(())
+}
+
+/// The controls clamped into the problem's control limits (with limits every iterate is
+/// feasible, the first one too); borrowed as they are without limits.
+fn clamped_controls<'u, M: crate::Model>(
+    problem: &Problem<M>,
+    controls: &'u [f64],
+) -> std::borrow::Cow<'u, [f64]> {
+    let Some(b) = problem.bounds() else {
+        return std::borrow::Cow::Borrowed(controls);
+    };
+    let nu = problem.nu();
+    let mut u = controls.to_vec();
+    for t in 0..problem.horizon() {
+        b.clamp(t, &mut u[t * nu..(t + 1) * nu]);
+    }
+    std::borrow::Cow::Owned(u)
 }
 
 /// The machine's available memory in bytes (`MemAvailable` of `/proc/meminfo`), where the
@@ -345,19 +362,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         problem.check_controls(initial_controls)?;
         let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
         check_supported(problem, &options)?;
-        // with control limits every iterate is feasible, the first one too
-        let clamped;
-        let initial_controls = match problem.bounds() {
-            Some(b) => {
-                let mut u = initial_controls.to_vec();
-                for t in 0..horizon {
-                    b.clamp(t, &mut u[t * nu..(t + 1) * nu]);
-                }
-                clamped = u;
-                &clamped[..]
-            }
-            None => initial_controls,
-        };
+        let clamped = clamped_controls(problem, initial_controls);
+        let initial_controls = &clamped[..];
         let bytes = memory_estimate(nx, nu, horizon);
         if let Some(available) = available_memory().filter(|&a| bytes > a) {
             return Err(SolverError::TooLarge {
