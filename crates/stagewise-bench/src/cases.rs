@@ -176,20 +176,37 @@ impl Visitor for LqrOneStep {
 struct SolveTime {
     method: Method,
 }
+
+/// A [`SolveTime`]: the unchecked solve's time per iteration, its iteration count, the
+/// default solve's time, the gradient check's share of it, and whether it converged.
+struct SolveTiming {
+    per_iteration: f64,
+    iterations: usize,
+    to_convergence: f64,
+    gradient_check: f64,
+    converged: bool,
+}
+
 impl Visitor for SolveTime {
-    type Output = Result<(f64, usize, f64, bool), BenchError>;
+    type Output = Result<SolveTiming, BenchError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let u0 = vec![0.0; p.horizon() * p.nu()];
-        let t = Instant::now();
-        let r = stagewise::solve(p, serial(self.method), &u0, &mut NoObserver)?;
-        let total = t.elapsed().as_secs_f64();
-        let its = r.trace.len().max(1);
-        Ok((
-            total / its as f64,
-            r.iterations,
-            total,
-            r.status.converged(),
-        ))
+        let timed = |o: Options| -> Result<_, BenchError> {
+            let t = Instant::now();
+            let r = stagewise::solve(p, o, &u0, &mut NoObserver)?;
+            Ok((t.elapsed().as_secs_f64(), r))
+        };
+        let mut unchecked = serial(self.method);
+        unchecked.stopping.check_gradient = false;
+        let (loop_time, r) = timed(unchecked)?;
+        let (total, checked) = timed(serial(self.method))?;
+        Ok(SolveTiming {
+            per_iteration: loop_time / r.trace.len().max(1) as f64,
+            iterations: checked.iterations,
+            to_convergence: total,
+            gradient_check: (total - loop_time).max(0.0),
+            converged: checked.status.converged(),
+        })
     }
 }
 
@@ -491,14 +508,15 @@ pub(crate) fn solve_cases(quick: bool, peers: &Peers) -> Result<Vec<SolveCase>, 
     for (name, set) in cases {
         let b = build(name, &set)?;
         for method in [Method::Ilqr, Method::Ddp] {
-            let (per, its, total, conv) = b.visit(SolveTime { method })?;
+            let s = b.visit(SolveTime { method })?;
             solves.push(SolveCase {
                 case: name.into(),
                 method: method.name().into(),
-                per_iteration: per,
-                iterations: its,
-                to_convergence: total,
-                converged: conv,
+                per_iteration: s.per_iteration,
+                iterations: s.iterations,
+                to_convergence: s.to_convergence,
+                gradient_check: s.gradient_check,
+                converged: s.converged,
                 crocoddyl_per_iteration: if quick {
                     None
                 } else {

@@ -216,12 +216,13 @@ fn print_solves(out: &mut dyn Write, r: &Report) -> Result<(), BenchError> {
     for s in &r.solves {
         writeln!(
             out,
-            "  {:<10} {:<5} {:>11}/iteration  {:>4} iterations  {:>10} total  {}{}",
+            "  {:<10} {:<5} {:>11}/iteration  {:>4} iterations  {:>10} total ({} the gradient check)  {}{}",
             s.case,
             s.method,
             us(s.per_iteration),
             s.iterations,
             us(s.to_convergence),
+            us(s.gradient_check),
             if s.converged {
                 "converged"
             } else {

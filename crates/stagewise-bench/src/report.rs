@@ -75,9 +75,16 @@ pub(crate) struct PhaseCase {
 pub(crate) struct SolveCase {
     pub(crate) case: String,
     pub(crate) method: String,
+    /// the iterations' wall time over their count, without the finite-difference gradient
+    /// check at convergence ([`Stopping::check_gradient`](stagewise::Stopping::check_gradient)
+    /// off: a fixed price per solve, `6 T nu` rollouts, which a few iterations would otherwise
+    /// carry: pendulum DDP 2.1 -> 1.1 ms)
     pub(crate) per_iteration: f64,
     pub(crate) iterations: usize,
+    /// the default solve's wall time, the gradient check included
     pub(crate) to_convergence: f64,
+    /// that check's share of `to_convergence` (the default solve's time less the unchecked one's)
+    pub(crate) gradient_check: f64,
     pub(crate) converged: bool,
     pub(crate) crocoddyl_per_iteration: Option<f64>,
 }
