@@ -1,7 +1,7 @@
 """Independent reference optima of the constrained built-in problems, by IPOPT through CasADi.
 
 Run once (`pip install casadi`; `python3 tools/reference_ipopt.py`); its printed costs are
-recorded in `crates/stagewise-problems/tests/constrained.rs`, which checks stagewise's optima
+recorded in `crates/stagewise-problems/tests/integration/constrained.rs`, which checks stagewise's optima
 against them. Each problem is written here from its definition (not from stagewise's code) as a
 multiple-shooting NLP over (x_0..x_T, u_0..u_{T-1}) with the same discretization:
 

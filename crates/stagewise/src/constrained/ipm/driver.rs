@@ -96,7 +96,7 @@ pub fn solve_start<M: Differentiable>(
 pub const WARM_PUSH: f64 = 1e-3;
 
 /// The warm start's barrier parameter is at least this. Measured on 19 noise-free ticks of
-/// `unicycle-obstacles` (`crates/stagewise-problems/tests/mpc_loop.rs`, 30 iterations a
+/// `unicycle-obstacles` (`crates/stagewise-problems/tests/integration/mpc_loop.rs`, 30 iterations a
 /// tick), total iterations and ticks not converged, SQP / DDP: floor 1e-9: 191, 0 / 521, 8;
 /// 1e-7: 211, 0 / 428, 1; 1e-6: 218, 0 / 386, 0; 1e-5: 257, 0 / 362, 0; 1e-4: 297, 0 / DDP
 /// ticks failing. A barrier at the converged solve's `μ` leaves no room to move the active

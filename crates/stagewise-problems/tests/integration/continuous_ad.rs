@@ -2,7 +2,7 @@
 //! cost that writes only `ℓ` and `C_T`), both generic over the scalar, gets the same exact
 //! Euler/RK4 discretization as the built-ins with hand-written derivatives. Reference: the
 //! built-in pendulum and cart-pole (hand-written Jacobians and w-Hessians, hand-written
-//! quadratic-cost derivatives), which `tests/derivatives.rs` checks against AD of the composed
+//! quadratic-cost derivatives), which `derivatives.rs` checks against AD of the composed
 //! map and finite differences.
 
 use stagewise::derivatives::{compare_derivatives, Scalar};

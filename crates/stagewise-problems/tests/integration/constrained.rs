@@ -20,8 +20,8 @@ use std::ops::ControlFlow;
 
 /// `tools/reference_ipopt.py` (IPOPT 3.14 through CasADi 3.8.2, tol 1e-12, from u = 0).
 const IPOPT_PENDULUM_UMAX4: f64 = 108.510723713911;
-const IPOPT_PENDULUM_REACH: f64 = 106.336985356120;
-const IPOPT_UNICYCLE: f64 = 1.641774511789;
+pub(crate) const IPOPT_PENDULUM_REACH: f64 = 106.336985356120;
+pub(crate) const IPOPT_UNICYCLE: f64 = 1.641774511789;
 /// `tools/ipm_reference.py` (IPOPT through CasADi 3.8.2, tol 1e-12, from each problem's
 /// start 1).
 const IPOPT_CARTPOLE_UMAX20: f64 = 134.869787713782;

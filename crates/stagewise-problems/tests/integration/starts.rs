@@ -13,9 +13,7 @@ use stagewise::{
 };
 use stagewise_problems::{Builtin, Visitor};
 
-/// `tools/reference_ipopt.py` (IPOPT 3.14 through CasADi 3.8.2, tol 1e-12, from u = 0).
-const IPOPT_PENDULUM_REACH: f64 = 106.336985356120;
-const IPOPT_UNICYCLE: f64 = 1.641774511789;
+use super::constrained::{IPOPT_PENDULUM_REACH, IPOPT_UNICYCLE};
 
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1.0)
