@@ -77,7 +77,7 @@ pub(crate) struct SolveCase {
     pub(crate) method: String,
     /// the iterations' wall time over their count, without the finite-difference gradient
     /// check at convergence ([`Stopping::check_gradient`](stagewise::Stopping::check_gradient)
-    /// off: a fixed price per solve, `6 T nu` rollouts, which a few iterations would otherwise
+    /// off: a fixed price per solve, `2 T nu` to `6 T nu` rollouts, which a few iterations would otherwise
     /// carry: pendulum DDP 2.1 -> 1.1 ms)
     pub(crate) per_iteration: f64,
     pub(crate) iterations: usize,

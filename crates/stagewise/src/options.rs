@@ -207,7 +207,9 @@ pub struct Stopping {
     /// differences): [`Status::DerivativeMismatch`](crate::Status::DerivativeMismatch). On
     /// an ill-conditioned cost (the cart-pole's second derivative along one control is 4.7e9
     /// at its optimum) that error is large and the check can only see large mismatches.
-    /// Default true; it costs `6 T nu` rollouts (at most 1536) or 18, once per solve.
+    /// Default true; it costs 2 rollouts a direction where the gradient is right (the middle
+    /// step first; the other two only where it exceeds the bound), at most `6 T nu` (at most
+    /// 1536) or 18, once per solve.
     pub check_gradient: bool,
     /// multiple shooting: converged only when also every gap `|d_t|` (and the initial gap
     /// `x_0 - x̄_0`) is at most this, entry by entry (default 1e-9; a full step `a = 1`

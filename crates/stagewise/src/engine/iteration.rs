@@ -283,18 +283,24 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         // controls (the cart-pole's second derivative is 4.7e9 at its optimum, and its
         // unstable rollout amplifies rounding) that plain differences at any one step are all
         // truncation error or all rounding.
+        // Any difference within the bound, or a non-finite one, is no mismatch: the steps are
+        // taken lazily, the middle one first, and the first such difference ends the test (the
+        // verdict is the one all three steps give; where the model's gradient is right, 2
+        // rollouts a direction instead of 6).
         let mismatch = |solver: &mut Self, scale: f64, model: f64, bound: f64| -> bool {
+            const STEPS: [f64; 3] = [1e-4, 1e-5, 1e-6];
             let (mut d, mut s, mut hs) = ([f64::NAN; 3], [f64::NAN; 3], [0.0; 3]);
-            for (k, h) in [1e-4, 1e-5, 1e-6].into_iter().enumerate() {
-                let h = h * scale;
+            for k in [1, 0, 2] {
+                let h = STEPS[k] * scale;
                 hs[k] = h;
-                if let (Some(p), Some(m)) = (solver.cost_along(h), solver.cost_along(-h)) {
-                    d[k] = (p - m) / (2.0 * h) - model;
-                    s[k] = p + m - 2.0 * solver.cur.cost;
+                let (Some(p), Some(m)) = (solver.cost_along(h), solver.cost_along(-h)) else {
+                    return false;
+                };
+                d[k] = (p - m) / (2.0 * h) - model;
+                s[k] = p + m - 2.0 * solver.cur.cost;
+                if !d[k].is_finite() || !s[k].is_finite() || d[k].abs() <= bound {
+                    return false;
                 }
-            }
-            if d.iter().chain(&s).any(|v| !v.is_finite()) || d.iter().any(|v| v.abs() <= bound) {
-                return false;
             }
             let r12 = (100.0 * d[1] - d[0]) / 99.0;
             let r23 = (100.0 * d[2] - d[1]) / 99.0;

@@ -142,7 +142,7 @@ impl<M: Differentiable> Solver<'_, M> {
 
     /// Whether a solve that converges checks its gradient against finite differences first
     /// ([`Stopping::check_gradient`](crate::options::Stopping::check_gradient), `6 T nu`
-    /// rollouts at most): worth it once, not every control tick.
+    /// rollouts at most, usually `2 T nu`): worth it once, not every control tick.
     pub fn set_gradient_check(&mut self, check: bool) {
         self.opts.stopping.check_gradient = check;
     }
