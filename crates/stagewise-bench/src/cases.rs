@@ -177,8 +177,9 @@ struct SolveTime {
     method: Method,
 }
 
-/// A [`SolveTime`]: the unchecked solve's time per iteration, its iteration count, the
-/// default solve's time, the gradient check's share of it, and whether it converged.
+/// A [`SolveTime`]: the time per iteration of the solve without its gradient check, its
+/// iteration count, its time with the check (the default solve's), the check's own time, and
+/// whether it converged with the check passed.
 struct SolveTiming {
     per_iteration: f64,
     iterations: usize,
@@ -191,21 +192,23 @@ impl Visitor for SolveTime {
     type Output = Result<SolveTiming, BenchError>;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let u0 = vec![0.0; p.horizon() * p.nu()];
-        let timed = |o: Options| -> Result<_, BenchError> {
-            let t = Instant::now();
-            let r = stagewise::solve(p, o, &u0, &mut NoObserver)?;
-            Ok((t.elapsed().as_secs_f64(), r))
-        };
-        let mut unchecked = serial(self.method);
-        unchecked.stopping.check_gradient = false;
-        let (loop_time, r) = timed(unchecked)?;
-        let (total, checked) = timed(serial(self.method))?;
+        // the iterations with the check off, then the check the default solve runs at
+        // convergence, timed on its own at the same iterate
+        let mut o = serial(self.method);
+        o.stopping.check_gradient = false;
+        let t = Instant::now();
+        let mut s = Solver::new(p, o, &u0)?;
+        let status = s.solve(&mut NoObserver)?;
+        let iterations_time = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let agrees = status.converged().then(|| s.check_gradient()).flatten();
+        let check = t.elapsed().as_secs_f64();
         Ok(SolveTiming {
-            per_iteration: loop_time / r.trace.len().max(1) as f64,
-            iterations: checked.iterations,
-            to_convergence: total,
-            gradient_check: (total - loop_time).max(0.0),
-            converged: checked.status.converged(),
+            per_iteration: iterations_time / s.trace().len().max(1) as f64,
+            iterations: s.iterations(),
+            to_convergence: iterations_time + check,
+            gradient_check: check,
+            converged: status.converged() && agrees != Some(false),
         })
     }
 }

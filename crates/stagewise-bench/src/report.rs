@@ -81,9 +81,10 @@ pub(crate) struct SolveCase {
     /// carry: pendulum DDP 2.1 -> 1.1 ms)
     pub(crate) per_iteration: f64,
     pub(crate) iterations: usize,
-    /// the default solve's wall time, the gradient check included
+    /// the default solve's wall time: the iterations and the gradient check
     pub(crate) to_convergence: f64,
-    /// that check's share of `to_convergence` (the default solve's time less the unchecked one's)
+    /// the gradient check's wall time, run on its own at the converged iterate
+    /// ([`Solver::check_gradient`](stagewise::Solver::check_gradient))
     pub(crate) gradient_check: f64,
     pub(crate) converged: bool,
     pub(crate) crocoddyl_per_iteration: Option<f64>,
