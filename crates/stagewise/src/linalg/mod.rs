@@ -88,6 +88,29 @@ pub fn col_slice_mut<'a>(m: &'a mut MatMut<'_, f64>, j: usize) -> &'a mut [f64] 
         .as_slice_mut()
 }
 
+/// `dst = src` column by column (views of one shape with contiguous columns). faer's
+/// `copy_from` dispatches on the shape at every call, about 200 instructions for the 3x3 and
+/// 2x3 blocks of a small stage (callgrind, the interior-point sweep on `unicycle-obstacles`),
+/// more than the copy itself.
+#[inline]
+pub(crate) fn copy_cols(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>) {
+    debug_assert_eq!((dst.nrows(), dst.ncols()), (src.nrows(), src.ncols()));
+    for j in 0..src.ncols() {
+        col_slice_mut(&mut dst, j).copy_from_slice(col_slice(src, j));
+    }
+}
+
+/// `dst += src` column by column (the twin of [`copy_cols`]).
+#[inline]
+pub(crate) fn add_cols(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>) {
+    debug_assert_eq!((dst.nrows(), dst.ncols()), (src.nrows(), src.ncols()));
+    for j in 0..src.ncols() {
+        for (d, s) in col_slice_mut(&mut dst, j).iter_mut().zip(col_slice(src, j)) {
+            *d += s;
+        }
+    }
+}
+
 /// The sign bit of an IEEE double.
 pub(crate) const SIGN: u64 = 1 << 63;
 

@@ -17,6 +17,7 @@
 
 use super::point::{Layout, Point};
 use crate::error::SolverError;
+use crate::linalg::{add_cols, copy_cols};
 use crate::model::{
     ConstraintJacobians, DynamicsHessian, Problem, StageDerivatives, TerminalDerivatives,
 };
@@ -192,10 +193,11 @@ impl Linearization {
                 let nu = l.nu_at(t);
                 copy(&mut s.ex, jac.eq_x());
                 copy(&mut s.eu, jac.eq_u().subcols(0, nu));
-                s.gx.as_mut().subrows_mut(0, ng).copy_from(jac.ineq_x());
-                s.gu.as_mut()
-                    .subrows_mut(0, ng)
-                    .copy_from(jac.ineq_u().subcols(0, nu));
+                copy_cols(s.gx.as_mut().subrows_mut(0, ng), jac.ineq_x());
+                copy_cols(
+                    s.gu.as_mut().subrows_mut(0, ng),
+                    jac.ineq_u().subcols(0, nu),
+                );
                 if exact && (l.n_eq(t) + ng) > 0 {
                     let (e0, e1) = (l.eq_off[t], l.eq_off[t + 1]);
                     let i0 = l.ineq_off[t];
@@ -296,15 +298,15 @@ pub(crate) fn add_times(out: &mut [f64], m: &Mat<f64>, v: &[f64]) {
 fn add_blocks(s: &mut StageLin, h: faer::MatRef<'_, f64>) {
     let nx = s.hxx.nrows();
     let nu = s.huu.nrows();
-    s.hxx += h.submatrix(0, 0, nx, nx);
+    add_cols(s.hxx.as_mut(), h.submatrix(0, 0, nx, nx));
     if nu > 0 {
-        s.hux += h.submatrix(nx, 0, nu, nx);
-        s.huu += h.submatrix(nx, nx, nu, nu);
+        add_cols(s.hux.as_mut(), h.submatrix(nx, 0, nu, nx));
+        add_cols(s.huu.as_mut(), h.submatrix(nx, nx, nu, nu));
     }
 }
 
 fn copy(dst: &mut Mat<f64>, src: faer::MatRef<'_, f64>) {
-    dst.copy_from(src);
+    copy_cols(dst.as_mut(), src);
 }
 
 fn non_finite(

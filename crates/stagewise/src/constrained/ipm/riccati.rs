@@ -31,6 +31,7 @@ use super::linearize::{add_times, add_transpose_times, StageLin};
 use super::point::{Layout, Point, Values};
 use super::rows::{resize, RowScratch};
 use crate::linalg::factor::QuuFactor;
+use crate::linalg::{add_cols, copy_cols};
 use faer::{Mat, MatMut, MatRef};
 
 /// What the backward sweep keeps of one stage.
@@ -293,11 +294,11 @@ impl Riccati {
     /// `H̃ = H + δ_w I + G'ΣG` and `q̃ = c + G'w` of stage `t` into the scratch.
     fn stage_terms(&mut self, l: &Layout, s: &StageLin, t: usize, delta_w: f64) {
         let nu = l.nu_at(t);
-        self.hxx.copy_from(&s.hxx);
+        copy_cols(self.hxx.as_mut(), s.hxx.as_ref());
         self.qx.copy_from_slice(&s.cx);
         if nu > 0 {
-            self.hux.copy_from(&s.hux);
-            self.huu.copy_from(&s.huu);
+            copy_cols(self.hux.as_mut(), s.hux.as_ref());
+            copy_cols(self.huu.as_mut(), s.huu.as_ref());
             self.qu.copy_from_slice(&s.cu);
         }
         for i in 0..l.nx {
@@ -450,7 +451,7 @@ fn assign(dst: &mut Mat<f64>, src: &Mat<f64>) {
     if dst.nrows() != src.nrows() || dst.ncols() != src.ncols() {
         *dst = src.clone();
     } else {
-        dst.copy_from(src);
+        copy_cols(dst.as_mut(), src.as_ref());
     }
 }
 
@@ -515,8 +516,12 @@ pub(super) fn value_function(f: &mut StageFactor, w: &mut SweepScratch) {
         gemm_set(&mut w.quu_k, f.quu.as_ref(), k.as_ref());
         gemm_set(&mut w.cross, k.transpose(), f.qux.as_ref());
         gemm_add(&mut f.s_mat, k.transpose(), w.quu_k.as_ref());
-        f.s_mat += &w.cross;
-        f.s_mat += w.cross.transpose();
+        add_cols(f.s_mat.as_mut(), w.cross.as_ref());
+        for j in 0..w.cross.ncols() {
+            for (i, d) in f.s_mat.col_as_slice_mut(j).iter_mut().enumerate() {
+                *d += w.cross[(j, i)];
+            }
+        }
         w.quu_kk.copy_from_slice(&f.qu);
         add_times(&mut w.quu_kk, &f.quu, kk);
         add_transpose_times(&mut f.s_vec, k, &w.quu_kk);

@@ -13,6 +13,7 @@
 use super::linearize::StageLin;
 use super::point::{Layout, Values};
 use super::riccati::{all_finite, value_function, StageFactor, SweepError, SweepScratch};
+use crate::linalg::copy_cols;
 use dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -107,12 +108,11 @@ impl RowScratch {
     ) -> usize {
         let (ne, nx, nu) = (l.n_eq(t), l.nx, l.nu_at(t));
         let carried = next.map_or(0, |n| n.c_vec.len());
-        self.gx.as_mut().subrows_mut(0, ne).copy_from(&s.ex);
-        self.gu
-            .as_mut()
-            .subcols_mut(0, nu)
-            .subrows_mut(0, ne)
-            .copy_from(&s.eu);
+        copy_cols(self.gx.as_mut().subrows_mut(0, ne), s.ex.as_ref());
+        copy_cols(
+            self.gu.as_mut().subcols_mut(0, nu).subrows_mut(0, ne),
+            s.eu.as_ref(),
+        );
         self.g[..ne].copy_from_slice(&v.eq[l.eq_off[t]..l.eq_off[t + 1]]);
         if let Some(n) = next.filter(|_| carried > 0) {
             let c = n.c_mat.as_ref();
@@ -147,7 +147,7 @@ impl RowScratch {
         let (gx, g) = (sw.gx.as_ref().subrows(0, m), &sw.g[..m]);
         // V_r' du = -Σ_r⁻¹ U_r'(G_x dx + g): du_r = P dx + p in the range coordinates
         resize(&mut f.ur_inv, m, r);
-        f.ur_inv.copy_from(ur);
+        copy_cols(f.ur_inv.as_mut(), ur);
         for j in 0..r {
             let sj = sw.s[(j, 0)];
             f.ur_inv.col_mut(j).iter_mut().for_each(|x| *x /= sj);
@@ -237,7 +237,7 @@ impl RowScratch {
             return Err(SweepError::NonFinite { stage: t });
         }
         resize(&mut f.vr, nu, r);
-        f.vr.copy_from(vr);
+        copy_cols(f.vr.as_mut(), vr);
         Ok(self.carry_rows(f, (m, r)))
     }
 
@@ -254,7 +254,7 @@ impl RowScratch {
         }
         // T_0 = U_⊥ (kept: the SVD below overwrites u), then T_0'G_x and its SVD
         let mut t0 = self.carry.as_mut().submatrix_mut(0, 0, m, left);
-        t0.copy_from(self.u.as_ref().submatrix(0, r, m, left));
+        copy_cols(t0.rb_mut(), self.u.as_ref().submatrix(0, r, m, left));
         let gx = self.gx.as_ref().subrows(0, m);
         let mut cr = self.cr.as_mut().subrows_mut(0, left);
         mm(cr.rb_mut(), t0.rb().transpose(), gx);
