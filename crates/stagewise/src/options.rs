@@ -292,8 +292,10 @@ pub struct Options {
     /// record every stage's `Q_uu` eigenvalues at this iteration (the paper's Q_uu profile)
     pub quu_profile_iteration: Option<usize>,
     /// run the stages of small systems (`nx <= 16`, `nu <= 8`) in the fixed-size kernels of
-    /// the engine (default true). Same equations, same results to rounding; `false` forces the
-    /// general dynamic-size stage, e.g. to measure the kernels against it.
+    /// the engine, and the interior-point sweep's stages without equality rows (`nx <= 6`,
+    /// `nu <= 3`) in its fixed-size stage (default true). Same equations, same results to
+    /// rounding; `false` forces the general dynamic-size stage, e.g. to measure the kernels
+    /// against it.
     pub fixed_size_kernels: bool,
     /// run the backward sweep's stages in square-root form where the value Hessian is
     /// positive definite (default true): `S_{t+1} = L L'`, one rank-n update and one Cholesky

@@ -315,13 +315,20 @@ fn one_step_equals_the_dense_kkt_solve_of_the_barrier_system() {
         .solve(Mat::from_fn(size, 1, |i, _| rhs[i]));
     let sol: Vec<f64> = (0..size).map(|i| sol[(i, 0)]).collect();
 
-    for method in [
+    // both stage codes: the fixed-size stage (the stages without rows; this problem's 2x2 is
+    // one of its sizes) and the general one for every stage
+    for (method, fixed) in [
         Method::Ilqr,
         Method::Sqp,
         Method::StagewiseNewton,
         Method::Ddp,
-    ] {
-        let step = ipm::newton_step(&p, &ipm_options(method), &pt, mu).unwrap();
+    ]
+    .into_iter()
+    .flat_map(|m| [(m, true), (m, false)])
+    {
+        let mut options = ipm_options(method);
+        options.fixed_size_kernels = fixed;
+        let step = ipm::newton_step(&p, &options, &pt, mu).unwrap();
         let mut ours = step.dx[NX..].to_vec();
         ours.extend_from_slice(&step.du);
         ours.extend_from_slice(&step.dlam[NX..]);
@@ -332,7 +339,7 @@ fn one_step_equals_the_dense_kkt_solve_of_the_barrier_system() {
         for (i, (a, b)) in ours.iter().zip(&sol).enumerate() {
             assert!(
                 (a - b).abs() <= 1e-10 * scale,
-                "{}: entry {i}: Riccati {a} against dense {b}",
+                "{} (fixed size {fixed}): entry {i}: Riccati {a} against dense {b}",
                 method.name()
             );
         }

@@ -675,8 +675,10 @@ fn kkt_conditions_hold_by_finite_differences_at_the_interior_point_solutions() {
             o.constraints.bounds = BoundsTreatment::InteriorPoint;
             let r = b.solve(o, &u0, &mut NoObserver).unwrap();
             assert_eq!(r.status, Status::Converged, "{name} {m:?}");
-            // the gaps are closed: the rollout of the controls is the returned trajectory
-            assert!(r.max_gap <= 1e-9, "{name} {m:?}: gap {:e}", r.max_gap);
+            // the gaps are closed to the convergence test's primal tolerance (1e-8, the gaps
+            // among its rows: SN and SQP close them by the linear step): the rollout of the
+            // controls is the returned trajectory to that tolerance
+            assert!(r.max_gap <= 1e-8, "{name} {m:?}: gap {:e}", r.max_gap);
             let (grad, viol, comp, min_mu) = b.visit(Kkt(&r));
             assert!(grad <= 1e-5, "{name} {m:?}: |dL/dU| = {grad:e}");
             assert!(viol <= 1e-7, "{name} {m:?}: violation {viol:e}");

@@ -46,6 +46,12 @@ pub(crate) const SMALL: usize = 512;
 /// blocks of small systems (nx <= 8); larger products go to faer's kernels. The loops run
 /// along contiguous columns: `a` column-major adds columns of `a` (`dst_j += a b_j`), `a` a
 /// transposed column-major matrix takes dot products of its columns (`f' w`).
+///
+/// The loops over contiguous columns take their lengths as constants up to 8 (the compiler
+/// then unrolls them; the operations and their order are those of the runtime-length loop,
+/// so the results are the same to the bit) and the large product is a call of its own: a
+/// call on the interior point's 3x3 and 2x3 blocks took about 860 instructions with the
+/// kernel's call inlined and runtime lengths (callgrind, `unicycle-obstacles`).
 pub(crate) fn mm(
     mut dst: MatMut<'_, f64>,
     accum: Accum,
@@ -55,13 +61,45 @@ pub(crate) fn mm(
 ) {
     let (m, k, n) = (a.nrows(), a.ncols(), b.ncols());
     if m * k * n > SMALL {
-        matmul(dst, accum, a, b, alpha, Par::Seq);
+        return large_mm(dst, accum, a, b, alpha);
+    }
+    let replace = accum == Accum::Replace;
+    // (the column slices below cannot fail: each view's unit row stride is checked first)
+    if a.row_stride() == 1 && dst.row_stride() == 1 && b.row_stride() == 1 {
+        macro_rules! cols {
+            ($m:expr) => {
+                for j in 0..n {
+                    let dj = &mut col_slice_mut(&mut dst, j)[..$m];
+                    if replace {
+                        dj.fill(0.0);
+                    }
+                    let bj = col_slice(b, j);
+                    for (p, bpj) in bj.iter().enumerate() {
+                        let ap = &col_slice(a, p)[..$m];
+                        let w = alpha * bpj;
+                        for (d, x) in dj.iter_mut().zip(ap) {
+                            *d += w * x;
+                        }
+                    }
+                }
+            };
+        }
+        match m {
+            1 => cols!(1),
+            2 => cols!(2),
+            3 => cols!(3),
+            4 => cols!(4),
+            5 => cols!(5),
+            6 => cols!(6),
+            7 => cols!(7),
+            8 => cols!(8),
+            _ => cols!(m),
+        }
         return;
     }
-    if accum == Accum::Replace {
+    if replace {
         dst.fill(0.0);
     }
-    // (the column slices below cannot fail: each view's unit row stride is checked first)
     if a.row_stride() == 1 && dst.row_stride() == 1 {
         for j in 0..n {
             let dj = col_slice_mut(&mut dst, j);
@@ -73,8 +111,17 @@ pub(crate) fn mm(
                 }
             }
         }
-    } else if a.col_stride() == 1 && b.row_stride() == 1 {
+    } else if a.col_stride() == 1 && b.row_stride() == 1 && dst.row_stride() == 1 {
         // a = g' with g column-major: dst_ij += alpha g_i . b_j
+        let g = a.transpose();
+        for j in 0..n {
+            let bj = col_slice(b, j);
+            let dj = col_slice_mut(&mut dst, j);
+            for (i, d) in dj.iter_mut().enumerate() {
+                *d += alpha * dot(col_slice(g, i), bj);
+            }
+        }
+    } else if a.col_stride() == 1 && b.row_stride() == 1 {
         let g = a.transpose();
         for j in 0..n {
             let bj = col_slice(b, j);
@@ -92,6 +139,18 @@ pub(crate) fn mm(
             }
         }
     }
+}
+
+/// [`mm`] above [`SMALL`]: faer's kernels.
+#[inline(never)]
+fn large_mm(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    alpha: f64,
+) {
+    matmul(dst, accum, a, b, alpha, Par::Seq);
 }
 
 /// Columns per block of the blocked Cholesky factorization.
@@ -283,8 +342,12 @@ impl QuuFactor {
                 // faer would solve a strided vector
                 let (l, y) = (&self.chol, &mut self.col);
                 for c in 0..r {
-                    for (i, v) in y.iter_mut().enumerate() {
-                        *v = rhs[(i, c)];
+                    if rhs.row_stride() == 1 {
+                        y.copy_from_slice(col_slice(rhs, c));
+                    } else {
+                        for (i, v) in y.iter_mut().enumerate() {
+                            *v = rhs[(i, c)];
+                        }
                     }
                     for j in 0..m {
                         let lj = l.col_as_slice(j);
@@ -298,8 +361,14 @@ impl QuuFactor {
                         let lj = l.col_as_slice(j);
                         y[j] = (y[j] - dot(&lj[j + 1..], &y[j + 1..])) / lj[j];
                     }
-                    for (i, v) in y.iter().enumerate() {
-                        out[(i, c)] = -v;
+                    if out.row_stride() == 1 {
+                        for (o, v) in col_slice_mut(&mut out, c).iter_mut().zip(y.iter()) {
+                            *o = -v;
+                        }
+                    } else {
+                        for (i, v) in y.iter().enumerate() {
+                            out[(i, c)] = -v;
+                        }
                     }
                 }
             }

@@ -226,7 +226,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             trial: point.clone(),
             trial_values: values.clone(),
             lin: Linearization::new(problem, &layout),
-            riccati: Riccati::new(&layout),
+            riccati: Riccati::new(&layout, options.fixed_size_kernels),
             step: Step::zeros(&layout),
             filter: Filter::new(0.0),
             mu: opts.mu_init,

@@ -250,9 +250,9 @@ impl Linearization {
                 .dynamics_hessian(t, p.x(l, t), p.u(l, t), w, &mut self.dh, ws);
             non_finite(self.dh.first_non_finite(), t, iteration)?;
             let s = &mut self.stages[t];
-            s.hxx += self.dh.xx();
-            s.hux += self.dh.ux();
-            s.huu += self.dh.uu();
+            add_cols(s.hxx.as_mut(), self.dh.xx());
+            add_cols(s.hux.as_mut(), self.dh.ux());
+            add_cols(s.huu.as_mut(), self.dh.uu());
         }
         Ok(())
     }

@@ -34,6 +34,7 @@
 mod check;
 mod driver;
 pub mod filter;
+mod fixed;
 pub mod linearize;
 pub mod point;
 pub mod residual;

@@ -27,12 +27,13 @@
 //! `a_t = -Σ_r⁻¹ V_r'(Q_uu du + Q_ux dx + q_u)` and `π_t` the multiplier of the rows carried
 //! into stage `t` (from stage `t - 1`'s `μ`), `λ_t = S_t dx_t + s_t + C̃_t'π_t`.
 
+use super::fixed::{self, FreeStage};
 use super::linearize::{add_times, add_transpose_times, StageLin};
 use super::point::{Layout, Point, Values};
 use super::rows::{resize, RowScratch};
-use crate::linalg::factor::QuuFactor;
+use crate::linalg::factor::{mm, QuuFactor};
 use crate::linalg::{add_cols, copy_cols};
-use faer::{Mat, MatMut, MatRef};
+use faer::{Accum, Mat, MatMut, MatRef};
 
 /// What the backward sweep keeps of one stage.
 #[derive(Debug, Clone)]
@@ -172,6 +173,9 @@ pub(crate) struct Riccati {
     pub dependent_rows: usize,
     /// the largest residual of a dropped (inconsistent) equality row at the last sweep
     pub inconsistency: f64,
+    /// stages without rows of the sizes [`fixed`] covers run there
+    /// ([`Options::fixed_size_kernels`](crate::Options::fixed_size_kernels))
+    fixed_size: bool,
 }
 
 /// The sweep's own dynamics term: `(t, s_{t+1}, [H_xx, H_ux, H_uu])` adds `s_{t+1}·∇²f_t` to
@@ -180,7 +184,7 @@ pub(crate) struct Riccati {
 pub(crate) type DynamicsTerm<'a> = dyn FnMut(usize, &[f64], &mut [&mut Mat<f64>; 3]) -> bool + 'a;
 
 impl Riccati {
-    pub fn new(l: &Layout) -> Self {
+    pub fn new(l: &Layout, fixed_size: bool) -> Self {
         let (nx, nu) = (l.nx, l.nu);
         // at most nx + nu rows at a stage (its equalities and those carried, each <= nx)
         let rows = 2 * nx + nu;
@@ -213,6 +217,7 @@ impl Riccati {
             chol: QuuFactor::new(l.nu, l.nx),
             dependent_rows: 0,
             inconsistency: 0.0,
+            fixed_size,
         }
     }
 
@@ -249,11 +254,15 @@ impl Riccati {
             self.stage_terms(l, &lin[t], t, delta_w);
             if t < l.horizon {
                 let [a, bb] = [&lin[t].a, &lin[t].b];
-                let (next, here) = split_next(&mut self.factors, t);
+                let next = &self.factors[t + 1];
                 let mut blocks = [&mut self.hxx, &mut self.hux, &mut self.huu];
                 if !dyn_term(t, &next.s_vec, &mut blocks) {
                     return Err(SweepError::NonFinite { stage: t });
                 }
+                if self.fixed_free_stage((l, v), &lin[t], t)? {
+                    continue;
+                }
+                let (next, here) = split_next(&mut self.factors, t);
                 let gap = &v.gaps[t * l.nx..(t + 1) * l.nx];
                 let blocks = (&self.hxx, &self.hux, &self.huu);
                 propagate(here, next, (a, bb, gap), blocks, &mut self.sweep);
@@ -291,6 +300,36 @@ impl Riccati {
         Ok(())
     }
 
+    /// Stage `t < T` by the fixed-size code ([`fixed`]) if it has no rows (its own
+    /// equalities or rows carried from `t + 1`) and its sizes are the code's: `Ok(true)` then.
+    fn fixed_free_stage(
+        &mut self,
+        (l, v): (&Layout, &Values),
+        s: &StageLin,
+        t: usize,
+    ) -> Result<bool, SweepError> {
+        if !self.fixed_size || l.n_eq(t) + self.factors[t + 1].c_vec.len() > 0 {
+            return Ok(false);
+        }
+        let (next, here) = split_next(&mut self.factors, t);
+        let inp = FreeStage {
+            hxx: &self.hxx,
+            hux: &self.hux,
+            huu: &self.huu,
+            qx: &self.qx,
+            qu: &self.qu,
+            a: &s.a,
+            b: &s.b,
+            gap: &v.gaps[t * l.nx..(t + 1) * l.nx],
+            s_next: &next.s_mat,
+            v_next: &next.s_vec,
+        };
+        match fixed::free_stage(&inp, here, t) {
+            Some(done) => done.map(|()| true),
+            None => Ok(false),
+        }
+    }
+
     /// `H̃ = H + δ_w I + G'ΣG` and `q̃ = c + G'w` of stage `t` into the scratch.
     fn stage_terms(&mut self, l: &Layout, s: &StageLin, t: usize, delta_w: f64) {
         let nu = l.nu_at(t);
@@ -307,25 +346,24 @@ impl Riccati {
         for i in 0..nu {
             self.huu[(i, i)] += delta_w;
         }
-        let i0 = l.ineq_off[t];
-        for r in 0..l.n_ineq(t) {
-            let (sig, w) = (self.sigma[i0 + r], self.w[i0 + r]);
-            for j in 0..l.nx {
-                let gj = s.gx[(r, j)];
-                self.qx[j] += gj * w;
-                for i in 0..l.nx {
-                    self.hxx[(i, j)] += s.gx[(r, i)] * sig * gj;
-                }
-                for i in 0..nu {
-                    self.hux[(i, j)] += s.gu[(r, i)] * sig * gj;
-                }
+        let (i0, ni) = (l.ineq_off[t], l.n_ineq(t));
+        let (sig, w) = (&self.sigma[i0..i0 + ni], &self.w[i0..i0 + ni]);
+        // entry by entry over the columns of `G` (the rows' sums in row order)
+        let gx = |j: usize| &s.gx.col_as_slice(j)[..ni];
+        let gu = |j: usize| &s.gu.col_as_slice(j)[..ni];
+        for j in 0..l.nx {
+            self.qx[j] = weighted_dot(self.qx[j], gx(j), w);
+            for (i, h) in self.hxx.col_as_slice_mut(j).iter_mut().enumerate() {
+                *h = scaled_dot(*h, gx(i), sig, gx(j));
             }
-            for j in 0..nu {
-                let gj = s.gu[(r, j)];
-                self.qu[j] += gj * w;
-                for i in 0..nu {
-                    self.huu[(i, j)] += s.gu[(r, i)] * sig * gj;
-                }
+            for (i, h) in self.hux.col_as_slice_mut(j).iter_mut().enumerate().take(nu) {
+                *h = scaled_dot(*h, gu(i), sig, gx(j));
+            }
+        }
+        for j in 0..nu {
+            self.qu[j] = weighted_dot(self.qu[j], gu(j), w);
+            for (i, h) in self.huu.col_as_slice_mut(j).iter_mut().enumerate() {
+                *h = scaled_dot(*h, gu(i), sig, gu(j));
             }
         }
     }
@@ -398,6 +436,21 @@ impl Riccati {
     }
 }
 
+/// `init + sum_r g_r w_r`, each term added to the running sum in row order (a `+=` per row).
+#[inline(always)]
+fn weighted_dot(init: f64, g: &[f64], w: &[f64]) -> f64 {
+    g.iter().zip(w).fold(init, |acc, (g, w)| acc + g * w)
+}
+
+/// `init + sum_r a_r σ_r b_r` (as [`weighted_dot`]; each term `(a_r σ_r) b_r`).
+#[inline(always)]
+fn scaled_dot(init: f64, a: &[f64], sig: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(sig)
+        .zip(b)
+        .fold(init, |acc, ((a, s), b)| acc + a * s * b)
+}
+
 /// `(factors[t + 1] unless t = T, &mut factors[t])`.
 fn split_next_opt(
     f: &mut [StageFactor],
@@ -455,21 +508,16 @@ fn assign(dst: &mut Mat<f64>, src: &Mat<f64>) {
     }
 }
 
-/// `dst = a b` in place (`dst` already of the product's shape).
+/// `dst = a b` in place (`dst` already of the product's shape), by the engine's small-product
+/// rule ([`mm`]: plain loops up to [`SMALL`](crate::linalg::factor::SMALL) multiply-adds,
+/// faer's kernels above).
 fn gemm_set(dst: &mut Mat<f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
-    faer::linalg::matmul::matmul(
-        dst.as_mut(),
-        faer::Accum::Replace,
-        a,
-        b,
-        1.0,
-        faer::Par::Seq,
-    );
+    mm(dst.as_mut(), Accum::Replace, a, b, 1.0);
 }
 
-/// `dst += a b` in place.
+/// `dst += a b` in place (as [`gemm_set`]).
 fn gemm_add(dst: &mut Mat<f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
-    faer::linalg::matmul::matmul(dst.as_mut(), faer::Accum::Add, a, b, 1.0, faer::Par::Seq);
+    mm(dst.as_mut(), Accum::Add, a, b, 1.0);
 }
 
 /// A stage without equality rows (most of them): `K = -Q_uu⁻¹ Q_ux`, `k = -Q_uu⁻¹ q_u` by

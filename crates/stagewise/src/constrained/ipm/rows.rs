@@ -13,7 +13,7 @@
 use super::linearize::StageLin;
 use super::point::{Layout, Values};
 use super::riccati::{all_finite, value_function, StageFactor, SweepError, SweepScratch};
-use crate::linalg::copy_cols;
+use crate::linalg::{copy_cols, factor};
 use dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -354,9 +354,9 @@ pub(super) fn resize(dst: &mut Mat<f64>, rows: usize, cols: usize) {
     }
 }
 
-/// `dst = a b`.
+/// `dst = a b`, by the engine's small-product rule ([`factor::mm`]).
 fn mm(dst: MatMut<'_, f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
-    faer::linalg::matmul::matmul(dst, Accum::Replace, a, b, 1.0, Par::Seq);
+    factor::mm(dst, Accum::Replace, a, b, 1.0);
 }
 
 /// `dst += a`, entry by entry.
