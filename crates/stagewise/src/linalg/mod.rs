@@ -8,6 +8,8 @@
 //! - `factor.rs`: `Q_uu`'s factorizations and inverse, and faer's products behind a size
 //!   switch (`mm`);
 //! - `small.rs`: the products of the tiny matrices of substep propagation;
+//! - `fixed.rs`: products, Cholesky and solves on fixed-size stack blocks (the fixed-size
+//!   stages of the engine and of the interior point);
 //! - `blocks.rs`: the per-stage block buffers (`BlockBuffer`, `MatStack`) the model's
 //!   derivatives and the engine's value Hessians and gains live in.
 //!
@@ -15,6 +17,7 @@
 
 pub(crate) mod blocks;
 pub(crate) mod factor;
+pub(crate) mod fixed;
 pub mod kernels;
 pub(crate) mod small;
 

@@ -20,10 +20,8 @@
 
 use super::riccati::{StageFactor, SweepError};
 use super::rows::resize;
+use crate::linalg::fixed::{add_tn, cholesky, dot, mul, solve_neg, Cols};
 use faer::Mat;
-
-/// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
-type Cols<const R: usize, const C: usize> = [[f64; R]; C];
 
 /// What the free stage reads: the stage's `H̃` blocks and `q̃` (with the inequality rows'
 /// terms and the dynamics term), the dynamics `A`, `B`, the gap `d` and stage `t + 1`'s value
@@ -94,94 +92,6 @@ fn store<const R: usize, const C: usize>(a: &Cols<R, C>, m: &mut Mat<f64>) {
     }
 }
 
-#[inline(always)]
-fn dot<const R: usize>(a: &[f64; R], b: &[f64; R]) -> f64 {
-    let mut s = 0.0;
-    for i in 0..R {
-        s += a[i] * b[i];
-    }
-    s
-}
-
-/// `a b` (R×P times P×C), column by column as combinations of `a`'s columns.
-#[inline(always)]
-fn mul<const R: usize, const P: usize, const C: usize>(
-    a: &Cols<R, P>,
-    b: &Cols<P, C>,
-) -> Cols<R, C> {
-    let mut out = [[0.0; R]; C];
-    for j in 0..C {
-        for p in 0..P {
-            let bpj = b[j][p];
-            for i in 0..R {
-                out[j][i] += bpj * a[p][i];
-            }
-        }
-    }
-    out
-}
-
-/// `c += a' b` (a: P×R, b: P×C), every entry a dot product of two columns.
-#[inline(always)]
-fn add_tn<const P: usize, const R: usize, const C: usize>(
-    c: &mut Cols<R, C>,
-    a: &Cols<P, R>,
-    b: &Cols<P, C>,
-) {
-    for j in 0..C {
-        for i in 0..R {
-            c[j][i] += dot(&a[i], &b[j]);
-        }
-    }
-}
-
-/// Lower Cholesky factor of the lower triangle of `a`; `None` if `a` is not numerically
-/// positive definite (a pivot not positive or not finite).
-#[inline(always)]
-fn cholesky<const M: usize>(a: &Cols<M, M>) -> Option<Cols<M, M>> {
-    let mut l = [[0.0; M]; M];
-    for j in 0..M {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= l[k][j] * l[k][j];
-        }
-        if !(d > 0.0) || !d.is_finite() {
-            return None;
-        }
-        let djj = d.sqrt();
-        l[j][j] = djj;
-        for i in (j + 1)..M {
-            let mut s = a[j][i];
-            for k in 0..j {
-                s -= l[k][i] * l[k][j];
-            }
-            l[j][i] = s / djj;
-        }
-    }
-    Some(l)
-}
-
-/// `-(L L')⁻¹ b` by forward and back substitution.
-#[inline(always)]
-fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
-    let mut y = *b;
-    for i in 0..M {
-        let mut s = y[i];
-        for k in 0..i {
-            s -= l[k][i] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    for i in (0..M).rev() {
-        let mut s = y[i];
-        for k in (i + 1)..M {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    y.map(|v| -v)
-}
-
 fn finite(v: &[f64]) -> bool {
     crate::linalg::all_finite_slice(v)
 }
@@ -203,11 +113,11 @@ fn stage<const N: usize, const M: usize>(
     }
     let (sa, sb) = (mul(&s_next, &a), mul(&s_next, &b));
     let mut qxx = load::<N, N>(inp.hxx);
-    add_tn(&mut qxx, &a, &sa);
+    add_tn(&mut qxx, &a, &sa, 1.0);
     let mut qux = load::<M, N>(inp.hux);
-    add_tn(&mut qux, &b, &sa);
+    add_tn(&mut qux, &b, &sa, 1.0);
     let mut quu = load::<M, M>(inp.huu);
-    add_tn(&mut quu, &b, &sb);
+    add_tn(&mut quu, &b, &sb, 1.0);
     let mut qx: [f64; N] = std::array::from_fn(|i| dot(&a[i], &grad));
     let mut qu: [f64; M] = std::array::from_fn(|i| dot(&b[i], &grad));
     for i in 0..N {
@@ -227,9 +137,9 @@ fn stage<const N: usize, const M: usize>(
     // S = Q_xx + K'(Q_uu K) + K'Q_ux + (K'Q_ux)', s = q_x + K'(Q_uu k + q_u) + Q_ux'k
     let mut s = qxx;
     let quu_k = mul(&quu, &gain);
-    add_tn(&mut s, &gain, &quu_k);
+    add_tn(&mut s, &gain, &quu_k, 1.0);
     let mut cross = [[0.0; N]; N];
-    add_tn(&mut cross, &gain, &qux);
+    add_tn(&mut cross, &gain, &qux, 1.0);
     for j in 0..N {
         for i in 0..N {
             s[j][i] += cross[j][i];

@@ -26,10 +26,8 @@
 
 use super::StageOutcome;
 use crate::linalg::blocks::{ColsMut, ColsRef};
+use crate::linalg::fixed::{add, add_tn, cholesky, dot, mul, solve_neg, symmetrize, Cols};
 use crate::model::{CUU, CUX, CXX, FU, FX, UU, UX, XX};
-
-/// Column-major fixed-size block: `a[j][i]` is entry `(i, j)`.
-type Cols<const R: usize, const C: usize> = [[f64; R]; C];
 
 /// The inputs of a fixed-size kernel: `S_{t+1}` as column storage (μ shifts `Q_uu`; the
 /// regularization rule, the eigenvalue record and the position are the classical stage's).
@@ -203,112 +201,6 @@ fn load_vec<const R: usize, const E: bool>(a: &[f64]) -> [f64; R] {
         out[..a.len()].copy_from_slice(a);
     }
     out
-}
-
-fn dot<const R: usize>(a: &[f64; R], b: &[f64; R]) -> f64 {
-    let mut s = 0.0;
-    for i in 0..R {
-        s += a[i] * b[i];
-    }
-    s
-}
-
-/// `a b` (R×P times P×C), column by column as combinations of `a`'s columns.
-#[inline(always)]
-fn mul<const R: usize, const P: usize, const C: usize>(
-    a: &Cols<R, P>,
-    b: &Cols<P, C>,
-) -> Cols<R, C> {
-    let mut out = [[0.0; R]; C];
-    for j in 0..C {
-        for p in 0..P {
-            let bpj = b[j][p];
-            for i in 0..R {
-                out[j][i] += a[p][i] * bpj;
-            }
-        }
-    }
-    out
-}
-
-/// `c += alpha a' b` (a: P×R, b: P×C), every entry a dot product of two columns.
-#[inline(always)]
-fn add_tn<const P: usize, const R: usize, const C: usize>(
-    c: &mut Cols<R, C>,
-    a: &Cols<P, R>,
-    b: &Cols<P, C>,
-    alpha: f64,
-) {
-    for j in 0..C {
-        for i in 0..R {
-            c[j][i] += alpha * dot(&a[i], &b[j]);
-        }
-    }
-}
-
-fn add<const R: usize, const C: usize>(c: &mut Cols<R, C>, a: &Cols<R, C>) {
-    for j in 0..C {
-        for i in 0..R {
-            c[j][i] += a[j][i];
-        }
-    }
-}
-
-fn symmetrize<const R: usize>(a: &mut Cols<R, R>) {
-    // as the general stage: the lower triangle copied onto the upper one
-    for j in 1..R {
-        for i in 0..j {
-            a[j][i] = a[i][j];
-        }
-    }
-}
-
-/// Lower Cholesky factor `L` (`l[j][i] = L(i, j)`) of the lower triangle of `a`; `None` if
-/// `a` is not numerically positive definite.
-fn cholesky<const M: usize>(a: &Cols<M, M>) -> Option<Cols<M, M>> {
-    let mut l = [[0.0; M]; M];
-    for j in 0..M {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= l[k][j] * l[k][j];
-        }
-        if !(d > 0.0) || !d.is_finite() {
-            return None;
-        }
-        let djj = d.sqrt();
-        l[j][j] = djj;
-        for i in (j + 1)..M {
-            let mut s = a[j][i];
-            for k in 0..j {
-                s -= l[k][i] * l[k][j];
-            }
-            l[j][i] = s / djj;
-        }
-    }
-    Some(l)
-}
-
-/// `-(L L')^{-1} b` by forward and back substitution.
-fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M] {
-    let mut y = [0.0; M];
-    for i in 0..M {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[k][i] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    for i in (0..M).rev() {
-        let mut s = y[i];
-        for k in (i + 1)..M {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    for v in &mut y {
-        *v = -*v;
-    }
-    y
 }
 
 /// The stage in capacity `(N, M)`; `E`: the stage is of exactly that size (no padding).
