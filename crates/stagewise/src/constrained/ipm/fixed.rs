@@ -15,11 +15,13 @@
 //! each a call that dispatches on its shape, cost far more than their arithmetic at these
 //! sizes. The general stage took about 20,000 instructions a stage on `unicycle-obstacles`
 //! (3 states, 2 controls; callgrind, SQP, a main-phase iteration: 1.02 M for the backward
-//! sweep's 51 stages). The equations and their order of operations are those of the general
-//! stage, so the two agree to rounding (tested against it).
+//! sweep's 51 stages). The equations are the general stage's, some of the sums taken in
+//! another order, so the two agree to rounding: the dense-KKT test of one step
+//! (`tests/ipm.rs`) checks both against the same solve to 1e-10.
 
 use super::riccati::{StageFactor, SweepError};
 use super::rows::resize;
+use crate::linalg::all_finite_slice;
 use crate::linalg::fixed::{add_tn, cholesky, dot, mul, solve_neg, Cols};
 use faer::Mat;
 
@@ -92,10 +94,6 @@ fn store<const R: usize, const C: usize>(a: &Cols<R, C>, m: &mut Mat<f64>) {
     }
 }
 
-fn finite(v: &[f64]) -> bool {
-    crate::linalg::all_finite_slice(v)
-}
-
 #[inline(always)]
 fn stage<const N: usize, const M: usize>(
     inp: &FreeStage<'_>,
@@ -126,7 +124,7 @@ fn stage<const N: usize, const M: usize>(
     for i in 0..M {
         qu[i] += inp.qu[i];
     }
-    if !finite(quu.as_flattened()) {
+    if !all_finite_slice(quu.as_flattened()) {
         return Err(SweepError::NonFinite { stage: t });
     }
     let Some(l) = cholesky(&quu) else {
@@ -167,7 +165,7 @@ fn stage<const N: usize, const M: usize>(
             s[i][j] = m;
         }
     }
-    if !finite(s.as_flattened()) || !finite(&v) {
+    if !all_finite_slice(s.as_flattened()) || !all_finite_slice(&v) {
         return Err(SweepError::NonFinite { stage: t });
     }
     store(&gain, &mut f.gain);

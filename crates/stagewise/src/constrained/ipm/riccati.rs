@@ -251,6 +251,8 @@ impl Riccati {
     ) -> Result<(), SweepError> {
         self.inconsistency = 0.0;
         for t in (0..=l.horizon).rev() {
+            // the stage's rows: its own equalities and those carried from stage t + 1
+            let rows = l.n_eq(t) + self.carried_into(t, l.horizon);
             self.stage_terms(l, &lin[t], t, delta_w);
             if t < l.horizon {
                 let [a, bb] = [&lin[t].a, &lin[t].b];
@@ -259,7 +261,7 @@ impl Riccati {
                 if !dyn_term(t, &next.s_vec, &mut blocks) {
                     return Err(SweepError::NonFinite { stage: t });
                 }
-                if self.fixed_free_stage((l, v), &lin[t], t)? {
+                if rows == 0 && self.fixed_free_stage((l, v), &lin[t], t)? {
                     continue;
                 }
                 let (next, here) = split_next(&mut self.factors, t);
@@ -281,11 +283,7 @@ impl Riccati {
                 resize(&mut f.qux, 0, l.nx);
                 f.qu.clear();
             }
-            let carried = match t < l.horizon {
-                true => self.factors[t + 1].c_vec.len(),
-                false => 0,
-            };
-            if l.n_eq(t) + carried == 0 {
+            if rows == 0 {
                 // no rows: the Cholesky factorization, allocation-free
                 let f = &mut self.factors[t];
                 free_stage(f, (t, &mut self.chol), &mut self.sweep)?;
@@ -300,15 +298,23 @@ impl Riccati {
         Ok(())
     }
 
-    /// Stage `t < T` by the fixed-size code ([`fixed`]) if it has no rows (its own
-    /// equalities or rows carried from `t + 1`) and its sizes are the code's: `Ok(true)` then.
+    /// The rows stage `t + 1` carries into stage `t` (none into the terminal stage).
+    fn carried_into(&self, t: usize, horizon: usize) -> usize {
+        match t < horizon {
+            true => self.factors[t + 1].c_vec.len(),
+            false => 0,
+        }
+    }
+
+    /// Stage `t < T`, which has no rows, by the fixed-size code ([`fixed`]) if its sizes are
+    /// the code's: `Ok(true)` then.
     fn fixed_free_stage(
         &mut self,
         (l, v): (&Layout, &Values),
         s: &StageLin,
         t: usize,
     ) -> Result<bool, SweepError> {
-        if !self.fixed_size || l.n_eq(t) + self.factors[t + 1].c_vec.len() > 0 {
+        if !self.fixed_size {
             return Ok(false);
         }
         let (next, here) = split_next(&mut self.factors, t);

@@ -13,7 +13,7 @@
 use super::linearize::StageLin;
 use super::point::{Layout, Values};
 use super::riccati::{all_finite, value_function, StageFactor, SweepError, SweepScratch};
-use crate::linalg::{copy_cols, factor};
+use crate::linalg::{add_cols, copy_cols, factor};
 use dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -167,7 +167,7 @@ impl RowScratch {
         // (the product first, then the sum, as faer's operators round)
         let mut inner = sw.inner.as_mut().subrows_mut(0, nu);
         mm(inner.rb_mut(), quu_vr.rb(), sw.p_mat.as_ref().subrows(0, r));
-        add_to(inner.rb_mut(), f.qux.as_ref());
+        add_cols(inner.rb_mut(), f.qux.as_ref());
         let mut rhs_k = sw.rhs_k.as_mut().subrows_mut(0, nu - r);
         mm(rhs_k.rb_mut(), z.transpose(), inner.rb());
         let qv = &mut sw.qv[..nu];
@@ -219,7 +219,7 @@ impl RowScratch {
         mm(f.gain.as_mut(), vr, sw.p_mat.as_ref().subrows(0, r));
         let mut zw = sw.inner.as_mut().subrows_mut(0, nu);
         mm(zw.rb_mut(), z, rhs_k.rb());
-        add_to(f.gain.as_mut(), zw.rb());
+        add_cols(f.gain.as_mut(), zw.rb());
         f.ff.clear();
         f.ff.resize(nu, 0.0);
         mv_add(&mut f.ff, vr, &sw.p_vec[..r]);
@@ -357,15 +357,6 @@ pub(super) fn resize(dst: &mut Mat<f64>, rows: usize, cols: usize) {
 /// `dst = a b`, by the engine's small-product rule ([`factor::mm`]).
 fn mm(dst: MatMut<'_, f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
     factor::mm(dst, Accum::Replace, a, b, 1.0);
-}
-
-/// `dst += a`, entry by entry.
-fn add_to(mut dst: MatMut<'_, f64>, a: MatRef<'_, f64>) {
-    for j in 0..dst.ncols() {
-        for i in 0..dst.nrows() {
-            dst[(i, j)] += a[(i, j)];
-        }
-    }
 }
 
 /// `out += m v`.
