@@ -358,6 +358,9 @@ impl Visitor for CountIpm {
         o.threads = Some(1);
         o.constraints.bounds = BoundsTreatment::InteriorPoint;
         o.constraints.ipm.max_iterations = self.1;
+        // the finite-difference check of a converged solve builds a solver once, at the end
+        // (pendulum-reach, SN, converges within 30 iterations)
+        o.stopping.check_gradient = false;
         let u0 = vec![0.1; p.horizon() * p.nu()];
         let before = allocations();
         let sol = stagewise::constrained::ipm::solve(p, &o, &u0, &mut NoObserver).unwrap();

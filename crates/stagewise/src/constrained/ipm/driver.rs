@@ -24,6 +24,11 @@ const DELTA_MIN: f64 = 1e-20;
 const DELTA_MAX: f64 = 1e40;
 /// `κ_Σ`: the multipliers are kept within `[μ/(κ_Σ s), κ_Σ μ/s]` after a step.
 const KAPPA_SIGMA: f64 = 1e10;
+/// The rounding a trial slack may fall below the boundary margin `(1 - τ) s`, relative to
+/// `s`: at the fraction-to-the-boundary step size itself `s + α ds` is `(1 - τ) s` only up to
+/// rounding, and an exact test rejected that step about half the time (IPOPT takes it;
+/// cartpole-swingup, SQP: 146 -> 131 iterations, the first 31 then IPOPT's to 8 digits).
+const BOUNDARY_ROUNDING: f64 = 10.0 * f64::EPSILON;
 
 /// Solves `problem` by the interior-point method from the controls `initial_controls`
 /// (single shooting: the states are their rollout), with the curvature and propagation of
@@ -165,6 +170,9 @@ pub(super) struct Ipm<'a, M: Differentiable> {
     pub(super) filter: Filter,
     pub(super) mu: f64,
     delta_last: f64,
+    /// the matrix of the last step: its `δ_w` and whether DDP's term was in it (the
+    /// second-order correction solves with the same matrix)
+    step_matrix: (f64, bool),
     dh: DynamicsHessian,
     grad: Vec<f64>,
     pub(super) trace: Vec<IterationRecord>,
@@ -231,6 +239,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             filter: Filter::new(0.0),
             mu: opts.mu_init,
             delta_last: 0.0,
+            step_matrix: (0.0, false),
             dh: DynamicsHessian::zeros(nx, nu),
             grad: vec![0.0; (horizon + 1) * nx + horizon * nu],
             trace: Vec::with_capacity(opts.max_iterations.min(10_000) + 1),
@@ -502,6 +511,25 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         if delta > 0.0 {
             self.delta_last = delta;
         }
+        self.step_matrix = (delta, value_gradient);
+        self.solve_step();
+        Ok(Some(delta))
+    }
+
+    /// The step of the last step's matrix (its `δ_w`, no inertia search) with the current
+    /// right-hand side: the second-order correction's, as IPOPT's (the same factorization).
+    /// `false` if the sweep fails there.
+    fn step_same_matrix(&mut self) -> bool {
+        let (delta, value_gradient) = self.step_matrix;
+        let ok = self.sweep(delta, value_gradient).is_ok();
+        if ok {
+            self.solve_step();
+        }
+        ok
+    }
+
+    /// The forward recursion after a successful sweep and the slack and multiplier steps.
+    fn solve_step(&mut self) {
         let args = (
             &self.layout,
             &self.lin.stages[..],
@@ -515,7 +543,6 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 .interior_steps(&self.point, &self.values, self.mu, &mut self.step),
             Some(r) => r.steps(&self.riccati, &self.point, &self.values, &mut self.step),
         }
-        Ok(Some(delta))
     }
 
     /// One backward sweep at `δ_w`, with the value-gradient dynamics term if asked.
@@ -563,6 +590,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             Propagation::Nonlinear => &[Propagation::Nonlinear, Propagation::Linear],
         };
         let merit = (theta_k, phi_k, dphi);
+        self.filter.begin_search();
         let mut alpha = alpha_max;
         while alpha >= alpha_min {
             for &mode in modes {
@@ -597,7 +625,11 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 std::mem::swap(&mut self.values, &mut self.trial_values);
                 true
             }
-            None => false,
+            None => {
+                self.filter
+                    .rejected((theta_k, phi_k, dphi), (th, ph, alpha));
+                false
+            }
         }
     }
 
@@ -625,9 +657,9 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             self.soc
                 .add_residuals(&self.trial_values, &self.trial, alpha_soc, &self.point);
             std::mem::swap(&mut self.values, &mut self.soc);
-            let stepped = self.compute_step(0, &mut IterationRecord::new(0, 0.0));
+            let stepped = self.step_same_matrix();
             std::mem::swap(&mut self.values, &mut self.soc);
-            if !matches!(stepped, Ok(Some(_))) {
+            if !stepped {
                 break;
             }
             alpha_soc = boundary_step(&self.point.slacks, &self.step.ds, tau);
@@ -709,7 +741,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         if t.slacks
             .iter()
             .zip(&self.point.slacks)
-            .any(|(s, s0)| *s < (1.0 - tau) * s0)
+            .any(|(s, s0)| *s < (1.0 - tau) * s0 - BOUNDARY_ROUNDING * s0)
         {
             return false;
         }

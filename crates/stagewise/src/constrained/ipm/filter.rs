@@ -9,6 +9,12 @@
 //! ```
 //!
 //! and `θ <= θ_max`; `θ_min = 1e-4 max(1, θ_0)`, `θ_max = 1e4 max(1, θ_0)`.
+//!
+//! IPOPT's filter reset heuristic (`max_filter_resets = 5`, `filter_reset_trigger = 5`): when
+//! in 5 successive line searches a trial point that passed the decrease test was rejected by
+//! the filter's entries, the entries are cleared (at most 5 times a solve). Without it a
+//! point the restoration phase returns at a larger `φ` than the entries of the steps before
+//! it is held to their `θ` (`unicycle-min-time`, SQP: 350 iterations at step sizes of 1e-4).
 
 /// `γ_θ`, `γ_φ` of the sufficient decrease.
 const GAMMA_THETA: f64 = 1e-5;
@@ -19,6 +25,9 @@ const ETA_PHI: f64 = 1e-4;
 const S_PHI: f64 = 2.3;
 const S_THETA: f64 = 1.1;
 const DELTA: f64 = 1.0;
+/// IPOPT's `filter_reset_trigger` and `max_filter_resets`.
+const RESET_TRIGGER: usize = 5;
+const MAX_RESETS: usize = 5;
 /// `γ_α` of the smallest step size.
 const GAMMA_ALPHA: f64 = 0.05;
 
@@ -35,6 +44,16 @@ pub struct Filter {
     entries: Vec<(f64, f64)>,
     theta_min: f64,
     theta_max: f64,
+    resets: Resets,
+}
+
+/// The state of the reset heuristic: successive line searches blocked by the entries, resets
+/// done, and whether the current search was blocked.
+#[derive(Debug, Clone, Copy, Default)]
+struct Resets {
+    successive: usize,
+    done: usize,
+    blocked: bool,
 }
 
 /// How a trial point was accepted.
@@ -53,6 +72,7 @@ impl Filter {
             entries: Vec::with_capacity(64),
             theta_min: 1e-4 * theta0.max(1.0),
             theta_max: 1e4 * theta0.max(1.0),
+            resets: Resets::default(),
         }
     }
     /// An empty filter for the initial infeasibility `theta0`, in this one's buffer.
@@ -60,6 +80,7 @@ impl Filter {
         self.entries.clear();
         self.theta_min = 1e-4 * theta0.max(1.0);
         self.theta_max = 1e4 * theta0.max(1.0);
+        self.resets = Resets::default();
     }
     /// Empties the filter (after a change of `μ`).
     pub fn reset(&mut self) {
@@ -81,6 +102,14 @@ impl Filter {
         if self.dominated(theta, phi) {
             return None;
         }
+        self.decrease((theta_k, phi_k, dphi), (theta, phi, alpha))
+    }
+    /// The decrease test alone (the f-type Armijo condition or the h-type decrease).
+    fn decrease(
+        &self,
+        (theta_k, phi_k, dphi): (f64, f64, f64),
+        (theta, phi, alpha): (f64, f64, f64),
+    ) -> Option<Acceptance> {
         let switching = dphi < 0.0 && alpha * (-dphi).powf(S_PHI) > DELTA * theta_k.powf(S_THETA);
         if theta_k <= self.theta_min && switching {
             return le(phi, phi_k + ETA_PHI * alpha * dphi, phi_k).then_some(Acceptance::FType);
@@ -88,6 +117,35 @@ impl Filter {
         let ok = le(theta, (1.0 - GAMMA_THETA) * theta_k, theta_k)
             || le(phi, phi_k - GAMMA_PHI * theta_k, phi_k);
         ok.then_some(Acceptance::HType)
+    }
+    /// Starts a line search: clears the entries if the last [`RESET_TRIGGER`] searches were
+    /// blocked by them (the reset heuristic; `true` when it cleared them).
+    pub fn begin_search(&mut self) -> bool {
+        let r = &mut self.resets;
+        let mut cleared = false;
+        if r.done < MAX_RESETS {
+            if r.blocked {
+                r.successive += 1;
+                if r.successive >= RESET_TRIGGER {
+                    self.entries.clear();
+                    r.successive = 0;
+                    r.done += 1;
+                    cleared = true;
+                }
+            } else {
+                r.successive = 0;
+            }
+        }
+        r.blocked = false;
+        cleared
+    }
+    /// Notes a trial [`accepts`](Self::accepts) rejected: blocked by the entries if it passes
+    /// the decrease test.
+    pub fn rejected(&mut self, k: (f64, f64, f64), (theta, phi, alpha): (f64, f64, f64)) {
+        let finite = theta.is_finite() && phi.is_finite() && theta <= self.theta_max;
+        if finite && self.dominated(theta, phi) && self.decrease(k, (theta, phi, alpha)).is_some() {
+            self.resets.blocked = true;
+        }
     }
     /// Adds the margin of the point `(theta_k, phi_k)` after an h-type step.
     pub fn augment(&mut self, theta_k: f64, phi_k: f64) {
@@ -136,5 +194,55 @@ mod tests {
             Some(Acceptance::FType)
         );
         assert_eq!(f.accepts((1e-6, 5.0, -1.0), (1e-7, 5.0, 1.0)), None);
+    }
+
+    /// The reset heuristic: the entries clear after 5 successive searches in which a trial
+    /// that passes the decrease test was dominated by them (IPOPT's `filter_reset_trigger`), a
+    /// search without one starts the count again, and at most 5 resets happen.
+    #[test]
+    fn five_successive_searches_blocked_by_the_entries_clear_them() {
+        let mut f = Filter::new(1.0);
+        let k = (1.0, 5.0, -1.0);
+        // θ falls enough (h-type), but the entry (0.1, 1) dominates it
+        let blocked = (0.5, 6.0, 1.0);
+        // neither θ nor φ falls enough: rejected by the decrease test, not by the entries
+        let no_decrease = (1.0, 5.0, 1.0);
+        f.augment(
+            0.1 / (1.0 - GAMMA_THETA),
+            1.0 + GAMMA_PHI * 0.1 / (1.0 - GAMMA_THETA),
+        );
+        assert_eq!(f.accepts(k, blocked), None);
+        let search = |f: &mut Filter, trial| {
+            let cleared = f.begin_search();
+            f.rejected(k, trial);
+            cleared
+        };
+        for _ in 0..4 {
+            assert!(!search(&mut f, no_decrease));
+        }
+        assert_eq!(f.entries.len(), 1);
+        // four blocked searches, one that is not, then five blocked ones: the count restarts
+        let pattern = [blocked, blocked, blocked, blocked, no_decrease];
+        for trial in pattern {
+            assert!(!search(&mut f, trial));
+        }
+        for _ in 0..5 {
+            assert!(!search(&mut f, blocked));
+        }
+        // the sixth search sees five blocked ones before it
+        assert!(f.begin_search());
+        assert!(f.entries.is_empty());
+        assert_eq!(f.accepts(k, blocked), Some(Acceptance::HType));
+        // at most five resets
+        let mut resets = 1;
+        for _ in 0..100 {
+            f.augment(
+                0.1 / (1.0 - GAMMA_THETA),
+                1.0 + GAMMA_PHI * 0.1 / (1.0 - GAMMA_THETA),
+            );
+            f.rejected(k, blocked);
+            resets += usize::from(f.begin_search());
+        }
+        assert_eq!(resets, MAX_RESETS);
     }
 }

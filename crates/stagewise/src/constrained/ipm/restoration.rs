@@ -214,8 +214,15 @@ impl<M: Differentiable> Ipm<'_, M> {
         self.mu = r.mu_main;
         self.resto_spare = Some(r);
         if matches!(outcome, Ok(Restored::Feasible)) {
+            // the multipliers restart: the equalities' at zero (IPOPT's
+            // `constr_mult_reset_threshold = 0`), the inequalities' on the central path of
+            // the main phase's μ; the phase's own multipliers belong to its objective, and
+            // kept they held unicycle-min-time (SQP) at dual infeasibility 1 for 350
+            // iterations at μ = 2.5e-9
+            self.point.dynamics.fill(0.0);
+            self.point.eq.fill(0.0);
             for (z, s) in self.point.ineq.iter_mut().zip(&self.point.slacks) {
-                *z = z.clamp(self.mu / (1e10 * s), 1e10 * self.mu / s);
+                *z = self.mu / s;
             }
         }
         outcome
