@@ -598,10 +598,7 @@ fn every_regularization_reaches_the_limits_of_a_concave_stage() {
 /// IPOPT's 2.147656 and the KKT test below checks that their points are stationary. The
 /// Gauss-Newton methods (iLQR, and Hybrid once it switched) converge linearly: they may end
 /// at IPOPT's "acceptable" level (1e-6) instead, and on unicycle-min-time they reach neither
-/// in 500 iterations (the note lists it); they are checked on the other five. DDP
-/// converges linearly on unicycle-min-time (its term `s_{t+1}·f_zz` lacks the carried
-/// terminal equality's multipliers, so the step is not Newton's): it ends at the acceptable
-/// level there (245 iterations, inf_du 1e-7), as the Gauss-Newton methods may elsewhere.
+/// in 500 iterations (the note lists it); they are checked on the other five.
 #[test]
 fn the_interior_point_method_reaches_ipopts_optimum_with_every_method() {
     type Case = (
@@ -629,8 +626,8 @@ fn the_interior_point_method_reaches_ipopts_optimum_with_every_method() {
             let mut o = m.options();
             o.constraints.bounds = BoundsTreatment::InteriorPoint;
             let r = b.solve(o, &u0, &mut NoObserver).unwrap();
-            let linear = gauss_newton || (m == Method::Ddp && name == "unicycle-min-time");
-            let ok = r.status == Status::Converged || (linear && r.status == Status::Acceptable);
+            let ok =
+                r.status == Status::Converged || (gauss_newton && r.status == Status::Acceptable);
             assert!(
                 ok,
                 "{name} {m:?}: {} after {} iterations",
@@ -677,10 +674,7 @@ fn kkt_conditions_hold_by_finite_differences_at_the_interior_point_solutions() {
             let mut o = m.options();
             o.constraints.bounds = BoundsTreatment::InteriorPoint;
             let r = b.solve(o, &u0, &mut NoObserver).unwrap();
-            // DDP on unicycle-min-time: the acceptable level (see the test above)
-            let linear = m == Method::Ddp && name == "unicycle-min-time";
-            let ok = r.status == Status::Converged || (linear && r.status == Status::Acceptable);
-            assert!(ok, "{name} {m:?}: {}", r.status);
+            assert_eq!(r.status, Status::Converged, "{name} {m:?}");
             // the gaps are closed to the convergence test's primal tolerance (1e-8, the gaps
             // among its rows: SN and SQP close them by the linear step): the rollout of the
             // controls is the returned trajectory to that tolerance

@@ -55,6 +55,8 @@ pub(super) struct StageFactor {
     pub(super) s_vec: Vec<f64>,
     pub(super) c_mat: Mat<f64>,
     pub(super) c_vec: Vec<f64>,
+    /// `π_t` of the last forward recursion: the carried rows' multipliers, for DDP's term
+    pub(super) pi_last: Vec<f64>,
 }
 
 impl StageFactor {
@@ -73,6 +75,7 @@ impl StageFactor {
             s_vec: Vec::new(),
             c_mat: z(),
             c_vec: Vec::new(),
+            pi_last: Vec::new(),
         }
     }
 }
@@ -138,6 +141,8 @@ pub(super) struct SweepScratch {
     quu_k: Mat<f64>,
     cross: Mat<f64>,
     quu_kk: Vec<f64>,
+    /// DDP's weight `s_{t+1} + C̃_{t+1}'π_{t+1}`
+    costate: Vec<f64>,
 }
 
 /// The forward recursion's vectors, allocated once: `dx_t`, `du_t`, the control-gradient
@@ -198,6 +203,7 @@ impl Riccati {
                 quu_k: Mat::zeros(nu, nx),
                 cross: Mat::zeros(nx, nx),
                 quu_kk: vec![0.0; nu],
+                costate: vec![0.0; nx],
             },
             fwd: ForwardScratch {
                 dx: Vec::with_capacity(nx),
@@ -256,9 +262,9 @@ impl Riccati {
             self.stage_terms(l, &lin[t], t, delta_w);
             if t < l.horizon {
                 let [a, bb] = [&lin[t].a, &lin[t].b];
-                let next = &self.factors[t + 1];
+                let w = costate_estimate(&self.factors[t + 1], &mut self.sweep.costate);
                 let mut blocks = [&mut self.hxx, &mut self.hux, &mut self.huu];
-                if !dyn_term(t, &next.s_vec, &mut blocks) {
+                if !dyn_term(t, w, &mut blocks) {
                     return Err(SweepError::NonFinite { stage: t });
                 }
                 if rows == 0 && self.fixed_free_stage((l, v), &lin[t], t)? {
@@ -426,6 +432,7 @@ impl Riccati {
             for (k, m) in w.mult[..ne].iter().enumerate() {
                 out.deq[e0 + k] = m - p.eq[e0 + k];
             }
+            self.factors[t].pi_last.clone_from(&w.pi);
             w.pi.clear();
             w.pi.extend_from_slice(&w.mult[ne..]);
             let (s, i0) = (&lin[t], l.ineq_off[t]);
@@ -503,6 +510,22 @@ fn propagate(
     here.qu.clear();
     here.qu.resize(nu, 0.0);
     add_transpose_times(&mut here.qu, b, &w.grad);
+}
+
+/// The costate estimate DDP's term `w·f_zz` weighs stage `t`'s dynamics with, from stage
+/// `t + 1` of this sweep: `λ_{t+1} = s_{t+1} + C̃_{t+1}'π` at `dx = 0`, with the carried rows'
+/// multipliers `π` of the last forward recursion (their count unchanged; else, and at the
+/// first sweep, `s_{t+1}` alone). Without the carried rows' term the step is not Newton's
+/// where a terminal equality is carried back, and DDP converged linearly there
+/// (`unicycle-min-time`: dual infeasibility falling by 0.84 an iteration at full steps).
+fn costate_estimate<'a>(next: &'a StageFactor, out: &'a mut Vec<f64>) -> &'a [f64] {
+    let rho = next.c_vec.len();
+    if rho == 0 || next.pi_last.len() != rho {
+        return &next.s_vec;
+    }
+    out.clone_from(&next.s_vec);
+    add_transpose_times(out, &next.c_mat, &next.pi_last);
+    out
 }
 
 /// `dst = src`, reallocating only when the shape changes.
