@@ -14,7 +14,9 @@
 //! in 5 successive line searches a trial point that passed the decrease test was rejected by
 //! the filter's entries, the entries are cleared (at most 5 times a solve). Without it a
 //! point the restoration phase returns at a larger `φ` than the entries of the steps before
-//! it is held to their `θ` (`unicycle-min-time`, SQP: 350 iterations at step sizes of 1e-4).
+//! it is held to their `θ` (`unicycle-min-time`, SQP: 350 iterations at step sizes of 1e-4,
+//! until the iteration limit; the reset and the multipliers' restart after the restoration
+//! phase, both, took it out).
 
 /// `γ_θ`, `γ_φ` of the sufficient decrease.
 const GAMMA_THETA: f64 = 1e-5;

@@ -217,8 +217,8 @@ impl<M: Differentiable> Ipm<'_, M> {
             // the multipliers restart: the equalities' at zero (IPOPT's
             // `constr_mult_reset_threshold = 0`), the inequalities' on the central path of
             // the main phase's μ; the phase's own multipliers belong to its objective, and
-            // kept they held unicycle-min-time (SQP) at dual infeasibility 1 for 350
-            // iterations at μ = 2.5e-9
+            // kept they left unicycle-min-time (SQP) at dual infeasibility 1 and μ = 2.5e-9
+            // for 350 iterations even with the filter reset (`filter.rs`)
             self.point.dynamics.fill(0.0);
             self.point.eq.fill(0.0);
             for (z, s) in self.point.ineq.iter_mut().zip(&self.point.slacks) {
