@@ -12,8 +12,9 @@
 //! which leaves the constraints' second derivatives out too), the point's dynamics
 //! multipliers `λ_{t+1}` for [`Curvature::Multipliers`] (SQP), the costate of the
 //! Lagrangian at the point for [`Curvature::Costate`] (SN, Mixed), and the value gradient
-//! `s_{t+1}` of the sweep itself for [`Curvature::ValueGradient`] (DDP, Hybrid), which the
-//! backward pass adds as it goes.
+//! `s_{t+1}` of the sweep itself for [`Curvature::ValueGradient`] (DDP, Hybrid), with the
+//! carried rows' term `C̃_{t+1}'π_{t+1}` of the last step where rows are carried, which the
+//! backward pass adds as it goes (`riccati.rs`).
 
 use super::point::{Layout, Point};
 use crate::error::SolverError;
