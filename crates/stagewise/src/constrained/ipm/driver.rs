@@ -616,7 +616,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
     fn accept(&mut self, (theta_k, phi_k, dphi): (f64, f64, f64), alpha: f64) -> bool {
         let th = theta(&self.trial, &self.trial_values);
         let ph = barrier_objective(&self.trial, &self.trial_values, self.mu);
-        match self.filter.accepts((theta_k, phi_k, dphi), (th, ph, alpha)) {
+        match self.filter.judge((theta_k, phi_k, dphi), (th, ph, alpha)) {
             Some(a) => {
                 if a == Acceptance::HType {
                     self.filter.augment(theta_k, phi_k);
@@ -625,11 +625,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 std::mem::swap(&mut self.values, &mut self.trial_values);
                 true
             }
-            None => {
-                self.filter
-                    .rejected((theta_k, phi_k, dphi), (th, ph, alpha));
-                false
-            }
+            None => false,
         }
     }
 

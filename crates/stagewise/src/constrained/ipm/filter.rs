@@ -93,18 +93,30 @@ impl Filter {
     }
     /// Whether `(theta, phi)` at step size `alpha` is acceptable to the point
     /// `(theta_k, phi_k)` with the directional derivative `dphi`.
-    pub fn accepts(
+    pub fn accepts(&self, k: (f64, f64, f64), trial: (f64, f64, f64)) -> Option<Acceptance> {
+        self.verdict(k, trial).0
+    }
+    /// As [`accepts`](Self::accepts), for a trial of the line search: a rejected trial that
+    /// passes the decrease test is noted as blocked by the entries (the reset heuristic).
+    pub fn judge(&mut self, k: (f64, f64, f64), trial: (f64, f64, f64)) -> Option<Acceptance> {
+        let (accepted, blocked) = self.verdict(k, trial);
+        self.resets.blocked |= blocked;
+        accepted
+    }
+    /// The acceptance, and whether the entries alone rejected it.
+    fn verdict(
         &self,
-        (theta_k, phi_k, dphi): (f64, f64, f64),
+        k: (f64, f64, f64),
         (theta, phi, alpha): (f64, f64, f64),
-    ) -> Option<Acceptance> {
+    ) -> (Option<Acceptance>, bool) {
         if !(theta.is_finite() && phi.is_finite()) || theta > self.theta_max {
-            return None;
+            return (None, false);
         }
-        if self.dominated(theta, phi) {
-            return None;
+        let decrease = self.decrease(k, (theta, phi, alpha));
+        match self.dominated(theta, phi) {
+            true => (None, decrease.is_some()),
+            false => (decrease, false),
         }
-        self.decrease((theta_k, phi_k, dphi), (theta, phi, alpha))
     }
     /// The decrease test alone (the f-type Armijo condition or the h-type decrease).
     fn decrease(
@@ -140,14 +152,6 @@ impl Filter {
         }
         r.blocked = false;
         cleared
-    }
-    /// Notes a trial [`accepts`](Self::accepts) rejected: blocked by the entries if it passes
-    /// the decrease test.
-    pub fn rejected(&mut self, k: (f64, f64, f64), (theta, phi, alpha): (f64, f64, f64)) {
-        let finite = theta.is_finite() && phi.is_finite() && theta <= self.theta_max;
-        if finite && self.dominated(theta, phi) && self.decrease(k, (theta, phi, alpha)).is_some() {
-            self.resets.blocked = true;
-        }
     }
     /// Adds the margin of the point `(theta_k, phi_k)` after an h-type step.
     pub fn augment(&mut self, theta_k: f64, phi_k: f64) {
@@ -216,7 +220,7 @@ mod tests {
         assert_eq!(f.accepts(k, blocked), None);
         let search = |f: &mut Filter, trial| {
             let cleared = f.begin_search();
-            f.rejected(k, trial);
+            f.judge(k, trial);
             cleared
         };
         for _ in 0..4 {
@@ -242,7 +246,7 @@ mod tests {
                 0.1 / (1.0 - GAMMA_THETA),
                 1.0 + GAMMA_PHI * 0.1 / (1.0 - GAMMA_THETA),
             );
-            f.rejected(k, blocked);
+            f.judge(k, blocked);
             resets += usize::from(f.begin_search());
         }
         assert_eq!(resets, MAX_RESETS);
