@@ -11,7 +11,10 @@ control limits as bounds on the variables. Printed per problem:
 * IPOPT and FATROP at tol 1e-8 from the same start: status, iterations, wall time of the
   solve (best of 3; the functions expanded to CasADi's SX, the fast form);
 * for the problems with several local optima (`--multistart`), the distinct optima IPOPT
-  reaches from seeded random controls.
+  reaches from seeded random controls;
+* with `--trace`, IPOPT's iterates at tol 1e-8 from the same start with zero initial
+  constraint multipliers (`constr_mult_init_max = 0`, stagewise's start): objective, inf_pr and
+  inf_du of every fourth iteration, the values the trace test compares stagewise's SQP with.
 
 Discretization as stagewise's: the pendulum and the cart-pole by 100 explicit Euler substeps
 of h = 1e-3 per control interval of 0.1 with the running cost summed over the substeps,
@@ -167,8 +170,25 @@ def run(name, solver, tol, controls=None, repeats=1):
     return float(r["f"]), st.get("return_status", st.get("success")), st["iter_count"], best
 
 
+def trace(name):
+    prob, w0, lbw, ubw, lbg, ubg = nlp(name)
+    opts = {"ipopt.tol": 1e-8, "ipopt.print_level": 0, "print_time": False, "expand": True,
+            "ipopt.constr_mult_init_max": 0.0}
+    S = ca.nlpsol("S", "ipopt", prob, opts)
+    S(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+    it = S.stats()["iterations"]
+    print(f"{name}: IPOPT iterates (k, objective, inf_pr, inf_du), {S.stats()['iter_count']} "
+          "iterations")
+    for k in range(0, len(it["obj"]), 4):
+        print(f"  ({k}, {it['obj'][k]:.10e}, {it['inf_pr'][k]:.6e}, {it['inf_du'][k]:.6e}),")
+
+
 if __name__ == "__main__":
     names = [a for a in sys.argv[1:] if not a.startswith("--")] or list(PROBLEMS)
+    if "--trace" in sys.argv:
+        for name in names:
+            trace(name)
+        sys.exit(0)
     for name in names:
         j, status, iters, _ = run(name, "ipopt", 1e-12)
         print(f"{name}: IPOPT tol 1e-12: J* = {j:.12f} ({status}, {iters} iterations)")

@@ -240,6 +240,11 @@ fn a_point(p: &Problem<AutoDiff<Lq>>) -> Point {
     for (k, z) in pt.ineq.iter_mut().enumerate() {
         *z = 0.1 + wave(k + 17, 1.0).abs();
     }
+    // the rows' multipliers `y` apart from `z` (free in sign; on the limits' rows the solver
+    // keeps them equal to `z`, here they are not: the step must not depend on them)
+    for (k, y) in pt.rows.iter_mut().enumerate() {
+        *y = wave(k + 19, 1.0);
+    }
     pt
 }
 
@@ -344,6 +349,17 @@ fn one_step_equals_the_dense_kkt_solve_of_the_barrier_system() {
             );
         }
         assert!(step.dx[..NX].iter().all(|d| *d == 0.0));
+        // the rows' multipliers: Newton's `y + dy` is the merged system's `z + dz` (the slack's
+        // stationarity `y = z`, linearized, without regularization), whatever `y` was
+        let dz = &sol[og..og + mg];
+        for i in 0..mg {
+            let (a, b) = (pt.rows[i] + step.dy[i], pt.ineq[i] + dz[i]);
+            assert!(
+                (a - b).abs() <= 1e-10 * scale,
+                "{} (fixed size {fixed}): row {i}: y + dy = {a} against z + dz = {b}",
+                method.name()
+            );
+        }
     }
 }
 

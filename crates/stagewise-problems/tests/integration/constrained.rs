@@ -687,3 +687,65 @@ fn kkt_conditions_hold_by_finite_differences_at_the_interior_point_solutions() {
         }
     }
 }
+
+/// Issue 26: SQP's interior-point iterates are IPOPT's. IPOPT's objective, primal and dual
+/// infeasibility at every fourth iteration (`python3 tools/ipm_reference.py --trace`, IPOPT
+/// 3.14 through CasADi 3.8.2, tol 1e-8, zero initial constraint multipliers as stagewise
+/// starts) against SQP's trace from the same start, as long as the two agree before rounding
+/// separates them (cartpole-swingup: both take 109 iterations; unicycle-min-time, whose steps
+/// carry regularizations of 1e2 to 1e5, drifts apart at iteration 18). The inequality rows'
+/// multipliers `y` (stepped with the primal step, zero at the start) apart from the slacks'
+/// bound multipliers `z` and the regularization of the slacks make these agree: with one
+/// multiplier for both, unicycle-min-time's dual infeasibility at the start was 10.0 against
+/// IPOPT's 1.01.
+#[test]
+fn sqp_takes_ipopts_interior_point_iterates() {
+    type Row = (usize, f64, f64, f64);
+    let swingup: &[Row] = &[
+        (0, 1.4804406602e+02, 3.141593e+00, 3.061959e+00),
+        (4, 1.8328489298e+02, 1.852671e+00, 5.767352e+00),
+        (8, 1.9733911618e+02, 1.397154e+00, 4.755459e+00),
+        (12, 2.0420573904e+02, 1.020530e+00, 6.744263e+00),
+        (16, 2.0471539842e+02, 7.809945e-01, 1.359462e+01),
+        (20, 2.0553618849e+02, 6.710813e-01, 2.253798e+01),
+        (24, 2.0370071405e+02, 5.027603e-01, 9.109603e+00),
+        (28, 2.0383942105e+02, 4.889108e-01, 3.535491e+01),
+        (32, 1.9853567902e+02, 4.195449e-01, 1.684330e+01),
+        (36, 1.8329316076e+02, 1.191373e+00, 4.415322e+00),
+    ];
+    let min_time: &[Row] = &[
+        (0, 4.0400000000e+00, 1.000000e+00, 1.010000e+00),
+        (4, 3.8208911283e+00, 6.584984e-01, 1.541563e+03),
+        (8, 3.7761082317e+00, 5.389667e-01, 6.299073e+04),
+        (12, 3.7683261836e+00, 4.361255e-01, 5.340298e+04),
+        (16, 3.7736107979e+00, 3.908830e-01, 5.246334e+04),
+    ];
+    for (name, rows) in [
+        ("cartpole-swingup", swingup),
+        ("unicycle-min-time", min_time),
+    ] {
+        let b = build(name, &[]);
+        let mut o = Method::Sqp.options();
+        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        let r = b.solve(o, &b.start(1).unwrap(), &mut NoObserver).unwrap();
+        for &(k, obj, inf_pr, inf_du) in rows {
+            let t = &r.trace[k];
+            let bar = t.barrier.as_ref().expect("an interior-point record");
+            assert!(
+                rel(t.cost, obj) < 1e-6,
+                "{name} iteration {k}: J {} against IPOPT's {obj}",
+                t.cost
+            );
+            assert!(
+                rel(bar.inf_pr, inf_pr) < 1e-4,
+                "{name} iteration {k}: inf_pr {} against IPOPT's {inf_pr}",
+                bar.inf_pr
+            );
+            assert!(
+                rel(bar.inf_du, inf_du) < 1e-3,
+                "{name} iteration {k}: inf_du {} against IPOPT's {inf_du}",
+                bar.inf_du
+            );
+        }
+    }
+}

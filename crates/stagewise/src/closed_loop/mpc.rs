@@ -206,7 +206,7 @@ pub enum MpcHorizon {
 /// With [`BoundsTreatment::InteriorPoint`] in `options`, or the default
 /// [`BoundsTreatment::Automatic`] and general constraints (for every method: the augmented
 /// Lagrangian has no ticks), the ticks run the interior-point method
-/// ([`super::interior`]).
+/// ([`crate::constrained::ipm::IpmSolver`]).
 ///
 /// A solve's numerical trouble is its tick's status (the best iterate's first control is
 /// applied; a tick whose start the model cannot evaluate applies the last plan's next control,

@@ -67,7 +67,7 @@ pub fn solve_from<M: Differentiable>(
 /// With the start's multipliers a warm start in IPOPT's manner
 /// (`warm_start_init_point`): `ν = λ`, each inequality row's `z` the given `μ` but at least
 /// [`WARM_PUSH`], its slack `s = max(-g, WARM_PUSH max(1, |g|))`, and the barrier restarted
-/// at the point's average complementarity ([`Ipm::restart_barrier`]).
+/// at the point's average complementarity, `μ = clamp(s'z / m, max(1e-6, tol / 10), μ_init)`.
 pub fn solve_start<M: Differentiable>(
     problem: &Problem<M>,
     options: &Options,
@@ -224,6 +224,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             point.slacks[i] = (-g).max(opts.bound_push * g.abs().max(1.0));
             point.ineq[i] = opts.mult_init;
         }
+        point.restart_rows(&layout);
         let hybrid = options.switch_to_gauss_newton_below;
         Ok(Self {
             problem,
@@ -270,10 +271,13 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
                 p.ineq[i0 + ng + k] = m.bounds[2 * (t * l.nu + b.source) + side];
             }
         }
+        // `y` as given, `z` pushed off zero
+        p.rows.copy_from_slice(&p.ineq);
         for (i, g) in self.values.ineq.iter().enumerate() {
             p.slacks[i] = (-g).max(WARM_PUSH * g.abs().max(1.0));
             p.ineq[i] = p.ineq[i].max(WARM_PUSH);
         }
+        p.limit_rows_follow(l);
         self.restart_barrier();
     }
 
@@ -565,7 +569,9 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             true
         };
         match self.resto.as_ref() {
-            None => self.riccati.interior_rows(p, &self.values, self.mu),
+            None => self
+                .riccati
+                .interior_rows(p, &self.values, self.mu, delta_w),
             Some(r) => r.rows(&mut self.riccati, p, &self.values),
         }
         let args = (l, &self.lin.stages[..], &self.values);
@@ -708,8 +714,8 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         d - self.mu * barrier
     }
 
-    /// The trial point at step size `alpha` (`alpha_z` for the inequality multipliers) and
-    /// its values; `false` if the model failed there or a slack left the boundary margin.
+    /// The trial point at step size `alpha` (`alpha_z` for the slacks' bound multipliers `z`;
+    /// the rows' `y` with `alpha`, as IPOPT's `y_d`) and its values; `false` if the model failed there or a slack left the boundary margin.
     pub(super) fn trial_point(
         &mut self,
         alpha: f64,
@@ -721,6 +727,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         axpy(&mut t.dynamics, &p.dynamics, alpha, &d.dlam);
         axpy(&mut t.eq, &p.eq, alpha, &d.deq);
         axpy(&mut t.ineq, &p.ineq, alpha_z, &d.dz);
+        axpy(&mut t.rows, &p.rows, alpha, &d.dy);
         match mode {
             Propagation::Linear => {
                 axpy(&mut t.states, &p.states, alpha, &d.dx);
@@ -744,6 +751,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         for ((z, s), _) in t.ineq.iter_mut().zip(&t.slacks).zip(0..) {
             *z = z.clamp(self.mu / (KAPPA_SIGMA * s), KAPPA_SIGMA * self.mu / s);
         }
+        t.limit_rows_follow(&self.layout);
         let ok = self
             .trial_values
             .evaluate(self.problem, &self.layout, &self.trial, &mut self.ws);
@@ -872,7 +880,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         for t in 0..=l.horizon {
             let (i0, ng) = (l.ineq_off[t], l.general[t]);
             let general = m.ineq_off[t];
-            m.ineq[general..general + ng].copy_from_slice(&p.ineq[i0..i0 + ng]);
+            m.ineq[general..general + ng].copy_from_slice(&p.rows[i0..i0 + ng]);
             for (k, b) in l.bound_rows[t].iter().enumerate() {
                 let side = usize::from(b.sign > 0.0);
                 m.bounds[2 * (t * l.nu + b.source) + side] = p.ineq[i0 + ng + k];

@@ -132,7 +132,7 @@ impl Filter {
             || le(phi, phi_k - GAMMA_PHI * theta_k, phi_k);
         ok.then_some(Acceptance::HType)
     }
-    /// Starts a line search: clears the entries if the last [`RESET_TRIGGER`] searches were
+    /// Starts a line search: clears the entries if the last `RESET_TRIGGER` (5) searches were
     /// blocked by them (the reset heuristic; `true` when it cleared them).
     pub fn begin_search(&mut self) -> bool {
         let r = &mut self.resets;

@@ -202,7 +202,7 @@ impl Linearization {
                 if exact && (l.n_eq(t) + ng) > 0 {
                     let (e0, e1) = (l.eq_off[t], l.eq_off[t + 1]);
                     let i0 = l.ineq_off[t];
-                    let w = (&p.eq[e0..e1], &p.ineq[i0..i0 + ng]);
+                    let w = (&p.eq[e0..e1], &p.rows[i0..i0 + ng]);
                     set.constraints().hessian(at, p.x(l, t), p.u(l, t), w, jac);
                     let h = jac.hessian();
                     if (0..h.ncols()).any(|j| (0..h.nrows()).any(|i| !h[(i, j)].is_finite())) {
@@ -258,8 +258,8 @@ impl Linearization {
         Ok(())
     }
 
-    /// The costate of the Lagrangian at `p`: `λ_T = C_T,x + h_x'ν_T + g_x'z_T`,
-    /// `λ_t = c_x + f_x'λ_{t+1} + h_x'ν_t + g_x'z_t`.
+    /// The costate of the Lagrangian at `p`: `λ_T = C_T,x + h_x'ν_T + g_x'y_T`,
+    /// `λ_t = c_x + f_x'λ_{t+1} + h_x'ν_t + g_x'y_t`.
     fn costate_at(&mut self, l: &Layout, p: &Point) {
         let nx = l.nx;
         for t in (0..=l.horizon).rev() {
@@ -271,7 +271,7 @@ impl Linearization {
                 add_transpose_times(lam, &s.a, &tail[..nx]);
             }
             add_transpose_times(lam, &s.ex, &p.eq[l.eq_off[t]..l.eq_off[t + 1]]);
-            add_transpose_times(lam, &s.gx, &p.ineq[l.ineq_off[t]..l.ineq_off[t + 1]]);
+            add_transpose_times(lam, &s.gx, &p.rows[l.ineq_off[t]..l.ineq_off[t + 1]]);
         }
     }
 }

@@ -4,8 +4,10 @@
 //! Math. Program. 106, 2006), with the step computed as FATROP and HPIPM compute it.
 //!
 //! For `min J` subject to the dynamics, `h_t(x_t, u_t) = 0`, `g_t(x_t, u_t) <= 0` and the
-//! control limits, every inequality row gets a slack, `g + s = 0`, `s > 0`, and the barrier
-//! problem `min J - μ Σ ln s` is solved for a decreasing sequence of `μ`. Each iteration:
+//! control limits, every inequality row gets a slack, `g + s = 0`, `s > 0`, with the row's
+//! multiplier `y` and the bound's `z > 0` (IPOPT's `y_d` and `v`; see [`point`]), and the
+//! barrier problem `min J - μ Σ ln s` is solved for a decreasing sequence of `μ`. Each
+//! iteration:
 //!
 //! 1. linearizes at the point ([`linearize`]): the Lagrangian's Hessian of the method's
 //!    curvature (iLQR: Gauss-Newton; DDP, SN, Mixed, SQP, Hybrid: their dynamics term and the
@@ -13,13 +15,13 @@
 //! 2. computes the Newton step of the barrier KKT system by one backward and one forward
 //!    recursion ([`riccati`]: slacks and inequality multipliers eliminated stage by stage,
 //!    the equalities exact in a generalized Riccati recursion), with inertia correction:
-//!    `δ_w I` added to the Hessian (IPOPT's rule: first `1e-4`, then ×100, ×8; later
+//!    `δ_w I` added to the Hessian and the general rows' slacks (IPOPT's rule: first `1e-4`, then ×100, ×8; later
 //!    iterations start from a third of the last) until every stage's reduced Hessian is
 //!    positive definite;
 //! 3. a filter line search ([`filter`]) on `(θ, φ)`, `θ = ||(gaps, h, g + s)||_1`,
 //!    `φ = J - μ Σ ln s`, from the largest step the fraction-to-the-boundary rule
-//!    `s + α ds >= (1 - τ) s`, `τ = max(0.99, 1 - μ)`, allows (the multipliers `z` by their own
-//!    step size); SN and SQP take the linear step (multiple shooting: the gaps close by the
+//!    `s + α ds >= (1 - τ) s`, `τ = max(0.99, 1 - μ)`, allows (the bound multipliers `z` by
+//!    their own step size, the others with the primal one); SN and SQP take the linear step (multiple shooting: the gaps close by the
 //!    step), iLQR, DDP, Mixed and Hybrid roll the dynamics out with the step's feedback;
 //! 4. a barrier update ([`BarrierUpdate`]): monotone (Fiacco-McCormick, IPOPT's default) or
 //!    adaptive (the LOQO rule on the complementarity's spread).

@@ -3,9 +3,13 @@
 //! Variables, stage-major: states `x_0..x_T` (`x_0` fixed), controls `u_0..u_{T-1}`, the
 //! dynamics multipliers `λ_0..λ_T` (`λ_{t+1}` of `f_t(x_t, u_t) - x_{t+1} = 0`), the equality
 //! multipliers `ν` of `h_t = 0`, and per inequality row `g_t,i(x_t, u_t) <= 0` a slack
-//! `s_i > 0` with `g + s = 0` and a multiplier `z_i > 0`. The inequality rows of a stage are
-//! its general constraints `g` first, then one row per finite control limit
-//! (`u_i - hi_i <= 0`, `lo_i - u_i <= 0`).
+//! `s_i > 0` with `g + s = 0`, the multiplier `y_i` of that equality and the multiplier
+//! `z_i > 0` of the slack's bound `s_i >= 0` (IPOPT's `y_d` and `v`: stationarity in `s` is
+//! `y = z`, which holds at a solution but not along the way, where `y` moves with the primal
+//! step and `z` by its own step size). The inequality rows of a stage are its general
+//! constraints `g` first, then one row per finite control limit (`u_i - hi_i <= 0`,
+//! `lo_i - u_i <= 0`): those are bounds on the controls, whose only multiplier is `z`
+//! (IPOPT's `z_L`, `z_U`), so their `y` is kept equal to `z`.
 
 use crate::error::ModelError;
 use crate::model::constraint_set::sides_of;
@@ -94,8 +98,11 @@ pub struct Point {
     pub eq: Vec<f64>,
     /// slacks `s > 0` of the inequality rows
     pub slacks: Vec<f64>,
-    /// multipliers `z > 0` of the inequality rows
+    /// multipliers `z > 0` of the slacks' bounds `s >= 0`
     pub ineq: Vec<f64>,
+    /// multipliers `y` of the inequality rows' equalities `g + s = 0` (`= z` on the control
+    /// limits' rows)
+    pub rows: Vec<f64>,
 }
 
 impl Point {
@@ -111,6 +118,7 @@ impl Point {
             eq: vec![0.0; l.total_eq()],
             slacks: vec![0.0; l.total_ineq()],
             ineq: vec![0.0; l.total_ineq()],
+            rows: vec![0.0; l.total_ineq()],
         }
     }
     pub(crate) fn copy_from(&mut self, o: &Point) {
@@ -120,6 +128,20 @@ impl Point {
         self.eq.copy_from_slice(&o.eq);
         self.slacks.copy_from_slice(&o.slacks);
         self.ineq.copy_from_slice(&o.ineq);
+        self.rows.copy_from_slice(&o.rows);
+    }
+    /// `y = z` on the control limits' rows, which have no multiplier of their own.
+    pub(crate) fn limit_rows_follow(&mut self, l: &Layout) {
+        for t in 0..=l.horizon {
+            let (a, b) = (l.ineq_off[t] + l.general[t], l.ineq_off[t + 1]);
+            self.rows[a..b].copy_from_slice(&self.ineq[a..b]);
+        }
+    }
+    /// The rows' multipliers restarted: `y = 0` on the general rows (IPOPT's
+    /// `constr_mult_init_max = 0`, as the equalities' `ν`), `y = z` on the limits' rows.
+    pub(crate) fn restart_rows(&mut self, l: &Layout) {
+        self.rows.fill(0.0);
+        self.limit_rows_follow(l);
     }
     pub(crate) fn x(&self, l: &Layout, t: usize) -> &[f64] {
         &self.states[t * l.nx..(t + 1) * l.nx]

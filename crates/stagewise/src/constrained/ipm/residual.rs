@@ -3,11 +3,15 @@
 //!
 //! ```text
 //!   E_μ = max( ||∇L||_∞ / s_d,  ||(gaps, h, g + s)||_∞,  ||S z - μ e||_∞ / s_c ),
-//!   s_d = max(100, (||λ||_1 + ||ν||_1 + ||z||_1) / (#λ + #ν + #z)) / 100,
+//!   s_d = max(100, (||λ||_1 + ||ν||_1 + ||y||_1 + ||z||_1) / (#λ + #ν + #y + #z)) / 100,
 //!   s_c = max(100, ||z||_1 / #z) / 100,
-//!   ∇_u L_t = c_u + f_u'λ_{t+1} + h_u'ν_t + g_u'z_t,
-//!   ∇_x L_t = c_x + f_x'λ_{t+1} + h_x'ν_t + g_x'z_t - λ_t   (t >= 1; x_0 is fixed).
+//!   ∇_u L_t = c_u + f_u'λ_{t+1} + h_u'ν_t + g_u'y_t,
+//!   ∇_x L_t = c_x + f_x'λ_{t+1} + h_x'ν_t + g_x'y_t - λ_t   (t >= 1; x_0 is fixed),
+//!   ∇_s L   = y - z   (the general rows; on the control limits' rows y is z).
 //! ```
+//!
+//! `y` counts only the general rows in `s_d` (the limits' rows have `z` alone, IPOPT's bound
+//! multipliers).
 
 use super::linearize::{add_transpose_times, StageLin};
 use super::point::{Layout, Point, Values};
@@ -65,7 +69,7 @@ pub(crate) fn kkt_error(
         let gx = &mut gx_part[t * nx..(t + 1) * nx];
         gx.copy_from_slice(&s.cx);
         add_transpose_times(gx, &s.ex, &p.eq[ne0..ne1]);
-        add_transpose_times(gx, &s.gx, &p.ineq[ni0..ni1]);
+        add_transpose_times(gx, &s.gx, &p.rows[ni0..ni1]);
         for (g, lam) in gx.iter_mut().zip(&p.dynamics[t * nx..(t + 1) * nx]) {
             *g -= lam;
         }
@@ -76,13 +80,17 @@ pub(crate) fn kkt_error(
             gu.copy_from_slice(&s.cu);
             add_transpose_times(gu, &s.b, next);
             add_transpose_times(gu, &s.eu, &p.eq[ne0..ne1]);
-            add_transpose_times(gu, &s.gu, &p.ineq[ni0..ni1]);
+            add_transpose_times(gu, &s.gu, &p.rows[ni0..ni1]);
             inf_du = gu.iter().fold(inf_du, |m, g| m.max(g.abs()));
         }
         if t > 0 {
             inf_du = gx.iter().fold(inf_du, |m, g| m.max(g.abs()));
         } else {
             gx.fill(0.0);
+        }
+        let general = ni0..ni0 + l.general[t];
+        for (y, z) in p.rows[general.clone()].iter().zip(&p.ineq[general]) {
+            inf_du = inf_du.max((y - z).abs());
         }
     }
     let mut inf_pr = v
@@ -98,9 +106,15 @@ pub(crate) fn kkt_error(
         compl_mu = compl_mu.max((sz - mu).abs());
     }
     let l1 = |v: &[f64]| v.iter().map(|x| x.abs()).sum::<f64>();
-    let n_mult = (p.dynamics.len() + p.eq.len() + p.ineq.len()).max(1) as f64;
+    let (mut y1, mut ny) = (0.0, 0);
+    for t in 0..=l.horizon {
+        let i0 = l.ineq_off[t];
+        y1 += l1(&p.rows[i0..i0 + l.general[t]]);
+        ny += l.general[t];
+    }
+    let n_mult = (p.dynamics.len() + p.eq.len() + ny + p.ineq.len()).max(1) as f64;
     let s_max = 100.0;
-    let s_d = (l1(&p.dynamics) + l1(&p.eq) + l1(&p.ineq)) / n_mult;
+    let s_d = (l1(&p.dynamics) + l1(&p.eq) + y1 + l1(&p.ineq)) / n_mult;
     let s_c = l1(&p.ineq) / (p.ineq.len().max(1) as f64);
     KktError {
         inf_pr,

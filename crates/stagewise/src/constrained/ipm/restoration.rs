@@ -89,6 +89,7 @@ impl Restoration {
             let zp = RHO - y;
             let dy = r.sigma[i] * (out.gdz[i] + v.ineq[i] + mu / y - mu / zp);
             out.dz[i] = dy;
+            out.dy[i] = dy;
             out.ds[i] = mu / y - s - s / y * dy;
             self.dp[i] = mu / zp - e + e / zp * dy;
         }
@@ -199,6 +200,8 @@ impl<M: Differentiable> Ipm<'_, M> {
         // main phase's, from steps that got nowhere, say nothing about it
         self.point.dynamics.fill(0.0);
         self.point.eq.fill(0.0);
+        // one multiplier per elastic row in the phase: `y` follows it
+        self.point.rows.copy_from_slice(&self.point.ineq);
         r.filter
             .restart(r.theta(&self.point, &self.values, &r.elastic));
         self.filter.augment(r.theta_start, r.phi_start);
@@ -224,6 +227,7 @@ impl<M: Differentiable> Ipm<'_, M> {
             for (z, s) in self.point.ineq.iter_mut().zip(&self.point.slacks) {
                 *z = self.mu / s;
             }
+            self.point.restart_rows(&self.layout);
         }
         outcome
     }
@@ -356,6 +360,7 @@ impl<M: Differentiable> Ipm<'_, M> {
             axpy(&mut t.dynamics, &p.dynamics, alpha, &d.dlam);
             axpy(&mut t.eq, &p.eq, alpha, &d.deq);
             axpy(&mut t.ineq, &p.ineq, alpha_y, &d.dz);
+            t.rows.copy_from_slice(&t.ineq);
             axpy(&mut r.trial_elastic, &r.elastic, alpha, &r.dp);
             let ok = self
                 .trial_values

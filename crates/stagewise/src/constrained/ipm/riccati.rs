@@ -93,8 +93,10 @@ pub struct Step {
     pub deq: Vec<f64>,
     /// `ds` of the inequality rows' slacks
     pub ds: Vec<f64>,
-    /// `dz` of the inequality rows' multipliers
+    /// `dz` of the slacks' bound multipliers
     pub dz: Vec<f64>,
+    /// `dy` of the inequality rows' multipliers
+    pub dy: Vec<f64>,
     /// `G dz` of the inequality rows (the linearized change of `g`)
     pub gdz: Vec<f64>,
 }
@@ -108,6 +110,7 @@ impl Step {
         self.deq.copy_from_slice(&o.deq);
         self.ds.copy_from_slice(&o.ds);
         self.dz.copy_from_slice(&o.dz);
+        self.dy.copy_from_slice(&o.dy);
         self.gdz.copy_from_slice(&o.gdz);
     }
     pub(crate) fn zeros(l: &Layout) -> Self {
@@ -118,6 +121,7 @@ impl Step {
             deq: vec![0.0; l.total_eq()],
             ds: vec![0.0; l.total_ineq()],
             dz: vec![0.0; l.total_ineq()],
+            dy: vec![0.0; l.total_ineq()],
             gdz: vec![0.0; l.total_ineq()],
         }
     }
@@ -169,9 +173,12 @@ pub(crate) struct Riccati {
     qx: Vec<f64>,
     qu: Vec<f64>,
     /// the inequality rows' gradient weights (`μ/s + Σ r` in the main phase) and `Σ`
-    /// (`z/s`), set by the phase before each sweep
+    /// (`z/s + δ_w` on the general rows), set by the phase before each sweep
     pub w: Vec<f64>,
     pub sigma: Vec<f64>,
+    /// whether row `i` is a general inequality (with a slack of its own; the control
+    /// limits' rows are bounds on `u`, whose `δ_w` is the Hessian's)
+    general: Vec<bool>,
     /// the Cholesky factorization of the stages without rows
     chol: QuuFactor,
     /// rows dependent on the fixed initial state at the last sweep
@@ -220,6 +227,9 @@ impl Riccati {
             qu: vec![0.0; l.nu],
             w: vec![0.0; l.total_ineq()],
             sigma: vec![0.0; l.total_ineq()],
+            general: (0..=l.horizon)
+                .flat_map(|t| (0..l.n_ineq(t)).map(move |r| r < l.general[t]))
+                .collect(),
             chol: QuuFactor::new(l.nu, l.nx),
             dependent_rows: 0,
             inconsistency: 0.0,
@@ -227,22 +237,28 @@ impl Riccati {
         }
     }
 
-    /// The main phase's row terms: `Σ = z/s`, `w = μ/s + Σ (g + s)`.
-    pub fn interior_rows(&mut self, p: &Point, v: &Values, mu: f64) {
+    /// The main phase's row terms for the primal regularization `delta_w`: `Σ = z/s + δ_w`
+    /// (IPOPT regularizes the slacks as the other primal variables; a control limit's row
+    /// is a bound on `u`, regularized in the Hessian: `Σ = z/s`), `w = μ/s + Σ (g + s)`.
+    pub fn interior_rows(&mut self, p: &Point, v: &Values, mu: f64, delta_w: f64) {
         for i in 0..self.w.len() {
             let (s, z) = (p.slacks[i], p.ineq[i]);
-            self.sigma[i] = z / s;
+            let delta = if self.general[i] { delta_w } else { 0.0 };
+            self.sigma[i] = z / s + delta;
             self.w[i] = mu / s + self.sigma[i] * (v.ineq[i] + s);
         }
     }
 
-    /// The main phase's slack and multiplier steps from `G dz`: `ds = -r - G dz`,
-    /// `dz = μ/s - z - Σ ds`.
+    /// The main phase's slack and multiplier steps from `G dz`: `ds = -r - G dz`, the
+    /// bound's `dz = μ/s - z - (z/s) ds`, the row's `dy = μ/s - Σ ds - y` (`y + dy = z + dz`
+    /// without regularization).
     pub fn interior_steps(&self, p: &Point, v: &Values, mu: f64, out: &mut Step) {
         for i in 0..self.w.len() {
-            let ds = -(v.ineq[i] + p.slacks[i]) - out.gdz[i];
+            let s = p.slacks[i];
+            let ds = -(v.ineq[i] + s) - out.gdz[i];
             out.ds[i] = ds;
-            out.dz[i] = mu / p.slacks[i] - p.ineq[i] - self.sigma[i] * ds;
+            out.dz[i] = mu / s - p.ineq[i] - p.ineq[i] / s * ds;
+            out.dy[i] = mu / s - self.sigma[i] * ds - p.rows[i];
         }
     }
 

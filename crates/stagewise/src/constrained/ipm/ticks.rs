@@ -1,10 +1,5 @@
 //! The interior-point method as one solver reused from tick to tick of model predictive
-//! control: the horizon moves one stage ([`IpmSolver::shift`]: states, controls, every
-//! multiplier and slack), the measured state replaces `x_0` ([`IpmSolver::set_initial_state`],
-//! the gap it opens closed by the steps), and the barrier restarts at the shifted point's
-//! average complementarity `μ = clamp(s'z / m, 1e-6, μ_init)` (a warm start needs no central
-//! path from `μ_init`, but room to move its active set). After [`IpmSolver::new`], a tick allocates nothing (counted in
-//! `crates/stagewise-problems/tests/allocation.rs`).
+//! control ([`IpmSolver`]).
 
 use super::driver::Ipm;
 use super::IpmSolution;
@@ -15,7 +10,13 @@ use crate::options::{Curvature, Options};
 use crate::result::Status;
 use crate::Differentiable;
 
-/// A reusable interior-point solve (see the [module](self)).
+/// A reusable interior-point solve for the ticks of model predictive control: the horizon
+/// moves one stage ([`IpmSolver::shift`]: states, controls, every multiplier and slack), the
+/// measured state replaces `x_0` ([`IpmSolver::set_initial_state`], the gap it opens closed by
+/// the steps), and the barrier restarts at the shifted point's average complementarity
+/// `μ = clamp(s'z / m, 1e-6, μ_init)` (a warm start needs no central path from `μ_init`, but
+/// room to move its active set). After [`IpmSolver::new`], a tick allocates nothing (counted
+/// in `crates/stagewise-problems/tests/allocation.rs`).
 pub struct IpmSolver<'a, M: Differentiable> {
     run: Ipm<'a, M>,
     curvature: Curvature,
@@ -41,8 +42,8 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
         })
     }
 
-    /// Solves from the current point, at most [`IpmOptions::max_iterations`]
-    /// (super::IpmOptions::max_iterations) iterations ([`set_budget`](Self::set_budget)).
+    /// Solves from the current point, at most
+    /// [`IpmOptions::max_iterations`](super::IpmOptions::max_iterations) iterations ([`set_budget`](Self::set_budget)).
     pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
         // Hybrid's switch to Gauss-Newton lasts one solve
         self.run.curvature = self.curvature;
@@ -79,7 +80,7 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
     /// multipliers and slacks (the rows' where the two stages have the same number of them;
     /// otherwise, and at the last stage and the terminal one, a stage keeps its own), the
     /// last control is repeated and `x_T` is its step from the new `x_{T-1}`; then the
-    /// barrier restarts (see the [module](self)).
+    /// barrier restarts (see [`IpmSolver`]).
     pub fn shift(&mut self) -> Result<(), SolverError> {
         let r = &mut self.run;
         let (l, p) = (&r.layout, &mut r.point);
@@ -96,6 +97,7 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
                 let (a, b) = (l.ineq_off[t], l.ineq_off[t + 1]);
                 p.slacks.copy_within(b..b + l.n_ineq(t), a);
                 p.ineq.copy_within(b..b + l.n_ineq(t), a);
+                p.rows.copy_within(b..b + l.n_ineq(t), a);
             }
         }
         let model = r.problem.model();
@@ -116,8 +118,10 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
             if !(r.point.slacks[i] > 0.0 && r.point.ineq[i] > 0.0) {
                 r.point.slacks[i] = (-g).max(r.opts.bound_push * g.abs().max(1.0));
                 r.point.ineq[i] = r.opts.mult_init;
+                r.point.rows[i] = 0.0;
             }
         }
+        r.point.limit_rows_follow(&r.layout);
         Ok(())
     }
 
