@@ -228,6 +228,8 @@ impl<M: Differentiable> Ipm<'_, M> {
                 *z = self.mu / s;
             }
             self.point.restart_rows(&self.layout);
+            // and the carried rows' `π` the phase's forward recursions left (DDP's term)
+            self.riccati.forget_carried_multipliers();
         }
         outcome
     }

@@ -237,6 +237,14 @@ impl Riccati {
         }
     }
 
+    /// Forgets the carried rows' multipliers `π` of the last forward recursion: DDP's next
+    /// term takes the value gradient alone (where the point's multipliers restart).
+    pub fn forget_carried_multipliers(&mut self) {
+        for f in &mut self.factors {
+            f.pi_last.clear();
+        }
+    }
+
     /// The main phase's row terms for the primal regularization `delta_w`: `Σ = z/s + δ_w`
     /// (IPOPT regularizes the slacks as the other primal variables; a control limit's row
     /// is a bound on `u`, regularized in the Hessian: `Σ = z/s`), `w = μ/s + Σ (g + s)`.
