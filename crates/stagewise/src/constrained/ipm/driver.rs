@@ -791,17 +791,25 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         }
         for t in 0..=l.horizon {
             let s = &self.lin.stages[t];
-            let i0 = l.ineq_off[t];
-            for r in 0..l.n_ineq(t) {
-                let i = i0 + r;
+            let (i0, ng) = (l.ineq_off[t], l.general[t]);
+            let dx = |j: usize| tr.states[t * nx + j] - p.states[t * nx + j];
+            let du = |j: usize| tr.controls[t * nu + j] - p.controls[t * nu + j];
+            let slack = |i: usize, gdz: f64| {
+                p.slacks[i] - alpha * (self.values.ineq[i] + p.slacks[i]) - gdz
+            };
+            for r in 0..ng {
                 let mut gdz = 0.0;
                 for j in 0..nx {
-                    gdz += s.gx[(r, j)] * (tr.states[t * nx + j] - p.states[t * nx + j]);
+                    gdz += s.gx.col_as_slice(j)[r] * dx(j);
                 }
                 for j in 0..l.nu_at(t) {
-                    gdz += s.gu[(r, j)] * (tr.controls[t * nu + j] - p.controls[t * nu + j]);
+                    gdz += s.gu.col_as_slice(j)[r] * du(j);
                 }
-                tr.slacks[i] = p.slacks[i] - alpha * (self.values.ineq[i] + p.slacks[i]) - gdz;
+                tr.slacks[i0 + r] = slack(i0 + r, gdz);
+            }
+            // a control limit's row: `G dz = ±du_source` (its other products are zeros)
+            for (k, b) in l.bound_rows[t].iter().enumerate() {
+                tr.slacks[i0 + ng + k] = slack(i0 + ng + k, b.sign * du(b.source));
             }
         }
         true
