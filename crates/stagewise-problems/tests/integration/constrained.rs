@@ -749,3 +749,47 @@ fn sqp_takes_ipopts_interior_point_iterates() {
         }
     }
 }
+
+/// Issue 26: DDP's interior-point iterations within 1.5x of FATROP's on every constrained
+/// built-in from start 1 (FATROP's counts: `tools/ipm_reference.py`, FATROP through CasADi
+/// 3.8.2, tol 1e-8), and DDP converging from random starts on `unicycle-min-time`. Where
+/// DDP's own term fails the inertia test its retries take the dynamics multipliers'
+/// curvature (Newton's Lagrangian Hessian at the point, SQP's); with Gauss-Newton retries
+/// DDP took 346 iterations here and converged from 1 of the 10 random starts.
+#[test]
+fn ddp_takes_at_most_one_and_a_half_times_fatrops_iterations() {
+    type Case = (&'static str, &'static [(&'static str, &'static str)], usize);
+    let cases: [Case; 6] = [
+        ("pendulum", &[("u_max", "4")], 48),
+        ("cartpole", &[("u_max", "20")], 104),
+        ("pendulum-reach", &[], 33),
+        ("unicycle-obstacles", &[], 185),
+        ("cartpole-swingup", &[], 110),
+        ("unicycle-min-time", &[], 111),
+    ];
+    let ipm = || {
+        let mut o = Method::Ddp.options();
+        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        o
+    };
+    for (name, kv, fatrop) in cases {
+        let b = build(name, kv);
+        let r = b
+            .solve(ipm(), &b.start(1).unwrap(), &mut NoObserver)
+            .unwrap();
+        assert_eq!(r.status, Status::Converged, "{name}");
+        assert!(
+            2 * r.iterations <= 3 * fatrop,
+            "{name}: {} iterations against FATROP's {fatrop}",
+            r.iterations
+        );
+    }
+    let b = build("unicycle-min-time", &[]);
+    let converged = (1..=10)
+        .filter(|&seed| {
+            let r = b.solve(ipm(), &b.random_start(seed), &mut NoObserver);
+            r.unwrap().status == Status::Converged
+        })
+        .count();
+    assert!(converged >= 9, "{converged} of 10 random starts converged");
+}

@@ -227,14 +227,14 @@ impl Visitor for WarmAgainstCold {
 fn interior_point_ticks_keep_the_constraints() {
     let b = Builtin::build("unicycle-obstacles", &[]).unwrap();
     for method in [Method::Sqp, Method::Ddp] {
-        // a budget of 40 iterations a tick (DDP's hardest tick takes 33, SQP's 21)
+        // a budget of 40 iterations a tick (DDP's hardest tick takes 16, SQP's 17)
         let run = b.visit(IpmLoop(method, 20, 40));
         let who = method.name();
         for (k, t) in run.ticks.iter().enumerate() {
             assert_eq!(t.status, Status::Converged, "{who}: tick {k}");
         }
         // warm-started ticks from the shifted solution need a fraction of the cold solve's
-        // 125 (SQP) and 156 (DDP) iterations: 12 and 20 a tick here
+        // 121 (SQP) and 131 (DDP) iterations: 10.4 and 11.1 a tick here
         let its: usize = run.ticks[1..].iter().map(|t| t.iterations).sum();
         assert!(its <= 25 * (run.ticks.len() - 1), "{who}: {its} iterations");
         // the plant (noise-free, the plan's first step) keeps out of both obstacles

@@ -176,7 +176,9 @@ pub struct IterationRecord {
     pub max_gap: f64,
     /// the curvature in force (Hybrid switches)
     pub gauss_newton: bool,
-    /// the step taken was the Gauss-Newton fallback's ([`Options::gauss_newton_fallback`](crate::Options::gauss_newton_fallback))
+    /// the step taken was the Gauss-Newton fallback's ([`Options::gauss_newton_fallback`](crate::Options::gauss_newton_fallback));
+    /// in the interior-point method: DDP's term failed the inertia test and the step took the
+    /// dynamics multipliers' curvature instead (Hybrid: Gauss-Newton's)
     pub gauss_newton_fallback: bool,
     /// timings
     pub timings: Timings,

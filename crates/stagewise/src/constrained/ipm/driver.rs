@@ -18,6 +18,25 @@ use crate::Differentiable;
 use faer::Mat;
 use std::time::Instant;
 
+/// The dynamics term the sweep adds itself: none (the linearization holds the method's),
+/// DDP's `s_{t+1}·f_zz`, or the dynamics multipliers' `λ_{t+1}·f_zz` (DDP's inertia retries,
+/// [`Ipm::compute_step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum DynTerm {
+    None,
+    ValueGradient,
+    Multipliers,
+}
+
+impl DynTerm {
+    fn of(c: Curvature) -> Self {
+        match c {
+            Curvature::ValueGradient => DynTerm::ValueGradient,
+            _ => DynTerm::None,
+        }
+    }
+}
+
 /// IPOPT's inertia-correction constants: `δ_0`, `δ_min`, `δ_max`, `κ⁻`, `κ⁺`, `κ̄⁺`.
 const DELTA_0: f64 = 1e-4;
 const DELTA_MIN: f64 = 1e-20;
@@ -105,7 +124,9 @@ pub const WARM_PUSH: f64 = 1e-3;
 /// tick), total iterations and ticks not converged, SQP / DDP: floor 1e-9: 191, 0 / 521, 8;
 /// 1e-7: 211, 0 / 428, 1; 1e-6: 218, 0 / 386, 0; 1e-5: 257, 0 / 362, 0; 1e-4: 297, 0 / DDP
 /// ticks failing. A barrier at the converged solve's `μ` leaves no room to move the active
-/// set; one far above it walks the central path again.
+/// set; one far above it walks the central path again. (DDP measured before its inertia
+/// retries took the multipliers' curvature; with them, at 1e-6 and 40 iterations a tick, SQP
+/// 198 and DDP 211, `interior_point_ticks_keep_the_constraints`.)
 const WARM_MU_FLOOR: f64 = 1e-6;
 
 /// The Newton step of the barrier KKT system at the primal-dual point `point` for the
@@ -126,7 +147,7 @@ pub fn newton_step<M: Differentiable>(
         .evaluate(problem, &run.layout, &run.point, &mut run.ws)?;
     run.mu = mu;
     run.linearize(0)?;
-    match run.sweep(0.0, run.curvature == Curvature::ValueGradient) {
+    match run.sweep(0.0, DynTerm::of(run.curvature)) {
         Ok(()) => {}
         Err(SweepError::NotPositiveDefinite { stage }) => {
             return Err(SolverError::InvalidOption {
@@ -172,7 +193,7 @@ pub(super) struct Ipm<'a, M: Differentiable> {
     delta_last: f64,
     /// the matrix of the last step: its `δ_w` and whether DDP's term was in it (the
     /// second-order correction solves with the same matrix)
-    step_matrix: (f64, bool),
+    step_matrix: (f64, DynTerm),
     dh: DynamicsHessian,
     grad: Vec<f64>,
     pub(super) trace: Vec<IterationRecord>,
@@ -240,7 +261,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             filter: Filter::new(0.0),
             mu: opts.mu_init,
             delta_last: 0.0,
-            step_matrix: (0.0, false),
+            step_matrix: (0.0, DynTerm::None),
             dh: DynamicsHessian::zeros(nx, nu),
             grad: vec![0.0; (horizon + 1) * nx + horizon * nu],
             trace: Vec::with_capacity(opts.max_iterations.min(10_000) + 1),
@@ -472,10 +493,10 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         rec: &mut IterationRecord,
     ) -> Result<Option<f64>, SolverError> {
         let mut delta = 0.0;
-        let mut value_gradient = self.curvature == Curvature::ValueGradient;
+        let mut term = DynTerm::of(self.curvature);
         loop {
             rec.backward_sweeps += 1;
-            match self.sweep(delta, value_gradient) {
+            match self.sweep(delta, term) {
                 Ok(()) => break,
                 Err(SweepError::NotPositiveDefinite { .. }) => {}
                 Err(SweepError::NonFinite { stage }) => {
@@ -489,11 +510,21 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
             if delta == 0.0 {
                 rec.quu_not_pd = 1;
             }
-            if value_gradient {
+            if term == DynTerm::ValueGradient {
                 // DDP's term s_{t+1}·f_zz grows with δ_w where the equalities fix the gains
-                // (S_t gains δ K'K), so no δ_w makes it positive definite: the retries run
-                // without it (Gauss-Newton), as the engine's fallback does
-                value_gradient = false;
+                // (S_t gains δ K'K), so no δ_w makes it positive definite: the retries take
+                // the dynamics multipliers' λ_{t+1}·f_zz instead (Newton's Lagrangian Hessian
+                // at the point, SQP's, which δ_w does correct). With Gauss-Newton retries
+                // (the engine's fallback) DDP's steps there were Gauss-Newton's and converged
+                // linearly: the six constrained built-ins 918 -> 550 iterations, from random
+                // starts on unicycle-min-time 1 -> 9 of 10 converged. Hybrid keeps
+                // Gauss-Newton, the curvature it switches to anyway (with the multipliers'
+                // retries pendulum-reach took 299 iterations to the acceptable level, not 40)
+                term = if self.hybrid.is_some() {
+                    DynTerm::None
+                } else {
+                    DynTerm::Multipliers
+                };
                 rec.gauss_newton_fallback = true;
                 continue;
             }
@@ -515,7 +546,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         if delta > 0.0 {
             self.delta_last = delta;
         }
-        self.step_matrix = (delta, value_gradient);
+        self.step_matrix = (delta, term);
         self.solve_step();
         Ok(Some(delta))
     }
@@ -524,8 +555,8 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
     /// right-hand side: the second-order correction's, as IPOPT's (the same factorization).
     /// `false` if the sweep fails there.
     fn step_same_matrix(&mut self) -> bool {
-        let (delta, value_gradient) = self.step_matrix;
-        let ok = self.sweep(delta, value_gradient).is_ok();
+        let (delta, term) = self.step_matrix;
+        let ok = self.sweep(delta, term).is_ok();
         if ok {
             self.solve_step();
         }
@@ -550,14 +581,16 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
     }
 
     /// One backward sweep at `δ_w`, with the value-gradient dynamics term if asked.
-    fn sweep(&mut self, delta_w: f64, value_gradient: bool) -> Result<(), SweepError> {
+    fn sweep(&mut self, delta_w: f64, term: DynTerm) -> Result<(), SweepError> {
         let (l, p) = (&self.layout, &self.point);
         let model = self.problem.model();
         let (dh, ws) = (&mut self.dh, &mut self.ws);
         let mut dyn_term = |t: usize, w: &[f64], h: &mut [&mut Mat<f64>; 3]| {
-            if !value_gradient {
-                return true;
-            }
+            let w = match term {
+                DynTerm::None => return true,
+                DynTerm::ValueGradient => w,
+                DynTerm::Multipliers => &p.dynamics[(t + 1) * l.nx..(t + 2) * l.nx],
+            };
             dh.clear();
             model.dynamics_hessian(t, p.x(l, t), p.u(l, t), w, dh, ws);
             if dh.first_non_finite().is_some() {
