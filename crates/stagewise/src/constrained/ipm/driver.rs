@@ -191,7 +191,7 @@ pub(super) struct Ipm<'a, M: Differentiable> {
     pub(super) filter: Filter,
     pub(super) mu: f64,
     delta_last: f64,
-    /// the matrix of the last step: its `δ_w` and whether DDP's term was in it (the
+    /// the matrix of the last step: its `δ_w` and the dynamics term the sweep added (the
     /// second-order correction solves with the same matrix)
     step_matrix: (f64, DynTerm),
     dh: DynamicsHessian,
@@ -580,7 +580,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         }
     }
 
-    /// One backward sweep at `δ_w`, with the value-gradient dynamics term if asked.
+    /// One backward sweep at `δ_w`, with the dynamics term `term` added by the sweep.
     fn sweep(&mut self, delta_w: f64, term: DynTerm) -> Result<(), SweepError> {
         let (l, p) = (&self.layout, &self.point);
         let model = self.problem.model();
@@ -748,7 +748,8 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
     }
 
     /// The trial point at step size `alpha` (`alpha_z` for the slacks' bound multipliers `z`;
-    /// the rows' `y` with `alpha`, as IPOPT's `y_d`) and its values; `false` if the model failed there or a slack left the boundary margin.
+    /// the rows' `y` with `alpha`, as IPOPT's `y_d`) and its values; `false` if the model
+    /// failed there or a slack left the boundary margin.
     pub(super) fn trial_point(
         &mut self,
         alpha: f64,

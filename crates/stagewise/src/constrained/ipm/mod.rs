@@ -15,14 +15,16 @@
 //! 2. computes the Newton step of the barrier KKT system by one backward and one forward
 //!    recursion ([`riccati`]: slacks and inequality multipliers eliminated stage by stage,
 //!    the equalities exact in a generalized Riccati recursion), with inertia correction:
-//!    `δ_w I` added to the Hessian and the general rows' slacks (IPOPT's rule: first `1e-4`, then ×100, ×8; later
-//!    iterations start from a third of the last) until every stage's reduced Hessian is
-//!    positive definite;
+//!    `δ_w I` added to the Hessian and the general rows' slacks (IPOPT's rule: first `1e-4`,
+//!    then ×100, ×8; later iterations start from a third of the last) until every stage's
+//!    reduced Hessian is positive definite (DDP's retries take the dynamics multipliers'
+//!    curvature in place of its own term);
 //! 3. a filter line search ([`filter`]) on `(θ, φ)`, `θ = ||(gaps, h, g + s)||_1`,
 //!    `φ = J - μ Σ ln s`, from the largest step the fraction-to-the-boundary rule
 //!    `s + α ds >= (1 - τ) s`, `τ = max(0.99, 1 - μ)`, allows (the bound multipliers `z` by
-//!    their own step size, the others with the primal one); SN and SQP take the linear step (multiple shooting: the gaps close by the
-//!    step), iLQR, DDP, Mixed and Hybrid roll the dynamics out with the step's feedback;
+//!    their own step size, the others with the primal one); SN and SQP take the linear step
+//!    (multiple shooting: the gaps close by the step), iLQR, DDP, Mixed and Hybrid roll the
+//!    dynamics out with the step's feedback;
 //! 4. a barrier update ([`BarrierUpdate`]): monotone (Fiacco-McCormick, IPOPT's default) or
 //!    adaptive (the LOQO rule on the complementarity's spread).
 //!
