@@ -43,7 +43,8 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
     }
 
     /// Solves from the current point, at most
-    /// [`IpmOptions::max_iterations`](super::IpmOptions::max_iterations) iterations ([`set_budget`](Self::set_budget)).
+    /// [`IpmOptions::max_iterations`](super::IpmOptions::max_iterations) iterations
+    /// ([`set_budget`](Self::set_budget)).
     pub fn solve(&mut self, observer: &mut dyn Observer) -> Result<Status, SolverError> {
         // Hybrid's switch to Gauss-Newton lasts one solve
         self.run.curvature = self.curvature;
