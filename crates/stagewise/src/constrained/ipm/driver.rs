@@ -604,7 +604,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         match self.resto.as_ref() {
             None => self
                 .riccati
-                .interior_rows(p, &self.values, self.mu, delta_w),
+                .interior_rows((l, p, &self.values), self.mu, delta_w),
             Some(r) => r.rows(&mut self.riccati, p, &self.values),
         }
         let args = (l, &self.lin.stages[..], &self.values);

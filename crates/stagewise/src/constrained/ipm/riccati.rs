@@ -176,9 +176,6 @@ pub(crate) struct Riccati {
     /// (`z/s + δ_w` on the general rows), set by the phase before each sweep
     pub w: Vec<f64>,
     pub sigma: Vec<f64>,
-    /// whether row `i` is a general inequality (with a slack of its own; the control
-    /// limits' rows are bounds on `u`, whose `δ_w` is the Hessian's)
-    general: Vec<bool>,
     /// the Cholesky factorization of the stages without rows
     chol: QuuFactor,
     /// rows dependent on the fixed initial state at the last sweep
@@ -227,9 +224,6 @@ impl Riccati {
             qu: vec![0.0; l.nu],
             w: vec![0.0; l.total_ineq()],
             sigma: vec![0.0; l.total_ineq()],
-            general: (0..=l.horizon)
-                .flat_map(|t| (0..l.n_ineq(t)).map(move |r| r < l.general[t]))
-                .collect(),
             chol: QuuFactor::new(l.nu, l.nx),
             dependent_rows: 0,
             inconsistency: 0.0,
@@ -248,12 +242,15 @@ impl Riccati {
     /// The main phase's row terms for the primal regularization `delta_w`: `Σ = z/s + δ_w`
     /// (IPOPT regularizes the slacks as the other primal variables; a control limit's row
     /// is a bound on `u`, regularized in the Hessian: `Σ = z/s`), `w = μ/s + Σ (g + s)`.
-    pub fn interior_rows(&mut self, p: &Point, v: &Values, mu: f64, delta_w: f64) {
-        for i in 0..self.w.len() {
-            let (s, z) = (p.slacks[i], p.ineq[i]);
-            let delta = if self.general[i] { delta_w } else { 0.0 };
-            self.sigma[i] = z / s + delta;
-            self.w[i] = mu / s + self.sigma[i] * (v.ineq[i] + s);
+    pub fn interior_rows(&mut self, (l, p, v): (&Layout, &Point, &Values), mu: f64, delta_w: f64) {
+        for t in 0..=l.horizon {
+            for r in 0..l.n_ineq(t) {
+                let i = l.ineq_off[t] + r;
+                let (s, z) = (p.slacks[i], p.ineq[i]);
+                let delta = if r < l.general[t] { delta_w } else { 0.0 };
+                self.sigma[i] = z / s + delta;
+                self.w[i] = mu / s + self.sigma[i] * (v.ineq[i] + s);
+            }
         }
     }
 
