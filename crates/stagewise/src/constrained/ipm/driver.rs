@@ -2,7 +2,7 @@
 
 use super::filter::{Acceptance, Filter};
 use super::linearize::Linearization;
-use super::point::{Layout, Point, Values};
+use super::point::{pushed_slack, Layout, Point, Values};
 use super::residual::{barrier_objective, kkt_error, theta, violation, KktError};
 use super::restoration::{Restoration, Restored};
 use super::riccati::{Riccati, Step, SweepError};
@@ -242,7 +242,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         values.evaluate(problem, &layout, &point, &mut ws)?;
         for (i, g) in values.ineq.iter().enumerate() {
             // pushed inside: s = max(-g, bound_push max(1, |g|))
-            point.slacks[i] = (-g).max(opts.bound_push * g.abs().max(1.0));
+            point.slacks[i] = pushed_slack(*g, opts.bound_push);
             point.ineq[i] = opts.mult_init;
         }
         point.restart_rows(&layout);
@@ -295,7 +295,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         // `y` as given, `z` pushed off zero
         p.rows.copy_from_slice(&p.ineq);
         for (i, g) in self.values.ineq.iter().enumerate() {
-            p.slacks[i] = (-g).max(WARM_PUSH * g.abs().max(1.0));
+            p.slacks[i] = pushed_slack(*g, WARM_PUSH);
             p.ineq[i] = p.ineq[i].max(WARM_PUSH);
         }
         p.limit_rows_follow(l);

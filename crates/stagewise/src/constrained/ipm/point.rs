@@ -18,6 +18,12 @@ use crate::model::{ConstraintSet, Model, Problem};
 /// One control-limit row of the inequalities: `sign (u_source - limit) <= 0`.
 pub(crate) use crate::model::constraint_set::Side as BoundRow;
 
+/// A row's initial slack for the value `g`, pushed inside: `s = max(-g, push max(1, |g|))`
+/// (IPOPT's `bound_push`; `warm_start_bound_push` for warm starts).
+pub(crate) fn pushed_slack(g: f64, push: f64) -> f64 {
+    (-g).max(push * g.abs().max(1.0))
+}
+
 /// Where each stage's rows are in the flat vectors of a [`Point`].
 #[derive(Debug, Clone)]
 pub(crate) struct Layout {
@@ -136,6 +142,11 @@ impl Point {
             let (a, b) = (l.ineq_off[t] + l.general[t], l.ineq_off[t + 1]);
             self.rows[a..b].copy_from_slice(&self.ineq[a..b]);
         }
+    }
+    /// The dynamics and equality multipliers `λ`, `ν` at zero.
+    pub(crate) fn zero_equality_multipliers(&mut self) {
+        self.dynamics.fill(0.0);
+        self.eq.fill(0.0);
     }
     /// The rows' multipliers restarted: `y = 0` on the general rows (IPOPT's
     /// `constr_mult_init_max = 0`, as the equalities' `ν`), `y = z` on the limits' rows.

@@ -198,8 +198,7 @@ impl<M: Differentiable> Ipm<'_, M> {
         }
         // the restoration problem's equality multipliers start at zero (IPOPT's choice): the
         // main phase's, from steps that got nowhere, say nothing about it
-        self.point.dynamics.fill(0.0);
-        self.point.eq.fill(0.0);
+        self.point.zero_equality_multipliers();
         // one multiplier per elastic row in the phase: `y` follows it
         self.point.rows.copy_from_slice(&self.point.ineq);
         r.filter
@@ -222,8 +221,7 @@ impl<M: Differentiable> Ipm<'_, M> {
             // the main phase's μ; the phase's own multipliers belong to its objective, and
             // kept they left unicycle-min-time (SQP) at dual infeasibility 1 and μ = 2.5e-9
             // for 350 iterations even with the filter reset (`filter.rs`)
-            self.point.dynamics.fill(0.0);
-            self.point.eq.fill(0.0);
+            self.point.zero_equality_multipliers();
             for (z, s) in self.point.ineq.iter_mut().zip(&self.point.slacks) {
                 *z = self.mu / s;
             }

@@ -2,6 +2,7 @@
 //! control ([`IpmSolver`]).
 
 use super::driver::Ipm;
+use super::point::pushed_slack;
 use super::IpmSolution;
 use crate::error::{ModelError, SolverError};
 use crate::model::Problem;
@@ -117,7 +118,7 @@ impl<'a, M: Differentiable> IpmSolver<'a, M> {
             .evaluate(r.problem, &r.layout, &r.point, &mut r.ws)?;
         for (i, g) in r.values.ineq.iter().enumerate() {
             if !(r.point.slacks[i] > 0.0 && r.point.ineq[i] > 0.0) {
-                r.point.slacks[i] = (-g).max(r.opts.bound_push * g.abs().max(1.0));
+                r.point.slacks[i] = pushed_slack(*g, r.opts.bound_push);
                 r.point.ineq[i] = r.opts.mult_init;
                 r.point.rows[i] = 0.0;
             }
