@@ -90,6 +90,13 @@ fn solve(b: &Builtin, options: Options, check_feasible: bool) -> (SolveResult, f
     })
 }
 
+/// The options of method `m` with the interior-point method for the constraints.
+fn ipm_options(m: Method) -> Options {
+    let mut o = m.options();
+    o.constraints.bounds = BoundsTreatment::InteriorPoint;
+    o
+}
+
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1.0)
 }
@@ -623,9 +630,7 @@ fn the_interior_point_method_reaches_ipopts_optimum_with_every_method() {
             if gauss_newton && name == "unicycle-min-time" {
                 continue;
             }
-            let mut o = m.options();
-            o.constraints.bounds = BoundsTreatment::InteriorPoint;
-            let r = b.solve(o, &u0, &mut NoObserver).unwrap();
+            let r = b.solve(ipm_options(m), &u0, &mut NoObserver).unwrap();
             let ok =
                 r.status == Status::Converged || (gauss_newton && r.status == Status::Acceptable);
             assert!(
@@ -671,9 +676,7 @@ fn kkt_conditions_hold_by_finite_differences_at_the_interior_point_solutions() {
             Method::Mixed,
             Method::Sqp,
         ] {
-            let mut o = m.options();
-            o.constraints.bounds = BoundsTreatment::InteriorPoint;
-            let r = b.solve(o, &u0, &mut NoObserver).unwrap();
+            let r = b.solve(ipm_options(m), &u0, &mut NoObserver).unwrap();
             assert_eq!(r.status, Status::Converged, "{name} {m:?}");
             // the gaps are closed to the convergence test's primal tolerance (1e-8, the gaps
             // among its rows: SN and SQP close them by the linear step): the rollout of the
@@ -725,8 +728,7 @@ fn sqp_takes_ipopts_interior_point_iterates() {
         ("unicycle-min-time", min_time),
     ] {
         let b = build(name, &[]);
-        let mut o = Method::Sqp.options();
-        o.constraints.bounds = BoundsTreatment::InteriorPoint;
+        let o = ipm_options(Method::Sqp);
         let r = b.solve(o, &b.start(1).unwrap(), &mut NoObserver).unwrap();
         for &(k, obj, inf_pr, inf_du) in rows {
             let t = &r.trace[k];
@@ -767,11 +769,7 @@ fn ddp_takes_at_most_one_and_a_half_times_fatrops_iterations() {
         ("cartpole-swingup", &[], 110),
         ("unicycle-min-time", &[], 111),
     ];
-    let ipm = || {
-        let mut o = Method::Ddp.options();
-        o.constraints.bounds = BoundsTreatment::InteriorPoint;
-        o
-    };
+    let ipm = || ipm_options(Method::Ddp);
     for (name, kv, fatrop) in cases {
         let b = build(name, kv);
         let r = b
