@@ -4,7 +4,7 @@
 
 use super::{finite, first_bad_stage, first_order, Solver};
 use crate::error::SolverError;
-use crate::model::{ControlBounds, StageDerivatives};
+use crate::model::{ControlBounds, DynamicsHessian, StageDerivatives};
 use crate::options::Curvature;
 use crate::Differentiable;
 use std::time::Instant;
@@ -137,19 +137,34 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 &self.lin.costate
             };
             let (xs, us) = (&self.cur.xs, &self.cur.us);
-            self.stages
-                .for_each(&mut self.lin.hess, &mut self.lin.non_finite, |t, h, ws| {
-                    h.clear();
-                    model.dynamics_hessian(
-                        t,
-                        &xs[t * nx..(t + 1) * nx],
-                        &us[t * nu..(t + 1) * nu],
-                        &src[(t + 1) * nx..(t + 2) * nx],
-                        h,
-                        ws,
-                    );
-                    h.first_non_finite()
-                });
+            let eval = |t: usize, h: &mut DynamicsHessian, ws: &mut M::Workspace| {
+                h.clear();
+                model.dynamics_hessian(
+                    t,
+                    &xs[t * nx..(t + 1) * nx],
+                    &us[t * nu..(t + 1) * nu],
+                    &src[(t + 1) * nx..(t + 2) * nx],
+                    h,
+                    ws,
+                );
+                h.first_non_finite()
+            };
+            if self.stages.is_serial() {
+                // the workspace the derivatives were taken with: a model may keep what the
+                // contraction at the same point reuses (a discretized model's substep memo)
+                for (t, (h, bad)) in self
+                    .lin
+                    .hess
+                    .iter_mut()
+                    .zip(&mut self.lin.non_finite)
+                    .enumerate()
+                {
+                    *bad = eval(t, h, &mut self.ws);
+                }
+            } else {
+                self.stages
+                    .for_each(&mut self.lin.hess, &mut self.lin.non_finite, eval);
+            }
             first_bad_stage(&self.lin.non_finite, it)?;
         }
         self.lin.fresh = true;

@@ -374,13 +374,23 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 available,
             });
         }
-        let mut ws = problem.model().workspace();
+        // every curvature but Gauss-Newton asks for the dynamics Hessians
+        let hessians = options.curvature != Curvature::GaussNewton;
+        let workspace = || {
+            let mut ws = problem.model().workspace();
+            problem
+                .model()
+                .prepare_workspace(&mut ws, horizon, hessians);
+            ws
+        };
+        let mut ws = workspace();
         let stages =
-            parallel::Stages::new(options.threads, horizon, || problem.model().workspace())
-                .map_err(|reason| SolverError::InvalidOption {
+            parallel::Stages::new(options.threads, horizon, workspace).map_err(|reason| {
+                SolverError::InvalidOption {
                     field: "threads",
                     reason,
-                })?;
+                }
+            })?;
         let mut cur = Iterate::new(nx, horizon, initial_controls);
         cur.cost = if roll_out {
             problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?
@@ -390,7 +400,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         let lm = LmState::initial(options.regularization);
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
         let max_iter = options.stopping.max_iterations;
-        let gauss_newton_only = options.curvature == Curvature::GaussNewton;
+        let gauss_newton_only = !hessians;
         let fallback = !gauss_newton_only && options.gauss_newton_fallback;
         Ok(Self {
             problem,

@@ -477,6 +477,15 @@ pub trait Differentiable: Model {
     fn prepare_derivatives(&self, xs: &[f64], us: &[f64]) {
         let _ = (xs, us);
     }
+
+    /// Called by the solver once for each workspace it makes, with the horizon it solves
+    /// over (stages `0..horizon`) and whether it will ask for
+    /// [`dynamics_hessian`](Self::dynamics_hessian), so that a model can allocate there what
+    /// its evaluations keep between calls (a discretized model's substep memo): the
+    /// iterations allocate nothing. The default does nothing.
+    fn prepare_workspace(&self, ws: &mut Self::Workspace, horizon: usize, dynamics_hessians: bool) {
+        let _ = (ws, horizon, dynamics_hessians);
+    }
 }
 
 impl<M: Model> Model for &M {
@@ -526,6 +535,9 @@ impl<M: Differentiable> Differentiable for &M {
         ws: &mut Self::Workspace,
     ) {
         (**self).dynamics_hessian(t, x, u, w, out, ws)
+    }
+    fn prepare_workspace(&self, ws: &mut Self::Workspace, horizon: usize, dynamics_hessians: bool) {
+        (**self).prepare_workspace(ws, horizon, dynamics_hessians)
     }
     fn terminal_derivatives(
         &self,

@@ -233,6 +233,10 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         let mut point = Point::zeros(&layout);
         point.controls.copy_from_slice(controls);
         let mut ws = problem.model().workspace();
+        let hessians = options.curvature != Curvature::GaussNewton;
+        problem
+            .model()
+            .prepare_workspace(&mut ws, layout.horizon, hessians);
         match states {
             Some(s) => point.states.copy_from_slice(s),
             None => rollout(problem, &layout, &mut point, &mut ws)?,

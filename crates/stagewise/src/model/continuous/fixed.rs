@@ -113,6 +113,65 @@ struct Linearization<const N: usize, const M: usize, const P: usize, const S: us
     w_last: Option<Hessian<N, M>>,
 }
 
+impl<const N: usize, const M: usize, const P: usize, const S: usize> Linearization<N, M, P, S> {
+    /// The RK stages' `g_z` and `S_i` enter the weighted Hessian only with more than one stage
+    /// (the later stages' adjoints, `Z_i` for `i >= 1`).
+    const MULTI: usize = if S > 1 { 2 * S * N * P } else { 0 };
+
+    /// Values a substep's linearization keeps in the memo: `x`, `fz` and, with more than one
+    /// RK stage, `gz` and `s` (Euler: `N + N P`).
+    const LEN: usize = S * N + N * P + Self::MULTI;
+
+    /// Writes what the weighted Hessian needs into `out` (`LEN` values).
+    #[inline(always)]
+    fn store(&self, out: &mut [f64]) {
+        let (x, rest) = out[..Self::LEN].split_at_mut(S * N);
+        let (fz, rest) = rest.split_at_mut(N * P);
+        x.copy_from_slice(self.x.as_flattened());
+        fz.copy_from_slice(self.fz.as_flattened());
+        if S > 1 {
+            let (gz, s) = rest.split_at_mut(S * N * P);
+            gz.copy_from_slice(self.gz.as_flattened().as_flattened());
+            s.copy_from_slice(self.s.as_flattened().as_flattened());
+        }
+    }
+
+    /// The linearization [`store`](Self::store) wrote into `src`, without `w_last` (and, for
+    /// Euler, zeros for the unused `gz`, `s`).
+    #[inline(always)]
+    fn load(src: &[f64]) -> Self {
+        let (x, rest) = src[..Self::LEN].split_at(S * N);
+        let (fz, rest) = rest.split_at(N * P);
+        let mut lin = Self {
+            x: [[0.0; N]; S],
+            gz: [[[0.0; N]; P]; S],
+            s: [[[0.0; N]; P]; S],
+            fz: [[0.0; N]; P],
+            w_last: None,
+        };
+        lin.x.as_flattened_mut().copy_from_slice(x);
+        lin.fz.as_flattened_mut().copy_from_slice(fz);
+        if S > 1 {
+            let (gz, s) = rest.split_at(S * N * P);
+            lin.gz
+                .as_flattened_mut()
+                .as_flattened_mut()
+                .copy_from_slice(gz);
+            lin.s
+                .as_flattened_mut()
+                .as_flattened_mut()
+                .copy_from_slice(s);
+        }
+        lin
+    }
+}
+
+/// Values a memo keeps per substep at these sizes (see [`Linearization::store`]).
+pub(super) const fn memo_len<const N: usize, const M: usize, const P: usize, const S: usize>(
+) -> usize {
+    Linearization::<N, M, P, S>::LEN
+}
+
 /// The tableau of the scheme with `S` stages (1: Euler, 4: RK4), a constant for the compiler.
 #[inline(always)]
 fn tableau<const S: usize>() -> &'static Tableau {
@@ -389,6 +448,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         w: Option<&[f64]>,
         with_cost: bool,
         jacobian: bool,
+        mut memo: Option<&mut [f64]>,
         ws: &mut DiscretizedWorkspace,
     ) {
         debug_assert_eq!(N + M, P);
@@ -405,6 +465,9 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
             let xk: [f64; N] = std::array::from_fn(|r| ws.xs[k * N + r]);
             let weight = Some(&mu).filter(|mu| mu.iter().any(|v| *v != 0.0));
             let lin = linearize::<C, N, M, P, S>(&self.ode, h, &xk, u, weight);
+            if let Some(buf) = memo.as_deref_mut() {
+                lin.store(&mut buf[k * Linearization::<N, M, P, S>::LEN..]);
+            }
             // P_k = D' P D + Hess(μ' F) + h ℓ_zz
             let t = times_d(&pm, &lin.fz);
             let mut pn = [[0.0; P]; P];
@@ -456,6 +519,67 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         if jacobian {
             ws.m.copy_from_slice(mj.as_flattened());
         }
+    }
+}
+
+impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
+    /// The contraction `w·f_zz` into `ws.p` from the substep linearizations the derivatives
+    /// stored in `memo` at the same point: the recursion of
+    /// [`backward_fixed`](Discretized::backward_fixed) with `w`, no cost and no Jacobian,
+    /// whose operations it repeats in the same order, without the substep integration and the
+    /// Jacobians' evaluation (the last RK stage's weighted Hessian by
+    /// [`ContinuousDynamics::weighted_hessian`], which writes what
+    /// [`ContinuousDynamics::jacobians_and_weighted_hessian`] writes there).
+    #[inline(always)]
+    pub(super) fn hessian_from_memo_fixed<
+        const N: usize,
+        const M: usize,
+        const P: usize,
+        const S: usize,
+    >(
+        &self,
+        u: &[f64],
+        w: &[f64],
+        memo: &[f64],
+        ws: &mut DiscretizedWorkspace,
+    ) {
+        let h = self.substep_dt();
+        let len = Linearization::<N, M, P, S>::LEN;
+        let mut mu: [f64; N] = std::array::from_fn(|r| w[r]);
+        let mut pm = [[0.0; P]; P];
+        for k in (0..self.substeps).rev() {
+            let mut lin = Linearization::<N, M, P, S>::load(&memo[k * len..]);
+            let weighted = mu.iter().any(|v| *v != 0.0);
+            if weighted {
+                let abar = last_adjoint::<N, S>(h, &mu);
+                if abar.iter().any(|v| *v != 0.0) {
+                    // what `jacobians_and_weighted_hessian` writes there, without the
+                    // Jacobians the memo has
+                    let mut hess = Hessian::<N, M>::zero();
+                    let (hxx, hux, huu) = hess.views();
+                    self.ode
+                        .weighted_hessian(&lin.x[S - 1], u, &abar, hxx, hux, huu);
+                    lin.w_last = Some(hess);
+                }
+            }
+            let t = times_d(&pm, &lin.fz);
+            let mut pn = [[0.0; P]; P];
+            d_transpose_times(&mut pn, &lin.fz, &t, false);
+            if weighted {
+                add_weighted_hessian(&self.ode, h, u, &mu, &lin, &mut pn);
+            }
+            pm = pn;
+            let mut mun = [0.0; N];
+            for i in 0..N {
+                let mut dot = -0.0;
+                for q in 0..N {
+                    dot += lin.fz[i][q] * mu[q];
+                }
+                mun[i] = dot;
+            }
+            mu = mun;
+        }
+        ws.p.copy_from_slice(pm.as_flattened());
     }
 }
 
@@ -532,7 +656,7 @@ mod tests {
                         for (weight, with_cost) in [(None, true), (Some(&w[..]), false)] {
                             let (mut wf, mut wg) = (d.workspace(), d.workspace());
                             d.forward_store(0.3, &x, &u, &mut wf);
-                            d.backward(0.3, &u, weight, with_cost, weight.is_none(), &mut wf);
+                            d.backward(0.3, &u, weight, with_cost, weight.is_none(), None, &mut wf);
                             general(&d, (&x, &u, weight), with_cost, &mut wg);
                             assert_eq!(wf.xs, wg.xs, "{n}x{m} {scheme:?} states");
                             let mut outputs = vec![(&wf.p, &wg.p, "P")];
@@ -560,5 +684,58 @@ mod tests {
             }
         }
         assert_eq!(cases, 96);
+    }
+
+    // The substep memo (`SubstepMemo` in `super`): `w·f_zz` from the linearizations the
+    // derivatives kept equals the recomputed contraction of a fresh workspace (bit for bit),
+    // at every fixed size, both schemes; the memo is kept only in a workspace prepared for
+    // dynamics Hessians, and a different point (x changed in the last bit) or stage recomputes.
+    #[test]
+    fn the_substep_memo_gives_the_recomputed_contraction() {
+        use crate::model::{DynamicsHessian, StageDerivatives};
+        use crate::Differentiable;
+        for n in 1..=6 {
+            for m in 1..=2 {
+                for scheme in [Scheme::Euler, Scheme::Rk4] {
+                    let d = model(n, m, scheme, CostRule::Substeps);
+                    let x: Vec<f64> = (0..n).map(|i| 0.4 - 0.3 * i as f64).collect();
+                    let u: Vec<f64> = (0..m).map(|i| 0.8 - 0.9 * i as f64).collect();
+                    let w: Vec<f64> = (0..n).map(|i| 0.6 - 0.25 * i as f64).collect();
+                    let mut x2 = x.clone();
+                    x2[n - 1] = f64::from_bits(x2[n - 1].to_bits() + 1);
+                    let fresh = |t: usize, x: &[f64]| {
+                        let mut h = DynamicsHessian::zeros(n, m);
+                        d.dynamics_hessian(t, x, &u, &w, &mut h, &mut d.workspace());
+                        h
+                    };
+                    let mut der = StageDerivatives::zeros(n, m);
+                    let mut h = DynamicsHessian::zeros(n, m);
+                    for hessians in [false, true] {
+                        let mut ws = d.workspace();
+                        d.prepare_workspace(&mut ws, 3, hessians);
+                        d.derivatives(2, &x, &u, &mut der, &mut ws);
+                        let kept = ws.memo.get(2, (&x, &u)).is_some();
+                        assert_eq!(kept, hessians, "{n}x{m} {scheme:?}");
+                    }
+                    let mut ws = d.workspace();
+                    d.prepare_workspace(&mut ws, 4, true);
+                    d.derivatives(2, &x, &u, &mut der, &mut ws);
+                    assert!(
+                        ws.memo.get(2, (&x, &u)).is_some(),
+                        "{n}x{m} {scheme:?}: not kept"
+                    );
+                    assert!(ws.memo.get(2, (&x2, &u)).is_none());
+                    assert!(ws.memo.get(3, (&x, &u)).is_none());
+                    for (t, xt) in [(2, &x), (2, &x2), (3, &x)] {
+                        h.clear();
+                        d.dynamics_hessian(t, xt, &u, &w, &mut h, &mut ws);
+                        let r = fresh(t, xt);
+                        for (a, b) in [(h.xx(), r.xx()), (h.ux(), r.ux()), (h.uu(), r.uu())] {
+                            assert_eq!(a, b, "{n}x{m} {scheme:?} stage {t}");
+                        }
+                    }
+                }
+            }
+        }
     }
 }

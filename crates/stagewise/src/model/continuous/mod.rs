@@ -693,12 +693,13 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
         w: Option<&[f64]>,
         with_cost: bool,
         jacobian: bool,
+        memo: Option<&mut [f64]>,
         ws: &mut DiscretizedWorkspace,
     ) {
         let dims = (self.ode.nx(), self.ode.nu());
         macro_rules! fixed {
             ($n:literal, $m:literal, $p:literal, $s:literal) => {
-                self.backward_fixed::<$n, $m, $p, $s>(t0, u, w, with_cost, jacobian, ws)
+                self.backward_fixed::<$n, $m, $p, $s>(t0, u, w, with_cost, jacobian, memo, ws)
             };
         }
         with_fixed_size!(
@@ -894,6 +895,85 @@ pub struct DiscretizedWorkspace {
     mn: Vec<f64>,
     /// the running cost's scratch (nx² + nx + nu)
     cost_scratch: Vec<f64>,
+    /// the substep linearizations of the stages whose derivatives were taken with this
+    /// workspace, for the contraction `w·f_zz` at the same points
+    memo: SubstepMemo,
+}
+
+/// The substep linearizations (RK stage states, `F_z`, and with RK4 `g_z`, `S_i`) of each
+/// stage's last [`Differentiable::derivatives`] call in one workspace, at the fixed sizes
+/// (`continuous/fixed.rs`), with the point `(x, u)` they belong to. A later
+/// [`Differentiable::dynamics_hessian`] of the same stage at the same point (bit for bit)
+/// runs the backward recursion over them instead of integrating and linearizing the
+/// substeps again: DDP asks for `w·f_zz` at every sweep of an iteration, its inertia retries
+/// included, at the point of the iteration's derivatives. The memo of a stage is a function
+/// of `(t, x, u)` alone, so a hit gives the recomputed result.
+///
+/// Kept only in a workspace prepared for dynamics Hessians
+/// ([`Differentiable::prepare_workspace`]: iLQR's keeps none), for the stages `t` with
+/// `(t + 1)` stages' linearizations within [`MEMO_BYTES`]; the slots are allocated there, so
+/// the iterations allocate nothing.
+#[derive(Debug, Clone, Default)]
+struct SubstepMemo {
+    stages: Vec<StageMemo>,
+}
+
+/// The most bytes of substep linearizations one workspace keeps (the pendulum's 50 stages of
+/// 100 Euler substeps take 0.3 MB, the cart-pole's 30 of 100 0.6 MB; Test Problem 1's 2500
+/// of 1000 would take 60 MB: it keeps its first 699 stages).
+const MEMO_BYTES: usize = 16 << 20;
+
+#[derive(Debug, Clone, Default)]
+struct StageMemo {
+    /// `(x, u)` of the stored linearizations; empty: none
+    point: Vec<f64>,
+    /// `substeps` linearizations of `fixed::memo_len` values each
+    lin: Vec<f64>,
+}
+
+impl SubstepMemo {
+    /// Slots for the first `horizon` stages (as many as [`MEMO_BYTES`] holds) of `len` values
+    /// each, for points of `dim = nx + nu` values.
+    fn reserve(&mut self, horizon: usize, len: usize, dim: usize) {
+        let stages = horizon.min(MEMO_BYTES / 8 / len.max(1));
+        self.stages.resize_with(stages, || StageMemo {
+            point: Vec::with_capacity(dim),
+            lin: vec![0.0; len],
+        });
+    }
+
+    /// Whether stage `t`'s linearizations of `len` values each are kept.
+    fn keeps(&self, t: usize, len: usize) -> bool {
+        self.stages.get(t).is_some_and(|s| s.lin.len() == len)
+    }
+
+    /// Stage `t`'s linearization buffer (a kept stage's), taken out for the derivatives to
+    /// fill (its point cleared until [`put`](Self::put) returns it).
+    fn take(&mut self, t: usize) -> Vec<f64> {
+        let slot = &mut self.stages[t];
+        slot.point.clear();
+        std::mem::take(&mut slot.lin)
+    }
+
+    /// Returns stage `t`'s buffer, filled at `(x, u)`.
+    fn put(&mut self, t: usize, lin: Vec<f64>, (x, u): (&[f64], &[f64])) {
+        let slot = &mut self.stages[t];
+        slot.lin = lin;
+        slot.point.extend_from_slice(x);
+        slot.point.extend_from_slice(u);
+    }
+
+    /// Stage `t`'s linearizations if they were taken at `(x, u)`, bit for bit.
+    fn get(&self, t: usize, (x, u): (&[f64], &[f64])) -> Option<&[f64]> {
+        let slot = self.stages.get(t)?;
+        let same = slot.point.len() == x.len() + u.len()
+            && slot
+                .point
+                .iter()
+                .zip(x.iter().chain(u))
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        same.then_some(&slot.lin[..])
+    }
 }
 
 impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
@@ -939,6 +1019,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Model for Discretized<C, L> {
             m: vec![0.0; n * p],
             mn: vec![0.0; n * p],
             cost_scratch: vec![0.0; n * n + p],
+            memo: SubstepMemo::default(),
         }
     }
 
@@ -1007,6 +1088,45 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
     }
 }
 
+impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
+    /// Values of a stage's [`SubstepMemo`] at the fixed sizes, `None` for the general code
+    /// (which keeps none).
+    fn memo_len(&self) -> Option<usize> {
+        macro_rules! fixed {
+            ($n:literal, $m:literal, $p:literal, $s:literal) => {
+                Some(self.substeps * fixed::memo_len::<$n, $m, $p, $s>())
+            };
+        }
+        with_fixed_size!((self.ode.nx(), self.ode.nu()), self.scheme, fixed, None)
+    }
+
+    /// `w·f_zz` into `ws.p` from the memo of stage `t` if its derivatives were taken at
+    /// `(x, u)`; `false` (nothing done) otherwise.
+    fn hessian_from_memo(
+        &self,
+        t: usize,
+        point: (&[f64], &[f64]),
+        w: &[f64],
+        ws: &mut DiscretizedWorkspace,
+    ) -> bool {
+        let memo = std::mem::take(&mut ws.memo);
+        let hit = match memo.get(t, point) {
+            Some(lin) => {
+                macro_rules! fixed {
+                    ($n:literal, $m:literal, $p:literal, $s:literal) => {{
+                        self.hessian_from_memo_fixed::<$n, $m, $p, $s>(point.1, w, lin, ws);
+                        true
+                    }};
+                }
+                with_fixed_size!((self.ode.nx(), self.ode.nu()), self.scheme, fixed, false)
+            }
+            None => false,
+        };
+        ws.memo = memo;
+        hit
+    }
+}
+
 impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L> {
     fn derivatives(
         &self,
@@ -1019,7 +1139,14 @@ impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L>
         let (n, m) = (self.ode.nx(), self.ode.nu());
         let t0 = self.start_time(t);
         self.forward_store(t0, x, u, ws);
-        self.backward(t0, u, None, true, true, ws);
+        match self.memo_len().filter(|&len| ws.memo.keeps(t, len)) {
+            Some(_) => {
+                let mut lin = ws.memo.take(t);
+                self.backward(t0, u, None, true, true, Some(&mut lin), ws);
+                ws.memo.put(t, lin, (x, u));
+            }
+            None => self.backward(t0, u, None, true, true, None, ws),
+        }
         let mut out = out.blocks_mut();
         for c in 0..n {
             super::col_slice_mut(&mut out.fx, c).copy_from_slice(&ws.m[c * n..(c + 1) * n]);
@@ -1044,10 +1171,24 @@ impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L>
     ) {
         let out = out.blocks_mut();
         let (n, m) = (self.ode.nx(), self.ode.nu());
-        let t0 = self.start_time(t);
-        self.forward_store(t0, x, u, ws);
-        self.backward(t0, u, Some(w), false, false, ws);
+        if !self.hessian_from_memo(t, (x, u), w, ws) {
+            let t0 = self.start_time(t);
+            self.forward_store(t0, x, u, ws);
+            self.backward(t0, u, Some(w), false, false, None, ws);
+        }
         split_hessian(&ws.p, n, m, out.xx, out.ux, out.uu);
+    }
+
+    /// With dynamics Hessians to come, the [`SubstepMemo`]'s slots (at the fixed sizes).
+    fn prepare_workspace(
+        &self,
+        ws: &mut DiscretizedWorkspace,
+        horizon: usize,
+        dynamics_hessians: bool,
+    ) {
+        if let Some(len) = self.memo_len().filter(|_| dynamics_hessians) {
+            ws.memo.reserve(horizon, len, self.ode.nx() + self.ode.nu());
+        }
     }
 
     fn terminal_derivatives(
