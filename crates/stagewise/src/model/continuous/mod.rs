@@ -33,6 +33,10 @@
 //! stage, Test Problem 1 82 -> 19.6 us, results equal to the bit); a model whose Jacobians and
 //! weighted Hessian share work overrides
 //! [`jacobians_and_weighted_hessian`](ContinuousDynamics::jacobians_and_weighted_hessian).
+//! Where the solver will ask for `w·f_zz` (every curvature but Gauss-Newton), the workspace
+//! keeps each stage's substep linearizations from the derivatives' pass, and the contraction
+//! at the same point runs the backward recursion over them (`SubstepMemo`: pendulum DDP 10.8 ->
+//! 9.0 M instructions an iteration, the same results to the bit).
 
 use super::{DynamicsHessian, Model, StageDerivatives, TerminalDerivatives};
 use crate::error::ModelError;
@@ -1179,7 +1183,8 @@ impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L>
         split_hessian(&ws.p, n, m, out.xx, out.ux, out.uu);
     }
 
-    /// With dynamics Hessians to come, the [`SubstepMemo`]'s slots (at the fixed sizes).
+    /// With dynamics Hessians to come, the slots of the substep memo (module docs), at the
+    /// fixed sizes.
     fn prepare_workspace(
         &self,
         ws: &mut DiscretizedWorkspace,
