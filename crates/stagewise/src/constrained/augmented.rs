@@ -316,9 +316,14 @@ impl<M: Differentiable> Differentiable for Augmented<'_, M> {
     fn prepare_derivatives(&self, xs: &[f64], us: &[f64]) {
         self.inner.prepare_derivatives(xs, us)
     }
-    fn prepare_workspace(&self, ws: &mut Self::Workspace, horizon: usize, dynamics_hessians: bool) {
+    fn prepare_workspace(
+        &self,
+        ws: &mut Self::Workspace,
+        stages: core::ops::Range<usize>,
+        dynamics_hessians: bool,
+    ) {
         self.inner
-            .prepare_workspace(&mut ws.inner, horizon, dynamics_hessians)
+            .prepare_workspace(&mut ws.inner, stages, dynamics_hessians)
     }
     fn derivatives(
         &self,

@@ -190,13 +190,20 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         let h = &mut self.lin.hess[t];
         h.clear();
+        // the workspace that evaluated the stage's derivatives (a model may keep what the
+        // contraction at the same point reuses: a discretized model's substep memo)
+        let ws = if self.stages.is_serial() {
+            &mut self.ws
+        } else {
+            self.stages.workspace_of(t)
+        };
         self.problem.model().dynamics_hessian(
             t,
             &self.cur.xs[t * nx..(t + 1) * nx],
             &self.cur.us[t * nu..(t + 1) * nu],
             v_next,
             h,
-            &mut self.ws,
+            ws,
         );
         finite(h.first_non_finite(), t, self.iteration)
     }

@@ -374,23 +374,22 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 available,
             });
         }
-        // every curvature but Gauss-Newton asks for the dynamics Hessians
+        // every curvature but Gauss-Newton asks for the dynamics Hessians, of the workspace
+        // that evaluated the stage's derivatives (`stage_workspace`)
         let hessians = options.curvature != Curvature::GaussNewton;
-        let workspace = || {
-            let mut ws = problem.model().workspace();
-            problem
-                .model()
-                .prepare_workspace(&mut ws, horizon, hessians);
-            ws
-        };
-        let mut ws = workspace();
-        let stages =
-            parallel::Stages::new(options.threads, horizon, workspace).map_err(|reason| {
-                SolverError::InvalidOption {
-                    field: "threads",
-                    reason,
-                }
-            })?;
+        let mut ws = problem.model().workspace();
+        problem
+            .model()
+            .prepare_workspace(&mut ws, 0..horizon, hessians);
+        let stages = parallel::Stages::new(options.threads, horizon, |chunk| {
+            let mut w = problem.model().workspace();
+            problem.model().prepare_workspace(&mut w, chunk, hessians);
+            w
+        })
+        .map_err(|reason| SolverError::InvalidOption {
+            field: "threads",
+            reason,
+        })?;
         let mut cur = Iterate::new(nx, horizon, initial_controls);
         cur.cost = if roll_out {
             problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?

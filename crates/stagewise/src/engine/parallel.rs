@@ -54,11 +54,12 @@ struct Padded<W>(W);
 
 impl<W: Send> Stages<W> {
     /// `threads`: `Some(n)` for n; `None` for all available cores if [`Stages::decide`] finds
-    /// that it pays off, else one (serial until then).
+    /// that it pays off, else one (serial until then). `make(stages)` makes the workspace of
+    /// the chunk `stages` (empty without a pool: the serial evaluations use the caller's).
     pub(crate) fn new(
         threads: Option<usize>,
         horizon: usize,
-        make: impl Fn() -> W + Sync,
+        make: impl Fn(std::ops::Range<usize>) -> W + Sync,
     ) -> Result<Self, String> {
         let n = threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -75,8 +76,11 @@ impl<W: Send> Stages<W> {
         };
         let chunk = horizon.div_ceil(n).max(1);
         let workspaces = match &pool {
-            Some(pool) => pool.broadcast(|_| Padded(make())),
-            None => vec![Padded(make())],
+            Some(pool) => pool.broadcast(|ctx| {
+                let lo = (ctx.index() * chunk).min(horizon);
+                Padded(make(lo..(lo + chunk).min(horizon)))
+            }),
+            None => vec![Padded(make(0..0))],
         };
         let automatic = threads.is_none() && pool.is_some();
         Ok(Self {
@@ -86,6 +90,13 @@ impl<W: Send> Stages<W> {
             chunk,
             workspaces,
         })
+    }
+
+    /// The workspace of the chunk that holds stage `t` (the one [`for_each`](Self::for_each)
+    /// evaluates it with when parallel).
+    pub(crate) fn workspace_of(&mut self, t: usize) -> &mut W {
+        let c = (t / self.chunk).min(self.workspaces.len() - 1);
+        &mut self.workspaces[c].0
     }
 
     /// Whether the stages run on the calling thread alone.

@@ -478,13 +478,18 @@ pub trait Differentiable: Model {
         let _ = (xs, us);
     }
 
-    /// Called by the solver once for each workspace it makes, with the horizon it solves
-    /// over (stages `0..horizon`) and whether it will ask for
-    /// [`dynamics_hessian`](Self::dynamics_hessian), so that a model can allocate there what
-    /// its evaluations keep between calls (a discretized model's substep memo): the
-    /// iterations allocate nothing. The default does nothing.
-    fn prepare_workspace(&self, ws: &mut Self::Workspace, horizon: usize, dynamics_hessians: bool) {
-        let _ = (ws, horizon, dynamics_hessians);
+    /// Called by the solver once for each workspace it makes, with the stages whose
+    /// derivatives that workspace will evaluate (all of `0..T`, or one thread's chunk) and
+    /// whether it will ask for [`dynamics_hessian`](Self::dynamics_hessian) there, so that a
+    /// model can allocate what its evaluations keep between calls (a discretized model's
+    /// substep memo): the iterations allocate nothing. The default does nothing.
+    fn prepare_workspace(
+        &self,
+        ws: &mut Self::Workspace,
+        stages: core::ops::Range<usize>,
+        dynamics_hessians: bool,
+    ) {
+        let _ = (ws, stages, dynamics_hessians);
     }
 }
 
@@ -536,8 +541,13 @@ impl<M: Differentiable> Differentiable for &M {
     ) {
         (**self).dynamics_hessian(t, x, u, w, out, ws)
     }
-    fn prepare_workspace(&self, ws: &mut Self::Workspace, horizon: usize, dynamics_hessians: bool) {
-        (**self).prepare_workspace(ws, horizon, dynamics_hessians)
+    fn prepare_workspace(
+        &self,
+        ws: &mut Self::Workspace,
+        stages: core::ops::Range<usize>,
+        dynamics_hessians: bool,
+    ) {
+        (**self).prepare_workspace(ws, stages, dynamics_hessians)
     }
     fn terminal_derivatives(
         &self,

@@ -73,10 +73,15 @@ impl<M: Differentiable> Differentiable for Window<'_, M> {
         self.model
             .dynamics_hessian(self.first + t, x, u, w, out, ws)
     }
-    /// The other's stages `first..first + horizon`.
-    fn prepare_workspace(&self, ws: &mut Self::Workspace, horizon: usize, dynamics_hessians: bool) {
-        self.model
-            .prepare_workspace(ws, self.first + horizon, dynamics_hessians)
+    /// The other's stages `first + stages`.
+    fn prepare_workspace(
+        &self,
+        ws: &mut Self::Workspace,
+        stages: core::ops::Range<usize>,
+        dynamics_hessians: bool,
+    ) {
+        let shifted = self.first + stages.start..self.first + stages.end;
+        self.model.prepare_workspace(ws, shifted, dynamics_hessians)
     }
     fn terminal_derivatives(
         &self,

@@ -236,7 +236,7 @@ impl<'a, M: Differentiable> Ipm<'a, M> {
         let hessians = options.curvature != Curvature::GaussNewton;
         problem
             .model()
-            .prepare_workspace(&mut ws, layout.horizon, hessians);
+            .prepare_workspace(&mut ws, 0..layout.horizon, hessians);
         match states {
             Some(s) => point.states.copy_from_slice(s),
             None => rollout(problem, &layout, &mut point, &mut ws)?,

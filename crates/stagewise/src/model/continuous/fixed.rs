@@ -710,15 +710,25 @@ mod tests {
                     };
                     let mut der = StageDerivatives::zeros(n, m);
                     let mut h = DynamicsHessian::zeros(n, m);
-                    for hessians in [false, true] {
+                    // kept for the prepared stages only (2..5 and 0..3 have stage 2, 3..5
+                    // has not), and only where Hessians are asked for
+                    for (stages, hessians, kept) in [
+                        (2..5, false, false),
+                        (2..5, true, true),
+                        (0..3, true, true),
+                        (3..5, true, false),
+                    ] {
                         let mut ws = d.workspace();
-                        d.prepare_workspace(&mut ws, 3, hessians);
+                        d.prepare_workspace(&mut ws, stages, hessians);
                         d.derivatives(2, &x, &u, &mut der, &mut ws);
-                        let kept = ws.memo.get(2, (&x, &u)).is_some();
-                        assert_eq!(kept, hessians, "{n}x{m} {scheme:?}");
+                        assert_eq!(
+                            ws.memo.get(2, (&x, &u)).is_some(),
+                            kept,
+                            "{n}x{m} {scheme:?}"
+                        );
                     }
                     let mut ws = d.workspace();
-                    d.prepare_workspace(&mut ws, 4, true);
+                    d.prepare_workspace(&mut ws, 1..4, true);
                     d.derivatives(2, &x, &u, &mut der, &mut ws);
                     assert!(
                         ws.memo.get(2, (&x, &u)).is_some(),

@@ -914,11 +914,13 @@ pub struct DiscretizedWorkspace {
 /// of `(t, x, u)` alone, so a hit gives the recomputed result.
 ///
 /// Kept only in a workspace prepared for dynamics Hessians
-/// ([`Differentiable::prepare_workspace`]: iLQR's keeps none), for the stages `t` with
-/// `(t + 1)` stages' linearizations within [`MEMO_BYTES`]; the slots are allocated there, so
-/// the iterations allocate nothing.
+/// ([`Differentiable::prepare_workspace`]: iLQR's keeps none), for the stages it was
+/// prepared for (all, or a thread's chunk) as far as [`MEMO_BYTES`] holds them; the slots are
+/// allocated there, so the iterations allocate nothing.
 #[derive(Debug, Clone, Default)]
 struct SubstepMemo {
+    /// the stage of the first slot
+    first: usize,
     stages: Vec<StageMemo>,
 }
 
@@ -936,32 +938,39 @@ struct StageMemo {
 }
 
 impl SubstepMemo {
-    /// Slots for the first `horizon` stages (as many as [`MEMO_BYTES`] holds) of `len` values
-    /// each, for points of `dim = nx + nu` values.
-    fn reserve(&mut self, horizon: usize, len: usize, dim: usize) {
-        let stages = horizon.min(MEMO_BYTES / 8 / len.max(1));
-        self.stages.resize_with(stages, || StageMemo {
+    /// Slots for the stages `stages` (the first of them, as many as [`MEMO_BYTES`] holds) of
+    /// `len` values each, for points of `dim = nx + nu` values.
+    fn reserve(&mut self, stages: core::ops::Range<usize>, len: usize, dim: usize) {
+        let count = stages.len().min(MEMO_BYTES / 8 / len.max(1));
+        self.first = stages.start;
+        self.stages.clear();
+        self.stages.resize_with(count, || StageMemo {
             point: Vec::with_capacity(dim),
             lin: vec![0.0; len],
         });
     }
 
+    /// Stage `t`'s slot, if it has one.
+    fn slot(&self, t: usize) -> Option<&StageMemo> {
+        self.stages.get(t.checked_sub(self.first)?)
+    }
+
     /// Whether stage `t`'s linearizations of `len` values each are kept.
     fn keeps(&self, t: usize, len: usize) -> bool {
-        self.stages.get(t).is_some_and(|s| s.lin.len() == len)
+        self.slot(t).is_some_and(|s| s.lin.len() == len)
     }
 
     /// Stage `t`'s linearization buffer (a kept stage's), taken out for the derivatives to
     /// fill (its point cleared until [`put`](Self::put) returns it).
     fn take(&mut self, t: usize) -> Vec<f64> {
-        let slot = &mut self.stages[t];
+        let slot = &mut self.stages[t - self.first];
         slot.point.clear();
         std::mem::take(&mut slot.lin)
     }
 
     /// Returns stage `t`'s buffer, filled at `(x, u)`.
     fn put(&mut self, t: usize, lin: Vec<f64>, (x, u): (&[f64], &[f64])) {
-        let slot = &mut self.stages[t];
+        let slot = &mut self.stages[t - self.first];
         slot.lin = lin;
         slot.point.extend_from_slice(x);
         slot.point.extend_from_slice(u);
@@ -969,7 +978,7 @@ impl SubstepMemo {
 
     /// Stage `t`'s linearizations if they were taken at `(x, u)`, bit for bit.
     fn get(&self, t: usize, (x, u): (&[f64], &[f64])) -> Option<&[f64]> {
-        let slot = self.stages.get(t)?;
+        let slot = self.slot(t)?;
         let same = slot.point.len() == x.len() + u.len()
             && slot
                 .point
@@ -1188,11 +1197,11 @@ impl<C: ContinuousDynamics, L: RunningCost> Differentiable for Discretized<C, L>
     fn prepare_workspace(
         &self,
         ws: &mut DiscretizedWorkspace,
-        horizon: usize,
+        stages: core::ops::Range<usize>,
         dynamics_hessians: bool,
     ) {
         if let Some(len) = self.memo_len().filter(|_| dynamics_hessians) {
-            ws.memo.reserve(horizon, len, self.ode.nx() + self.ode.nu());
+            ws.memo.reserve(stages, len, self.ode.nx() + self.ode.nu());
         }
     }
 
