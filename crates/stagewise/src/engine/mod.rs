@@ -375,7 +375,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             });
         }
         // every curvature but Gauss-Newton asks for the dynamics Hessians, of the workspace
-        // that evaluated the stage's derivatives (`stage_workspace`)
+        // that evaluated the stage's derivatives (the solver's, or the chunk's:
+        // `Stages::workspace_of`)
         let hessians = options.curvature != Curvature::GaussNewton;
         let mut ws = problem.model().workspace();
         problem

@@ -911,7 +911,8 @@ pub struct DiscretizedWorkspace {
 /// runs the backward recursion over them instead of integrating and linearizing the
 /// substeps again: DDP asks for `w·f_zz` at every sweep of an iteration, its inertia retries
 /// included, at the point of the iteration's derivatives. The memo of a stage is a function
-/// of `(t, x, u)` alone, so a hit gives the recomputed result.
+/// of `(t, x, u)` alone (for the model whose workspace it is, as [`Model::workspace`] makes
+/// one per model), so a hit gives the recomputed result.
 ///
 /// Kept only in a workspace prepared for dynamics Hessians
 /// ([`Differentiable::prepare_workspace`]: iLQR's keeps none), for the stages it was
