@@ -100,6 +100,29 @@ fn d_transpose_times<const N: usize, const P: usize>(
     }
 }
 
+/// `μ = F_x' μ` (the adjoint's step back through one substep).
+#[inline(always)]
+fn adjoint_step<const N: usize, const P: usize>(f: &Cols<N, P>, mu: &[f64; N]) -> [f64; N] {
+    let mut out = [0.0; N];
+    for i in 0..N {
+        let mut dot = -0.0;
+        for q in 0..N {
+            dot += f[i][q] * mu[q];
+        }
+        out[i] = dot;
+    }
+    out
+}
+
+/// `D' P D` for `D = [F; 0 I]` (the Hessian's step back through one substep).
+#[inline(always)]
+fn congruence<const N: usize, const P: usize>(pm: &Cols<P, P>, f: &Cols<N, P>) -> Cols<P, P> {
+    let t = times_d(pm, f);
+    let mut pn = [[0.0; P]; P];
+    d_transpose_times(&mut pn, f, &t, false);
+    pn
+}
+
 /// The stage quantities of one substep: the RK stage states `s_i`, `g_z(s_i)`, the stage
 /// Jacobians `S_i = ∂s_i/∂z` and `F_z = ∂x_{k+1}/∂z`.
 struct Linearization<const N: usize, const M: usize, const P: usize, const S: usize> {
@@ -469,9 +492,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
                 lin.store(&mut buf[k * Linearization::<N, M, P, S>::LEN..]);
             }
             // P_k = D' P D + Hess(μ' F) + h ℓ_zz
-            let t = times_d(&pm, &lin.fz);
-            let mut pn = [[0.0; P]; P];
-            d_transpose_times(&mut pn, &lin.fz, &t, false);
+            let mut pn = congruence(&pm, &lin.fz);
             if weight.is_some() {
                 add_weighted_hessian(&self.ode, h, u, &mu, &lin, &mut pn);
             }
@@ -489,15 +510,7 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
                 }
                 nu[i] += dot;
             }
-            let mut mun = [0.0; N];
-            for i in 0..N {
-                let mut dot = -0.0;
-                for q in 0..N {
-                    dot += lin.fz[i][q] * mu[q];
-                }
-                mun[i] = dot;
-            }
-            mu = mun;
+            mu = adjoint_step(&lin.fz, &mu);
             if substep_cost {
                 self.cost
                     .add_gradient(time, &xk, u, h, &mut mu, &mut nu, &mut ws.cost_scratch);
@@ -562,22 +575,12 @@ impl<C: ContinuousDynamics, L: RunningCost> Discretized<C, L> {
                     lin.w_last = Some(hess);
                 }
             }
-            let t = times_d(&pm, &lin.fz);
-            let mut pn = [[0.0; P]; P];
-            d_transpose_times(&mut pn, &lin.fz, &t, false);
+            let mut pn = congruence(&pm, &lin.fz);
             if weighted {
                 add_weighted_hessian(&self.ode, h, u, &mu, &lin, &mut pn);
             }
             pm = pn;
-            let mut mun = [0.0; N];
-            for i in 0..N {
-                let mut dot = -0.0;
-                for q in 0..N {
-                    dot += lin.fz[i][q] * mu[q];
-                }
-                mun[i] = dot;
-            }
-            mu = mun;
+            mu = adjoint_step(&lin.fz, &mu);
         }
         ws.p.copy_from_slice(pm.as_flattened());
     }
