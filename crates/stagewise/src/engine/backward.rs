@@ -192,11 +192,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         h.clear();
         // the workspace that evaluated the stage's derivatives (a model may keep what the
         // contraction at the same point reuses: a discretized model's substep memo)
-        let ws = if self.stages.is_serial() {
-            &mut self.ws
-        } else {
-            self.stages.workspace_of(t)
-        };
+        let ws = self.stages.evaluating(t, &mut self.ws);
         self.problem.model().dynamics_hessian(
             t,
             &self.cur.xs[t * nx..(t + 1) * nx],

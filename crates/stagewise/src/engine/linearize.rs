@@ -126,7 +126,19 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         first_bad_stage(&self.lin.non_finite, it)?;
         finite(self.lin.term.first_non_finite(), t_end, it)?;
         self.lin.gradient_norm = gmax;
-        // contractions known before the sweep
+        self.costate_contractions()?;
+        self.lin.fresh = true;
+        Ok(())
+    }
+
+    /// For the costate and multiplier curvatures, the contractions `w·f_zz` known before the
+    /// sweep (`w = λ_{t+1}`, or the dynamics multipliers), each stage's in the workspace that
+    /// evaluated its derivatives (a model may keep what the contraction at the same point
+    /// reuses: a discretized model's substep memo).
+    fn costate_contractions(&mut self) -> Result<(), SolverError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let model = self.problem.model();
+        let it = self.iteration;
         if matches!(
             self.curvature_now(),
             Curvature::Costate | Curvature::Multipliers
@@ -150,8 +162,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 h.first_non_finite()
             };
             if self.stages.is_serial() {
-                // the workspace the derivatives were taken with: a model may keep what the
-                // contraction at the same point reuses (a discretized model's substep memo)
                 for (t, (h, bad)) in self
                     .lin
                     .hess
@@ -167,7 +177,6 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             first_bad_stage(&self.lin.non_finite, it)?;
         }
-        self.lin.fresh = true;
         Ok(())
     }
 }

@@ -310,6 +310,30 @@ pub struct Solver<'p, M: Differentiable> {
     status: Option<Status>,
 }
 
+/// The solver's own model workspace (its serial evaluations, over every stage) and the
+/// threads' (one per chunk), each prepared for its stages and for the dynamics Hessians when
+/// the method asks for them (every curvature but Gauss-Newton), of the workspace that
+/// evaluated the stage's derivatives ([`parallel::Stages::evaluating`]).
+fn workspaces<M: Differentiable>(
+    problem: &Problem<M>,
+    threads: Option<usize>,
+    hessians: bool,
+) -> Result<(M::Workspace, parallel::Stages<M::Workspace>), SolverError> {
+    let (model, horizon) = (problem.model(), problem.horizon());
+    let mut ws = model.workspace();
+    model.prepare_workspace(&mut ws, 0..horizon, hessians);
+    let stages = parallel::Stages::new(threads, horizon, |chunk| {
+        let mut w = model.workspace();
+        model.prepare_workspace(&mut w, chunk, hessians);
+        w
+    })
+    .map_err(|reason| SolverError::InvalidOption {
+        field: "threads",
+        reason,
+    })?;
+    Ok((ws, stages))
+}
+
 impl<'p, M: Differentiable> Solver<'p, M> {
     /// Validates the options and the initial controls (`T*nu`, stage-major), allocates every
     /// buffer and rolls out the initial trajectory.
@@ -374,23 +398,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 available,
             });
         }
-        // every curvature but Gauss-Newton asks for the dynamics Hessians, of the workspace
-        // that evaluated the stage's derivatives (the solver's, or the chunk's:
-        // `Stages::workspace_of`)
         let hessians = options.curvature != Curvature::GaussNewton;
-        let mut ws = problem.model().workspace();
-        problem
-            .model()
-            .prepare_workspace(&mut ws, 0..horizon, hessians);
-        let stages = parallel::Stages::new(options.threads, horizon, |chunk| {
-            let mut w = problem.model().workspace();
-            problem.model().prepare_workspace(&mut w, chunk, hessians);
-            w
-        })
-        .map_err(|reason| SolverError::InvalidOption {
-            field: "threads",
-            reason,
-        })?;
+        let (mut ws, stages) = workspaces(problem, options.threads, hessians)?;
         let mut cur = Iterate::new(nx, horizon, initial_controls);
         cur.cost = if roll_out {
             problem.rollout_into(initial_controls, &mut cur.xs, &mut cur.stage_costs, &mut ws)?

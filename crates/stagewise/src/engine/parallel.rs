@@ -92,9 +92,12 @@ impl<W: Send> Stages<W> {
         })
     }
 
-    /// The workspace of the chunk that holds stage `t` (the one [`for_each`](Self::for_each)
-    /// evaluates it with when parallel).
-    pub(crate) fn workspace_of(&mut self, t: usize) -> &mut W {
+    /// The workspace that evaluates stage `t`: the chunk's one [`for_each`](Self::for_each)
+    /// uses when parallel, else the caller's own (the serial evaluations').
+    pub(crate) fn evaluating<'a>(&'a mut self, t: usize, own: &'a mut W) -> &'a mut W {
+        if !self.parallel {
+            return own;
+        }
         let c = (t / self.chunk).min(self.workspaces.len() - 1);
         &mut self.workspaces[c].0
     }
