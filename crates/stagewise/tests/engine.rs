@@ -325,68 +325,139 @@ fn sweep_outputs(p: &Problem<AutoDiff<Test>>, u0: &[f64], o: Options) -> (Vec<f6
     (out, s.expected_change_terms())
 }
 
+// Sizes of the kernel tests: the exact sizes (2x1, 2x2, 3x1, 3x2, 4x1, 4x4, 6x2, 8x8, 12x4,
+// 16x8) run the kernels' unpadded path, the others the padded one (1x1 in 2x1, 5x3 in 6x4,
+// 7x2 in 8x2, 10x6 in 12x8).
+const KERNEL_SIZES: [(usize, usize); 14] = [
+    (1, 1),
+    (2, 1),
+    (2, 2),
+    (3, 1),
+    (3, 2),
+    (4, 1),
+    (4, 4),
+    (6, 2),
+    (5, 3),
+    (7, 2),
+    (8, 8),
+    (10, 6),
+    (12, 4),
+    (16, 8),
+];
+
+/// The options of `method` with a Levenberg-Marquardt shift `mu` in force from the start (0:
+/// none).
+fn with_initial_mu(method: Method, mu: f64) -> Options {
+    let mut o = method.options();
+    o.regularization = match o.regularization {
+        Regularization::LevenbergMarquardt {
+            min, max, factor, ..
+        } => Regularization::LevenbergMarquardt {
+            initial: mu,
+            min,
+            max,
+            factor,
+        },
+        r => r,
+    };
+    o
+}
+
+/// The methods and shifts the kernel tests run: iLQR, DDP and SN (Gauss-Newton,
+/// value-gradient and costate curvature), without and with a Levenberg-Marquardt μ.
+fn kernel_runs() -> impl Iterator<Item = Options> {
+    [Method::Ilqr, Method::Ddp, Method::StagewiseNewton]
+        .into_iter()
+        .flat_map(|m| [0.0, 0.7].map(|mu| with_initial_mu(m, mu)))
+}
+
+/// Every output of one sweep by the fixed-size kernels against the general stage's (within
+/// 1e-12 of the largest entry); returns the kernels' outputs.
+fn kernels_match_the_general_stage(
+    p: &Problem<AutoDiff<Test>>,
+    u0: &[f64],
+    o: Options,
+) -> Vec<f64> {
+    let (nx, nu) = (p.nx(), p.nu());
+    let general_options = Options {
+        fixed_size_kernels: false,
+        ..o
+    };
+    let (general, dg) = sweep_outputs(p, u0, general_options);
+    let (fixed, df) = sweep_outputs(p, u0, o);
+    let scale = general.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let err = max_diff(&fixed, &general) / scale;
+    let run = format!("{nx}x{nu} {:?} {:?}", o.curvature, o.regularization);
+    assert!(err < 1e-12, "{run}: {err:e}");
+    assert!(
+        (df.0 - dg.0).abs() <= 1e-12 * dg.0.abs().max(1.0)
+            && (df.1 - dg.1).abs() <= 1e-12 * dg.1.abs().max(1.0),
+        "{run}: {df:?} vs {dg:?}"
+    );
+    fixed
+}
+
+/// `|ū_t + k_t|` entry by entry, `k_t` from [`sweep_outputs`]'s vector.
+fn reach(out: &[f64], u: &[f64], (nx, nu): (usize, usize)) -> Vec<f64> {
+    let per_stage = nu + nu * nx + nx * nx + nx;
+    (0..u.len() / nu)
+        .flat_map(|t| {
+            let k = &out[t * per_stage..t * per_stage + nu];
+            (0..nu).map(move |i| (u[t * nu + i] + k[i]).abs())
+        })
+        .collect()
+}
+
 // The fixed-size kernels against the general stage (the reference: the path checked against
 // the dense and sparse KKT solves above when the kernels are off): every output of the sweep,
 // for every kernel capacity, padded and not, Gauss-Newton, value-gradient and costate
-// curvature, with and without a Levenberg-Marquardt shift μ. The exact sizes (2x1, 2x2, 3x1,
-// 3x2, 4x1, 4x4, 6x2, 8x8, 12x4, 16x8) run the kernels' unpadded path, the others the padded
-// one (1x1 in 2x1, 5x3 in 6x4, 7x2 in 8x2, 10x6 in 12x8).
+// curvature, with and without a Levenberg-Marquardt shift μ.
 #[test]
 fn fixed_size_kernels_match_the_general_stage() {
-    let sizes = [
-        (1, 1),
-        (2, 1),
-        (2, 2),
-        (3, 1),
-        (3, 2),
-        (4, 1),
-        (4, 4),
-        (6, 2),
-        (5, 3),
-        (7, 2),
-        (8, 8),
-        (10, 6),
-        (12, 4),
-        (16, 8),
-    ];
-    for (seed, (nx, nu)) in (40u64..).zip(sizes) {
+    for (seed, (nx, nu)) in (40u64..).zip(KERNEL_SIZES) {
         let horizon = 9;
         let p = problem(nx, nu, horizon, seed, 0.3);
         let u0: Vec<f64> = (0..horizon * nu)
             .map(|i| 0.5 * rnd(seed, 2000 + i as u64))
             .collect();
-        for method in [Method::Ilqr, Method::Ddp, Method::StagewiseNewton] {
-            for mu in [0.0, 0.7] {
-                let mut o = method.options();
-                o.regularization = match o.regularization {
-                    Regularization::LevenbergMarquardt {
-                        min, max, factor, ..
-                    } => Regularization::LevenbergMarquardt {
-                        initial: mu,
-                        min,
-                        max,
-                        factor,
-                    },
-                    r => r,
-                };
-                let (general, dg) = sweep_outputs(
-                    &p,
-                    &u0,
-                    Options {
-                        fixed_size_kernels: false,
-                        ..o
-                    },
-                );
-                let (fixed, df) = sweep_outputs(&p, &u0, o);
-                let scale = general.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-                let err = max_diff(&fixed, &general) / scale;
-                assert!(err < 1e-12, "{nx}x{nu} {method:?} mu {mu}: {err:e}");
-                assert!(
-                    (df.0 - dg.0).abs() <= 1e-12 * dg.0.abs().max(1.0)
-                        && (df.1 - dg.1).abs() <= 1e-12 * dg.1.abs().max(1.0),
-                    "{nx}x{nu} {method:?} mu {mu}: {df:?} vs {dg:?}"
-                );
-            }
+        for o in kernel_runs() {
+            kernels_match_the_general_stage(&p, &u0, o);
+        }
+    }
+}
+
+// The same with control limits |u| <= b that bind (b the median of |ū + k| over the run's
+// unlimited step, so that about half the controls leave the box): both stages solve the box
+// QP (the kernels on views of their fixed-size blocks, the general stage on its matrices),
+// and the kernels' step has controls at the limits and controls inside in every run.
+#[test]
+fn fixed_size_kernels_with_control_limits_match_the_general_stage() {
+    for (seed, (nx, nu)) in (60u64..).zip(KERNEL_SIZES) {
+        let horizon = 9;
+        let u0: Vec<f64> = (0..horizon * nu)
+            .map(|i| 0.5 * rnd(seed, 2000 + i as u64))
+            .collect();
+        for o in kernel_runs() {
+            let free = problem(nx, nu, horizon, seed, 0.3);
+            let (out, _) = sweep_outputs(&free, &u0, o);
+            let mut r = reach(&out, &u0, (nx, nu));
+            r.sort_by(f64::total_cmp);
+            let b = r[r.len() / 2];
+            let p = free
+                .with_control_bounds(&vec![-b; nu], &vec![b; nu])
+                .unwrap();
+            let u = u0.iter().map(|u| u.clamp(-b, b)).collect::<Vec<_>>();
+            let fixed = kernels_match_the_general_stage(&p, &u, o);
+            let at_limit = reach(&fixed, &u, (nx, nu))
+                .iter()
+                .filter(|&&r| (r - b).abs() <= 1e-12 * b)
+                .count();
+            assert!(
+                at_limit > 0 && at_limit < horizon * nu,
+                "{nx}x{nu} {:?}: {at_limit} of {} controls at the limits",
+                o.curvature,
+                horizon * nu
+            );
         }
     }
 }

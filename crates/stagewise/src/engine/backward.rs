@@ -267,8 +267,8 @@ impl<'p, M: Differentiable> Solver<'p, M> {
     }
 
     /// The fixed-size kernel, where one covers the size (and no eigenvalue diagnostics are
-    /// asked for) and its step stays inside the control limits; `S_{t+1}` is made a matrix
-    /// for it and the classical stage.
+    /// asked for), with the stage's box under control limits; `S_{t+1}` is made a matrix for
+    /// it and the classical stage.
     fn fixed_stage(&mut self, t: usize, record_eigs: bool) -> Handled {
         let (nx, nu) = (self.nx, self.nu);
         // the classical and fixed-size stages read S_{t+1} as a matrix
@@ -304,19 +304,23 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             s: st.rb(),
             quu_eigs: &mut [],
         };
-        match kernel(&inp, &mut out) {
-            // a step outside the control limits: the classical stage solves the box QP
-            StageOutcome::Done { .. } if !self.sweep.step_inside(out.k) => Handled::No,
+        match kernel(&inp, &mut out, self.sweep.step_box()) {
             StageOutcome::Done {
-                d1, d2, quu_not_pd, ..
+                d1,
+                d2,
+                quu_not_pd,
+                clamped,
+                ..
             } => {
                 self.qp_stats.d1 += d1;
                 self.qp_stats.d2 += d2;
                 self.qp_stats.not_pd += usize::from(quu_not_pd);
+                self.qp_stats.clamped += clamped;
                 Handled::Yes
             }
             StageOutcome::NonFinite => Handled::Stop(SweepOutcome::NonFinite),
-            // the classical stage handles it (fallbacks, diagnostics)
+            // the classical stage handles it (fallbacks, diagnostics; the box QP's matrix not
+            // positive definite on the free set)
             StageOutcome::NotPositiveDefinite => Handled::No,
         }
     }

@@ -203,7 +203,7 @@ pub fn available_memory() -> Option<u128> {
 /// Whether a fixed-size stage kernel covers systems of `nx` states and `nu` controls (then
 /// [`Options::fixed_size_kernels`] selects it): `nx <= 16` and `nu <= 8`.
 pub fn fixed_size_kernel_covers(nx: usize, nu: usize) -> bool {
-    fixed::kernel(nx, nu).is_some()
+    fixed::kernel(nx, nu, false).is_some()
 }
 
 /// `out = c + f' w`: `Q_x`, `Q_u` of the sweep (`w = v_{t+1}`), the costate and the gradient
@@ -467,7 +467,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             qp_fresh: false,
             sweep: classical::Scratch::new(nx, nu, problem.bounds().is_some()),
             fixed: if options.fixed_size_kernels {
-                fixed::kernel(nx, nu)
+                fixed::kernel(nx, nu, problem.bounds().is_some())
             } else {
                 None
             },

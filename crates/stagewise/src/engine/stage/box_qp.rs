@@ -31,6 +31,15 @@ pub(crate) enum BoxQpOutcome {
     NotPositiveDefinite,
 }
 
+/// What [`BoxQp::step`] reports besides the step and the gain.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BoxStep {
+    /// controls at a limit with the gradient pushing out
+    pub(crate) clamped: usize,
+    /// `k'Hk`, the step's term of the predicted change
+    pub(crate) d2: f64,
+}
+
 /// Scratch of the box QP for `n` controls.
 pub(crate) struct BoxQp {
     n: usize,
@@ -69,6 +78,7 @@ impl BoxQp {
     }
 
     /// The free controls of the last solve.
+    #[cfg(test)]
     pub(crate) fn free(&self) -> &[usize] {
         &self.free
     }
@@ -151,6 +161,31 @@ impl BoxQp {
                 out[(i, c)] = self.y[a];
             }
         }
+    }
+
+    /// The box-limited stage step: `k` the QP's solution (from the warm start), the gain
+    /// `K_F = -H_FF^{-1} Q̃_ux,F` with zero rows for the clamped controls (`qux_r` is `Q̃_ux`,
+    /// `gain` nu×nx), the controls clamped and `d2 = k'Hk`; `None` when `H_FF` is not positive
+    /// definite.
+    pub(crate) fn step(
+        &mut self,
+        (h, q): (MatRef<'_, f64>, &[f64]),
+        (lo, hi): (&[f64], &[f64]),
+        k: &mut [f64],
+        (qux_r, gain): (MatRef<'_, f64>, faer::MatMut<'_, f64>),
+    ) -> Option<BoxStep> {
+        if self.solve(h, q, lo, hi, k) == BoxQpOutcome::NotPositiveDefinite {
+            return None;
+        }
+        self.solve_free_neg(qux_r, gain);
+        let n = k.len();
+        let d2 = (0..n)
+            .map(|j| k[j] * (0..n).map(|i| h[(i, j)] * k[i]).sum::<f64>())
+            .sum::<f64>();
+        Some(BoxStep {
+            clamped: n - self.free.len(),
+            d2,
+        })
     }
 
     /// Solves the box QP from the warm start `self.start` into `k`. On return `free()` and the

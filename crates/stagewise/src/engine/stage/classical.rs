@@ -2,9 +2,9 @@
 //! (`regularization.rs`), the gains, the box-limited stage QP when the step leaves the
 //! control limits (`box_qp.rs`), and `v_t`, `S_t` (see the module docs of `stage`).
 
-use super::box_qp::{BoxQp, BoxQpOutcome};
+use super::box_qp::BoxQp;
 use super::regularization::{regularize, Regularized};
-use super::{inside, StageOutcome, StageStats};
+use super::{inside, StageOutcome, StageStats, StepBox};
 use crate::engine::{col, col_mut, copy, first_order, symmetrize};
 use crate::error::SolverError;
 use crate::linalg::factor::{mm, Inverse, QuuFactor};
@@ -66,6 +66,12 @@ impl Scratch {
     /// Whether a step lies inside the box of this stage (always, without limits).
     pub(in crate::engine) fn step_inside(&self, k: &[f64]) -> bool {
         self.boxqp.is_none() || inside(k, &self.k_lo, &self.k_hi)
+    }
+
+    /// This stage's box and its QP, with control limits (the fixed-size kernels' input).
+    pub(in crate::engine) fn step_box(&mut self) -> Option<StepBox<'_>> {
+        let (lo, hi) = (&self.k_lo[..], &self.k_hi[..]);
+        self.boxqp.as_mut().map(|qp| StepBox { lo, hi, qp })
     }
 }
 
@@ -234,7 +240,6 @@ fn gains_and_value(
     (unshifted, chol_ok): (bool, bool),
     stats: &mut StageStats,
 ) -> Result<StageOutcome, SolverError> {
-    let nu = out.k.len();
     sw.factor.solve_neg(sw.qu.as_ref(), col_mut(out.k));
     let which = box_matrix(sw, out.k, unshifted, chol_ok);
     let h_step = which.map(|w| match w {
@@ -245,29 +250,24 @@ fn gains_and_value(
     let qux_r = if unshifted { &sw.qux } else { &sw.qux_r };
     let quad = if let Some(h) = h_step {
         let qp = sw.boxqp.as_mut().expect("allocated with the bounds");
-        match qp.solve(h, sw.qu.col_as_slice(0), &sw.k_lo, &sw.k_hi, out.k) {
-            BoxQpOutcome::Solved { .. } => {}
-            BoxQpOutcome::NotPositiveDefinite => {
-                if matches!(
-                    inp.regularization,
-                    Regularization::LevenbergMarquardt { .. }
-                ) {
-                    return Ok(StageOutcome::NotPositiveDefinite);
-                }
-                return Err(SolverError::SingularQuu {
-                    stage: inp.at.0,
-                    iteration: inp.at.1,
-                    min_abs_eigenvalue: f64::NAN,
-                    max_abs_eigenvalue: f64::NAN,
-                });
+        let q = sw.qu.col_as_slice(0);
+        let lim = (&sw.k_lo[..], &sw.k_hi[..]);
+        let Some(step) = qp.step((h, q), lim, out.k, (qux_r.as_ref(), out.gain.rb_mut())) else {
+            if matches!(
+                inp.regularization,
+                Regularization::LevenbergMarquardt { .. }
+            ) {
+                return Ok(StageOutcome::NotPositiveDefinite);
             }
-        }
-        stats.clamped += nu - qp.free().len();
-        qp.solve_free_neg(qux_r.as_ref(), out.gain.rb_mut());
-        let k: &[f64] = out.k;
-        (0..nu)
-            .map(|j| k[j] * (0..nu).map(|i| h[(i, j)] * k[i]).sum::<f64>())
-            .sum::<f64>()
+            return Err(SolverError::SingularQuu {
+                stage: inp.at.0,
+                iteration: inp.at.1,
+                min_abs_eigenvalue: f64::NAN,
+                max_abs_eigenvalue: f64::NAN,
+            });
+        };
+        stats.clamped += step.clamped;
+        step.d2
     } else {
         sw.factor.solve_neg(qux_r.as_ref(), out.gain.rb_mut());
         sw.factor.quad_form(out.k)
@@ -336,6 +336,7 @@ fn gains_and_value(
         d1,
         d2,
         quu_not_pd: false,
+        clamped: 0,
         factored: false,
     })
 }

@@ -23,11 +23,18 @@
 //! unregularized blocks. It handles the common case only: when `Q̃_uu` is not positive definite
 //! it reports so and writes nothing, and the general stage (with its eigenvalue-based
 //! fallbacks) runs instead.
+//!
+//! With control limits, a step that leaves the box is replaced here by the box QP's
+//! (`box_qp.rs`, the same solver and the same choices as the classical stage's when the
+//! Cholesky factorization succeeds: `H = Q̃_uu`, `K_F = -H_FF^{-1} Q̃_ux,F`, the value function
+//! in the long forms with `Q_uu`); the QP works on `nu`-sized views of the kernel's blocks.
 
-use super::StageOutcome;
+use super::box_qp::BoxStep;
+use super::{inside, StageOutcome, StepBox};
 use crate::linalg::blocks::{ColsMut, ColsRef};
 use crate::linalg::fixed::{add, add_tn, cholesky, dot, mul, solve_neg, symmetrize, Cols};
 use crate::model::{CUU, CUX, CXX, FU, FX, UU, UX, XX};
+use faer::{MatMut, MatRef};
 
 /// The inputs of a fixed-size kernel: `S_{t+1}` as column storage (μ shifts `Q_uu`; the
 /// regularization rule, the eigenvalue record and the position are the classical stage's).
@@ -36,8 +43,8 @@ pub(crate) type StageIn<'a> = super::StageIn<'a, ColsRef<'a>>;
 /// The outputs of a fixed-size kernel: the gain and `S_t` as column storage.
 pub(crate) type StageOut<'a> = super::StageOut<'a, ColsMut<'a>, ColsMut<'a>>;
 
-/// A stage kernel of some capacity.
-pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> StageOutcome;
+/// A stage kernel of some capacity; with control limits, the stage's box.
+pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>, Option<StepBox<'_>>) -> StageOutcome;
 
 /// The stage compiled for an instruction set (the compiler vectorizes the fixed-size loops
 /// with its registers; no multiply-add is fused, so results equal the baseline's bit for bit),
@@ -45,19 +52,21 @@ pub(crate) type Kernel = fn(&StageIn<'_>, &mut StageOut<'_>) -> StageOutcome;
 macro_rules! instance {
     ($name:ident, $feat:literal) => {
         #[cfg(target_arch = "x86_64")]
-        fn $name<const N: usize, const M: usize, const E: bool>(
+        fn $name<const N: usize, const M: usize, const E: bool, const B: bool>(
             inp: &StageIn<'_>,
             out: &mut StageOut<'_>,
+            limits: Option<StepBox<'_>>,
         ) -> StageOutcome {
             #[target_feature(enable = $feat)]
-            unsafe fn inner<const N: usize, const M: usize, const E: bool>(
+            unsafe fn inner<const N: usize, const M: usize, const E: bool, const B: bool>(
                 inp: &StageIn<'_>,
                 out: &mut StageOut<'_>,
+                limits: Option<StepBox<'_>>,
             ) -> StageOutcome {
-                stage::<N, M, E>(inp, out)
+                stage::<N, M, E, B>(inp, out, limits)
             }
             // SAFETY: `kernel` hands this out only when the CPU has the features
-            unsafe { inner::<N, M, E>(inp, out) }
+            unsafe { inner::<N, M, E, B>(inp, out, limits) }
         }
     };
 }
@@ -89,21 +98,32 @@ fn level() -> Level {
 /// The kernel for a stage of `nx` states and `nu` controls, if one covers it, compiled for
 /// the best instruction set the CPU has (chosen at run time, so that a crate built for the
 /// x86-64 baseline gets the vectorized kernels; 12x4 backward pass, 100 stages, out of tree:
-/// baseline 113 us, AVX2 95-98 us, AVX-512VL 78-82 us, the same as with `target-cpu=native`).
-pub(crate) fn kernel(nx: usize, nu: usize) -> Option<Kernel> {
+/// baseline 113 us, AVX2 95-98 us, AVX-512VL 78-82 us, the same as with `target-cpu=native`),
+/// with the box QP for problems with control limits (`bounded`; without, an instance without
+/// that code: its presence alone slows the kernel, 4x1 sweep 8.9 -> 9.5 us).
+pub(crate) fn kernel(nx: usize, nu: usize, bounded: bool) -> Option<Kernel> {
     let n = [2, 3, 4, 6, 8, 12, 16].into_iter().find(|&c| nx <= c)?;
     let m = [1, 2, 4, 8].into_iter().find(|&c| nu <= c)?;
     let exact = (n, m) == (nx, nu);
     let lv = level();
+    macro_rules! pick {
+        ($f:ident, $a:literal, $b:literal, $e:literal) => {
+            Some(if bounded {
+                $f::<$a, $b, $e, true> as Kernel
+            } else {
+                $f::<$a, $b, $e, false> as Kernel
+            })
+        };
+    }
     macro_rules! table {
         ($(($a:literal, $b:literal)),*) => {
             match (n, m, exact, lv) {
-                $(#[cfg(target_arch = "x86_64")] ($a, $b, false, Level::Avx512) => Some(stage_avx512::<$a, $b, false> as Kernel),)*
-                $(#[cfg(target_arch = "x86_64")] ($a, $b, true, Level::Avx512) => Some(stage_avx512::<$a, $b, true> as Kernel),)*
-                $(#[cfg(target_arch = "x86_64")] ($a, $b, false, Level::Avx2) => Some(stage_avx2::<$a, $b, false> as Kernel),)*
-                $(#[cfg(target_arch = "x86_64")] ($a, $b, true, Level::Avx2) => Some(stage_avx2::<$a, $b, true> as Kernel),)*
-                $(($a, $b, false, _) => Some(stage::<$a, $b, false> as Kernel),)*
-                $(($a, $b, true, _) => Some(stage::<$a, $b, true> as Kernel),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, false, Level::Avx512) => pick!(stage_avx512, $a, $b, false),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, true, Level::Avx512) => pick!(stage_avx512, $a, $b, true),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, false, Level::Avx2) => pick!(stage_avx2, $a, $b, false),)*
+                $(#[cfg(target_arch = "x86_64")] ($a, $b, true, Level::Avx2) => pick!(stage_avx2, $a, $b, true),)*
+                $(($a, $b, false, _) => pick!(stage, $a, $b, false),)*
+                $(($a, $b, true, _) => pick!(stage, $a, $b, true),)*
                 _ => None,
             }
         };
@@ -203,11 +223,14 @@ fn load_vec<const R: usize, const E: bool>(a: &[f64]) -> [f64; R] {
     out
 }
 
-/// The stage in capacity `(N, M)`; `E`: the stage is of exactly that size (no padding).
+/// The stage in capacity `(N, M)`; `E`: the stage is of exactly that size (no padding); `B`:
+/// with the box QP when `limits` are given and the step leaves them (without `B` the limits
+/// are not looked at).
 #[inline(always)]
-fn stage<const N: usize, const M: usize, const E: bool>(
+fn stage<const N: usize, const M: usize, const E: bool, const B: bool>(
     inp: &StageIn<'_>,
     out: &mut StageOut<'_>,
+    limits: Option<StepBox<'_>>,
 ) -> StageOutcome {
     let d = inp.d;
     let nu = d.nu();
@@ -274,7 +297,6 @@ fn stage<const N: usize, const M: usize, const E: bool>(
     for j in 0..N {
         gain[j] = solve_neg(&l, &qux_r[j]);
     }
-    let d1 = dot(&k, &qu);
     let mut d2 = 0.0;
     for j in 0..M {
         let mut y = 0.0;
@@ -283,39 +305,150 @@ fn stage<const N: usize, const M: usize, const E: bool>(
         }
         d2 += y * y;
     }
+    // a step outside the control limits: the box QP's, out of line on copies of the blocks
+    // (their addresses passed to a call here kept them in memory on every path: the 4x1
+    // sweep 8.9 -> 10.0 us, 9.5 us so)
+    if let Some(b) = limits.filter(|b| B && !inside(&k[..nu], b.lo, b.hi)) {
+        let blocks = Blocks {
+            qx,
+            qxx,
+            qu,
+            quu,
+            qux,
+            quu_r: *quu_r,
+            qux_r: *qux_r,
+            k,
+            gain,
+        };
+        return box_stage::<N, M, E>(b, blocks, out, quu_not_pd);
+    }
+    let d1 = dot(&k, &qu);
     let (v, s) = (&mut qx, &mut qxx);
-    if inp.mu > 0.0 {
+    value_function(v, s, (&qu, &quu, &qux), (&k, &gain), inp.mu > 0.0);
+    write_out::<N, M, E>(out, (&k, &gain), (v, s));
+    StageOutcome::Done {
+        d1,
+        d2,
+        quu_not_pd,
+        clamped: 0,
+        factored: false,
+    }
+}
+
+/// The step, the gain, `v_t` and `S_t` into the stage's outputs.
+#[inline(always)]
+fn write_out<const N: usize, const M: usize, const E: bool>(
+    out: &mut StageOut<'_>,
+    (k, gain): (&[f64; M], &Cols<M, N>),
+    (v, s): (&[f64; N], &Cols<N, N>),
+) {
+    let nu = out.k.len();
+    out.k.copy_from_slice(&k[..nu]);
+    store::<_, _, E>(gain, out.gain.rb());
+    out.v.copy_from_slice(&v[..out.v.len()]);
+    store::<_, _, E>(s, out.s.rb());
+}
+
+/// A kernel's blocks when its step leaves the control limits: `Q` (`Q_x`, `Q_xx` to be
+/// completed into `v_t`, `S_t`), the regularized `Q̃_uu`, `Q̃_ux`, and the unconstrained step
+/// and gain.
+struct Blocks<const N: usize, const M: usize> {
+    qx: [f64; N],
+    qxx: Cols<N, N>,
+    qu: [f64; M],
+    quu: Cols<M, M>,
+    qux: Cols<M, N>,
+    quu_r: Cols<M, M>,
+    qux_r: Cols<M, N>,
+    k: [f64; M],
+    gain: Cols<M, N>,
+}
+
+/// The rest of a kernel's stage when its step leaves the control limits: the box QP's step
+/// and gain (`box_step`), `d1 = k'Q_u`, `d2 = k'Q̃_uu k`, and the value function in the long
+/// forms. Cold and out of line, so that the kernel's path without limits is unchanged.
+#[cold]
+#[inline(never)]
+fn box_stage<const N: usize, const M: usize, const E: bool>(
+    b: StepBox<'_>,
+    mut q: Blocks<N, M>,
+    out: &mut StageOut<'_>,
+    quu_not_pd: bool,
+) -> StageOutcome {
+    let (nu, nx) = (out.k.len(), out.v.len());
+    let blocks = (q.quu_r.as_flattened(), &q.qu[..], q.qux_r.as_flattened());
+    let gain = q.gain.as_flattened_mut();
+    let Some(step) = box_step(b, blocks, (nu, nx, M), &mut q.k, gain) else {
+        return StageOutcome::NotPositiveDefinite;
+    };
+    let d1 = dot(&q.k, &q.qu);
+    let (v, s) = (&mut q.qx, &mut q.qxx);
+    value_function(v, s, (&q.qu, &q.quu, &q.qux), (&q.k, &q.gain), true);
+    write_out::<N, M, E>(out, (&q.k, &q.gain), (v, s));
+    StageOutcome::Done {
+        d1,
+        d2: step.d2,
+        quu_not_pd,
+        clamped: step.clamped,
+        factored: false,
+    }
+}
+
+/// `v_t`, `S_t` from `v = Q_x`, `s = Q_xx` (completed in place) and `Q_u`, `Q_uu`, `Q_ux`: in
+/// the long forms with the unregularized `Q_uu` when `long` (a Levenberg-Marquardt shift, or
+/// the box QP's step), else in the short ones.
+#[inline(always)]
+fn value_function<const N: usize, const M: usize>(
+    v: &mut [f64; N],
+    s: &mut Cols<N, N>,
+    (qu, quu, qux): (&[f64; M], &Cols<M, M>, &Cols<M, N>),
+    (k, gain): (&[f64; M], &Cols<M, N>),
+    long: bool,
+) {
+    if long {
+        // the value function of the step with the unregularized blocks (the long forms: the
+        // short ones below assume the unconstrained k, K, and Q̃ = Q)
         // v = Q_x + K'(Q_uu k + Q_u) + Q_ux' k
-        let mut h = qu;
+        let mut h = *qu;
         for p in 0..M {
             for i in 0..M {
                 h[i] += quu[p][i] * k[p];
             }
         }
         for i in 0..N {
-            v[i] += dot(&gain[i], &h) + dot(&qux[i], &k);
+            v[i] += dot(&gain[i], &h) + dot(&qux[i], k);
         }
         // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
-        let quu_gain = mul(&quu, &gain);
-        add_tn(s, &gain, &quu_gain, 1.0);
-        add_tn(s, &gain, &qux, 1.0);
+        let quu_gain = mul(quu, gain);
+        add_tn(s, gain, &quu_gain, 1.0);
+        add_tn(s, gain, qux, 1.0);
     } else {
         // Q̃ = Q: K'(Q_uu k + Q_u) = 0 and K' Q_uu K + K' Q_ux = 0, so
         // v = Q_x + Q_ux' k and S = Q_xx + Q_ux' K
         for i in 0..N {
-            v[i] += dot(&qux[i], &k);
+            v[i] += dot(&qux[i], k);
         }
     }
-    add_tn(s, &qux, &gain, 1.0);
+    add_tn(s, qux, gain, 1.0);
     symmetrize(s);
-    out.k.copy_from_slice(&k[..nu]);
-    store::<_, _, E>(&gain, out.gain.rb());
-    out.v.copy_from_slice(&v[..out.v.len()]);
-    store::<_, _, E>(s, out.s.rb());
-    StageOutcome::Done {
-        d1,
-        d2,
-        quu_not_pd,
-        factored: false,
-    }
+}
+
+/// The box QP's step for a kernel's stage (`nu` controls, `nx` states, blocks stored by
+/// columns of `stride` entries: `Q̃_uu`, `Q_u`, `Q̃_ux`, and the step and the gain to replace):
+/// `H = Q̃_uu`, the classical stage's matrix when the factorization succeeded; `None` when
+/// `H_FF` is not positive definite (the classical stage decides then). Out of line, with
+/// runtime sizes: one copy for all the kernels (the QP's loops are short and its branches
+/// dominate).
+#[inline(never)]
+fn box_step(
+    b: StepBox<'_>,
+    (quu_r, qu, qux_r): (&[f64], &[f64], &[f64]),
+    (nu, nx, stride): (usize, usize, usize),
+    k: &mut [f64],
+    gain: &mut [f64],
+) -> Option<BoxStep> {
+    let h = MatRef::from_column_major_slice_with_stride(quu_r, nu, nu, stride);
+    let qux_r = MatRef::from_column_major_slice_with_stride(qux_r, nu, nx, stride);
+    let gain = MatMut::from_column_major_slice_with_stride_mut(gain, nu, nx, stride);
+    b.qp.step((h, &qu[..nu]), (b.lo, b.hi), &mut k[..nu], (qux_r, gain))
 }

@@ -12,7 +12,8 @@
 //!
 //! * `square_root.rs`: HPIPM's recursion on `S_{t+1} = L L'` (large systems, `Q_uu` positive
 //!   definite, no Levenberg-Marquardt shift);
-//! * `fixed_size.rs`: the same equations in fixed-size code (`nx <= 16`, `nu <= 8`);
+//! * `fixed_size.rs`: the same equations in fixed-size code (`nx <= 16`, `nu <= 8`), with the
+//!   box-limited stage QP (`box_qp.rs`) when the step leaves the control limits;
 //! * `classical.rs`: the general stage, with the diagnostics and every regularization
 //!   (`regularization.rs`), and the box-limited stage QP (`box_qp.rs`) when the step leaves
 //!   the control limits.
@@ -63,12 +64,14 @@ pub(in crate::engine) enum StageOutcome {
     /// `k_t`, `K_t`, `v_t`, `S_t` written, with the stage's terms of the predicted change,
     /// `d1 = k'Q_u` and `d2 = k'Q̃_uu k`; `quu_not_pd`: the unregularized `Q_uu` is not
     /// positive definite (the kernels' own count; the classical stage counts its diagnostics
-    /// in [`StageStats`] itself, also when it stops the sweep); `factored`: `S_t` is held as
+    /// in [`StageStats`] itself, also when it stops the sweep); `clamped`: the controls the
+    /// box QP clamped (the fixed-size kernels' count, likewise); `factored`: `S_t` is held as
     /// its factor `L_t`
     Done {
         d1: f64,
         d2: f64,
         quu_not_pd: bool,
+        clamped: usize,
         factored: bool,
     },
     /// `Q̃_uu` is not positive definite (Levenberg-Marquardt: more μ and another sweep; the
@@ -108,6 +111,14 @@ impl StageStats {
             reg_used: 0.0,
         }
     }
+}
+
+/// The control limits' box of a stage's step, `lo = u_lo - ū <= k <= hi = u_hi - ū`, and the
+/// box QP that keeps the step in it (its warm start set).
+pub(in crate::engine) struct StepBox<'a> {
+    pub lo: &'a [f64],
+    pub hi: &'a [f64],
+    pub qp: &'a mut box_qp::BoxQp,
 }
 
 /// Whether `k` lies in the box `[lo, hi]`.

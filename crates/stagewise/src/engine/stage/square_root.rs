@@ -167,6 +167,7 @@ fn stage_in<K: Kernels>(
         d1,
         d2,
         quu_not_pd: false,
+        clamped: 0,
         factored,
     }
 }
