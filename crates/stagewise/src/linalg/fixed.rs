@@ -34,7 +34,12 @@ pub(crate) fn mul<const R: usize, const P: usize, const C: usize>(
     out
 }
 
-/// `c += alpha a' b` (a: P×R, b: P×C), every entry a dot product of two columns.
+/// `c += alpha a' b` (a: P×R, b: P×C), every entry `alpha` times the dot product of two
+/// columns, `sum_p a_pi b_pj` summed from zero in the order of `p` as [`dot`] does, but all
+/// `R` sums of a column at once over `a` transposed (vectors along `i`; dot products one by
+/// one leave the vector units idle): the same bits, the 12x4 sweep 115-117 -> 95-97 us
+/// (`stagewise bench --threads 1`, AVX2; the 114-run `solve --json --no-timings` set
+/// byte-identical).
 #[inline(always)]
 pub(crate) fn add_tn<const P: usize, const R: usize, const C: usize>(
     c: &mut Cols<R, C>,
@@ -42,9 +47,22 @@ pub(crate) fn add_tn<const P: usize, const R: usize, const C: usize>(
     b: &Cols<P, C>,
     alpha: f64,
 ) {
+    let mut at = [[0.0; R]; P];
+    for (i, ai) in a.iter().enumerate() {
+        for p in 0..P {
+            at[p][i] = ai[p];
+        }
+    }
     for j in 0..C {
+        let mut sum = [0.0; R];
+        for p in 0..P {
+            let bpj = b[j][p];
+            for i in 0..R {
+                sum[i] += at[p][i] * bpj;
+            }
+        }
         for i in 0..R {
-            c[j][i] += alpha * dot(&a[i], &b[j]);
+            c[j][i] += alpha * sum[i];
         }
     }
 }
