@@ -193,10 +193,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         // the Gauss-Newton step keeps its own Levenberg-Marquardt state: the shift an
         // indefinite exact curvature needs would otherwise damp it too
         std::mem::swap(&mut self.lm, &mut self.lm_fallback);
-        let gn = match self.backward_pass() {
+        // its sweep and its line search count in the iteration's timings
+        let t0 = Instant::now();
+        let swept = self.backward_pass();
+        let t1 = Instant::now();
+        rec.timings.backward += (t1 - t0).as_secs_f64();
+        let gn = match swept {
             Ok(None) => self.line_search(rec).unwrap_or(None),
             _ => None,
         };
+        rec.timings.forward += t1.elapsed().as_secs_f64();
         if gn.is_some() {
             self.decrease_mu();
         } else {

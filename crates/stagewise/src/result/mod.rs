@@ -130,9 +130,9 @@ impl Status {
 pub struct Timings {
     /// derivatives along the nominal trajectory (and the costate)
     pub derivatives: f64,
-    /// backward sweeps (all retries)
+    /// backward sweeps (all retries, and the Gauss-Newton fallback's sweep)
     pub backward: f64,
-    /// forward passes (all line-search trials)
+    /// forward passes (all line-search trials, and the Gauss-Newton fallback's)
     pub forward: f64,
 }
 
