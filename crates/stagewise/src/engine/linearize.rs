@@ -103,6 +103,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             self.stages.for_each(
                 &mut self.lin.derivs,
                 &mut self.lin.non_finite,
+                &mut self.ws,
                 |t, d, ws| {
                     eval(t, d, ws);
                     d.first_non_finite()
@@ -161,20 +162,12 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 );
                 h.first_non_finite()
             };
-            if self.stages.is_serial() {
-                for (t, (h, bad)) in self
-                    .lin
-                    .hess
-                    .iter_mut()
-                    .zip(&mut self.lin.non_finite)
-                    .enumerate()
-                {
-                    *bad = eval(t, h, &mut self.ws);
-                }
-            } else {
-                self.stages
-                    .for_each(&mut self.lin.hess, &mut self.lin.non_finite, eval);
-            }
+            self.stages.for_each(
+                &mut self.lin.hess,
+                &mut self.lin.non_finite,
+                &mut self.ws,
+                eval,
+            );
             first_bad_stage(&self.lin.non_finite, it)?;
         }
         Ok(())

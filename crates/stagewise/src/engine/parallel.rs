@@ -55,7 +55,7 @@ struct Padded<W>(W);
 impl<W: Send> Stages<W> {
     /// `threads`: `Some(n)` for n; `None` for all available cores if [`Stages::decide`] finds
     /// that it pays off, else one (serial until then). `make(stages)` makes the workspace of
-    /// the chunk `stages` (empty without a pool: the serial evaluations use the caller's).
+    /// the chunk `stages` (none without a pool: the serial evaluations use the caller's).
     pub(crate) fn new(
         threads: Option<usize>,
         horizon: usize,
@@ -80,7 +80,7 @@ impl<W: Send> Stages<W> {
                 let lo = (ctx.index() * chunk).min(horizon);
                 Padded(make(lo..(lo + chunk).min(horizon)))
             }),
-            None => vec![Padded(make(0..0))],
+            None => Vec::new(),
         };
         let automatic = threads.is_none() && pool.is_some();
         Ok(Self {
@@ -121,19 +121,21 @@ impl<W: Send> Stages<W> {
     }
 
     /// Runs `results[t] = f(t, &mut out[t], workspace)` for every stage t (`results` as long
-    /// as `out`): a per-stage check (finiteness) runs while the stage's data is still in cache.
+    /// as `out`), each stage in the workspace that [`evaluating`](Self::evaluating) names
+    /// (`own` when serial): a per-stage check (finiteness) runs while the stage's data is
+    /// still in cache.
     pub(crate) fn for_each<T: Send, R: Send>(
         &mut self,
         out: &mut [T],
         results: &mut [R],
+        own: &mut W,
         f: impl Fn(usize, &mut T, &mut W) -> R + Sync,
     ) {
         let chunk = self.chunk;
         match self.pool.as_ref().filter(|_| self.parallel) {
             None => {
-                let ws = &mut self.workspaces[0].0;
                 for (t, (o, r)) in out.iter_mut().zip(results.iter_mut()).enumerate() {
-                    *r = f(t, o, ws);
+                    *r = f(t, o, own);
                 }
             }
             Some(pool) => {
