@@ -130,10 +130,13 @@ use super::PANEL;
 
 /// `L21 = A21 L11^{-T}` in place for rows `k1..n` of the panel `k0..k1` (at most
 /// [`PANEL`] columns; 12-column panels, two whole 8x6 blocks in the left-looking update,
-/// measured no faster: Cholesky of 100, 16.3-18.5 us either way): each block of 4 rows (masked at the end) is loaded into registers once (one
-/// register a column), solved column by column against the diagonal block, and stored once.
-/// Column `j` is `(a_j - sum_{c<j} L_jc l_c) / L_jj`, accumulated over `c` in increasing
-/// order with fused multiply-adds: the generic panel solve's arithmetic.
+/// measured no faster: Cholesky of 100, 16.3-18.5 us either way): each block of 8 rows
+/// (masked at the end) is loaded into registers once (two registers a column), solved
+/// column by column against the diagonal block, and stored once. Column `j` is `(a_j -
+/// sum_{c<j} L_jc l_c) / L_jj`, accumulated over `c` in increasing order with fused
+/// multiply-adds: the generic panel solve's arithmetic. Two registers of rows, not one: each
+/// column's sum is a chain of dependent multiply-adds, and one chain at a time left the
+/// solve latency-bound (7.5 GFLOP/s, 6.7% of the 100x50 sweep).
 ///
 /// # Safety
 /// AVX2 and FMA available; rows `k0..n` of columns `k0..k1` inside `a`.
@@ -151,24 +154,30 @@ pub(super) unsafe fn trsm_panel(a: *mut f64, lda: usize, n: usize, k0: usize, k1
         }
         let mut i = k1;
         while i < n {
-            let r = (n - i).min(4);
-            let m = mask(r);
-            let mut x = [_mm256_setzero_pd(); PANEL];
+            let r = (n - i).min(MR);
+            let full = r == MR;
+            let m = [mask(r), mask(r.saturating_sub(4))];
+            let mut x = [[_mm256_setzero_pd(); 2]; PANEL];
             for j in 0..w {
                 let cj = a.add(i + (k0 + j) * lda);
-                let mut acc = if r == 4 {
-                    _mm256_loadu_pd(cj)
-                } else {
-                    _mm256_maskload_pd(cj, m)
-                };
-                for c in 0..j {
-                    acc = _mm256_fmadd_pd(_mm256_broadcast_sd(&l[j][c]), x[c], acc);
-                }
-                x[j] = _mm256_mul_pd(acc, _mm256_set1_pd(inv[j]));
-                if r == 4 {
-                    _mm256_storeu_pd(cj, x[j]);
-                } else {
-                    _mm256_maskstore_pd(cj, m, x[j]);
+                for v in 0..2 {
+                    if full || r > 4 * v {
+                        let p = cj.add(4 * v);
+                        let mut acc = if full {
+                            _mm256_loadu_pd(p)
+                        } else {
+                            _mm256_maskload_pd(p, m[v])
+                        };
+                        for c in 0..j {
+                            acc = _mm256_fmadd_pd(_mm256_broadcast_sd(&l[j][c]), x[c][v], acc);
+                        }
+                        x[j][v] = _mm256_mul_pd(acc, _mm256_set1_pd(inv[j]));
+                        if full {
+                            _mm256_storeu_pd(p, x[j][v]);
+                        } else {
+                            _mm256_maskstore_pd(p, m[v], x[j][v]);
+                        }
+                    }
                 }
             }
             i += r;

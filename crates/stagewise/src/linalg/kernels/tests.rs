@@ -1,5 +1,7 @@
 //! The kernels against faer's products and Cholesky factorization (an independent
-//! implementation) on every instance this CPU runs, at random sizes 1..120 with odd ones.
+//! implementation) on every instance this CPU runs, at random sizes 1..120 with odd ones;
+//! each instance against a plain loop (the products) and the fused instances against the
+//! generic bodies (products, triangular product, Cholesky) at every size 1..130.
 
 use super::*;
 use faer::{Accum, Mat, Par};
@@ -268,6 +270,108 @@ fn every_instance_against_the_plain_loop_at_sizes_1_to_130() {
             } else {
                 assert_eq!(got, want, "{isa:?} {m}x{n}x{k}");
             }
+        }
+    }
+}
+
+// Reference: the generic bodies at a 4x4 block with fused multiply-adds in software (no
+// target features: `f64::mul_add`), the arithmetic every fused instance documents (each
+// entry summed over `p` in increasing order with one rounding a term, the same panel solve
+// and diagonal blocks). At every size 1..=130, so every remainder of the 24-, 8- and 4-row
+// blocks and of the 8-, 6- and 4-column blocks, each fused instance's rank-k update,
+// triangular product and Cholesky factorization (in the square-root stage's two calls,
+// columns 0..m and then the rest) equal it bit for bit on the lower triangle (above the
+// diagonal the register blocks leave scratch, which differs with the block).
+#[test]
+fn fused_instances_equal_the_generic_fused_bodies_at_sizes_1_to_130() {
+    let fused: Vec<Isa> = Isa::available()
+        .into_iter()
+        .filter(|i| *i != Isa::Baseline)
+        .collect();
+    let lower = |v: &[f64], n: usize| -> Vec<f64> {
+        (0..n)
+            .flat_map(|j| (j..n).map(move |i| i + j * n))
+            .map(|ij| v[ij])
+            .collect()
+    };
+    for n in 1..=130usize {
+        let k = 1 + (n * 13) % 37;
+        let a = flat(&random(n, k, 21), n);
+        let c0 = flat(&random(n, n, 22), n);
+        let mut syrk_want = c0.clone();
+        // SAFETY: a is n x k, c n x n, both of leading dimension n
+        unsafe {
+            generic::gemm::<4, 4, true>(
+                n,
+                n,
+                k,
+                -0.7,
+                a.as_ptr(),
+                n,
+                a.as_ptr(),
+                n,
+                1,
+                syrk_want.as_mut_ptr(),
+                n,
+                true,
+                false,
+            )
+        };
+        // C = A L, L k x k lower with zeros above its diagonal
+        let mut l = flat(&random(k, k, 23), k);
+        for j in 0..k {
+            l[j * k..j * k + j].fill(0.0);
+        }
+        let mut trmm_want = vec![f64::NAN; n * k];
+        // SAFETY: a n x k, l k x k, c n x k
+        unsafe {
+            generic::trmm_right_lower::<4, 4, true>(
+                n,
+                k,
+                a.as_ptr(),
+                n,
+                l.as_ptr(),
+                k,
+                trmm_want.as_mut_ptr(),
+                n,
+            )
+        };
+        // an SPD matrix, factored in two calls at m = n / 3
+        let g = random(n, n + 2, 24);
+        let mut s = &g * g.transpose();
+        for i in 0..n {
+            s[(i, i)] += 1.0;
+        }
+        let (s0, m) = (flat(&s, n), n / 3);
+        let mut diag0 = vec![0.0; n];
+        let mut chol_want = s0.clone();
+        // SAFETY: n columns of leading dimension n, diag0 of n
+        let ok = unsafe {
+            generic::cholesky::<4, 4, true>(chol_want.as_mut_ptr(), n, n, 0, m, &mut diag0, 0.0)
+                .and_then(|()| {
+                    generic::cholesky::<4, 4, true>(
+                        chol_want.as_mut_ptr(),
+                        n,
+                        n,
+                        m,
+                        n,
+                        &mut diag0,
+                        0.0,
+                    )
+                })
+        };
+        assert_eq!(ok, Ok(()), "SPD {n}");
+        for &isa in &fused {
+            let mut c = c0.clone();
+            syrk_lower(isa, (n, k), -0.7, (&a, n), (&mut c, n));
+            assert_eq!(lower(&c, n), lower(&syrk_want, n), "{isa:?} syrk {n}x{k}");
+            let mut c = vec![f64::NAN; n * k];
+            trmm_right_lower(isa, (n, k), (&a, n), (&l, k), (&mut c, n));
+            assert_eq!(c, trmm_want, "{isa:?} trmm {n}x{k}");
+            let mut c = s0.clone();
+            cholesky(isa, (&mut c, n), n, (0, m), &mut diag0, 0.0).expect("SPD");
+            cholesky(isa, (&mut c, n), n, (m, n), &mut diag0, 0.0).expect("SPD");
+            assert_eq!(lower(&c, n), lower(&chol_want, n), "{isa:?} cholesky {n}");
         }
     }
 }
