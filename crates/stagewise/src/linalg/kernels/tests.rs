@@ -1,7 +1,8 @@
 //! The kernels against faer's products and Cholesky factorization (an independent
 //! implementation) on every instance this CPU runs, at random sizes 1..120 with odd ones;
 //! each instance against a plain loop (the products) and the fused instances against the
-//! generic bodies (products, triangular product, Cholesky) at every size 1..130.
+//! generic bodies (products, triangular product, Cholesky) and the transpose against its
+//! definition at every size 1..130.
 
 use super::*;
 use faer::{Accum, Mat, Par};
@@ -197,7 +198,17 @@ fn transpose_matches_the_definition() {
         }
     }
     for isa in Isa::available() {
-        for &(rows, cols) in &[(1, 1), (8, 8), (13, 7), (16, 24), (50, 75), (9, 100)] {
+        // every row count 1..=130 (each remainder of the 4x4 and 8x8 tiles) against column
+        // counts that leave every remainder, and a few wide ones
+        let shapes = (1..=130usize).map(|r| (r, 1 + (r * 7) % 19)).chain([
+            (1, 1),
+            (8, 8),
+            (13, 7),
+            (16, 24),
+            (50, 75),
+            (9, 100),
+        ]);
+        for (rows, cols) in shapes {
             let src: Vec<f64> = (0..(rows + 1) * cols).map(|i| i as f64).collect();
             let ldd = cols + 2;
             let mut dst = vec![f64::NAN; ldd * rows];
