@@ -198,7 +198,10 @@ pub(super) unsafe fn gemm<const MR: usize, const NR: usize, const FMA: bool>(
             j += $r;
         }};
     }
-    while j + NR <= n {
+    // with 6-column blocks, 8 columns left go as 4 + 4, not 6 + 2: a 2-column block's 4 (AVX2)
+    // accumulators are too few to cover the multiply-add latency (each Cholesky panel of 8
+    // columns is such a remainder)
+    while j + NR <= n && !(NR == 6 && n - j == 8) {
         column_block!(NR);
     }
     if NR > 4 {
