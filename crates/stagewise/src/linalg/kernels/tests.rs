@@ -47,6 +47,14 @@ fn max_rel(got: impl Fn(usize, usize) -> f64, want: &Mat<f64>, lower: bool) -> f
     e
 }
 
+/// The instances this CPU runs that fuse their multiply-adds (every one but the baseline).
+fn fused_instances() -> Vec<Isa> {
+    Isa::available()
+        .into_iter()
+        .filter(|i| *i != Isa::Baseline)
+        .collect()
+}
+
 const SIZES: [usize; 14] = [1, 2, 3, 5, 7, 8, 12, 13, 16, 31, 50, 75, 101, 120];
 
 #[test]
@@ -155,10 +163,7 @@ fn cholesky_matches_faer_and_stops_at_the_failing_pivot() {
 #[test]
 fn instances_agree_bit_for_bit_where_both_fuse() {
     // AVX-512 and AVX2 accumulate each entry in the same order with fused multiply-adds
-    let fused: Vec<Isa> = Isa::available()
-        .into_iter()
-        .filter(|i| *i != Isa::Baseline)
-        .collect();
+    let fused = fused_instances();
     if fused.len() < 2 {
         return;
     }
@@ -295,10 +300,7 @@ fn every_instance_against_the_plain_loop_at_sizes_1_to_130() {
 // diagonal the register blocks leave scratch, which differs with the block).
 #[test]
 fn fused_instances_equal_the_generic_fused_bodies_at_sizes_1_to_130() {
-    let fused: Vec<Isa> = Isa::available()
-        .into_iter()
-        .filter(|i| *i != Isa::Baseline)
-        .collect();
+    let fused = fused_instances();
     let lower = |v: &[f64], n: usize| -> Vec<f64> {
         (0..n)
             .flat_map(|j| (j..n).map(move |i| i + j * n))
@@ -356,22 +358,21 @@ fn fused_instances_equal_the_generic_fused_bodies_at_sizes_1_to_130() {
         let (s0, m) = (flat(&s, n), n / 3);
         let mut diag0 = vec![0.0; n];
         let mut chol_want = s0.clone();
-        // SAFETY: n columns of leading dimension n, diag0 of n
-        let ok = unsafe {
-            generic::cholesky::<4, 4, true>(chol_want.as_mut_ptr(), n, n, 0, m, &mut diag0, 0.0)
-                .and_then(|()| {
-                    generic::cholesky::<4, 4, true>(
-                        chol_want.as_mut_ptr(),
-                        n,
-                        n,
-                        m,
-                        n,
-                        &mut diag0,
-                        0.0,
-                    )
-                })
-        };
-        assert_eq!(ok, Ok(()), "SPD {n}");
+        for (j0, j1) in [(0, m), (m, n)] {
+            // SAFETY: n columns of leading dimension n, diag0 of n
+            let ok = unsafe {
+                generic::cholesky::<4, 4, true>(
+                    chol_want.as_mut_ptr(),
+                    n,
+                    n,
+                    j0,
+                    j1,
+                    &mut diag0,
+                    0.0,
+                )
+            };
+            assert_eq!(ok, Ok(()), "SPD {n}");
+        }
         for &isa in &fused {
             let mut c = c0.clone();
             syrk_lower(isa, (n, k), -0.7, (&a, n), (&mut c, n));
@@ -380,8 +381,9 @@ fn fused_instances_equal_the_generic_fused_bodies_at_sizes_1_to_130() {
             trmm_right_lower(isa, (n, k), (&a, n), (&l, k), (&mut c, n));
             assert_eq!(c, trmm_want, "{isa:?} trmm {n}x{k}");
             let mut c = s0.clone();
-            cholesky(isa, (&mut c, n), n, (0, m), &mut diag0, 0.0).expect("SPD");
-            cholesky(isa, (&mut c, n), n, (m, n), &mut diag0, 0.0).expect("SPD");
+            for cols in [(0, m), (m, n)] {
+                cholesky(isa, (&mut c, n), n, cols, &mut diag0, 0.0).expect("SPD");
+            }
             assert_eq!(lower(&c, n), lower(&chol_want, n), "{isa:?} cholesky {n}");
         }
     }
