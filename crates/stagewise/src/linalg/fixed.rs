@@ -67,6 +67,70 @@ pub(crate) fn add_tn<const P: usize, const R: usize, const C: usize>(
     }
 }
 
+/// [`add_tn`] on the lower triangle of a square `c` (`c += alpha a' b`, a: P×R, b: P×R),
+/// for the products whose upper triangle is overwritten by [`symmetrize`] afterwards: column
+/// `j` from the first row of its diagonal block of 4, `4 floor(j / 4)` (at R = 12, 24 of the
+/// 36 blocks of 4 entries; the entries above the diagonal inside the diagonal blocks are
+/// updated too, the others left as they were). Every entry it computes takes [`add_tn`]'s operations
+/// in the same order, so the lower triangle has the same bits. `R` not a multiple of 4:
+/// [`add_tn`].
+#[inline(always)]
+pub(crate) fn add_tn_lower<const P: usize, const R: usize>(
+    c: &mut Cols<R, R>,
+    a: &Cols<P, R>,
+    b: &Cols<P, R>,
+    alpha: f64,
+) {
+    if R % 4 != 0 {
+        return add_tn(c, a, b, alpha);
+    }
+    let mut at = [[0.0; R]; P];
+    for (i, ai) in a.iter().enumerate() {
+        for p in 0..P {
+            at[p][i] = ai[p];
+        }
+    }
+    // columns in groups of 4, each from the first row of its diagonal block, the group's
+    // first row a constant (R <= 16, the kernels' largest capacity)
+    debug_assert!(R <= 16);
+    lower_group::<P, R, 0>(c, &at, b, alpha);
+    if R > 4 {
+        lower_group::<P, R, 4>(c, &at, b, alpha);
+    }
+    if R > 8 {
+        lower_group::<P, R, 8>(c, &at, b, alpha);
+    }
+    if R > 12 {
+        lower_group::<P, R, 12>(c, &at, b, alpha);
+    }
+}
+
+/// Columns `I0..I0 + 4` of [`add_tn_lower`], rows `I0..R`: one broadcast of `b_pj` serves the
+/// column's whole vector of rows, whose bounds are constants (with the group's first row a
+/// loop variable, the products ran in loops of runtime length; by blocks of 4 rows a column
+/// the broadcast served 4 rows: the 12x4 stage's two lower products 1754 instructions,
+/// against 1459 so, callgrind).
+#[inline(always)]
+fn lower_group<const P: usize, const R: usize, const I0: usize>(
+    c: &mut Cols<R, R>,
+    at: &Cols<R, P>,
+    b: &Cols<P, R>,
+    alpha: f64,
+) {
+    for j in I0..I0 + 4 {
+        let mut sum = [0.0; R];
+        for p in 0..P {
+            let bpj = b[j][p];
+            for i in I0..R {
+                sum[i] += at[p][i] * bpj;
+            }
+        }
+        for i in I0..R {
+            c[j][i] += alpha * sum[i];
+        }
+    }
+}
+
 pub(crate) fn add<const R: usize, const C: usize>(c: &mut Cols<R, C>, a: &Cols<R, C>) {
     for j in 0..C {
         for i in 0..R {
@@ -130,4 +194,67 @@ pub(crate) fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M
         *v = -*v;
     }
     y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Entries in [-1, 1) from a linear congruential sequence (reproducible, no dependency).
+    fn fill<const R: usize, const C: usize>(seed: u64) -> Cols<R, C> {
+        let mut x = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        std::array::from_fn(|_| {
+            std::array::from_fn(|_| {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+        })
+    }
+
+    /// `add_tn` and `add_tn_lower` against their definition, entry by entry
+    /// `c_ij + alpha (a_i · b_j)` with the dot product summed in the order of `p` ([`dot`]),
+    /// bit for bit: `add_tn` everywhere; `add_tn_lower` on and below the diagonal, with the
+    /// entries above the diagonal blocks of 4 left as they were.
+    fn check<const P: usize, const R: usize>(seed: u64) {
+        let (a, b) = (fill::<P, R>(seed), fill::<P, R>(seed + 1));
+        let c0 = fill::<R, R>(seed + 2);
+        let alpha = -0.75;
+        let (mut full, mut lower) = (c0, c0);
+        add_tn(&mut full, &a, &b, alpha);
+        add_tn_lower(&mut lower, &a, &b, alpha);
+        for j in 0..R {
+            for i in 0..R {
+                let want = c0[j][i] + alpha * dot(&a[i], &b[j]);
+                assert_eq!(
+                    full[j][i].to_bits(),
+                    want.to_bits(),
+                    "add_tn ({i}, {j}) of {R}"
+                );
+                if i >= j {
+                    assert_eq!(lower[j][i].to_bits(), want.to_bits(), "({i}, {j}) of {R}");
+                } else if R % 4 == 0 && j >= i / 4 * 4 + 4 {
+                    assert_eq!(
+                        lower[j][i].to_bits(),
+                        c0[j][i].to_bits(),
+                        "({i}, {j}) of {R}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn products_equal_their_definition_bit_for_bit() {
+        check::<12, 12>(1);
+        check::<4, 12>(2);
+        check::<16, 16>(3);
+        check::<8, 8>(4);
+        check::<1, 4>(5);
+        check::<2, 6>(6);
+        check::<3, 3>(7);
+    }
 }

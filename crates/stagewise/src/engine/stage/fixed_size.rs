@@ -32,7 +32,9 @@
 use super::box_qp::BoxStep;
 use super::{inside, StageOutcome, StepBox};
 use crate::linalg::blocks::{ColsMut, ColsRef};
-use crate::linalg::fixed::{add, add_tn, cholesky, dot, mul, solve_neg, symmetrize, Cols};
+use crate::linalg::fixed::{
+    add, add_tn, add_tn_lower, cholesky, dot, mul, solve_neg, symmetrize, Cols,
+};
 use crate::model::{CUU, CUX, CXX, FU, FX, UU, UX, XX};
 use faer::{MatMut, MatRef};
 
@@ -251,7 +253,7 @@ fn stage<const N: usize, const M: usize, const E: bool, const B: bool>(
     let sfx = mul(&s_next, &fx);
     let sfu = mul(&s_next, &fu);
     let mut qxx: Cols<N, N> = load::<_, _, E>(d.cols(CXX));
-    add_tn(&mut qxx, &fx, &sfx, 1.0);
+    add_tn_lower(&mut qxx, &fx, &sfx, 1.0);
     let mut qux: Cols<M, N> = load::<_, _, E>(d.cols(CUX));
     add_tn(&mut qux, &fu, &sfx, 1.0);
     let mut quu: Cols<M, M> = load::<_, _, E>(d.cols(CUU));
@@ -261,7 +263,7 @@ fn stage<const N: usize, const M: usize, const E: bool, const B: bool>(
         add(&mut qux, &load::<_, _, E>(h.cols(UX)));
         add(&mut quu, &load::<_, _, E>(h.cols(UU)));
     }
-    symmetrize(&mut qxx);
+    // Q_xx is not symmetrized: only its lower triangle enters S_t (`value_function`)
     symmetrize(&mut quu);
     if !crate::model::all_finite_slice(quu.as_flattened()) {
         return StageOutcome::NonFinite;
@@ -420,8 +422,8 @@ fn value_function<const N: usize, const M: usize>(
         }
         // S = Q_xx + K' Q_uu K + K' Q_ux + Q_ux' K
         let quu_gain = mul(quu, gain);
-        add_tn(s, gain, &quu_gain, 1.0);
-        add_tn(s, gain, qux, 1.0);
+        add_tn_lower(s, gain, &quu_gain, 1.0);
+        add_tn_lower(s, gain, qux, 1.0);
     } else {
         // Q̃ = Q: K'(Q_uu k + Q_u) = 0 and K' Q_uu K + K' Q_ux = 0, so
         // v = Q_x + Q_ux' k and S = Q_xx + Q_ux' K
@@ -429,7 +431,7 @@ fn value_function<const N: usize, const M: usize>(
             v[i] += dot(&qux[i], k);
         }
     }
-    add_tn(s, qux, gain, 1.0);
+    add_tn_lower(s, qux, gain, 1.0);
     symmetrize(s);
 }
 
