@@ -81,7 +81,7 @@ pub(crate) fn add_tn_lower<const P: usize, const R: usize>(
     b: &Cols<P, R>,
     alpha: f64,
 ) {
-    if R % 4 != 0 {
+    if !R.is_multiple_of(4) {
         return add_tn(c, a, b, alpha);
     }
     let mut at = [[0.0; R]; P];
@@ -236,7 +236,7 @@ mod tests {
                 );
                 if i >= j {
                     assert_eq!(lower[j][i].to_bits(), want.to_bits(), "({i}, {j}) of {R}");
-                } else if R % 4 == 0 && j >= i / 4 * 4 + 4 {
+                } else if R.is_multiple_of(4) && j >= i / 4 * 4 + 4 {
                     assert_eq!(
                         lower[j][i].to_bits(),
                         c0[j][i].to_bits(),
