@@ -71,9 +71,9 @@ pub(crate) fn add_tn<const P: usize, const R: usize, const C: usize>(
 /// for the products whose upper triangle is overwritten by [`symmetrize`] afterwards: column
 /// `j` from the first row of its diagonal block of 4, `4 floor(j / 4)` (at R = 12, 24 of the
 /// 36 blocks of 4 entries; the entries above the diagonal inside the diagonal blocks are
-/// updated too, the others left as they were). Every entry it computes takes [`add_tn`]'s operations
-/// in the same order, so the lower triangle has the same bits. `R` not a multiple of 4:
-/// [`add_tn`].
+/// updated too, the others left as they were). Every entry it computes takes [`add_tn`]'s
+/// operations in the same order, so the lower triangle has the same bits. `R` not a multiple
+/// of 4, or above the kernels' largest capacity 16: [`add_tn`].
 #[inline(always)]
 pub(crate) fn add_tn_lower<const P: usize, const R: usize>(
     c: &mut Cols<R, R>,
@@ -81,7 +81,7 @@ pub(crate) fn add_tn_lower<const P: usize, const R: usize>(
     b: &Cols<P, R>,
     alpha: f64,
 ) {
-    if !R.is_multiple_of(4) {
+    if !R.is_multiple_of(4) || R > 16 {
         return add_tn(c, a, b, alpha);
     }
     let mut at = [[0.0; R]; P];
@@ -91,8 +91,7 @@ pub(crate) fn add_tn_lower<const P: usize, const R: usize>(
         }
     }
     // columns in groups of 4, each from the first row of its diagonal block, the group's
-    // first row a constant (R <= 16, the kernels' largest capacity)
-    debug_assert!(R <= 16);
+    // first row a constant
     lower_group::<P, R, 0>(c, &at, b, alpha);
     if R > 4 {
         lower_group::<P, R, 4>(c, &at, b, alpha);
@@ -236,7 +235,7 @@ mod tests {
                 );
                 if i >= j {
                     assert_eq!(lower[j][i].to_bits(), want.to_bits(), "({i}, {j}) of {R}");
-                } else if R.is_multiple_of(4) && j >= i / 4 * 4 + 4 {
+                } else if R.is_multiple_of(4) && R <= 16 && j >= i / 4 * 4 + 4 {
                     assert_eq!(
                         lower[j][i].to_bits(),
                         c0[j][i].to_bits(),
@@ -256,5 +255,6 @@ mod tests {
         check::<1, 4>(5);
         check::<2, 6>(6);
         check::<3, 3>(7);
+        check::<5, 20>(8);
     }
 }
