@@ -48,11 +48,7 @@ pub(crate) fn add_tn<const P: usize, const R: usize, const C: usize>(
     alpha: f64,
 ) {
     let mut at = [[0.0; R]; P];
-    for (i, ai) in a.iter().enumerate() {
-        for p in 0..P {
-            at[p][i] = ai[p];
-        }
-    }
+    transpose_into(a, &mut at);
     for j in 0..C {
         let mut sum = [0.0; R];
         for p in 0..P {
@@ -85,11 +81,7 @@ pub(crate) fn add_tn_lower<const P: usize, const R: usize>(
         return add_tn(c, a, b, alpha);
     }
     let mut at = [[0.0; R]; P];
-    for (i, ai) in a.iter().enumerate() {
-        for p in 0..P {
-            at[p][i] = ai[p];
-        }
-    }
+    transpose_into(a, &mut at);
     // columns in groups of 4, each from the first row of its diagonal block, the group's
     // first row a constant
     lower_group::<P, R, 0>(c, &at, b, alpha);
@@ -126,6 +118,16 @@ fn lower_group<const P: usize, const R: usize, const I0: usize>(
         }
         for i in I0..R {
             c[j][i] += alpha * sum[i];
+        }
+    }
+}
+
+/// `at = a'` (a: P×R): the products' left factor, rows as vectors.
+#[inline(always)]
+fn transpose_into<const P: usize, const R: usize>(a: &Cols<P, R>, at: &mut Cols<R, P>) {
+    for (i, ai) in a.iter().enumerate() {
+        for p in 0..P {
+            at[p][i] = ai[p];
         }
     }
 }
@@ -199,19 +201,10 @@ pub(crate) fn solve_neg<const M: usize>(l: &Cols<M, M>, b: &[f64; M]) -> [f64; M
 mod tests {
     use super::*;
 
-    /// Entries in [-1, 1) from a linear congruential sequence (reproducible, no dependency).
+    /// Entries in [-1, 1) from the tests' shared sequence.
     fn fill<const R: usize, const C: usize>(seed: u64) -> Cols<R, C> {
-        let mut x = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        std::array::from_fn(|_| {
-            std::array::from_fn(|_| {
-                x = x
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-            })
-        })
+        let mut next = crate::linalg::test_entries(seed);
+        std::array::from_fn(|_| std::array::from_fn(|_| next()))
     }
 
     /// `add_tn` and `add_tn_lower` against their definition, entry by entry

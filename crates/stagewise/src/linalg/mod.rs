@@ -142,3 +142,18 @@ pub(crate) fn all_finite_slice(v: &[f64]) -> bool {
 pub(crate) fn all_finite(m: &Mat<f64>) -> bool {
     mat_bits(m) & SIGN == 0
 }
+
+/// The tests' deterministic pseudo-random entries in [-1, 1) (a linear congruential
+/// sequence from `seed`), one per call.
+#[cfg(test)]
+pub(crate) fn test_entries(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}

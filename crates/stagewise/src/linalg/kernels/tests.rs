@@ -9,15 +9,8 @@ use faer::{Accum, Mat, Par};
 
 /// A deterministic pseudo-random matrix (entries in [-1, 1)).
 fn random(r: usize, c: usize, seed: u64) -> Mat<f64> {
-    let mut s = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    Mat::from_fn(r, c, |_, _| {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    })
+    let mut next = crate::linalg::test_entries(seed);
+    Mat::from_fn(r, c, |_, _| next())
 }
 
 fn flat(a: &Mat<f64>, ld: usize) -> Vec<f64> {
