@@ -295,8 +295,9 @@ fn no_allocation_in_the_outer_loop_after_its_first_iteration() {
     }
 }
 
-/// Bytes `Solver::new` allocates (DDP with the square-root stage: the largest configuration),
-/// and the solver's memory estimate.
+/// Bytes `Solver::new` allocates (DDP with the square-root stage and without the fixed-size
+/// kernels, which would take the square-root stage's place and its gains' factor columns: the
+/// largest configuration), and the solver's memory estimate.
 struct NewBytes;
 
 impl Visitor for NewBytes {
@@ -305,6 +306,7 @@ impl Visitor for NewBytes {
         let mut o = Method::Ddp.options();
         o.threads = Some(1);
         o.square_root = true;
+        o.fixed_size_kernels = false;
         let u0 = vec![0.1; p.horizon() * p.nu()];
         let before = bytes_allocated();
         let solver = Solver::new(p, o, &u0).unwrap();

@@ -1,7 +1,8 @@
 //! The square-root Riccati stage (HPIPM's recursion, `Options::square_root`) against the
 //! classical stage, which forms `S_{t+1} f_x` and `f_x' S_{t+1} f_x` (an independent
 //! computation of the same QP solution): one backward sweep at the same iterate gives the same
-//! `k_t`, `K_t`, `v_t`, `S_t` and predicted change to 1e-12 relative on well-conditioned
+//! `k_t`, `K_t`, `v_t`, `S_t`, predicted change and step (the linear rollout, the forward
+//! pass: the square-root stage's gains applied from its factor) to 1e-12 relative on well-conditioned
 //! problems (the LQR sizes of the bench and Test Problems 3 and 4); and where DDP's curvature
 //! makes a stage indefinite (Test Problem 4, start 2) the classical stage takes over per stage
 //! and the whole solve matches the classical one.
@@ -10,20 +11,24 @@ use stagewise::derivatives::AdModel;
 use stagewise::{solve, Differentiable, Method, NoObserver, Options, Problem, Solver};
 use stagewise_problems::{Builtin, Visitor};
 
-/// Every output of one sweep: per stage `k`, `K`, `v`, `S`, then `(d1, d2)`, and the number of
-/// square-root stages.
+/// Every output of one sweep: the linear rollout's `δu` (through the gains), per stage `k`,
+/// `K`, `v`, `S`; then `(d1, d2)`, the number of square-root stages and the cost of the
+/// forward pass at a = 0.5 (through the gains).
 struct Sweep {
     opts: Options,
     start: Vec<f64>,
 }
 
 impl Visitor for Sweep {
-    type Output = (Vec<f64>, (f64, f64), usize);
+    type Output = (Vec<f64>, (f64, f64), usize, f64);
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
         let mut s = Solver::new(p, self.opts, &self.start).unwrap();
         s.compute_derivatives().unwrap();
         assert!(s.backward_pass().unwrap().is_none());
-        let mut out = Vec::new();
+        // the step through the gains before any is read as a matrix: the square-root stage's
+        // are applied from its factor columns, `K δx = -L_uu^{-T} (L_xu' δx)`
+        let mut out = s.qp_step().to_vec();
+        let cost = s.try_step(0.5);
         for t in 0..p.horizon() {
             out.extend_from_slice(s.feedforward(t));
             let g = s.feedback(t);
@@ -40,7 +45,7 @@ impl Visitor for Sweep {
                 }
             }
         }
-        (out, s.expected_change_terms(), s.square_root_stages())
+        (out, s.expected_change_terms(), s.square_root_stages(), cost)
     }
 }
 
@@ -54,12 +59,12 @@ fn compare(name: &str, set: &[(&str, &str)], method: Method, start: usize) {
     let mut o = method.options();
     // the general stage (the fixed-size kernels would take the small sizes)
     o.fixed_size_kernels = false;
-    let (sq, dsq, nsq) = b.visit(Sweep {
+    let (sq, dsq, nsq, jsq) = b.visit(Sweep {
         opts: o,
         start: u0.clone(),
     });
     o.square_root = false;
-    let (cl, dcl, ncl) = b.visit(Sweep { opts: o, start: u0 });
+    let (cl, dcl, ncl, jcl) = b.visit(Sweep { opts: o, start: u0 });
     assert_eq!(nsq, b.horizon(), "{name}: every stage in square-root form");
     assert_eq!(ncl, 0);
     let scale = cl.iter().fold(1.0f64, |a, v| a.max(v.abs()));
@@ -68,7 +73,14 @@ fn compare(name: &str, set: &[(&str, &str)], method: Method, start: usize) {
         .zip(&cl)
         .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
         / scale;
-    assert!(err < 1e-12, "{name} {set:?}: k, K, v, S differ by {err:e}");
+    assert!(
+        err < 1e-12,
+        "{name} {set:?}: step, k, K, v, S differ by {err:e}"
+    );
+    assert!(
+        (jsq - jcl).abs() <= 1e-12 * jcl.abs().max(1.0),
+        "{name}: the forward pass's cost {jsq} vs {jcl}"
+    );
     for (a, b) in [(dsq.0, dcl.0), (dsq.1, dcl.1)] {
         assert!(
             (a - b).abs() <= 1e-12 * b.abs().max(1.0),

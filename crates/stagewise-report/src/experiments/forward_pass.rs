@@ -41,13 +41,14 @@ fn curves<M: Differentiable>(
     let mut dxh = vec![0.0; nx];
     let mut du_all = vec![0.0; horizon * nu];
     let mut sn = vec![0.0];
+    let mut kk = vec![0.0; nu * nx];
     for t in 0..horizon {
         let d = s.stage_derivatives(t);
         let k = s.feedforward(t);
-        let kk = s.feedback(t);
+        s.feedback_into(t, &mut kk);
         let mut du = vec![0.0; nu];
         for i in 0..nu {
-            du[i] = alpha * k[i] + (0..nx).map(|j| kk[(i, j)] * dxh[j]).sum::<f64>();
+            du[i] = alpha * k[i] + (0..nx).map(|j| kk[i + j * nu] * dxh[j]).sum::<f64>();
         }
         let next: Vec<f64> = (0..nx)
             .map(|i| {

@@ -4,13 +4,11 @@
 
 use super::stage::value::{apply_s, ensure_factor, ensure_matrix, SForm};
 use super::stage::{classical, fixed_size as fixed, square_root, StageOutcome};
-use super::{col, col_mut, finite, forward::linear_step, Solver};
+use super::{finite, forward::linear_step, Solver};
 use crate::error::SolverError;
-use crate::linalg::factor::mm;
 use crate::options::{Curvature, Regularization, StepSolver};
 use crate::result::Status;
 use crate::Differentiable;
-use faer::Accum;
 
 /// The `v_{t+1}` a stage uses: `v_hi` itself, or with gaps `v_{t+1} + S_{t+1} d_t`
 /// (`v_gap`).
@@ -239,7 +237,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         let mut out = square_root::StageOut {
             k: &mut self.k[t * nu..(t + 1) * nu],
-            gain: self.gains.get_mut(t),
+            gain: self.gains.factor_slot(t),
             v: &mut v_lo[t * nx..(t + 1) * nx],
             s: square_root::Value {
                 l: &mut l_lo[t * nn..],
@@ -255,6 +253,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
                 self.qp_stats.d1 += d1;
                 self.qp_stats.d2 += d2;
                 self.square_root_stages += 1;
+                self.gains.set_factor(t);
                 self.s_form[t] = if factored {
                     SForm::Factor
                 } else {
@@ -348,7 +347,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         let mut out = classical::StageOut {
             k: &mut self.k[t * nu..(t + 1) * nu],
-            gain: self.gains.get_mut(t),
+            gain: self.gains.matrix_mut(t),
             v: &mut v_lo[t * nx..],
             s: st.mat(),
             quu_eigs: &mut self.quu_eigs[t * nu..(t + 1) * nu],
@@ -401,13 +400,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             }
             // δu = k + K δx ; δx' = f_x δx + f_u δu
             self.du.copy_from_slice(&self.k[t * nu..(t + 1) * nu]);
-            mm(
-                col_mut(&mut self.du),
-                Accum::Add,
-                self.gains.get(t),
-                col(&self.dx),
-                1.0,
-            );
+            self.gains.apply(t, &self.dx, &mut self.du);
             self.qp_du[t * nu..(t + 1) * nu].copy_from_slice(&self.du);
             let d = &self.lin.derivs[t];
             if gapped {
@@ -452,7 +445,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         self.qp_stats.d2 = d2;
         for t in 0..self.horizon {
             self.k[t * nu..(t + 1) * nu].copy_from_slice(kkt.du(t));
-            self.gains.get_mut(t).fill(0.0);
+            self.gains.matrix_mut(t).fill(0.0);
         }
         self.qp_du.copy_from_slice(&self.k);
         self.qp_fresh = true;

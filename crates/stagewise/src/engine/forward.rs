@@ -49,13 +49,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             for i in 0..nu {
                 self.du[i] = alpha * self.k[t * nu + i];
             }
-            mm(
-                col_mut(&mut self.du),
-                Accum::Add,
-                self.gains.get(t),
-                col(&self.dx),
-                1.0,
-            );
+            self.gains.apply(t, &self.dx, &mut self.du);
             for i in 0..nu {
                 self.cand.us[t * nu + i] = self.cur.us[t * nu + i] + self.du[i];
             }

@@ -593,11 +593,9 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         out.quu_not_pd = self.qp_stats.not_pd;
         out.states.clone_from(&self.cur.xs);
         out.controls.clone_from(&self.cur.us);
-        out.feedback.clear();
-        for t in 0..horizon {
-            for j in 0..nx {
-                out.feedback.extend_from_slice(self.gains.col(t, j));
-            }
+        out.feedback.resize(horizon * nu * nx, 0.0);
+        for (t, k) in out.feedback.chunks_exact_mut(nu * nx).enumerate() {
+            self.gains.write_into(t, k);
         }
         out.feedforward.clone_from(&self.k);
         out.costate.clear();

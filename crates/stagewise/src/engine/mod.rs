@@ -59,6 +59,7 @@ use crate::result::{IterationRecord, Start, Status};
 use crate::Differentiable;
 use faer::{Accum, Mat, MatMut, MatRef};
 use iterate::{Iterate, Linearization, LmState};
+use stage::gain::Gains;
 use stage::value::SForm;
 use stage::{classical, fixed_size as fixed, square_root};
 
@@ -123,7 +124,7 @@ pub fn memory_estimate(nx: usize, nu: usize, horizon: usize) -> u128 {
     let iterates = Iterate::allocated_bytes(nx, nu, horizon).saturating_mul(4);
     let lin = Linearization::allocated_bytes(nx, nu, horizon, true);
     let value = MatStack::allocated_bytes(horizon + 1, nx, nx)
-        .saturating_add(MatStack::allocated_bytes(horizon, nu, nx));
+        .saturating_add(Gains::allocated_bytes(horizon, nx, nu));
     // lfac; k, qp_du, fd_gradient, fd_direction, quu_eigs; v, the two multiplier sets and the
     // fallback's copy of the QP multipliers
     let vectors = stages
@@ -271,7 +272,8 @@ pub struct Solver<'p, M: Differentiable> {
     linearized_here: bool,
     // the QP solution
     k: Vec<f64>,
-    gains: MatStack,
+    /// the gains `K_t` of the last sweep (matrices, or the square-root stage's factor columns)
+    gains: Gains,
     v: Vec<f64>,
     s: MatStack,
     /// the factors `L_t` of the value Hessians the square-root stage produced (`(T+1)*nx*nx`)
@@ -408,6 +410,13 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         };
         let lm = LmState::initial(options.regularization);
         let kkt = (options.step == StepSolver::Kkt).then(|| kkt::KktSystem::new(nx, nu, horizon));
+        let fixed = if options.fixed_size_kernels {
+            fixed::kernel(nx, nu, problem.bounds().is_some())
+        } else {
+            None
+        };
+        // the gains' factor columns: only where square-root stages can run
+        let square_root_gains = options.square_root && fixed.is_none();
         let max_iter = options.stopping.max_iterations;
         let gauss_newton_only = !hessians;
         let fallback = !gauss_newton_only && options.gauss_newton_fallback;
@@ -444,7 +453,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             start_cost: cur.cost,
             cur,
             k: vec![0.0; horizon * nu],
-            gains: MatStack::zeros(horizon, nu, nx),
+            gains: Gains::new(horizon, nx, nu, square_root_gains),
             v: vec![0.0; (horizon + 1) * nx],
             s: MatStack::zeros(horizon + 1, nx, nx),
             lfac: if options.square_root {
@@ -466,11 +475,7 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             qp_du: vec![0.0; horizon * nu],
             qp_fresh: false,
             sweep: classical::Scratch::new(nx, nu, problem.bounds().is_some()),
-            fixed: if options.fixed_size_kernels {
-                fixed::kernel(nx, nu, problem.bounds().is_some())
-            } else {
-                None
-            },
+            fixed,
             kkt,
             qp_stats: stage::StageStats::new(),
             sweeps: 0,
@@ -532,12 +537,16 @@ impl<'p, M: Differentiable> Solver<'p, M> {
         &self.k[t * self.nu..(t + 1) * self.nu]
     }
     /// Feedback `K_t` (nu×nx) of the last sweep, column `j` (the gains on state `j`, `nu`
-    /// entries): `u_t = ū_t + a k_t + sum_j K_t[:, j] (x_t - x̄_t)[j]`.
-    pub fn feedback_column(&self, t: usize, j: usize) -> &[f64] {
+    /// entries): `u_t = ū_t + a k_t + sum_j K_t[:, j] (x_t - x̄_t)[j]`. A square-root stage
+    /// keeps its gain as the factor columns `[L_uu; L_xu]` of its stage QP, which the forward
+    /// pass applies as `K δx = -L_uu^{-T} (L_xu' δx)`; the matrix `K_t = -L_uu^{-T} L_xu'` is
+    /// formed here on first use (hence `&mut self`).
+    pub fn feedback_column(&mut self, t: usize, j: usize) -> &[f64] {
         self.gains.col(t, j)
     }
     /// Feedback `K_t` (nu×nx) of the last sweep into `out` (`nu*nx` entries, column-major:
-    /// the layout of [`SolveResult::feedback`](crate::SolveResult::feedback) per stage).
+    /// the layout of [`SolveResult::feedback`](crate::SolveResult::feedback) per stage),
+    /// formed from the factor columns where the stage holds those.
     ///
     /// # Panics
     /// If `out` does not have `nu*nx` entries.
@@ -547,12 +556,11 @@ impl<'p, M: Differentiable> Solver<'p, M> {
             self.nu * self.nx,
             "feedback_into needs nu*nx entries"
         );
-        for (j, o) in out.chunks_exact_mut(self.nu).enumerate() {
-            o.copy_from_slice(self.gains.col(t, j));
-        }
+        self.gains.write_into(t, out);
     }
-    /// Feedback `K_t` (nu×nx) of the last sweep as a faer view.
-    pub fn feedback(&self, t: usize) -> MatRef<'_, f64> {
+    /// Feedback `K_t` (nu×nx) of the last sweep as a faer view (formed on first use, as in
+    /// [`feedback_column`](Self::feedback_column)).
+    pub fn feedback(&mut self, t: usize) -> MatRef<'_, f64> {
         self.gains.get(t)
     }
     /// Value gradient `v_t` of the last sweep.

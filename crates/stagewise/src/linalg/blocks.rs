@@ -368,6 +368,20 @@ pub(crate) struct ColsMut<'a> {
 }
 
 impl<'a> ColsMut<'a> {
+    /// `rows`×`cols` column-major in `data`, column `j` at `data[j * stride..]`.
+    ///
+    /// # Panics
+    /// If `data` is shorter than the last column's end.
+    pub(crate) fn new(data: &'a mut [f64], rows: usize, cols: usize, stride: usize) -> Self {
+        assert!(stride >= rows && (cols == 0 || (cols - 1) * stride + rows <= data.len()));
+        Self {
+            data,
+            rows,
+            cols,
+            stride,
+        }
+    }
+
     /// Column `j`.
     #[inline(always)]
     pub(crate) fn col_mut(&mut self, j: usize) -> &mut [f64] {

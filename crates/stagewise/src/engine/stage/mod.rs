@@ -21,11 +21,13 @@
 //! Each reads one [`StageIn`], writes one [`StageOut`] and reports one [`StageOutcome`]; they
 //! differ in the form they read `S_{t+1}` in and write the gain and `S_t` in (a faer view, the
 //! fixed-size kernels' column storage, or the factor `L_t` of the square-root stage), which
-//! the type parameters name. `value.rs` says in which form `S_t` is held.
+//! the type parameters name. `value.rs` says in which form `S_t` is held, `gain.rs` in which
+//! form `K_t` is (the matrix, or the square-root stage's factor columns, applied unformed).
 
 pub(super) mod box_qp;
 pub(super) mod classical;
 pub(super) mod fixed_size;
+pub(super) mod gain;
 pub(super) mod regularization;
 pub(super) mod square_root;
 pub(super) mod value;

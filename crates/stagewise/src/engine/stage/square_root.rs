@@ -11,8 +11,9 @@
 //!
 //! and the stage's results follow from the factor: `S_t = Q_xx - Q_xu Q_uu^{-1} Q_ux =
 //! L_xx L_xx'` is the next stage's `L` (never formed as a matrix), with `y = L_uu^{-1} Q_u`
-//! the step `k = -L_uu^{-T} y`, the gains `K = -L_uu^{-T} L_xu'`, `v_t = Q_x - L_xu y`, and
-//! the predicted-change terms `k' Q_u` and `k' Q_uu k = y'y`. At m = n/2 this takes about
+//! the step `k = -L_uu^{-T} y`, the gains `K = -L_uu^{-T} L_xu'` (kept as the factor columns
+//! `[L_uu; L_xu]`, applied and formed by `gain.rs`), `v_t = Q_x - L_xu y`, and the
+//! predicted-change terms `k' Q_u` and `k' Q_uu k = y'y`. At m = n/2 this takes about
 //! 1.65x fewer flops than the classical stage (`(n+m)² n + n²(n+m) + (n+m)³/3` against
 //! `4n³ + 6n²m + ...`).
 //!
@@ -83,8 +84,10 @@ pub(in crate::engine) struct Value<'a> {
     pub s: MatMut<'a, f64>,
 }
 
-/// The outputs of a square-root stage: the gain as a matrix view, `S_t` as [`Value`].
-pub(in crate::engine) type StageOut<'a> = super::StageOut<'a, MatMut<'a, f64>, Value<'a>>;
+/// The outputs of a square-root stage: the gain as the factor columns `[L_uu; L_xu]`
+/// ((n+m) x m, the slot of [`Gains::factor_slot`](super::gain::Gains::factor_slot)), `S_t` as
+/// [`Value`].
+pub(in crate::engine) type StageOut<'a> = super::StageOut<'a, &'a mut [f64], Value<'a>>;
 
 /// One stage of the square-root sweep (module docs), run inside the kernels' instruction-set
 /// instance: the loops around the kernels are compiled for it too.
@@ -282,8 +285,8 @@ fn update_and_factor<K: Kernels>(sc: &mut Scratch) -> bool {
     unsafe { K::cholesky(sc.q.as_mut_ptr(), p, p, 0, m, &mut sc.diag0, 0.0) }.is_ok()
 }
 
-/// From the factor: `Q_x, Q_u`, the feedforward `k`, the value gradient `v_t` and the gain
-/// `K` into `out`; returns the predicted-change terms `(d1, d2)`.
+/// From the factor: `Q_x, Q_u`, the feedforward `k`, the value gradient `v_t` and the gain's
+/// factor columns into `out`; returns the predicted-change terms `(d1, d2)`.
 #[inline(always)]
 fn gains_and_value<K: Kernels>(
     sc: &mut Scratch,
@@ -321,72 +324,11 @@ fn gains_and_value<K: Kernels>(
             *v -= l * yj;
         }
     }
-    // K' = -L_xu L_uu^{-1}
-    let kt = &mut sc.mt[..n * m];
-    gain_rows(q, (n, m), kt);
-    // K (m x n) from K'
-    assert!(out.gain.row_stride() == 1 && out.gain.col_stride() >= m as isize);
-    assert!(out.gain.nrows() == m && out.gain.ncols() == n);
-    let ld = out.gain.col_stride() as usize;
-    // SAFETY: the gain view is m x n, column-major (asserted) with column stride ld: entry
-    // (i, j) at i + j ld of its storage, which spans (n - 1) ld + m entries
-    let gs = unsafe { std::slice::from_raw_parts_mut(out.gain.as_ptr_mut(), (n - 1) * ld + m) };
-    transpose_into::<K>((n, m), (kt, n), gs, 0, ld);
+    // the gain as the factor columns [L_uu; L_xu] (`gain.rs` applies and forms it)
+    out.gain[..p * m].copy_from_slice(&q[..p * m]);
     let d1 = out.k.iter().zip(&sc.qu).map(|(a, b)| a * b).sum::<f64>();
     let d2 = sc.y.iter().map(|a| a * a).sum::<f64>();
     (d1, d2)
-}
-
-/// `K' = -L_xu L_uu^{-1}` (n x m, column-major, into `kt`) from the factor `q` (p x p, `L_uu`
-/// its leading m x m block, `L_xu` the n x m block below it), column `i` from the last:
-/// `K'_i = (-L_xu,i - sum_{r>i} L_ri K'_r) / L_ii`. Each row of `K'` (one state) is
-/// independent of the others: the rows are taken in chunks of 16, 8, 4, 2 and 1 whose
-/// partial sums stay in registers over the whole sum (a row-by-row substitution is one chain
-/// of dependent subtractions, 50x25 stage 25 us; axpys along whole columns, which load and
-/// store the column once per term, 16.8% of the 50x25 sweep on AVX2). Every entry takes the
-/// same operations in the same order in each form (a multiply, then a subtraction).
-#[inline(always)]
-fn gain_rows(q: &[f64], (n, m): (usize, usize), kt: &mut [f64]) {
-    let mut r0 = 0;
-    while r0 < n {
-        r0 += match n - r0 {
-            16.. => gain_chunk::<16>(q, (n, m), kt, r0),
-            8.. => gain_chunk::<8>(q, (n, m), kt, r0),
-            4.. => gain_chunk::<4>(q, (n, m), kt, r0),
-            2.. => gain_chunk::<2>(q, (n, m), kt, r0),
-            _ => gain_chunk::<1>(q, (n, m), kt, r0),
-        };
-    }
-}
-
-/// Rows `r0..r0 + W` of `K'` ([`gain_rows`]); returns `W`.
-#[inline(always)]
-fn gain_chunk<const W: usize>(
-    q: &[f64],
-    (n, m): (usize, usize),
-    kt: &mut [f64],
-    r0: usize,
-) -> usize {
-    let p = n + m;
-    for i in (0..m).rev() {
-        let mut acc = [0.0f64; W];
-        let li = &q[i * p + m + r0..i * p + m + r0 + W];
-        for (a, l) in acc.iter_mut().zip(li) {
-            *a = -l;
-        }
-        for r in i + 1..m {
-            let lri = q[r + i * p];
-            let kr = &kt[r * n + r0..r * n + r0 + W];
-            for (a, k) in acc.iter_mut().zip(kr) {
-                *a -= lri * k;
-            }
-        }
-        let inv = 1.0 / q[i + i * p];
-        for (o, a) in kt[i * n + r0..i * n + r0 + W].iter_mut().zip(acc) {
-            *o = a * inv;
-        }
-    }
-    W
 }
 
 /// `L` with `L L' = A` into `l` (n x n, zeros above the diagonal) from the lower triangle of
