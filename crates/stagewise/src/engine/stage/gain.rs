@@ -184,10 +184,10 @@ impl Gains {
 /// kernels' instruction-set instance (compiled for the x86-64 baseline, two doubles a
 /// register, the loops took twice the formed matrix's product, which faer runs in AVX2). The
 /// operations and their order are the same in every instance (no fused multiply-adds), so
-/// the bits are too. One application at 100x50, best of 5 x 20000 on the AMD EPYC: 2.7 us
-/// with one dot product a row in both steps on the baseline, 1.7 us as here, against 0.86 us
-/// for the formed matrix's product (`m n + m²/2` multiply-adds against `m n`; the
-/// substitution's chain is what is left).
+/// the bits are too. A sweep of 100 stages at 100x50 from memory (the forward pass's case:
+/// 60 kB a stage), best of 7 on the AMD EPYC: 5.4-6.5 us a stage against 3.1-4.0 for the
+/// formed matrix's product (`m n + m²/2` multiply-adds and `(n + m) m` doubles read against
+/// `m n`).
 struct ApplyFactor<'a> {
     f: &'a [f64],
     n: usize,
@@ -203,43 +203,16 @@ impl WithKernels for ApplyFactor<'_> {
         let (n, m) = (self.n, self.z.len());
         let p = n + m;
         let (f, z) = (self.f, self.z);
-        dots_t(f, (p, m), &self.dx[..n], z);
+        // z = L_xu' dx, one column at a time (one sequential stream from memory: four
+        // columns at once, sharing the loads of dx, took 8.3-8.7 us a 100x50 stage from memory
+        // against 5.4-6.5 for this)
+        for (j, zj) in z.iter_mut().enumerate() {
+            *zj = dot(&f[j * p + m..(j + 1) * p], &self.dx[..n]);
+        }
         back_substitute(f, p, z);
         for (d, zi) in self.du.iter_mut().zip(z.iter()) {
             *d -= zi;
         }
-    }
-}
-
-/// `z_j = f[m.., j] · x` for the `m` columns of `f` (leading dimension `p`, rows `m..p`), four
-/// columns at a time: each load of `x` serves four sums, and the four columns' partial sums
-/// (four lanes each) are sixteen independent chains.
-#[inline(always)]
-fn dots_t(f: &[f64], (p, m): (usize, usize), x: &[f64], z: &mut [f64]) {
-    const L: usize = 4;
-    let n = x.len();
-    let body = n - n % L;
-    let mut j = 0;
-    while j + 4 <= m {
-        let c: [&[f64]; 4] = std::array::from_fn(|k| &f[(j + k) * p + m..(j + k + 1) * p]);
-        let mut acc = [[0.0f64; L]; 4];
-        for i in (0..body).step_by(L) {
-            let xs = &x[i..i + L];
-            for k in 0..4 {
-                let ck = &c[k][i..i + L];
-                for l in 0..L {
-                    acc[k][l] += ck[l] * xs[l];
-                }
-            }
-        }
-        for k in 0..4 {
-            let tail: f64 = (body..n).map(|i| c[k][i] * x[i]).sum();
-            z[j + k] = (acc[k][0] + acc[k][2]) + (acc[k][1] + acc[k][3]) + tail;
-        }
-        j += 4;
-    }
-    for (jj, zj) in z.iter_mut().enumerate().skip(j) {
-        *zj = dot(&f[jj * p + m..(jj + 1) * p], x);
     }
 }
 
