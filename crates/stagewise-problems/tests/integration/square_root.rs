@@ -157,3 +157,62 @@ fn indefinite_ddp_stages_fall_back_to_the_classical_stage_per_stage() {
         .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
     assert!(du < 1e-8, "controls differ by {du:e}");
 }
+
+/// After one sweep, model predictive control's shift with the last-gain tail: the
+/// square-root stages' gains move as factor columns (unformed) and the tail applies the old
+/// last one; against the classical stage's matrices shifted (an independent computation of
+/// the same gains), every shifted gain, the new last control and the shifted rollout agree
+/// to 1e-12 relative (LQR 20x6, T = 12, the general stage).
+#[test]
+fn shifted_square_root_gains_equal_the_classical_ones() {
+    struct Shifted(Options);
+    impl Visitor for Shifted {
+        type Output = Vec<f64>;
+        fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Vec<f64> {
+            let u0 = vec![0.3; p.horizon() * p.nu()];
+            let mut s = Solver::new(p, self.0, &u0).unwrap();
+            s.compute_derivatives().unwrap();
+            assert!(s.backward_pass().unwrap().is_none());
+            s.shift(stagewise::engine::reuse::ShiftTail::LastGain)
+                .unwrap();
+            let mut out = s.controls().to_vec();
+            let mut k = vec![0.0; p.nu() * p.nx()];
+            for t in 0..p.horizon() {
+                s.feedback_into(t, &mut k);
+                out.extend_from_slice(&k);
+            }
+            // and the matrices formed from the shifted factors
+            for t in 0..p.horizon() {
+                let g = s.feedback(t);
+                for j in 0..p.nx() {
+                    for i in 0..p.nu() {
+                        out.push(g[(i, j)]);
+                    }
+                }
+            }
+            out
+        }
+    }
+    let b = Builtin::build(
+        "lqr",
+        &[
+            ("nx".into(), "20".into()),
+            ("nu".into(), "6".into()),
+            ("T".into(), "12".into()),
+        ],
+    )
+    .unwrap();
+    let mut o = Method::Ilqr.options();
+    o.fixed_size_kernels = false;
+    let sq = b.visit(Shifted(o));
+    o.square_root = false;
+    let cl = b.visit(Shifted(o));
+    assert_eq!(sq.len(), cl.len());
+    let scale = cl.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let err = sq
+        .iter()
+        .zip(&cl)
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
+        / scale;
+    assert!(err < 1e-12, "shifted gains and controls differ by {err:e}");
+}

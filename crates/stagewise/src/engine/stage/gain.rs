@@ -9,8 +9,8 @@
 //! The square-root stage's gain `K' = -L_xu L_uu^{-1}` costs `m²n/2` multiply-adds and its
 //! transpose (8% of the 50x25 and 100x50 stages by `perf`); a solve applies it a few times an
 //! iteration (the line search's trials), so the iteration forms it never, and a gain is formed
-//! only where it is read as a matrix: the result, model predictive control's shift, the
-//! accessors ([`Gains::get`]). A formed gain has the bits the square-root stage gave it before
+//! only where it is read as a matrix: the result, model predictive control's last-gain tail
+//! and policy rollout, the accessors ([`Gains::get`]). A formed gain has the bits the square-root stage gave it before
 //! (the same operations in the same order), and forming it does not change the form the
 //! forward pass applies: a step has the same bits whether or not a gain was read first.
 
@@ -132,13 +132,6 @@ impl Gains {
         }
     }
 
-    /// Every stage's gain as the matrix.
-    pub(in crate::engine) fn form_all(&mut self) {
-        for t in 0..self.form.len() {
-            self.form(t);
-        }
-    }
-
     /// Matrix `t` (formed if needed).
     pub(in crate::engine) fn get(&mut self, t: usize) -> MatRef<'_, f64> {
         self.form(t);
@@ -172,11 +165,20 @@ impl Gains {
         self.formed.fill(true);
     }
 
-    /// `K_t <- K_{t+1}` for `t < count - 1` (formed first; the shifted gains are matrices).
+    /// `K_t <- K_{t+1}` for `t < count - 1`, each in the form it is held in (the matrices,
+    /// the factor columns and the forms shift together; nothing is formed), `K_{count-1}`
+    /// unchanged.
     pub(in crate::engine) fn shift_down(&mut self, count: usize) {
-        self.form_all();
+        if count < 2 {
+            return;
+        }
         self.matrices.shift_down(count);
-        self.form.fill(GainForm::Matrix);
+        let per = (self.nx + self.nu) * self.nu;
+        if !self.factors.is_empty() {
+            self.factors.copy_within(per..count * per, 0);
+        }
+        self.form.copy_within(1..count, 0);
+        self.formed.copy_within(1..count, 0);
     }
 }
 
@@ -376,7 +378,7 @@ mod tests {
         assert_eq!(bits(&before), bits(&after));
     }
 
-    /// A formed gain is the matrix again (later writers, the shift, the clear).
+    /// A written matrix is the gain again (later writers, the clear); the shift keeps forms.
     #[test]
     fn writers_and_clear_take_the_matrix_form() {
         let (n, m) = (4, 2);
@@ -393,6 +395,9 @@ mod tests {
         let formed = g.get(2).to_owned();
         g.set_factor(2);
         g.shift_down(3);
+        // the factor moved with its form, unformed, and forms the same matrix
+        assert_eq!(g.form[1], GainForm::Factor);
+        assert!(!g.formed[1]);
         assert_eq!(g.get(1).to_owned(), formed);
         g.clear();
         let mut du = vec![0.0; 2];
