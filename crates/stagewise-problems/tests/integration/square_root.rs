@@ -49,6 +49,16 @@ impl Visitor for Sweep {
     }
 }
 
+/// The largest entry-wise difference of `a` and `b` over the largest magnitude in `b` (at
+/// least 1).
+fn max_relative_difference(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(1.0f64, |s, v| s.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |d, (x, y)| d.max((x - y).abs()))
+        / scale
+}
+
 fn compare(name: &str, set: &[(&str, &str)], method: Method, start: usize) {
     let over: Vec<(String, String)> = set
         .iter()
@@ -67,12 +77,7 @@ fn compare(name: &str, set: &[(&str, &str)], method: Method, start: usize) {
     let (cl, dcl, ncl, jcl) = b.visit(Sweep { opts: o, start: u0 });
     assert_eq!(nsq, b.horizon(), "{name}: every stage in square-root form");
     assert_eq!(ncl, 0);
-    let scale = cl.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-    let err = sq
-        .iter()
-        .zip(&cl)
-        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
-        / scale;
+    let err = max_relative_difference(&sq, &cl);
     assert!(
         err < 1e-12,
         "{name} {set:?}: step, k, K, v, S differ by {err:e}"
@@ -167,12 +172,16 @@ fn indefinite_ddp_stages_fall_back_to_the_classical_stage_per_stage() {
 fn shifted_square_root_gains_equal_the_classical_ones() {
     struct Shifted(Options);
     impl Visitor for Shifted {
-        type Output = Vec<f64>;
-        fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Vec<f64> {
+        type Output = (Vec<f64>, usize);
+        fn visit<M: Differentiable + AdModel + Clone + 'static>(
+            self,
+            p: &Problem<M>,
+        ) -> (Vec<f64>, usize) {
             let u0 = vec![0.3; p.horizon() * p.nu()];
             let mut s = Solver::new(p, self.0, &u0).unwrap();
             s.compute_derivatives().unwrap();
             assert!(s.backward_pass().unwrap().is_none());
+            let square_root_stages = s.square_root_stages();
             s.shift(stagewise::engine::reuse::ShiftTail::LastGain)
                 .unwrap();
             let mut out = s.controls().to_vec();
@@ -190,7 +199,7 @@ fn shifted_square_root_gains_equal_the_classical_ones() {
                     }
                 }
             }
-            out
+            (out, square_root_stages)
         }
     }
     let b = Builtin::build(
@@ -204,15 +213,15 @@ fn shifted_square_root_gains_equal_the_classical_ones() {
     .unwrap();
     let mut o = Method::Ilqr.options();
     o.fixed_size_kernels = false;
-    let sq = b.visit(Shifted(o));
+    let (sq, nsq) = b.visit(Shifted(o));
     o.square_root = false;
-    let cl = b.visit(Shifted(o));
+    let (cl, ncl) = b.visit(Shifted(o));
+    assert_eq!(
+        (nsq, ncl),
+        (b.horizon(), 0),
+        "every stage square-root, then none"
+    );
     assert_eq!(sq.len(), cl.len());
-    let scale = cl.iter().fold(1.0f64, |a, v| a.max(v.abs()));
-    let err = sq
-        .iter()
-        .zip(&cl)
-        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()))
-        / scale;
+    let err = max_relative_difference(&sq, &cl);
     assert!(err < 1e-12, "shifted gains and controls differ by {err:e}");
 }

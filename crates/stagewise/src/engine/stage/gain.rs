@@ -10,9 +10,10 @@
 //! transpose (8% of the 50x25 and 100x50 stages by `perf`); a solve applies it a few times an
 //! iteration (the line search's trials), so the iteration forms it never, and a gain is formed
 //! only where it is read as a matrix: the result, model predictive control's last-gain tail
-//! and policy rollout, the accessors ([`Gains::get`]). A formed gain has the bits the square-root stage gave it before
-//! (the same operations in the same order), and forming it does not change the form the
-//! forward pass applies: a step has the same bits whether or not a gain was read first.
+//! and policy rollout, the accessors ([`Gains::get`]). A formed gain has the bits the
+//! square-root stage gave it before (the same operations in the same order), and forming it
+//! does not change the form the forward pass applies: a step has the same bits whether or not
+//! a gain was read first.
 
 use crate::engine::{col, col_mut};
 use crate::linalg::blocks::{ColsMut, MatStack};
@@ -20,13 +21,15 @@ use crate::linalg::factor::{dot, mm};
 use crate::linalg::kernels::{self, Isa, Kernels, WithKernels};
 use faer::{Accum, MatRef};
 
-/// Which form of `K_t` is held.
+/// Which form of `K_t` is held, and so applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum GainForm {
     /// the matrix `K_t` (nu×nx)
     Matrix,
     /// the factor columns `[L_uu; L_xu]` ((nx+nu)×nu) only
     Factor,
+    /// the factor columns, applied, and the matrix formed from them, read
+    Formed,
 }
 
 /// The gains `K_t` of a sweep, each as a matrix or as its factor columns (module docs).
@@ -38,9 +41,6 @@ pub(in crate::engine) struct Gains {
     /// square-root stages)
     factors: Vec<f64>,
     form: Vec<GainForm>,
-    /// whether matrix `t` holds `K_t` (always in the matrix form; in the factor form once
-    /// formed)
-    formed: Vec<bool>,
     /// nu scratch: `L_xu' δx`, then `L_uu^{-T}` of it
     tmp: Vec<f64>,
     /// the instance the factor's application runs in
@@ -57,7 +57,6 @@ impl Gains {
             matrices: MatStack::zeros(horizon, nu, nx),
             factors: vec![0.0; horizon * per],
             form: vec![GainForm::Matrix; horizon],
-            formed: vec![true; horizon],
             tmp: vec![0.0; nu],
             isa: kernels::isa(),
         }
@@ -75,32 +74,36 @@ impl Gains {
     /// The slot of stage `t`'s factor columns (`(nx+nu)*nu`), for the square-root stage to
     /// write; [`set_factor`](Self::set_factor) makes them the stage's gain.
     pub(in crate::engine) fn factor_slot(&mut self, t: usize) -> &mut [f64] {
-        let per = (self.nx + self.nu) * self.nu;
+        let per = self.per_stage();
         &mut self.factors[t * per..(t + 1) * per]
+    }
+
+    /// Entries of one stage's factor columns, `(nx+nu)*nu`.
+    fn per_stage(&self) -> usize {
+        (self.nx + self.nu) * self.nu
+    }
+
+    /// Stage `t`'s factor columns.
+    fn factor(&self, t: usize) -> &[f64] {
+        let per = self.per_stage();
+        &self.factors[t * per..(t + 1) * per]
     }
 
     /// Stage `t`'s gain is the factor columns of its slot.
     pub(in crate::engine) fn set_factor(&mut self, t: usize) {
         self.form[t] = GainForm::Factor;
-        self.formed[t] = false;
     }
 
     /// Matrix `t` to be written (it becomes the stage's gain).
     pub(in crate::engine) fn matrix_mut(&mut self, t: usize) -> faer::MatMut<'_, f64> {
-        self.take_matrix(t);
+        self.form[t] = GainForm::Matrix;
         self.matrices.get_mut(t)
     }
 
     /// Matrix `t` to be written, as its storage (it becomes the stage's gain).
     pub(in crate::engine) fn cols_mut(&mut self, t: usize) -> ColsMut<'_> {
-        self.take_matrix(t);
-        self.matrices.cols_mut(t)
-    }
-
-    /// Stage `t`'s gain is its matrix.
-    fn take_matrix(&mut self, t: usize) {
         self.form[t] = GainForm::Matrix;
-        self.formed[t] = true;
+        self.matrices.cols_mut(t)
     }
 
     /// `du += K_t dx` in the form held: the matrix product, or `-L_uu^{-T} (L_xu' dx)`.
@@ -109,11 +112,10 @@ impl Gains {
             mm(col_mut(du), Accum::Add, self.matrices.get(t), col(dx), 1.0);
             return;
         }
-        let (n, m) = (self.nx, self.nu);
-        let per = (n + m) * m;
+        let per = self.per_stage();
         let work = ApplyFactor {
             f: &self.factors[t * per..(t + 1) * per],
-            n,
+            n: self.nx,
             dx,
             z: &mut self.tmp,
             du,
@@ -124,11 +126,11 @@ impl Gains {
     /// Matrix `t` formed from the factor columns if it is not yet (the form applied stays
     /// the factor's).
     pub(in crate::engine) fn form(&mut self, t: usize) {
-        if !self.formed[t] {
-            let per = (self.nx + self.nu) * self.nu;
+        if self.form[t] == GainForm::Factor {
+            let per = self.per_stage();
             let f = &self.factors[t * per..(t + 1) * per];
             matrix_from_factor(f, (self.nx, self.nu), self.matrices.cols_mut(t));
-            self.formed[t] = true;
+            self.form[t] = GainForm::Formed;
         }
     }
 
@@ -147,14 +149,13 @@ impl Gains {
     /// Matrix `t` into `out` (nu*nx, column-major), from whichever form is held.
     pub(in crate::engine) fn write_into(&self, t: usize, out: &mut [f64]) {
         let (n, m) = (self.nx, self.nu);
-        if self.formed[t] {
+        if self.form[t] == GainForm::Factor {
+            let out = ColsMut::new(&mut out[..n * m], m, n, m);
+            matrix_from_factor(self.factor(t), (n, m), out);
+        } else {
             for (j, o) in out[..n * m].chunks_exact_mut(m).enumerate() {
                 o.copy_from_slice(self.matrices.col(t, j));
             }
-        } else {
-            let per = (n + m) * m;
-            let f = &self.factors[t * per..(t + 1) * per];
-            matrix_from_factor(f, (n, m), ColsMut::new(&mut out[..n * m], m, n, m));
         }
     }
 
@@ -162,7 +163,6 @@ impl Gains {
     pub(in crate::engine) fn clear(&mut self) {
         self.matrices.clear();
         self.form.fill(GainForm::Matrix);
-        self.formed.fill(true);
     }
 
     /// `K_t <- K_{t+1}` for `t < count - 1`, each in the form it is held in (the matrices,
@@ -173,12 +173,11 @@ impl Gains {
             return;
         }
         self.matrices.shift_down(count);
-        let per = (self.nx + self.nu) * self.nu;
+        let per = self.per_stage();
         if !self.factors.is_empty() {
             self.factors.copy_within(per..count * per, 0);
         }
         self.form.copy_within(1..count, 0);
-        self.formed.copy_within(1..count, 0);
     }
 }
 
@@ -317,6 +316,27 @@ mod tests {
         f
     }
 
+    /// Gains of `horizon` stages whose stage `t` holds [`factor`]`(n, m, seed)`, and that
+    /// factor.
+    fn with_factor(
+        horizon: usize,
+        (n, m): (usize, usize),
+        t: usize,
+        seed: u64,
+    ) -> (Gains, Vec<f64>) {
+        let mut g = Gains::new(horizon, n, m, true);
+        let f = factor(n, m, seed);
+        g.factor_slot(t).copy_from_slice(&f);
+        g.set_factor(t);
+        (g, f)
+    }
+
+    /// `n` pseudo-random entries.
+    fn entries(n: usize, seed: u64) -> Vec<f64> {
+        let mut next = crate::linalg::test_entries(seed);
+        (0..n).map(|_| next()).collect()
+    }
+
     /// The formed `K` against its definition `L_uu' K = -L_xu'` (residual at rounding), and
     /// the application of the factor against the formed matrix's product (rounding), at
     /// sizes covering every chunk width of [`matrix_from_factor`].
@@ -324,12 +344,8 @@ mod tests {
     fn the_factor_applies_the_gain_it_forms() {
         for (n, m) in [(1, 1), (3, 2), (7, 1), (17, 5), (31, 9), (50, 25)] {
             let p = n + m;
-            let mut g = Gains::new(2, n, m, true);
-            let f = factor(n, m, (n * 31 + m) as u64);
-            g.factor_slot(1).copy_from_slice(&f);
-            g.set_factor(1);
-            let mut next = crate::linalg::test_entries(7);
-            let dx: Vec<f64> = (0..n).map(|_| next()).collect();
+            let (mut g, f) = with_factor(2, (n, m), 1, (n * 31 + m) as u64);
+            let dx = entries(n, 7);
             let mut du_factor = vec![0.5; m];
             g.apply(1, &dx, &mut du_factor);
             let mut written = vec![0.0; n * m];
@@ -364,11 +380,8 @@ mod tests {
     #[test]
     fn reading_a_gain_leaves_its_application() {
         let (n, m) = (9, 4);
-        let mut g = Gains::new(1, n, m, true);
-        g.factor_slot(0).copy_from_slice(&factor(n, m, 11));
-        g.set_factor(0);
-        let mut next = crate::linalg::test_entries(3);
-        let dx: Vec<f64> = (0..n).map(|_| next()).collect();
+        let (mut g, _) = with_factor(1, (n, m), 0, 11);
+        let dx = entries(n, 3);
         let mut before = vec![0.0; m];
         g.apply(0, &dx, &mut before);
         let _ = g.get(0);
@@ -382,9 +395,7 @@ mod tests {
     #[test]
     fn writers_and_clear_take_the_matrix_form() {
         let (n, m) = (4, 2);
-        let mut g = Gains::new(3, n, m, true);
-        g.factor_slot(0).copy_from_slice(&factor(n, m, 3));
-        g.set_factor(0);
+        let (mut g, _) = with_factor(3, (n, m), 0, 3);
         g.matrix_mut(0).fill(1.0);
         let dx = [1.0; 4];
         let mut du = vec![0.0; 2];
@@ -397,7 +408,6 @@ mod tests {
         g.shift_down(3);
         // the factor moved with its form, unformed, and forms the same matrix
         assert_eq!(g.form[1], GainForm::Factor);
-        assert!(!g.formed[1]);
         assert_eq!(g.get(1).to_owned(), formed);
         g.clear();
         let mut du = vec![0.0; 2];
