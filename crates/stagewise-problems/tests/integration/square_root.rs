@@ -5,9 +5,11 @@
 //! pass: the square-root stage's gains applied from its factor) to 1e-12 relative on well-conditioned
 //! problems (the LQR sizes of the bench and Test Problems 3 and 4); and where DDP's curvature
 //! makes a stage indefinite (Test Problem 4, start 2) the classical stage takes over per stage
-//! and the whole solve matches the classical one.
+//! and the whole solve matches the classical one; where `S_t` cannot be factored (a state
+//! nothing reads or weighs) the stage keeps it as the matrix and the sweep matches the
+//! classical one.
 
-use stagewise::derivatives::AdModel;
+use stagewise::derivatives::{AdModel, AutoDiff, Scalar};
 use stagewise::{solve, Differentiable, Method, NoObserver, Options, Problem, Solver};
 use stagewise_problems::{Builtin, Visitor};
 
@@ -20,8 +22,18 @@ struct Sweep {
 }
 
 impl Visitor for Sweep {
-    type Output = (Vec<f64>, (f64, f64), usize, f64);
+    type Output = SweepOutput;
     fn visit<M: Differentiable + AdModel + Clone + 'static>(self, p: &Problem<M>) -> Self::Output {
+        self.run(p)
+    }
+}
+
+/// What [`Sweep`] returns: the outputs in a row, `(d1, d2)`, the square-root stage count and
+/// the forward pass's cost.
+type SweepOutput = (Vec<f64>, (f64, f64), usize, f64);
+
+impl Sweep {
+    fn run<M: Differentiable>(self, p: &Problem<M>) -> SweepOutput {
         let mut s = Solver::new(p, self.opts, &self.start).unwrap();
         s.compute_derivatives().unwrap();
         assert!(s.backward_pass().unwrap().is_none());
@@ -224,4 +236,65 @@ fn shifted_square_root_gains_equal_the_classical_ones() {
     assert_eq!(sq.len(), cl.len());
     let err = max_relative_difference(&sq, &cl);
     assert!(err < 1e-12, "shifted gains and controls differ by {err:e}");
+}
+
+/// `x' = A x + B u` (6 states, 2 controls) whose last state is read by nothing (`A`'s last
+/// column is zero) and weighted only at the end: `1/2 sum_{i<5} x_i² + 0.05 u'u` a stage,
+/// `1/2 x'x` at the end.
+#[derive(Clone, Debug)]
+struct IdleState;
+impl AdModel for IdleState {
+    fn nx(&self) -> usize {
+        6
+    }
+    fn nu(&self) -> usize {
+        2
+    }
+    fn stage<D: Scalar>(&self, _t: usize, x: &[D], u: &[D], next: &mut [D]) -> D {
+        for (i, v) in next.iter_mut().enumerate() {
+            let mut s = D::from(0.0);
+            for (j, xj) in x.iter().enumerate().take(5) {
+                let a =
+                    f64::from(u8::from(i == j)) + 0.1 * (0.37 * ((i + 1) * (j + 1)) as f64).sin();
+                s += *xj * a;
+            }
+            for (j, uj) in u.iter().enumerate() {
+                s += *uj * (0.1 * (0.53 * (i + 1) as f64 + 1.31 * (j + 1) as f64).cos());
+            }
+            *v = s;
+        }
+        let xx = x[..5].iter().fold(D::from(0.0), |s, v| s + *v * *v);
+        let uu = u.iter().fold(D::from(0.0), |s, v| s + *v * *v);
+        xx * 0.5 + uu * 0.05
+    }
+    fn terminal<D: Scalar>(&self, x: &[D]) -> D {
+        x.iter().fold(D::from(0.0), |s, v| s + *v * *v) * 0.5
+    }
+}
+
+/// A value function the square-root stage cannot factor: with `IdleState`, `S_{T-1}` has a
+/// zero row and column (its last state's), so at stage `T-1` `Q_uu` factors and `S_t` does
+/// not; that stage keeps its step and gains and writes `S_{T-1}` as the matrix (the Schur
+/// complement `Q_xx - L_xu L_xu'`, rebuilt), and the classical stages before it read it.
+/// Against the classical sweep throughout (an independent computation): 1e-12 relative.
+#[test]
+fn an_unfactorable_value_function_is_kept_as_the_matrix() {
+    let p = Problem::new(AutoDiff(IdleState), vec![1.0; 6], 8).unwrap();
+    let mut o = Method::Ilqr.options();
+    o.fixed_size_kernels = false;
+    let start = vec![0.0; 16];
+    let (sq, dsq, nsq, jsq) = Sweep {
+        opts: o,
+        start: start.clone(),
+    }
+    .run(&p);
+    o.square_root = false;
+    let (cl, dcl, ncl, jcl) = Sweep { opts: o, start }.run(&p);
+    // only stage T-1 runs square-root: S_{T-1} is a matrix, and singular, for the others
+    assert_eq!((nsq, ncl), (1, 0));
+    let err = max_relative_difference(&sq, &cl);
+    assert!(err < 1e-12, "step, k, K, v, S differ by {err:e}");
+    assert!((jsq - jcl).abs() <= 1e-12 * jcl.abs().max(1.0));
+    assert!((dsq.0 - dcl.0).abs() <= 1e-12 * dcl.0.abs().max(1.0));
+    assert!((dsq.1 - dcl.1).abs() <= 1e-12 * dcl.1.abs().max(1.0));
 }

@@ -143,28 +143,21 @@ fn stage_in<K: Kernels>(
     assert!(inp.s_next.len() >= n * n && out.s.l.len() >= n * n && sc.diag0.len() >= p);
     propagate_factor::<K>(sc, inp);
     stack_cost::<K>(sc, inp);
-    if !update_and_factor::<K>(sc) {
+    let fused = update_and_factor::<K>(sc);
+    if matches!(fused, Err(j) if j < m) {
         return StageOutcome::NotPositiveDefinite;
     }
     let (d1, d2) = gains_and_value::<K>(sc, inp, out);
-    let q = &sc.q;
-    // S_t's factor, from the Schur complement
-    let factored = factor_into(
-        sc.isa,
-        |j| &q[(m + j) * p + m + j..(m + j + 1) * p],
-        &mut out.s.l[..n * n],
-        n,
-        &mut sc.diag0,
-    );
-    if !factored {
-        let q = &sc.q;
+    let factored = fused.is_ok();
+    if factored {
+        // S_t's factor L_xx, the trailing block of the stacked factor
+        let l = &mut out.s.l[..n * n];
         for j in 0..n {
-            for i in j..n {
-                let v = q[m + i + (m + j) * p];
-                out.s.s[(i, j)] = v;
-                out.s.s[(j, i)] = v;
-            }
+            l[j * n + j..(j + 1) * n].copy_from_slice(&sc.q[(m + j) * p + m + j..(m + j + 1) * p]);
         }
+        zero_upper(l, n);
+    } else {
+        schur_complement_into::<K>(sc, inp, &mut out.s.s);
     }
     StageOutcome::Done {
         d1,
@@ -212,11 +205,17 @@ fn propagate_factor<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
 /// curvature term into `sc.q` (p×p).
 #[inline(always)]
 fn stack_cost<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
+    stack_u_columns::<K>(sc, inp);
+    stack_x_columns(sc, inp);
+}
+
+/// The first `m` columns of [`stack_cost`]: `c_uu` (lower) over `c_ux'`, with the curvature
+/// term's.
+#[inline(always)]
+fn stack_u_columns<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
     let (n, m) = (sc.n, sc.m);
     let p = n + m;
-    let d = inp.d;
-    // the stacked cost blocks (lower triangle) and the curvature term
-    let (cuu, cux, cxx) = (d.cuu(), d.cux(), d.cxx());
+    let (cuu, cux) = (inp.d.cuu(), inp.d.cux());
     for j in 0..m {
         sc.q[j * p + j..j * p + m].copy_from_slice(&col_slice(cuu, j)[j..]);
     }
@@ -228,12 +227,8 @@ fn stack_cost<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
     // SAFETY: the view's storage spans (n - 1) ldc + m entries from its pointer
     let cux_s = unsafe { std::slice::from_raw_parts(cux.as_ptr(), (n - 1) * ldc + m) };
     transpose_into::<K>((m, n), (cux_s, ldc), qs, 0, p);
-    for j in 0..n {
-        let q = &mut sc.q[(m + j) * p..(m + j + 1) * p];
-        q[m + j..].copy_from_slice(&col_slice(cxx, j)[j..]);
-    }
     if let Some(h) = inp.h {
-        let (huu, hux, hxx) = (h.uu(), h.ux(), h.xx());
+        let (huu, hux) = (h.uu(), h.ux());
         for j in 0..m {
             let c = col_slice(huu, j);
             for i in j..m {
@@ -246,6 +241,21 @@ fn stack_cost<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
                 sc.q[m + i + j * p] += c[j];
             }
         }
+    }
+}
+
+/// The last `n` columns of [`stack_cost`]: `c_xx` (lower), with the curvature term's.
+#[inline(always)]
+fn stack_x_columns(sc: &mut Scratch, inp: &StageIn<'_>) {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
+    let cxx = inp.d.cxx();
+    for j in 0..n {
+        let q = &mut sc.q[(m + j) * p..(m + j + 1) * p];
+        q[m + j..].copy_from_slice(&col_slice(cxx, j)[j..]);
+    }
+    if let Some(h) = inp.h {
+        let hxx = h.xx();
         for j in 0..n {
             let c = col_slice(hxx, j);
             for i in j..n {
@@ -255,34 +265,76 @@ fn stack_cost<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>) {
     }
 }
 
-/// `Q += M'M` (lower), then the Cholesky factor's first `m` columns, `L_uu` and `L_xu`, with
-/// the Schur complement `S_t` left in the trailing block; false if `Q_uu` is not positive
-/// definite.
+/// `Q += M'M` (lower) and its Cholesky factor, fused: `L_uu` and `L_xu` in the first `m`
+/// columns, `S_t`'s factor `L_xx` (pivots above [`PIVOT_REL`] of `S_t`'s diagonal) in the
+/// trailing block. `Err(j)` at the first failing pivot (`j < m`: `Q_uu` is not positive
+/// definite; else `S_t` could not be factored, [`schur_complement_into`]).
 #[inline(always)]
-fn update_and_factor<K: Kernels>(sc: &mut Scratch) -> bool {
+fn update_and_factor<K: Kernels>(sc: &mut Scratch) -> Result<(), usize> {
     let (n, m) = (sc.n, sc.m);
     let p = n + m;
-    // Q += M'M (lower), then L_uu and L_xu with the Schur complement S_t left in the
-    // trailing block
-    // SAFETY: the spans are asserted above; B(p, j) = M'(j, p) lies in mt
+    // SAFETY: q holds p columns of p, mt n columns of p (asserted by the caller)
+    unsafe {
+        K::syrk_cholesky(
+            (sc.q.as_mut_ptr(), p),
+            p,
+            m,
+            (sc.mt.as_ptr(), p, n),
+            &mut sc.diag0,
+            (0.0, PIVOT_REL),
+        )
+    }
+}
+
+/// `S_t = Q_xx - L_xu L_xu'` as a matrix (both triangles) into `s`, where its factorization
+/// failed: the trailing block restacked and updated again, each entry by the same operations
+/// as in [`update_and_factor`] (`Q_xx = c_xx (+ w·f_xx) + M_x'M_x`, then `- L_xu L_xu'`).
+#[inline(always)]
+fn schur_complement_into<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, s: &mut MatMut<'_, f64>) {
+    let (n, m) = (sc.n, sc.m);
+    let p = n + m;
+    stack_x_columns(sc, inp);
+    let q = sc.q.as_mut_ptr();
+    // SAFETY: rows and columns m..p of q, rows m..p of mt's n columns, rows m..p of q's first
+    // m columns (L_xu): inside the buffers (asserted by the caller); C (q's columns m..p) is
+    // disjoint from the operands
     unsafe {
         K::gemm(
-            p,
-            p,
+            n,
+            n,
             n,
             1.0,
-            sc.mt.as_ptr(),
+            sc.mt.as_ptr().add(m),
             p,
-            sc.mt.as_ptr(),
+            sc.mt.as_ptr().add(m),
             p,
             1,
-            sc.q.as_mut_ptr(),
+            q.add(m + m * p),
             p,
             true,
-        )
-    };
-    // SAFETY: q holds p columns of p
-    unsafe { K::cholesky(sc.q.as_mut_ptr(), p, p, 0, m, &mut sc.diag0, 0.0) }.is_ok()
+        );
+        K::gemm(
+            n,
+            n,
+            m,
+            -1.0,
+            q.add(m),
+            p,
+            q.add(m),
+            p,
+            1,
+            q.add(m + m * p),
+            p,
+            true,
+        );
+    }
+    for j in 0..n {
+        for i in j..n {
+            let v = sc.q[m + i + (m + j) * p];
+            s[(i, j)] = v;
+            s[(j, i)] = v;
+        }
+    }
 }
 
 /// From the factor: `Q_x, Q_u`, the feedforward `k`, the value gradient `v_t` and the gain's

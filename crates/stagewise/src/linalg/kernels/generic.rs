@@ -277,35 +277,10 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
             // triangle loaded and stored it once per panel)
             // SAFETY: rows k0..n of columns j0..k1: inside A; C (columns k0..k1) and the
             // operands (columns j0..k0) are disjoint
-            unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, k0, (k0, k1), j0) };
+            unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, k0, (k0, k1), (j0, k0)) };
         }
-        // the diagonal block, column by column (right-looking inside the block only)
-        for j in k0..k1 {
-            // SAFETY: j < n, rows j..k1 of columns j..k1 < n: inside A
-            let cj = unsafe { a.add(j * lda) };
-            let d = unsafe { *cj.add(j) };
-            if !(d > rel * diag0[j]) || !d.is_finite() {
-                return Err(j);
-            }
-            let djj = d.sqrt();
-            let inv = 1.0 / djj;
-            unsafe { *cj.add(j) = djj };
-            for i in j + 1..k1 {
-                unsafe { *cj.add(i) *= inv };
-            }
-            for kk in j + 1..k1 {
-                let ck = unsafe { a.add(kk * lda) };
-                let lkj = unsafe { *cj.add(kk) };
-                for i in kk..k1 {
-                    unsafe { *ck.add(i) = madd::<FMA>(-lkj, *cj.add(i), *ck.add(i)) };
-                }
-            }
-        }
-        // the panel below it: L21 = A21 L11^{-T}, column j = (a_j - sum_{c<j} L_jc l_c) / L_jj
-        if k1 < n {
-            // SAFETY: rows k1..n of columns k0..k1 and the diagonal block: inside A
-            unsafe { trsm_panel::<MR, FMA>(a, lda, n, k0, k1) };
-        }
+        // SAFETY: rows k0..n of columns k0..k1: inside A
+        unsafe { factor_panel::<MR, FMA>(a, lda, n, (k0, k1), diag0, rel) }?;
         k0 = k1;
     }
     if j1 < n && j1 > j0 {
@@ -313,17 +288,17 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
         // across calls: after j1 = m the trailing block is the Schur complement)
         // SAFETY: rows j1..n of columns j0..n: inside A; C (columns j1..n) and the operands
         // (columns j0..j1) are disjoint
-        unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, j1, (j1, n), j0) };
+        unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, j1, (j1, n), (j0, j1)) };
     }
     Ok(())
 }
 
-/// `A[r0..n, c0..c1] -= L[r0..n, j0..r0] L[c0..c1, j0..r0]'` (the lower part of each block
-/// column, `c0 = r0`): the update of columns `c0..c1` by the factored columns `j0..r0`.
+/// `A[r0..n, c0..c1] -= L[r0..n, j0..j1] L[c0..c1, j0..j1]'` (the lower part of each block
+/// column, `c0 = r0`): the update of columns `c0..c1` by the factored columns `j0..j1`.
 ///
 /// # Safety
-/// Rows `r0..n` of columns `j0..c1` inside `a` (leading dimension `lda`), `j0 <= r0 = c0 <=
-/// c1 <= n`.
+/// Rows `r0..n` of columns `j0..c1` inside `a` (leading dimension `lda`), `j0 <= j1 <= r0 =
+/// c0 <= c1 <= n`.
 #[inline(always)]
 unsafe fn sub_lower_product<const MR: usize, const NR: usize, const FMA: bool>(
     a: *mut f64,
@@ -331,16 +306,16 @@ unsafe fn sub_lower_product<const MR: usize, const NR: usize, const FMA: bool>(
     n: usize,
     r0: usize,
     (c0, c1): (usize, usize),
-    j0: usize,
+    (j0, j1): (usize, usize),
 ) {
-    // SAFETY: the caller's; C (columns c0..c1) and the operands (columns j0..r0) are disjoint
+    // SAFETY: the caller's; C (columns c0..c1) and the operands (columns j0..j1) are disjoint
     unsafe {
         let l = a.add(r0 + j0 * lda);
         let c = a.add(r0 + c0 * lda);
         gemm::<MR, NR, FMA>(
             n - r0,
             c1 - c0,
-            r0 - j0,
+            j1 - j0,
             -1.0,
             l,
             lda,
@@ -353,6 +328,120 @@ unsafe fn sub_lower_product<const MR: usize, const NR: usize, const FMA: bool>(
             false,
         )
     };
+}
+
+/// One panel of the left-looking Cholesky, its updates applied: the diagonal block of columns
+/// `k0..k1` (at most [`PANEL`](super::PANEL)) factored column by column (right-looking inside
+/// the block only), then the rows below it solved against that block ([`trsm_panel`]).
+/// `Err(j)` at the first pivot `d` that is not finite or not above `rel diag0[j]`.
+///
+/// # Safety
+/// Rows `k0..n` of columns `k0..k1` inside `a` (leading dimension `lda`); `diag0` has `k1`
+/// entries.
+#[inline(always)]
+unsafe fn factor_panel<const MR: usize, const FMA: bool>(
+    a: *mut f64,
+    lda: usize,
+    n: usize,
+    (k0, k1): (usize, usize),
+    diag0: &[f64],
+    rel: f64,
+) -> Result<(), usize> {
+    for j in k0..k1 {
+        // SAFETY: j < n, rows j..k1 of columns j..k1 < n: inside A
+        let cj = unsafe { a.add(j * lda) };
+        let d = unsafe { *cj.add(j) };
+        if !(d > rel * diag0[j]) || !d.is_finite() {
+            return Err(j);
+        }
+        let djj = d.sqrt();
+        let inv = 1.0 / djj;
+        unsafe { *cj.add(j) = djj };
+        for i in j + 1..k1 {
+            unsafe { *cj.add(i) *= inv };
+        }
+        for kk in j + 1..k1 {
+            let ck = unsafe { a.add(kk * lda) };
+            let lkj = unsafe { *cj.add(kk) };
+            for i in kk..k1 {
+                unsafe { *ck.add(i) = madd::<FMA>(-lkj, *cj.add(i), *ck.add(i)) };
+            }
+        }
+    }
+    // the panel below it: L21 = A21 L11^{-T}, column j = (a_j - sum_{c<j} L_jc l_c) / L_jj
+    if k1 < n {
+        // SAFETY: rows k1..n of columns k0..k1 and the diagonal block: inside A
+        unsafe { trsm_panel::<MR, FMA>(a, lda, n, k0, k1) };
+    }
+    Ok(())
+}
+
+/// `Q += A A'` on the lower triangle of the `p x p` `Q` (`A` `p x k`), then `Q = L L'` in two
+/// groups of columns, `0..m` and `m..p`, the second factored as the Schur complement `S = Q_22
+/// - L_21 L_21'` (pivots against `rel.0` and `rel.1` times the diagonal of `Q_11` and of `S`,
+/// recorded in `diag0`). It is the square-root stage's `gemm(lower)` of the whole update,
+/// `cholesky(0..m)` and the Cholesky of `S` in a matrix of its own, fused as BLASFEO's
+/// `syrk_potrf`: each panel takes its share of the rank-k update just before it is factored,
+/// while it is in cache, and `S` is neither written whole nor copied. Each entry takes the
+/// same operations in the same order as in the three calls (each product's sum is started
+/// from zero and added with one multiply-add, whatever the block), so the results are the
+/// same bits. `Err(j)` at the first failing pivot (`j < m`: `Q_11`; else `S`); the columns
+/// before `j` are factored, the rest is partly updated.
+///
+/// # Safety
+/// `q` holds `p` columns of leading dimension `ldq >= p`, `a` holds `k` columns of `lda >=
+/// p`, no overlap; `m <= p`; `diag0` has `p` entries.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn syrk_cholesky<const MR: usize, const NR: usize, const FMA: bool>(
+    (q, ldq): (*mut f64, usize),
+    p: usize,
+    m: usize,
+    (a, lda, k): (*const f64, usize, usize),
+    diag0: &mut [f64],
+    rel: (f64, f64),
+) -> Result<(), usize> {
+    for (g0, g1, rel) in [(0, m, rel.0), (m, p, rel.1)] {
+        let mut k0 = g0;
+        while k0 < g1 {
+            let k1 = (k0 + super::PANEL).min(g1);
+            // SAFETY (each call): rows k0..p of columns 0..k1 of Q, rows k0..p of A's k
+            // columns: inside the operands; C (columns k0..k1) and the factored columns
+            // read (before k0) are disjoint
+            unsafe {
+                // the panel's share of Q += A A' (B(p, j) = A(j, p))
+                gemm::<MR, NR, FMA>(
+                    p - k0,
+                    k1 - k0,
+                    k,
+                    1.0,
+                    a.add(k0),
+                    lda,
+                    a.add(k0),
+                    lda,
+                    1,
+                    q.add(k0 + k0 * ldq),
+                    ldq,
+                    true,
+                    false,
+                );
+                if g0 > 0 {
+                    // the Schur complement's update by the first group
+                    sub_lower_product::<MR, NR, FMA>(q, ldq, p, k0, (k0, k1), (0, g0));
+                }
+                for j in k0..k1 {
+                    diag0[j] = *q.add(j + j * ldq);
+                }
+                if k0 > g0 {
+                    // left-looking inside the group
+                    sub_lower_product::<MR, NR, FMA>(q, ldq, p, k0, (k0, k1), (g0, k0));
+                }
+                factor_panel::<MR, FMA>(q, ldq, p, (k0, k1), diag0, rel)?;
+            }
+            k0 = k1;
+        }
+    }
+    Ok(())
 }
 
 /// `L21 = A21 L11^{-T}` in place: rows `k1..n` of columns `k0..k1` of `A`, with `L11` the

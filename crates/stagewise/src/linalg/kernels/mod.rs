@@ -163,6 +163,18 @@ pub(crate) trait Kernels {
         diag0: &mut [f64],
         rel: f64,
     ) -> Result<(), usize>;
+    /// `Q += A A'` and its Cholesky factor in two groups of columns, fused.
+    ///
+    /// # Safety
+    /// As `generic::syrk_cholesky`.
+    unsafe fn syrk_cholesky(
+        q: (*mut f64, usize),
+        p: usize,
+        m: usize,
+        a: (*const f64, usize, usize),
+        diag0: &mut [f64],
+        rel: (f64, f64),
+    ) -> Result<(), usize>;
 }
 
 /// Columns per panel of the blocked Cholesky factorization.
@@ -232,6 +244,18 @@ macro_rules! instance {
             ) -> Result<(), usize> {
                 // SAFETY: the caller's
                 unsafe { generic::cholesky::<$mr, $nr, $fma>(a, lda, n, j0, j1, diag0, rel) }
+            }
+            #[inline(always)]
+            unsafe fn syrk_cholesky(
+                q: (*mut f64, usize),
+                p: usize,
+                m: usize,
+                a: (*const f64, usize, usize),
+                diag0: &mut [f64],
+                rel: (f64, f64),
+            ) -> Result<(), usize> {
+                // SAFETY: the caller's
+                unsafe { generic::syrk_cholesky::<$mr, $nr, $fma>(q, p, m, a, diag0, rel) }
             }
         }
     };
@@ -517,6 +541,66 @@ pub fn cholesky(
             a: (a, lda),
             n,
             cols: (j0, j1),
+            diag0,
+            rel,
+        },
+    )
+}
+
+/// `Q += A A'` on the lower triangle of the `p x p` `Q` (`A` `p x k`, leading dimension
+/// `lda`), then the Cholesky factorization `Q = L L'` in place, its columns `m..p` as the
+/// factor of the Schur complement `S = Q_22 - L_21 L_21'`; a pivot must be above `rel.0`
+/// times its diagonal entry in `Q_11` (columns `0..m`) and `rel.1` times its diagonal entry in
+/// `S` (columns `m..p`). The fusion of [`syrk_lower`], [`cholesky`] of columns `0..m` and the
+/// Cholesky of `S` (BLASFEO's `syrk_potrf`): each panel of [`PANEL`] columns takes its share
+/// of the update just before it is factored, with the same bits as the three calls. The
+/// upper triangle is scratch, as in [`cholesky`]. `Err(j)`: the pivot of column `j` failed
+/// (`j < m`: in `Q_11`; else in `S`), the columns before `j` factored, the rest partly updated.
+///
+/// # Panics
+/// If `q` is shorter than `p` columns of `ldq >= p`, `a` shorter than `k` columns of `lda >=
+/// p`, `m > p`, or `diag0` shorter than `p`.
+pub fn syrk_cholesky(
+    isa: Isa,
+    (q, ldq): (&mut [f64], usize),
+    (p, m): (usize, usize),
+    (a, lda, k): (&[f64], usize, usize),
+    diag0: &mut [f64],
+    rel: (f64, f64),
+) -> Result<(), usize> {
+    assert!(ldq >= p && q.len() >= span(p, p, ldq) && m <= p && diag0.len() >= p);
+    assert!(lda >= p && a.len() >= span(p, k, lda));
+    struct Fused<'a> {
+        q: (&'a mut [f64], usize),
+        sizes: (usize, usize),
+        a: (&'a [f64], usize, usize),
+        diag0: &'a mut [f64],
+        rel: (f64, f64),
+    }
+    impl WithKernels for Fused<'_> {
+        type Output = Result<(), usize>;
+        #[inline(always)]
+        fn run<K: Kernels>(self) -> Result<(), usize> {
+            let ((q, ldq), (p, m), (a, lda, k)) = (self.q, self.sizes, self.a);
+            // SAFETY: the spans are checked by syrk_cholesky
+            unsafe {
+                K::syrk_cholesky(
+                    (q.as_mut_ptr(), ldq),
+                    p,
+                    m,
+                    (a.as_ptr(), lda, k),
+                    self.diag0,
+                    self.rel,
+                )
+            }
+        }
+    }
+    dispatch(
+        isa,
+        Fused {
+            q: (q, ldq),
+            sizes: (p, m),
+            a: (a, lda, k),
             diag0,
             rel,
         },

@@ -381,3 +381,125 @@ fn fused_instances_equal_the_generic_fused_bodies_at_sizes_1_to_130() {
         }
     }
 }
+
+/// The lower triangle of the `rows x cols` block at `(r0, c0)` of a column-major matrix.
+fn lower_block(
+    v: &[f64],
+    ld: usize,
+    (r0, c0): (usize, usize),
+    (rows, cols): (usize, usize),
+) -> Vec<f64> {
+    (0..cols)
+        .flat_map(|j| (j..rows).map(move |i| v[r0 + i + (c0 + j) * ld]))
+        .collect()
+}
+
+#[test]
+fn syrk_cholesky_is_the_three_calls_bit_for_bit_at_sizes_1_to_130() {
+    // the fused update and factorization against, on the same instance, `syrk_lower` of the
+    // whole update, `cholesky` of the first m columns (with the trailing update) and the
+    // Cholesky of the Schur complement copied into a matrix of its own: the square-root
+    // stage's three calls before the fusion
+    for isa in Isa::available() {
+        for p in 1..=130usize {
+            let k = 1 + (p * 7) % 53;
+            let ld = p + 1;
+            let a = flat(&random(p, k, 31), ld);
+            let mut q0 = &random(p, p, 32) * random(p, p, 32).transpose();
+            for i in 0..p {
+                q0[(i, i)] += p as f64;
+            }
+            let q0 = flat(&q0, ld);
+            let mut ms = vec![0, 1, p / 3, p - 1, p];
+            ms.dedup();
+            for m in ms {
+                let n = p - m;
+                let mut want = q0.clone();
+                let mut diag0 = vec![0.0; p];
+                syrk_lower(isa, (p, k), 1.0, (&a, ld), (&mut want, ld));
+                cholesky(isa, (&mut want, ld), p, (0, m), &mut diag0, 0.0).expect("SPD");
+                let mut s = vec![0.0; n * n];
+                for j in 0..n {
+                    for i in j..n {
+                        s[i + j * n] = want[m + i + (m + j) * ld];
+                    }
+                }
+                cholesky(isa, (&mut s, n.max(1)), n, (0, n), &mut diag0, 1e-10).expect("SPD");
+
+                let mut got = q0.clone();
+                syrk_cholesky(
+                    isa,
+                    (&mut got, ld),
+                    (p, m),
+                    (&a, ld, k),
+                    &mut diag0,
+                    (0.0, 1e-10),
+                )
+                .expect("SPD");
+                let tag = format!("{isa:?} p {p} m {m} k {k}");
+                assert_eq!(
+                    lower_block(&got, ld, (0, 0), (p, m)),
+                    lower_block(&want, ld, (0, 0), (p, m)),
+                    "{tag}: L_11, L_21"
+                );
+                assert_eq!(
+                    lower_block(&got, ld, (m, m), (n, n)),
+                    lower_block(&s, n, (0, 0), (n, n)),
+                    "{tag}: the Schur complement's factor"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn syrk_cholesky_matches_faer_and_names_the_failing_group() {
+    // faer's Cholesky of Q + A A' (an independent implementation): the fused factor's lower
+    // triangle is its L, whatever the split m
+    for isa in Isa::available() {
+        for &p in &SIZES {
+            let k = SIZES[(p * 5) % 14];
+            let (g, am) = (random(p, p + 2, 41), random(p, k, 42));
+            let mut q = &g * g.transpose();
+            for i in 0..p {
+                q[(i, i)] += 1.0;
+            }
+            let want = (&q + &am * am.transpose())
+                .llt(faer::Side::Lower)
+                .expect("SPD");
+            let want = want.L().to_owned();
+            let a = flat(&am, p);
+            let mut diag0 = vec![0.0; p];
+            for m in [p / 2, p] {
+                let mut got = flat(&q, p);
+                syrk_cholesky(
+                    isa,
+                    (&mut got, p),
+                    (p, m),
+                    (&a, p, k),
+                    &mut diag0,
+                    (0.0, 1e-10),
+                )
+                .expect("SPD");
+                let e = max_rel(|i, j| got[i + j * p], &want, true);
+                assert!(e < 1e-12, "{isa:?} syrk_cholesky {p} m {m}: {e:e}");
+            }
+            if p < 2 {
+                continue;
+            }
+            // an indefinite first group fails in it; an indefinite Schur complement in it
+            let m = p / 2;
+            for (at, rel) in [(m - 1, (0.0, 1e-10)), (p - 1, (0.0, 1e-10))] {
+                let mut b = q.clone();
+                b[(at, at)] = -1e3;
+                let mut got = flat(&b, p);
+                let r = syrk_cholesky(isa, (&mut got, p), (p, m), (&a, p, k), &mut diag0, rel);
+                assert_eq!(
+                    r,
+                    Err(at),
+                    "{isa:?} syrk_cholesky {p} m {m} indefinite at {at}"
+                );
+            }
+        }
+    }
+}
