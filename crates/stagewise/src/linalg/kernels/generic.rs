@@ -402,43 +402,53 @@ pub(super) unsafe fn syrk_cholesky<const MR: usize, const NR: usize, const FMA: 
     rel: (f64, f64),
 ) -> Result<(), usize> {
     for (g0, g1, rel) in [(0, m, rel.0), (m, p, rel.1)] {
-        let mut k0 = g0;
-        while k0 < g1 {
-            let k1 = (k0 + super::PANEL).min(g1);
-            // SAFETY (each call): rows k0..p of columns 0..k1 of Q, rows k0..p of A's k
-            // columns: inside the operands; C (columns k0..k1) and the factored columns
-            // read (before k0) are disjoint
+        let mut c0 = g0;
+        while c0 < g1 {
+            // the update in chunks of three panels: products of 24 columns run whole 6- and
+            // 8-column register blocks, where one panel's 8 columns ran as 4 + 4 (AVX2)
+            let c1 = (c0 + 3 * super::PANEL).min(g1);
+            // SAFETY (each call): rows c0..p of columns 0..c1 of Q, rows c0..p of A's k
+            // columns: inside the operands; C (columns c0..c1) and the factored columns
+            // read (before c0) are disjoint
             unsafe {
-                // the panel's share of Q += A A' (B(p, j) = A(j, p))
+                // the chunk's share of Q += A A' (B(p, j) = A(j, p))
                 gemm::<MR, NR, FMA>(
-                    p - k0,
-                    k1 - k0,
+                    p - c0,
+                    c1 - c0,
                     k,
                     1.0,
-                    a.add(k0),
+                    a.add(c0),
                     lda,
-                    a.add(k0),
+                    a.add(c0),
                     lda,
                     1,
-                    q.add(k0 + k0 * ldq),
+                    q.add(c0 + c0 * ldq),
                     ldq,
                     true,
                     false,
                 );
                 if g0 > 0 {
                     // the Schur complement's update by the first group
-                    sub_lower_product::<MR, NR, FMA>(q, ldq, p, k0, (k0, k1), (0, g0));
+                    sub_lower_product::<MR, NR, FMA>(q, ldq, p, c0, (c0, c1), (0, g0));
                 }
-                for j in k0..k1 {
-                    diag0[j] = *q.add(j + j * ldq);
-                }
-                if k0 > g0 {
-                    // left-looking inside the group
-                    sub_lower_product::<MR, NR, FMA>(q, ldq, p, k0, (k0, k1), (g0, k0));
-                }
-                factor_panel::<MR, FMA>(q, ldq, p, (k0, k1), diag0, rel)?;
             }
-            k0 = k1;
+            let mut k0 = c0;
+            while k0 < c1 {
+                let k1 = (k0 + super::PANEL).min(c1);
+                // SAFETY: rows k0..p of columns g0..k1 of Q
+                unsafe {
+                    for j in k0..k1 {
+                        diag0[j] = *q.add(j + j * ldq);
+                    }
+                    if k0 > g0 {
+                        // left-looking inside the group
+                        sub_lower_product::<MR, NR, FMA>(q, ldq, p, k0, (k0, k1), (g0, k0));
+                    }
+                    factor_panel::<MR, FMA>(q, ldq, p, (k0, k1), diag0, rel)?;
+                }
+                k0 = k1;
+            }
+            c0 = c1;
         }
     }
     Ok(())
