@@ -9,6 +9,9 @@
 //! [Q_xu Q_xx] = [L_xu L_xx ] [L_xu L_xx ]           (one Cholesky of the stacked matrix)
 //! ```
 //!
+//! (the update and the factorization fused, each panel updated just before it is factored:
+//! [`syrk_cholesky`](crate::linalg::kernels::syrk_cholesky), BLASFEO's `syrk_potrf`)
+//!
 //! and the stage's results follow from the factor: `S_t = Q_xx - Q_xu Q_uu^{-1} Q_ux =
 //! L_xx L_xx'` is the next stage's `L` (never formed as a matrix), with `y = L_uu^{-1} Q_u`
 //! the step `k = -L_uu^{-T} y`, the gains `K = -L_uu^{-T} L_xu'` (kept as the factor columns

@@ -552,8 +552,9 @@ pub fn cholesky(
 /// factor of the Schur complement `S = Q_22 - L_21 L_21'`; a pivot must be above `rel.0`
 /// times its diagonal entry in `Q_11` (columns `0..m`) and `rel.1` times its diagonal entry in
 /// `S` (columns `m..p`). The fusion of [`syrk_lower`], [`cholesky`] of columns `0..m` and the
-/// Cholesky of `S` (BLASFEO's `syrk_potrf`): each panel of [`PANEL`] columns takes its share
-/// of the update just before it is factored, with the same bits as the three calls. The
+/// Cholesky of `S` (BLASFEO's `syrk_potrf`): each chunk of three panels (24 columns) takes
+/// its share of the update just before its panels are factored, with the same bits as the
+/// three calls. The
 /// upper triangle is scratch, as in [`cholesky`]. `Err(j)`: the pivot of column `j` failed
 /// (`j < m`: in `Q_11`; else in `S`), the columns before `j` factored, the rest partly updated.
 ///
