@@ -382,11 +382,11 @@ unsafe fn factor_panel<const MR: usize, const FMA: bool>(
 /// recorded in `diag0`). It is the square-root stage's `gemm(lower)` of the whole update,
 /// `cholesky(0..m)` and the Cholesky of `S` in a matrix of its own, fused as BLASFEO's
 /// `syrk_potrf`: each chunk of three panels takes its share of the rank-k update just before
-/// its panels are factored, while it is in cache, and `S` is neither written whole nor copied. Each entry takes the
-/// same operations in the same order as in the three calls (each product's sum is started
-/// from zero and added with one multiply-add, whatever the block), so the results are the
-/// same bits. `Err(j)` at the first failing pivot (`j < m`: `Q_11`; else `S`); the columns
-/// before `j` are factored, the rest is partly updated.
+/// its panels are factored, while it is in cache, and `S` is neither written whole nor
+/// copied. Each entry takes the same operations in the same order as in the three calls
+/// (each product's sum is started from zero and added with one multiply-add, whatever the
+/// block), so the results are the same bits. `Err(j)` at the first failing pivot (`j < m`:
+/// `Q_11`; else `S`); the columns before `j` are factored, the rest is partly updated.
 ///
 /// # Safety
 /// `q` holds `p` columns of leading dimension `ldq >= p`, `a` holds `k` columns of `lda >=
