@@ -1,7 +1,7 @@
 //! Dense kernels of the square-root Riccati sweep, chosen at run time by the CPU's features:
 //! the products `C += alpha A B` (and `A A'` into a lower triangle, `A L` with `L` lower
-//! triangular) and the blocked Cholesky factorization, column-major with explicit
-//! leading dimensions.
+//! triangular), the blocked Cholesky factorization and the two fused ([`syrk_cholesky`],
+//! BLASFEO's `syrk_potrf`), column-major with explicit leading dimensions.
 //!
 //! Why by hand: the stage of the square-root sweep is a chain of small operations (n = 4..100)
 //! on triangular operands, `L' [f_u f_x]`, a rank-n update of the (n+m)² stacked `Q` and its
