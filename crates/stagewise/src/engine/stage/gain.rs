@@ -74,8 +74,8 @@ impl Gains {
     /// The slot of stage `t`'s factor columns (`(nx+nu)*nu`), for the square-root stage to
     /// write; [`set_factor`](Self::set_factor) makes them the stage's gain.
     pub(in crate::engine) fn factor_slot(&mut self, t: usize) -> &mut [f64] {
-        let per = self.per_stage();
-        &mut self.factors[t * per..(t + 1) * per]
+        let r = self.slot(t);
+        &mut self.factors[r]
     }
 
     /// Entries of one stage's factor columns, `(nx+nu)*nu`.
@@ -83,10 +83,15 @@ impl Gains {
         (self.nx + self.nu) * self.nu
     }
 
+    /// Where stage `t`'s factor columns are in `factors`.
+    fn slot(&self, t: usize) -> std::ops::Range<usize> {
+        let per = self.per_stage();
+        t * per..(t + 1) * per
+    }
+
     /// Stage `t`'s factor columns.
     fn factor(&self, t: usize) -> &[f64] {
-        let per = self.per_stage();
-        &self.factors[t * per..(t + 1) * per]
+        &self.factors[self.slot(t)]
     }
 
     /// Stage `t`'s gain is the factor columns of its slot.
@@ -112,9 +117,9 @@ impl Gains {
             mm(col_mut(du), Accum::Add, self.matrices.get(t), col(dx), 1.0);
             return;
         }
-        let per = self.per_stage();
+        let r = self.slot(t);
         let work = ApplyFactor {
-            f: &self.factors[t * per..(t + 1) * per],
+            f: &self.factors[r],
             n: self.nx,
             dx,
             z: &mut self.tmp,
@@ -127,9 +132,12 @@ impl Gains {
     /// the factor's).
     pub(in crate::engine) fn form(&mut self, t: usize) {
         if self.form[t] == GainForm::Factor {
-            let per = self.per_stage();
-            let f = &self.factors[t * per..(t + 1) * per];
-            matrix_from_factor(f, (self.nx, self.nu), self.matrices.cols_mut(t));
+            let r = self.slot(t);
+            matrix_from_factor(
+                &self.factors[r],
+                (self.nx, self.nu),
+                self.matrices.cols_mut(t),
+            );
             self.form[t] = GainForm::Formed;
         }
     }

@@ -154,11 +154,11 @@ fn stage_in<K: Kernels>(
     let factored = fused.is_ok();
     if factored {
         // S_t's factor L_xx, the trailing block of the stacked factor
-        let l = &mut out.s.l[..n * n];
-        for j in 0..n {
-            l[j * n + j..(j + 1) * n].copy_from_slice(&sc.q[(m + j) * p + m + j..(m + j + 1) * p]);
-        }
-        zero_upper(l, n);
+        store_lower(
+            |j| &sc.q[(m + j) * p + m + j..(m + j + 1) * p],
+            &mut out.s.l[..n * n],
+            n,
+        );
     } else {
         schur_complement_into::<K>(sc, inp, &mut out.s.s);
     }
@@ -331,13 +331,7 @@ fn schur_complement_into<K: Kernels>(sc: &mut Scratch, inp: &StageIn<'_>, s: &mu
             true,
         );
     }
-    for j in 0..n {
-        for i in j..n {
-            let v = sc.q[m + i + (m + j) * p];
-            s[(i, j)] = v;
-            s[(j, i)] = v;
-        }
-    }
+    symmetric_from_lower(&sc.q[m + m * p..], p, n, s);
 }
 
 /// From the factor: `Q_x, Q_u`, the feedforward `k`, the value gradient `v_t` and the gain's
@@ -386,22 +380,25 @@ fn gains_and_value<K: Kernels>(
     (d1, d2)
 }
 
-/// `L` with `L L' = A` into `l` (n x n, zeros above the diagonal) from the lower triangle of
-/// `A`, given column by column from the diagonal down (`lower(j)`, `n - j` entries); false if
-/// a pivot is below [`PIVOT_REL`] of its diagonal entry (or not finite).
-fn factor_into<'a>(
-    isa: Isa,
-    lower: impl Fn(usize) -> &'a [f64],
-    l: &mut [f64],
-    n: usize,
-    diag0: &mut [f64],
-) -> bool {
+/// The lower triangle given column by column from the diagonal down (`lower(j)`, `n - j`
+/// entries) into the n x n `l`, zeros above the diagonal.
+fn store_lower<'a>(lower: impl Fn(usize) -> &'a [f64], l: &mut [f64], n: usize) {
     for j in 0..n {
         l[j * n + j..(j + 1) * n].copy_from_slice(lower(j));
     }
-    let ok = kernels::cholesky(isa, (l, n), n, (0, n), diag0, PIVOT_REL).is_ok();
     zero_upper(l, n);
-    ok
+}
+
+/// `s` (n x n, both triangles) from the lower triangle of the column-major `src` (leading
+/// dimension `ld`).
+fn symmetric_from_lower(src: &[f64], ld: usize, n: usize, s: &mut MatMut<'_, f64>) {
+    for j in 0..n {
+        for i in j..n {
+            let v = src[i + j * ld];
+            s[(i, j)] = v;
+            s[(j, i)] = v;
+        }
+    }
 }
 
 /// Zeros above the diagonal of the n x n `l`: the blocked factorization leaves rounding
@@ -441,19 +438,18 @@ impl Scratch {
         let tmp = &mut self.mt[..n * n];
         tmp.fill(0.0);
         kernels::syrk_lower(self.isa, (n, n), 1.0, (l, n), (tmp, n));
-        for j in 0..n {
-            for i in j..n {
-                let v = self.mt[i + j * n];
-                s[(i, j)] = v;
-                s[(j, i)] = v;
-            }
-        }
+        symmetric_from_lower(tmp, n, n, &mut s);
     }
 
     /// `L` with `S = L L'` into `l` (n x n, zeros above the diagonal); false if a pivot is
     /// below [`PIVOT_REL`] of its diagonal entry (or not finite).
     pub(in crate::engine) fn factor(&mut self, s: MatRef<'_, f64>, l: &mut [f64]) -> bool {
         let n = self.n;
-        factor_into(self.isa, |j| &col_slice(s, j)[j..], l, n, &mut self.diag0)
+        let l = &mut l[..n * n];
+        store_lower(|j| &col_slice(s, j)[j..], l, n);
+        let ok = kernels::cholesky(self.isa, (l, n), n, (0, n), &mut self.diag0, PIVOT_REL);
+        // the blocked factorization leaves rounding scratch above the diagonal
+        zero_upper(l, n);
+        ok.is_ok()
     }
 }

@@ -263,32 +263,54 @@ pub(super) unsafe fn cholesky<const MR: usize, const NR: usize, const FMA: bool>
     diag0: &mut [f64],
     rel: f64,
 ) -> Result<(), usize> {
-    for j in j0..j1 {
-        // SAFETY: j < n, inside A
-        diag0[j] = unsafe { *a.add(j + j * lda) };
-    }
-    let mut k0 = j0;
-    while k0 < j1 {
-        let k1 = (k0 + super::PANEL).min(j1);
-        if k0 > j0 {
-            // left-looking: the panel's columns take the updates of the columns j0..k0
-            // factored in this call, as one product with k = k0 - j0 (each entry of the panel
-            // loaded and stored once; right-looking rank-8 updates of the whole trailing
-            // triangle loaded and stored it once per panel)
-            // SAFETY: rows k0..n of columns j0..k1: inside A; C (columns k0..k1) and the
-            // operands (columns j0..k0) are disjoint
-            unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, k0, (k0, k1), (j0, k0)) };
-        }
-        // SAFETY: rows k0..n of columns k0..k1: inside A
-        unsafe { factor_panel::<MR, FMA>(a, lda, n, (k0, k1), diag0, rel) }?;
-        k0 = k1;
-    }
+    // SAFETY: the caller's
+    unsafe { factor_panels::<MR, NR, FMA>(a, lda, n, (j0, j1), j0, diag0, rel) }?;
     if j1 < n && j1 > j0 {
         // the trailing columns take the updates of every column factored here (right-looking
         // across calls: after j1 = m the trailing block is the Schur complement)
         // SAFETY: rows j1..n of columns j0..n: inside A; C (columns j1..n) and the operands
         // (columns j0..j1) are disjoint
         unsafe { sub_lower_product::<MR, NR, FMA>(a, lda, n, j1, (j1, n), (j0, j1)) };
+    }
+    Ok(())
+}
+
+/// The panels of columns `c0..c1` (from `c0`, [`PANEL`](super::PANEL) wide), left-looking
+/// from column `g0 <= c0`: each panel's diagonal entries recorded in `diag0` (the pivots'
+/// reference), then the updates of the columns `g0..k0` factored before it as one product
+/// with `k = k0 - g0` (each entry of the panel loaded and stored once; right-looking rank-8
+/// updates of the whole trailing triangle loaded and stored it once per panel), then
+/// [`factor_panel`]. The columns `g0..c0` are factored and every update from before `g0` is
+/// applied to `c0..c1`.
+///
+/// # Safety
+/// Rows `g0..n` of columns `g0..c1` inside `a` (leading dimension `lda`); `diag0` has `c1`
+/// entries.
+#[inline(always)]
+unsafe fn factor_panels<const MR: usize, const NR: usize, const FMA: bool>(
+    a: *mut f64,
+    lda: usize,
+    n: usize,
+    (c0, c1): (usize, usize),
+    g0: usize,
+    diag0: &mut [f64],
+    rel: f64,
+) -> Result<(), usize> {
+    let mut k0 = c0;
+    while k0 < c1 {
+        let k1 = (k0 + super::PANEL).min(c1);
+        // SAFETY: rows k0..n of columns g0..k1: inside A; C (columns k0..k1) and the operands
+        // (columns g0..k0) are disjoint
+        unsafe {
+            for j in k0..k1 {
+                diag0[j] = *a.add(j + j * lda);
+            }
+            if k0 > g0 {
+                sub_lower_product::<MR, NR, FMA>(a, lda, n, k0, (k0, k1), (g0, k0));
+            }
+            factor_panel::<MR, FMA>(a, lda, n, (k0, k1), diag0, rel)?;
+        }
+        k0 = k1;
     }
     Ok(())
 }
@@ -432,22 +454,8 @@ pub(super) unsafe fn syrk_cholesky<const MR: usize, const NR: usize, const FMA: 
                     sub_lower_product::<MR, NR, FMA>(q, ldq, p, c0, (c0, c1), (0, g0));
                 }
             }
-            let mut k0 = c0;
-            while k0 < c1 {
-                let k1 = (k0 + super::PANEL).min(c1);
-                // SAFETY: rows k0..p of columns g0..k1 of Q
-                unsafe {
-                    for j in k0..k1 {
-                        diag0[j] = *q.add(j + j * ldq);
-                    }
-                    if k0 > g0 {
-                        // left-looking inside the group
-                        sub_lower_product::<MR, NR, FMA>(q, ldq, p, k0, (k0, k1), (g0, k0));
-                    }
-                    factor_panel::<MR, FMA>(q, ldq, p, (k0, k1), diag0, rel)?;
-                }
-                k0 = k1;
-            }
+            // SAFETY: rows c0..p of columns g0..c1 of Q
+            unsafe { factor_panels::<MR, NR, FMA>(q, ldq, p, (c0, c1), g0, diag0, rel) }?;
             c0 = c1;
         }
     }

@@ -1,7 +1,8 @@
 //! The kernels against faer's products and Cholesky factorization (an independent
 //! implementation) on every instance this CPU runs, at random sizes 1..120 with odd ones;
 //! each instance against a plain loop (the products) and the fused instances against the
-//! generic bodies (products, triangular product, Cholesky) and the transpose against its
+//! generic bodies (products, triangular product, Cholesky), the fused update and
+//! factorization against the three calls it replaces, and the transpose against its
 //! definition at every size 1..130.
 
 use super::*;
@@ -394,6 +395,19 @@ fn lower_block(
         .collect()
 }
 
+/// [`syrk_cholesky`] with `A`'s leading dimension that of `Q` and the square-root stage's
+/// pivot thresholds (`Q_11` positive, `S` above 1e-10 of its diagonal).
+fn fused(
+    isa: Isa,
+    q: (&mut [f64], usize),
+    pm: (usize, usize),
+    (a, k): (&[f64], usize),
+    diag0: &mut [f64],
+) -> Result<(), usize> {
+    let ld = q.1;
+    syrk_cholesky(isa, q, pm, (a, ld, k), diag0, (0.0, 1e-10))
+}
+
 #[test]
 fn syrk_cholesky_is_the_three_calls_bit_for_bit_at_sizes_1_to_130() {
     // the fused update and factorization against, on the same instance, `syrk_lower` of the
@@ -411,6 +425,7 @@ fn syrk_cholesky_is_the_three_calls_bit_for_bit_at_sizes_1_to_130() {
             }
             let q0 = flat(&q0, ld);
             let mut ms = vec![0, 1, p / 3, p - 1, p];
+            ms.sort_unstable();
             ms.dedup();
             for m in ms {
                 let n = p - m;
@@ -427,15 +442,7 @@ fn syrk_cholesky_is_the_three_calls_bit_for_bit_at_sizes_1_to_130() {
                 cholesky(isa, (&mut s, n.max(1)), n, (0, n), &mut diag0, 1e-10).expect("SPD");
 
                 let mut got = q0.clone();
-                syrk_cholesky(
-                    isa,
-                    (&mut got, ld),
-                    (p, m),
-                    (&a, ld, k),
-                    &mut diag0,
-                    (0.0, 1e-10),
-                )
-                .expect("SPD");
+                fused(isa, (&mut got, ld), (p, m), (&a, k), &mut diag0).expect("SPD");
                 let tag = format!("{isa:?} p {p} m {m} k {k}");
                 assert_eq!(
                     lower_block(&got, ld, (0, 0), (p, m)),
@@ -472,15 +479,7 @@ fn syrk_cholesky_matches_faer_and_names_the_failing_group() {
             let mut diag0 = vec![0.0; p];
             for m in [p / 2, p] {
                 let mut got = flat(&q, p);
-                syrk_cholesky(
-                    isa,
-                    (&mut got, p),
-                    (p, m),
-                    (&a, p, k),
-                    &mut diag0,
-                    (0.0, 1e-10),
-                )
-                .expect("SPD");
+                fused(isa, (&mut got, p), (p, m), (&a, k), &mut diag0).expect("SPD");
                 let e = max_rel(|i, j| got[i + j * p], &want, true);
                 assert!(e < 1e-12, "{isa:?} syrk_cholesky {p} m {m}: {e:e}");
             }
@@ -489,11 +488,11 @@ fn syrk_cholesky_matches_faer_and_names_the_failing_group() {
             }
             // an indefinite first group fails in it; an indefinite Schur complement in it
             let m = p / 2;
-            for (at, rel) in [(m - 1, (0.0, 1e-10)), (p - 1, (0.0, 1e-10))] {
+            for at in [m - 1, p - 1] {
                 let mut b = q.clone();
                 b[(at, at)] = -1e3;
                 let mut got = flat(&b, p);
-                let r = syrk_cholesky(isa, (&mut got, p), (p, m), (&a, p, k), &mut diag0, rel);
+                let r = fused(isa, (&mut got, p), (p, m), (&a, k), &mut diag0);
                 assert_eq!(
                     r,
                     Err(at),
